@@ -1,0 +1,36 @@
+# slipstudy: every target sets up .venv/ from the pinned lock first (rebuilt when the lock changes).
+PYTHON ?= python3.11
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed-from-lock
+
+.PHONY: study test bench venv lint clean examples
+
+venv: $(STAMP)
+
+$(STAMP): requirements.lock
+	rm -rf $(VENV)
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet "pip==26.3"
+	$(PY) -m pip install --quiet --no-deps -r requirements.lock
+	$(PY) -m pip check
+	touch $(STAMP)
+
+study: $(STAMP)
+	$(VENV)/bin/snakemake
+
+test: $(STAMP)
+	$(PY) -m pytest
+
+bench: $(STAMP)
+	$(PY) -m pipeline.bench
+
+lint: $(STAMP)
+	$(VENV)/bin/snakemake --lint
+
+# Regenerate the synthetic example drives in raw/ (not part of the default study target).
+examples: $(STAMP)
+	$(PY) -m pipeline.synth --out raw
+
+clean:
+	rm -rf results .snakemake

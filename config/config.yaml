@@ -1,0 +1,48 @@
+# slipstudy configuration. Every key is declared (type, default, description) in
+# config/schemas/config.schema.yaml and validated when the workflow is parsed.
+raw_dir: raw            # where the test drives live (one folder each); never written to
+results_dir: results    # where every output goes
+
+robots:
+  leo_rover:
+    # Table 1 of Jaskot & Posiadala (2021)
+    wheel_radius_m: 0.064
+    weight_N: 61.0
+    effective_torque_Nm: 0.133
+    mu_longitudinal: 0.7      # mu_w
+    mu_transverse: 0.7        # mu_p
+    rolling_resistance: 0.0   # f of eq. (6); the paper folds it into the effective torque
+    reference_run_time_s: 9.141
+    # LEO Rover geometry
+    wheelbase_m: 0.305
+    track_m: 0.358
+    body_length_m: 0.414
+    body_width_m: 0.438
+
+tracking:
+  search_radius_px: 24        # half-size of the search window around the predicted position
+  reacquire_radius_px: 96     # widened search after a loss
+  lost_score: 0.6             # normalised-correlation score below which a frame is `lost`
+  template_update_low: 0.80   # replace the template only on fair matches, between these two scores
+  template_update_high: 0.95
+
+trajectory:
+  savgol_window_s: 0.25       # Savitzky-Golay window for positions, speed and acceleration
+  savgol_polyorder: 3
+
+sync:
+  max_offset_s: 10.0          # search range of the clock offset
+  motion_threshold_mps: 0.03  # below this, the robot is at rest
+
+slip:
+  rest_speed_mps: 0.02        # both speeds below this: `rest`, slip ratio 0
+  cruise_accel_mps2: 0.08     # |dv/dt| below this while moving: `cruise`
+
+fit:
+  knots_per_phase: 2          # torque profile knots placed inside each accelerate/cruise/brake phase
+  fit_rolling_resistance: false
+  max_nfev: 400
+
+model:
+  rk4_step_s: 0.001           # fixed step of the classical Runge-Kutta 4 integrator
+  sign_smoothing_mps: 0.001   # velocity scale of the regularised sign() in Coulomb friction

@@ -1,0 +1,70 @@
+$schema: "https://json-schema.org/draft/2020-12/schema"
+title: slipstudy workflow configuration (config/config.yaml)
+type: object
+additionalProperties: false
+required: [raw_dir, results_dir, robots, tracking, trajectory, sync, slip, fit, model]
+properties:
+  raw_dir: {type: string, default: raw, description: folder holding one sub-folder per test drive; read only}
+  results_dir: {type: string, default: results, description: folder receiving every output}
+  robots:
+    type: object
+    minProperties: 1
+    description: robot parameter sets, referred to by `robot:` in drive.yaml
+    additionalProperties:
+      type: object
+      additionalProperties: false
+      required: [wheel_radius_m, weight_N, effective_torque_Nm, mu_longitudinal, mu_transverse,
+                 wheelbase_m, track_m, body_length_m, body_width_m]
+      properties:
+        wheel_radius_m: {type: number, exclusiveMinimum: 0, description: nominal drive wheel radius r_k}
+        weight_N: {type: number, exclusiveMinimum: 0, description: weight G of the robot}
+        effective_torque_Nm: {type: number, minimum: 0, description: effective drive torque M_ne of Table 1 (start value of the fit)}
+        mu_longitudinal: {type: number, minimum: 0, description: longitudinal Coulomb friction coefficient mu_w}
+        mu_transverse: {type: number, minimum: 0, description: transverse Coulomb friction coefficient mu_p}
+        rolling_resistance: {type: number, minimum: 0, default: 0.0, description: motion resistance coefficient f of eq. (6)}
+        reference_run_time_s: {type: number, exclusiveMinimum: 0, description: run time of the paper's reference drive}
+        wheelbase_m: {type: number, exclusiveMinimum: 0, description: distance between front and rear axles}
+        track_m: {type: number, exclusiveMinimum: 0, description: distance between left and right wheel centres}
+        body_length_m: {type: number, exclusiveMinimum: 0, description: body length, used for the yaw inertia}
+        body_width_m: {type: number, exclusiveMinimum: 0, description: body width, used for the yaw inertia}
+        yaw_inertia_kgm2: {type: number, exclusiveMinimum: 0, description: yaw moment of inertia I_z; default from a uniform box}
+  tracking:
+    type: object
+    additionalProperties: false
+    properties:
+      search_radius_px: {type: number, exclusiveMinimum: 0, default: 24}
+      reacquire_radius_px: {type: number, exclusiveMinimum: 0, default: 96}
+      lost_score: {type: number, minimum: 0, maximum: 1, default: 0.6}
+      template_update_low: {type: number, minimum: 0, maximum: 1, default: 0.8}
+      template_update_high: {type: number, minimum: 0, maximum: 1, default: 0.95}
+  trajectory:
+    type: object
+    additionalProperties: false
+    properties:
+      savgol_window_s: {type: number, exclusiveMinimum: 0, default: 0.25}
+      savgol_polyorder: {type: integer, minimum: 1, maximum: 5, default: 3}
+  sync:
+    type: object
+    additionalProperties: false
+    properties:
+      max_offset_s: {type: number, exclusiveMinimum: 0, default: 10.0}
+      motion_threshold_mps: {type: number, exclusiveMinimum: 0, default: 0.03}
+  slip:
+    type: object
+    additionalProperties: false
+    properties:
+      rest_speed_mps: {type: number, exclusiveMinimum: 0, default: 0.02}
+      cruise_accel_mps2: {type: number, exclusiveMinimum: 0, default: 0.08}
+  fit:
+    type: object
+    additionalProperties: false
+    properties:
+      knots_per_phase: {type: integer, minimum: 1, default: 2}
+      fit_rolling_resistance: {type: boolean, default: false}
+      max_nfev: {type: integer, minimum: 1, default: 400}
+  model:
+    type: object
+    additionalProperties: false
+    properties:
+      rk4_step_s: {type: number, exclusiveMinimum: 0, maximum: 0.1, default: 0.001}
+      sign_smoothing_mps: {type: number, exclusiveMinimum: 0, default: 0.001}

@@ -1,0 +1,49 @@
+$schema: "https://json-schema.org/draft/2020-12/schema"
+title: metadata of one test drive (raw_dir/<drive_id>/drive.yaml), SPEC section 2
+type: object
+additionalProperties: false
+required: [robot, calibration, marker]
+$defs:
+  point2: {type: array, items: {type: number}, minItems: 2, maxItems: 2}
+properties:
+  robot: {type: string, minLength: 1, description: a key of `robots:` in config/config.yaml}
+  description: {type: string, description: free text}
+  video:
+    type: object
+    additionalProperties: false
+    properties:
+      fps: {type: number, exclusiveMinimum: 0, description: frame rate overriding the container timestamps}
+  calibration:
+    type: object
+    additionalProperties: false
+    required: [image_points, world_points]
+    properties:
+      image_points: {type: array, items: {$ref: "#/$defs/point2"}, minItems: 2, description: "pixels [u, v]; 2 = scale stick, >= 4 = homography"}
+      world_points: {type: array, items: {$ref: "#/$defs/point2"}, minItems: 2, description: "metres [x, y] in the marker's plane, same order"}
+      camera_matrix:
+        type: array
+        minItems: 3
+        maxItems: 3
+        items: {type: array, items: {type: number}, minItems: 3, maxItems: 3}
+        description: 3x3 pinhole camera matrix; with dist_coeffs, the track is undistorted first
+      dist_coeffs: {type: array, items: {type: number}, minItems: 4, maxItems: 8, description: "OpenCV distortion coefficients k1 k2 p1 p2 (k3 ...)"}
+  marker:
+    type: object
+    additionalProperties: false
+    required: [frame, center_px, radius_px]
+    properties:
+      frame: {type: integer, minimum: 0, description: frame index where the marker is identified}
+      center_px: {$ref: "#/$defs/point2", description: "marker centre [u, v] in that frame"}
+      radius_px: {type: number, exclusiveMinimum: 0, description: approximate marker radius}
+  encoder:
+    type: object
+    additionalProperties: false
+    required: [ticks_per_rev]
+    properties:
+      ticks_per_rev: {type: number, exclusiveMinimum: 0}
+      counter_bits: {type: integer, minimum: 2, maximum: 64}
+  sync:
+    type: object
+    additionalProperties: false
+    properties:
+      offset_s: {type: [number, "null"], default: null, description: "t_log = t_video + offset_s; null = estimate from the data"}

@@ -1,0 +1,19 @@
+"""Compare the simulation with the tracked motion (comparison.json)."""
+from __future__ import annotations
+
+from typing import Sequence
+
+from pipeline.cli import not_implemented, run_stage, stage_parser
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = stage_parser(__doc__)
+    parser.add_argument("--simulation", required=True)
+    parser.add_argument("--trajectory", required=True)
+    parser.add_argument("--out-comparison", required=True)
+    parser.parse_args(argv)
+    not_implemented("compare")
+
+
+if __name__ == "__main__":
+    run_stage(main, stage="compare")

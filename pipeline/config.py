@@ -1,0 +1,152 @@
+"""Loading and validating the workflow configuration and the drives' ``drive.yaml``.
+
+Both are checked against JSON Schemas in ``config/schemas/``. Every violation is
+reported with the file, the key path and what was expected; all of them at once.
+"""
+from __future__ import annotations
+
+import copy
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+import yaml
+
+from pipeline.errors import PipelineError
+
+SCHEMA_DIR = Path(__file__).resolve().parent.parent / "config" / "schemas"
+CONFIG_SCHEMA = SCHEMA_DIR / "config.schema.yaml"
+DRIVE_SCHEMA = SCHEMA_DIR / "drive.schema.yaml"
+
+
+@lru_cache(maxsize=None)
+def load_schema(path: Path) -> dict:
+    with open(path, encoding="utf-8") as fh:
+        return yaml.safe_load(fh)
+
+
+def _key_path(error: jsonschema.ValidationError) -> str:
+    return ".".join(str(p) for p in error.absolute_path) or "(top level)"
+
+
+def _join(parent: str, child: str) -> str:
+    return child if parent == "(top level)" else f"{parent}.{child}"
+
+
+def describe_violation(error: jsonschema.ValidationError) -> tuple[str, str]:
+    """Turn one schema violation into ``(key path, what was expected)``."""
+    key = _key_path(error)
+    schema = error.schema if isinstance(error.schema, dict) else {}
+    if error.validator == "additionalProperties":
+        allowed = sorted(schema.get("properties", {}))
+        unknown = sorted(set(error.instance) - set(allowed))
+        hint = f"allowed keys: {', '.join(allowed)}" if allowed else "no keys are allowed here"
+        return _join(key, ",".join(unknown)), f"unknown key ({hint})"
+    if error.validator == "required":
+        missing = error.message.split("'")[1] if "'" in error.message else error.message
+        return _join(key, missing), "missing required key"
+    if error.validator == "type":
+        expected = error.validator_value
+        expected = " or ".join(expected) if isinstance(expected, list) else expected
+        return key, f"expected {expected}, got {type(error.instance).__name__} {error.instance!r}"
+    if error.validator in ("minimum", "exclusiveMinimum", "maximum", "exclusiveMaximum"):
+        op = {"minimum": ">=", "exclusiveMinimum": ">", "maximum": "<=", "exclusiveMaximum": "<"}
+        return key, f"expected a value {op[error.validator]} {error.validator_value}, got {error.instance!r}"
+    if error.validator in ("minItems", "maxItems"):
+        word = "at least" if error.validator == "minItems" else "at most"
+        return key, f"expected {word} {error.validator_value} items, got {len(error.instance)}"
+    return key, error.message
+
+
+def schema_violations(document: Any, schema: dict) -> list[tuple[str, str]]:
+    """All violations of ``schema`` by ``document`` as ``(key path, expectation)``, sorted by key."""
+    validator = jsonschema.Draft202012Validator(schema)
+    found = [describe_violation(e) for e in validator.iter_errors(document)]
+    return sorted(set(found))
+
+
+def read_yaml(path: Path) -> Any:
+    """Read a YAML file, turning syntax errors into a :class:`PipelineError` with the line."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return yaml.safe_load(fh)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise PipelineError(f"not valid YAML{where}: {problem}", file=path) from None
+    except UnicodeDecodeError:
+        raise PipelineError("not valid YAML: the file is not UTF-8 text", file=path) from None
+
+
+def _fill_defaults(document: dict, schema: dict) -> dict:
+    """Fill schema defaults of missing keys of objects (recursively), returning a copy."""
+    out = copy.deepcopy(document)
+    for key, sub in schema.get("properties", {}).items():
+        if key not in out and "default" in sub:
+            out[key] = copy.deepcopy(sub["default"])
+        if isinstance(out.get(key), dict) and sub.get("type") == "object":
+            out[key] = _fill_defaults(out[key], sub)
+    return out
+
+
+def validate_config(config: dict, *, source: str = "config/config.yaml") -> dict:
+    """Validate the workflow configuration and return it with defaults filled.
+
+    Raises
+    ------
+    PipelineError
+        Listing every violation with its key path.
+    """
+    schema = load_schema(CONFIG_SCHEMA)
+    problems = schema_violations(config, schema)
+    if problems:
+        lines = "\n".join(f"  - key '{k}': {msg}" for k, msg in problems)
+        raise PipelineError(f"invalid configuration:\n{lines}", file=source)
+    return _fill_defaults(config, schema)
+
+
+def validate_drive_metadata(meta: Any, *, path: Path, drive: str,
+                            robots: dict | None = None) -> list[str]:
+    """Check one ``drive.yaml`` document; return the list of problems (empty if fine).
+
+    Each problem is one line naming the file and the key path.
+    """
+    if not isinstance(meta, dict):
+        return [f"{path}: expected a mapping of keys (robot, calibration, marker, ...), "
+                f"got {type(meta).__name__}"]
+    problems = [f"{path}: key '{k}': {msg}"
+                for k, msg in schema_violations(meta, load_schema(DRIVE_SCHEMA))]
+    if robots is not None and isinstance(meta.get("robot"), str) and meta["robot"] not in robots:
+        problems.append(f"{path}: key 'robot': unknown robot '{meta['robot']}' "
+                        f"(robots in the config: {', '.join(sorted(robots))})")
+    cal = meta.get("calibration")
+    if isinstance(cal, dict) and isinstance(cal.get("image_points"), list) \
+            and isinstance(cal.get("world_points"), list):
+        n_img, n_world = len(cal["image_points"]), len(cal["world_points"])
+        if n_img != n_world:
+            problems.append(f"{path}: key 'calibration.world_points': expected {n_img} points "
+                            f"(as many as image_points), got {n_world}")
+        elif n_img == 3:
+            problems.append(f"{path}: key 'calibration.image_points': expected 2 points (scale "
+                            f"stick) or at least 4 (homography), got 3")
+    return problems
+
+
+def load_drive_metadata(path: Path, *, drive: str, robots: dict | None = None) -> dict:
+    """Read and validate one ``drive.yaml``; return it with defaults filled.
+
+    Raises
+    ------
+    PipelineError
+        If the file is not YAML or breaks the schema.
+    """
+    meta = read_yaml(path)
+    problems = validate_drive_metadata(meta, path=path, drive=drive, robots=robots)
+    if problems:
+        raise PipelineError("invalid drive metadata:\n  - " + "\n  - ".join(problems),
+                            drive=drive, file=path)
+    meta = _fill_defaults(meta, load_schema(DRIVE_SCHEMA))
+    meta.setdefault("sync", {}).setdefault("offset_s", None)
+    return meta

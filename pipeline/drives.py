@@ -1,0 +1,117 @@
+"""Drive discovery (SPEC section 2): every folder of ``raw_dir`` holding a ``drive.yaml``.
+
+Metadata problems of all drives are collected and reported together, before any job runs.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from pipeline.config import read_yaml, validate_drive_metadata
+from pipeline.errors import PipelineError
+
+DRIVE_ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
+VIDEO_NAMES = ("video.mp4", "video.avi", "video.mov", "video.mkv")
+WHEEL_LOG_NAMES = ("wheels.csv", "wheels.bag", "wheels.mcap", "wheels")
+TRACKER_NAMES = ("tracker.txt", "tracker.trk")
+
+
+@dataclass(frozen=True)
+class Drive:
+    """One test drive's input files."""
+
+    drive_id: str
+    folder: Path
+    meta_path: Path
+    video: Path
+    wheel_log: Path
+    tracker_file: Path | None
+    truth_dir: Path | None
+
+    @property
+    def wheel_log_kind(self) -> str:
+        """``csv``, ``bag`` (ROS 1), ``mcap`` or ``ros2`` (a ROS 2 bag folder)."""
+        if self.wheel_log.is_dir():
+            return "ros2"
+        return self.wheel_log.suffix.lstrip(".")
+
+
+def _wheel_logs(folder: Path) -> list[Path]:
+    found = []
+    for name in WHEEL_LOG_NAMES:
+        p = folder / name
+        if name == "wheels" and p.is_dir():
+            found.append(p)
+        elif name != "wheels" and p.is_file():
+            found.append(p)
+    return found
+
+
+def inspect_drive(folder: Path, robots: dict | None) -> tuple[Drive | None, list[str]]:
+    """Check one drive folder; return the drive (or None) and its metadata problems."""
+    meta_path = folder / "drive.yaml"
+    problems: list[str] = []
+    if not DRIVE_ID_PATTERN.fullmatch(folder.name):
+        problems.append(f"{folder}: folder name '{folder.name}' is not a valid drive_id "
+                        f"(expected letters, digits, '_' or '-', starting with a letter or digit)")
+    try:
+        meta = read_yaml(meta_path)
+        problems += validate_drive_metadata(meta, path=meta_path, drive=folder.name, robots=robots)
+    except PipelineError as exc:
+        problems.append(exc.describe())
+    videos = [folder / n for n in VIDEO_NAMES if (folder / n).is_file()]
+    if len(videos) != 1:
+        got = ", ".join(v.name for v in videos) or "none"
+        problems.append(f"{folder}: expected exactly one video ({' / '.join(VIDEO_NAMES)}), got {got}")
+    logs = _wheel_logs(folder)
+    if len(logs) != 1:
+        got = ", ".join(p.name for p in logs) or "none"
+        problems.append(f"{folder}: expected exactly one wheel log (wheels.csv, wheels.bag, "
+                        f"wheels.mcap or a ROS 2 bag folder wheels/), got {got}")
+    trackers = [folder / n for n in TRACKER_NAMES if (folder / n).is_file()]
+    truth = folder / "truth"
+    if problems:
+        return None, problems
+    return Drive(drive_id=folder.name, folder=folder, meta_path=meta_path, video=videos[0],
+                 wheel_log=logs[0], tracker_file=trackers[0] if trackers else None,
+                 truth_dir=truth if truth.is_dir() else None), []
+
+
+def discover_drives(raw_dir: Path, robots: dict | None = None) -> dict[str, Drive]:
+    """Find and check every drive in ``raw_dir``.
+
+    Parameters
+    ----------
+    raw_dir : Path
+        Folder with one sub-folder per drive.
+    robots : dict, optional
+        The config's ``robots:`` mapping; when given, ``robot:`` keys are checked against it.
+
+    Returns
+    -------
+    dict
+        ``drive_id -> Drive``, sorted by id.
+
+    Raises
+    ------
+    PipelineError
+        Listing the problems of every bad drive at once.
+    """
+    raw_dir = Path(raw_dir)
+    if not raw_dir.is_dir():
+        raise PipelineError("raw_dir does not exist or is not a folder", file=raw_dir, key="raw_dir")
+    drives: dict[str, Drive] = {}
+    problems: list[str] = []
+    for folder in sorted(p for p in raw_dir.iterdir() if p.is_dir()):
+        if not (folder / "drive.yaml").is_file():
+            continue
+        drive, found = inspect_drive(folder, robots)
+        problems += found
+        if drive is not None:
+            drives[drive.drive_id] = drive
+    if problems:
+        raise PipelineError(
+            f"{len(problems)} metadata problem(s) in {raw_dir}; nothing was run:\n  - "
+            + "\n  - ".join(problems))
+    return drives

@@ -1,0 +1,20 @@
+"""Synchronise the video and log clocks (sync.json)."""
+from __future__ import annotations
+
+from typing import Sequence
+
+from pipeline.cli import not_implemented, run_stage, stage_parser
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = stage_parser(__doc__)
+    parser.add_argument("--meta", required=True)
+    parser.add_argument("--track", required=True)
+    parser.add_argument("--commanded", required=True)
+    parser.add_argument("--out-sync", required=True)
+    parser.parse_args(argv)
+    not_implemented("sync")
+
+
+if __name__ == "__main__":
+    run_stage(main, stage="sync")

@@ -1,0 +1,20 @@
+"""Calibrated, smoothed marker trajectory on the log clock (trajectory.csv)."""
+from __future__ import annotations
+
+from typing import Sequence
+
+from pipeline.cli import not_implemented, run_stage, stage_parser
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = stage_parser(__doc__)
+    parser.add_argument("--meta", required=True)
+    parser.add_argument("--track", required=True)
+    parser.add_argument("--sync", required=True)
+    parser.add_argument("--out-trajectory", required=True)
+    parser.parse_args(argv)
+    not_implemented("trajectory")
+
+
+if __name__ == "__main__":
+    run_stage(main, stage="trajectory")

@@ -1,0 +1,124 @@
+# Helpers shared by the rules: validated config, drive discovery, parameters for the stage CLIs.
+import json
+import os
+import sys
+from pathlib import Path
+
+from snakemake.exceptions import WorkflowError
+
+sys.path.insert(0, workflow.basedir)
+os.environ["PYTHONPATH"] = os.pathsep.join(
+    p for p in (workflow.basedir, os.environ.get("PYTHONPATH", "")) if p
+)
+
+from pipeline.config import validate_config
+from pipeline.drives import DRIVE_ID_PATTERN, discover_drives
+from pipeline.errors import PipelineError
+
+PY = sys.executable
+
+try:
+    config = validate_config(config)
+    DRIVES = discover_drives(Path(config["raw_dir"]), robots=config["robots"])
+except PipelineError as exc:
+    raise WorkflowError(exc.describe()) from None
+
+RAW = config["raw_dir"]
+RES = config["results_dir"]
+DRIVE_IDS = sorted(DRIVES)
+
+
+wildcard_constraints:
+    drive=DRIVE_ID_PATTERN.pattern,
+
+
+def out(name):
+    """Path pattern of a per-drive output."""
+    return f"{RES}/{{drive}}/{name}"
+
+
+def log_of(rule_name):
+    return f"{RES}/{{drive}}/logs/{rule_name}.log"
+
+
+def bench_of(rule_name):
+    return f"{RES}/{{drive}}/benchmarks/{rule_name}.tsv"
+
+
+def drive_of(wildcards):
+    try:
+        return DRIVES[wildcards.drive]
+    except KeyError:
+        raise WorkflowError(
+            f"no drive '{wildcards.drive}' in {RAW} (drives found: {', '.join(DRIVE_IDS) or 'none'})"
+        ) from None
+
+
+def meta_of(wildcards):
+    return str(drive_of(wildcards).meta_path)
+
+
+def video_of(wildcards):
+    return str(drive_of(wildcards).video)
+
+
+def wheel_log_of(wildcards):
+    return str(drive_of(wildcards).wheel_log)
+
+
+def tracker_file_of(wildcards):
+    return str(drive_of(wildcards).tracker_file)
+
+
+def truth_of(wildcards):
+    return str(drive_of(wildcards).truth_dir)
+
+
+def params_of(*sections, robot=False):
+    """A params function giving the stage its config sections (and robot) as one JSON string."""
+
+    def build(wildcards):
+        payload = {s: config[s] for s in sections}
+        if robot:
+            import yaml
+
+            with open(meta_of(wildcards), encoding="utf-8") as fh:
+                name = yaml.safe_load(fh)["robot"]
+            payload["robot"] = dict(config["robots"][name], name=name)
+        return json.dumps(payload, sort_keys=True)
+
+    return build
+
+
+# Figures of a drive (SPEC section 3 `plots/`), with the paper figure each reproduces.
+PLOTS = {
+    "fig05_distance": "Distance from the wheels vs the tracked point over time (paper Fig. 5)",
+    "fig06_velocity": "Velocity from the wheels vs tracked, whole run (paper Fig. 6)",
+    "fig07_velocity_first_phase": "Velocity from the wheels vs tracked, first phase (paper Fig. 7)",
+    "fig08_velocity_last_phase": "Velocity from the wheels vs tracked, last phase (paper Fig. 8)",
+    "fig09_trajectory": "Trajectory in the plane: tracked point, wheel tracks (paper Fig. 9)",
+    "fig10_torque": "Fitted effective drive torque course (paper Fig. 10)",
+    "fig11_velocity_sim": "Velocity tracked vs simulated (paper Fig. 11)",
+    "fig12_distance_sim": "Distance tracked vs simulated (paper Fig. 12)",
+    "slip_ratio": "Slip ratio over time, coloured by phase",
+    "wheel_forces": "Per-wheel longitudinal forces of the simulation",
+}
+
+
+def drive_targets(drive_id):
+    d = DRIVES[drive_id]
+    names = ["track.csv", "trajectory.csv", "commanded.csv", "sync.json", "slip.csv", "slip.json",
+             "fit.json", "simulation.csv", "comparison.json", "report.html", "recording.rrd"]
+    names += [f"plots/{p}.png" for p in PLOTS]
+    if d.tracker_file is not None:
+        names.append("tracker_comparison.json")
+    if d.truth_dir is not None:
+        names.append("validation.json")
+    return [f"{RES}/{drive_id}/{n}" for n in names]
+
+
+def all_targets():
+    targets = [t for d in DRIVE_IDS for t in drive_targets(d)]
+    if DRIVE_IDS:
+        targets += [f"{RES}/study/summary.csv", f"{RES}/study/report.html"]
+    return targets

@@ -1,0 +1,115 @@
+# Measurement: the marker's track in the video, the wheels' commanded displacement, the clock offset.
+
+
+rule track:
+    input:
+        meta=meta_of,
+        video=video_of,
+    output:
+        track=out("track.csv"),
+        tracker_text=out("track_tracker.txt"),
+    params:
+        p=params_of("tracking"),
+    log:
+        log_of("track"),
+    benchmark:
+        bench_of("track")
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=60,
+    shell:
+        "{PY} -m pipeline.track --drive {wildcards.drive} --params {params.p:q} "
+        "--meta {input.meta:q} --video {input.video:q} "
+        "--out-track {output.track:q} --out-tracker-text {output.tracker_text:q} 2> {log:q}"
+
+
+rule commanded:
+    input:
+        meta=meta_of,
+        wheel_log=wheel_log_of,
+    output:
+        commanded=out("commanded.csv"),
+    params:
+        p=params_of(robot=True),
+    log:
+        log_of("commanded"),
+    benchmark:
+        bench_of("commanded")
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=10,
+    shell:
+        "{PY} -m pipeline.wheels --drive {wildcards.drive} --params {params.p:q} "
+        "--meta {input.meta:q} --wheel-log {input.wheel_log:q} "
+        "--out-commanded {output.commanded:q} 2> {log:q}"
+
+
+rule sync:
+    input:
+        meta=meta_of,
+        track=rules.track.output.track,
+        commanded=rules.commanded.output.commanded,
+    output:
+        sync=out("sync.json"),
+    params:
+        p=params_of("sync", "trajectory"),
+    log:
+        log_of("sync"),
+    benchmark:
+        bench_of("sync")
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=10,
+    shell:
+        "{PY} -m pipeline.sync --drive {wildcards.drive} --params {params.p:q} "
+        "--meta {input.meta:q} --track {input.track:q} --commanded {input.commanded:q} "
+        "--out-sync {output.sync:q} 2> {log:q}"
+
+
+rule trajectory:
+    input:
+        meta=meta_of,
+        track=rules.track.output.track,
+        sync=rules.sync.output.sync,
+    output:
+        trajectory=out("trajectory.csv"),
+    params:
+        p=params_of("trajectory"),
+    log:
+        log_of("trajectory"),
+    benchmark:
+        bench_of("trajectory")
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=10,
+    shell:
+        "{PY} -m pipeline.trajectory --drive {wildcards.drive} --params {params.p:q} "
+        "--meta {input.meta:q} --track {input.track:q} --sync {input.sync:q} "
+        "--out-trajectory {output.trajectory:q} 2> {log:q}"
+
+
+rule tracker_comparison:
+    input:
+        meta=meta_of,
+        track=rules.track.output.track,
+        tracker=tracker_file_of,
+    output:
+        comparison=out("tracker_comparison.json"),
+    params:
+        p=params_of(),
+    log:
+        log_of("tracker_comparison"),
+    benchmark:
+        bench_of("tracker_comparison")
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=10,
+    shell:
+        "{PY} -m pipeline.tracker_io --drive {wildcards.drive} --params {params.p:q} "
+        "--meta {input.meta:q} --track {input.track:q} --tracker {input.tracker:q} "
+        "--out-comparison {output.comparison:q} 2> {log:q}"

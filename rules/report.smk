@@ -1,0 +1,191 @@
+# Reports: figures, one HTML page and one Rerun recording per drive, validation against truth,
+# and the study summary across drives.
+
+
+def optional_inputs(wildcards):
+    d = drive_of(wildcards)
+    extra = {}
+    if d.truth_dir is not None:
+        extra["validation"] = f"{RES}/{wildcards.drive}/validation.json"
+    if d.tracker_file is not None:
+        extra["tracker_comparison"] = f"{RES}/{wildcards.drive}/tracker_comparison.json"
+    return extra
+
+
+def optional_args(wildcards, input):
+    return " ".join(
+        f"--{k.replace('_', '-')} {input[k]}"
+        for k in ("validation", "tracker_comparison")
+        if k in input.keys()
+    )
+
+
+rule validate:
+    input:
+        meta=meta_of,
+        truth=truth_of,
+        track=rules.track.output.track,
+        trajectory=rules.trajectory.output.trajectory,
+        sync=rules.sync.output.sync,
+        slip_json=rules.slip.output.slip_json,
+    output:
+        validation=report(
+            out("validation.json"),
+            caption="../report/captions/validation.rst",
+            category="{drive}",
+            subcategory="tables",
+        ),
+    params:
+        p=params_of(),
+    log:
+        log_of("validate"),
+    benchmark:
+        bench_of("validate")
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=10,
+    shell:
+        "{PY} -m pipeline.validate --drive {wildcards.drive} --params {params.p:q} "
+        "--meta {input.meta:q} --truth {input.truth:q} --track {input.track:q} "
+        "--trajectory {input.trajectory:q} --sync {input.sync:q} --slip-json {input.slip_json:q} "
+        "--out-validation {output.validation:q} 2> {log:q}"
+
+
+rule plots:
+    input:
+        trajectory=rules.trajectory.output.trajectory,
+        commanded=rules.commanded.output.commanded,
+        slip_csv=rules.slip.output.slip_csv,
+        slip_json=rules.slip.output.slip_json,
+        fit=rules.fit.output.fit,
+        simulation=rules.simulate.output.simulation,
+    output:
+        **{
+            name: report(
+                out(f"plots/{name}.png"),
+                caption=f"../report/captions/{name}.rst",
+                category="{drive}",
+                subcategory="figures",
+            )
+            for name in PLOTS
+        },
+    params:
+        p=params_of(robot=True),
+        plots_dir=lambda wc: f"{RES}/{wc.drive}/plots",
+    log:
+        log_of("plots"),
+    benchmark:
+        bench_of("plots")
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    shell:
+        "{PY} -m pipeline.plots --drive {wildcards.drive} --params {params.p:q} "
+        "--trajectory {input.trajectory:q} --commanded {input.commanded:q} "
+        "--slip-csv {input.slip_csv:q} --slip-json {input.slip_json:q} --fit {input.fit:q} "
+        "--simulation {input.simulation:q} --out-dir {params.plots_dir:q} 2> {log:q}"
+
+
+rule drive_report:
+    input:
+        unpack(optional_inputs),
+        meta=meta_of,
+        plots=rules.plots.output,
+        sync=rules.sync.output.sync,
+        slip_json=rules.slip.output.slip_json,
+        fit=rules.fit.output.fit,
+        comparison=rules.compare.output.comparison,
+    output:
+        report=report(
+            out("report.html"),
+            caption="../report/captions/report.rst",
+            category="{drive}",
+            subcategory="pages",
+        ),
+    params:
+        p=params_of(),
+        plots_dir=lambda wc: f"{RES}/{wc.drive}/plots",
+        optional=optional_args,
+    log:
+        log_of("report"),
+    benchmark:
+        bench_of("report")
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=10,
+    shell:
+        "{PY} -m pipeline.report --drive {wildcards.drive} --params {params.p:q} "
+        "--meta {input.meta:q} --plots-dir {params.plots_dir:q} --sync {input.sync:q} "
+        "--slip-json {input.slip_json:q} --fit {input.fit:q} --comparison {input.comparison:q} "
+        "{params.optional} --out-report {output.report:q} 2> {log:q}"
+
+
+rule recording:
+    input:
+        meta=meta_of,
+        video=video_of,
+        track=rules.track.output.track,
+        sync=rules.sync.output.sync,
+        trajectory=rules.trajectory.output.trajectory,
+        commanded=rules.commanded.output.commanded,
+        slip_csv=rules.slip.output.slip_csv,
+        fit=rules.fit.output.fit,
+        simulation=rules.simulate.output.simulation,
+    output:
+        recording=out("recording.rrd"),
+    params:
+        p=params_of(robot=True),
+    log:
+        log_of("recording"),
+    benchmark:
+        bench_of("recording")
+    threads: 1
+    resources:
+        mem_mb=3000,
+        runtime=30,
+    shell:
+        "{PY} -m pipeline.recording --drive {wildcards.drive} --params {params.p:q} "
+        "--meta {input.meta:q} --video {input.video:q} --track {input.track:q} "
+        "--sync {input.sync:q} --trajectory {input.trajectory:q} --commanded {input.commanded:q} "
+        "--slip-csv {input.slip_csv:q} --fit {input.fit:q} --simulation {input.simulation:q} "
+        "--out-recording {output.recording:q} 2> {log:q}"
+
+
+def study_inputs(wildcards):
+    files = {}
+    for d in DRIVE_IDS:
+        for name in ("slip.json", "fit.json", "comparison.json", "report.html"):
+            files[f"{d}/{name}"] = f"{RES}/{d}/{name}"
+        if DRIVES[d].truth_dir is not None:
+            files[f"{d}/validation.json"] = f"{RES}/{d}/validation.json"
+    return list(files.values())
+
+
+rule study:
+    input:
+        study_inputs,
+    output:
+        summary=report(
+            f"{RES}/study/summary.csv",
+            caption="../report/captions/summary.rst",
+            category="study",
+        ),
+        report=f"{RES}/study/report.html",
+    params:
+        drives=" ".join(DRIVE_IDS),
+        results_dir=RES,
+    log:
+        f"{RES}/study/logs/study.log",
+    benchmark:
+        f"{RES}/study/benchmarks/study.tsv"
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=10,
+    shell:
+        "{PY} -m pipeline.study --drive study --results-dir {params.results_dir:q} "
+        "--drives {params.drives} --out-summary {output.summary:q} "
+        "--out-report {output.report:q} 2> {log:q}"
