@@ -1,0 +1,83 @@
+"""Save one video frame with a labelled pixel grid, to read the marker centre and calibration points.
+
+``python -m pipeline.frame raw/<drive_id>/video.mp4 --frame 0 --out frame0.png [--grid 50]``
+prints the frame size and the centres of round, saturated blobs (marker candidates), and writes the
+frame with a grid every ``--grid`` pixels, so that ``marker.center_px`` and
+``calibration.image_points`` can be read off it (or off the same frame in any image viewer).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+
+def read_frame(video: Path, index: int) -> np.ndarray:
+    """Decode frame ``index`` (0-based) of ``video`` as a BGR array of shape (H, W, 3)."""
+    cap = cv2.VideoCapture(str(video))
+    if not cap.isOpened():
+        raise SystemExit(f"{video}: cannot be opened as a video")
+    frame = None
+    for _ in range(index + 1):
+        ok, frame = cap.read()
+        if not ok:
+            raise SystemExit(f"{video}: has no frame {index}")
+    cap.release()
+    return frame
+
+
+def marker_candidates(bgr: np.ndarray, *, min_area_px: float = 12.0) -> list[tuple[float, float, float]]:
+    """Centres ``(u_px, v_px, radius_px)`` of round, saturated blobs, most circular first."""
+    hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
+    mask = ((hsv[..., 1] > 120) & (hsv[..., 2] > 60)).astype(np.uint8)
+    n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask)
+    found = []
+    for i in range(1, n):
+        area = stats[i, cv2.CC_STAT_AREA]
+        w, h = stats[i, cv2.CC_STAT_WIDTH], stats[i, cv2.CC_STAT_HEIGHT]
+        if area < min_area_px:
+            continue
+        fill = area / (np.pi * (max(w, h) / 2) ** 2)
+        roundness = min(w, h) / max(w, h)
+        if fill > 0.6 and roundness > 0.6:
+            found.append((float(centroids[i][0]), float(centroids[i][1]), float(max(w, h) / 2),
+                          fill * roundness))
+    found.sort(key=lambda c: -c[3])
+    return [c[:3] for c in found]
+
+
+def draw_grid(bgr: np.ndarray, step_px: int) -> np.ndarray:
+    """A copy of ``bgr`` with grid lines every ``step_px`` and their pixel coordinates."""
+    out = bgr.copy()
+    h, w = out.shape[:2]
+    for x in range(0, w, step_px):
+        cv2.line(out, (x, 0), (x, h - 1), (255, 255, 0), 1)
+        cv2.putText(out, str(x), (x + 2, 12), cv2.FONT_HERSHEY_PLAIN, 0.8, (255, 255, 0), 1)
+    for y in range(0, h, step_px):
+        cv2.line(out, (0, y), (w - 1, y), (255, 255, 0), 1)
+        cv2.putText(out, str(y), (2, y - 2), cv2.FONT_HERSHEY_PLAIN, 0.8, (255, 255, 0), 1)
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("video", type=Path)
+    parser.add_argument("--frame", type=int, default=0)
+    parser.add_argument("--out", type=Path, required=True, help="PNG to write (outside raw/)")
+    parser.add_argument("--grid", type=int, default=50, help="grid spacing in pixels")
+    args = parser.parse_args(argv)
+    frame = read_frame(args.video, args.frame)
+    h, w = frame.shape[:2]
+    print(f"{args.video}: frame {args.frame}, {w} x {h} px")
+    for u, v, r in marker_candidates(frame)[:5]:
+        print(f"  marker candidate: center_px: [{u:.1f}, {v:.1f}]  radius_px: {r:.0f}")
+    cv2.imwrite(str(args.out), draw_grid(frame, args.grid))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
