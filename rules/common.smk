@@ -15,7 +15,8 @@ from pipeline.config import validate_config
 from pipeline.drives import DRIVE_ID_PATTERN, discover_drives
 from pipeline.errors import PipelineError
 
-PY = sys.executable
+# Stage commands run `python -m pipeline.<stage>` with the interpreter running this workflow.
+os.environ["PATH"] = os.pathsep.join((os.path.dirname(sys.executable), os.environ.get("PATH", "")))
 
 try:
     config = validate_config(config)
@@ -122,3 +123,31 @@ def all_targets():
     if DRIVE_IDS:
         targets += [f"{RES}/study/summary.csv", f"{RES}/study/report.html"]
     return targets
+
+
+def optional_inputs(wildcards):
+    d = drive_of(wildcards)
+    extra = {}
+    if d.truth_dir is not None:
+        extra["validation"] = f"{RES}/{wildcards.drive}/validation.json"
+    if d.tracker_file is not None:
+        extra["tracker_comparison"] = f"{RES}/{wildcards.drive}/tracker_comparison.json"
+    return extra
+
+
+def optional_args(wildcards, input):
+    return " ".join(
+        f"--{k.replace('_', '-')} {input[k]}"
+        for k in ("validation", "tracker_comparison")
+        if k in input.keys()
+    )
+
+
+def study_inputs(wildcards):
+    files = {}
+    for d in DRIVE_IDS:
+        for name in ("slip.json", "fit.json", "comparison.json", "report.html"):
+            files[f"{d}/{name}"] = f"{RES}/{d}/{name}"
+        if DRIVES[d].truth_dir is not None:
+            files[f"{d}/validation.json"] = f"{RES}/{d}/validation.json"
+    return list(files.values())

@@ -19,7 +19,7 @@ rule track:
         mem_mb=2000,
         runtime=60,
     shell:
-        "{PY} -m pipeline.track --drive {wildcards.drive} --params {params.p:q} "
+        "python -m pipeline.track --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} --video {input.video:q} "
         "--out-track {output.track:q} --out-tracker-text {output.tracker_text:q} 2> {log:q}"
 
@@ -41,7 +41,7 @@ rule commanded:
         mem_mb=1000,
         runtime=10,
     shell:
-        "{PY} -m pipeline.wheels --drive {wildcards.drive} --params {params.p:q} "
+        "python -m pipeline.wheels --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} --wheel-log {input.wheel_log:q} "
         "--out-commanded {output.commanded:q} 2> {log:q}"
 
@@ -64,7 +64,7 @@ rule sync:
         mem_mb=1000,
         runtime=10,
     shell:
-        "{PY} -m pipeline.sync --drive {wildcards.drive} --params {params.p:q} "
+        "python -m pipeline.sync --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} --track {input.track:q} --commanded {input.commanded:q} "
         "--out-sync {output.sync:q} 2> {log:q}"
 
@@ -87,7 +87,7 @@ rule trajectory:
         mem_mb=1000,
         runtime=10,
     shell:
-        "{PY} -m pipeline.trajectory --drive {wildcards.drive} --params {params.p:q} "
+        "python -m pipeline.trajectory --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} --track {input.track:q} --sync {input.sync:q} "
         "--out-trajectory {output.trajectory:q} 2> {log:q}"
 
@@ -110,6 +110,6 @@ rule tracker_comparison:
         mem_mb=1000,
         runtime=10,
     shell:
-        "{PY} -m pipeline.tracker_io --drive {wildcards.drive} --params {params.p:q} "
+        "python -m pipeline.tracker_io --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} --track {input.track:q} --tracker {input.tracker:q} "
         "--out-comparison {output.comparison:q} 2> {log:q}"

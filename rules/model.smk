@@ -19,7 +19,7 @@ rule fit:
         mem_mb=2000,
         runtime=30,
     shell:
-        "{PY} -m pipeline.fit --drive {wildcards.drive} --params {params.p:q} "
+        "python -m pipeline.fit --drive {wildcards.drive} --params {params.p:q} "
         "--trajectory {input.trajectory:q} --commanded {input.commanded:q} "
         "--slip-csv {input.slip_csv:q} --out-fit {output.fit:q} 2> {log:q}"
 
@@ -41,7 +41,7 @@ rule simulate:
         mem_mb=1000,
         runtime=10,
     shell:
-        "{PY} -m pipeline.simulate --drive {wildcards.drive} --params {params.p:q} "
+        "python -m pipeline.simulate --drive {wildcards.drive} --params {params.p:q} "
         "--fit {input.fit:q} --trajectory {input.trajectory:q} "
         "--out-simulation {output.simulation:q} 2> {log:q}"
 
@@ -63,6 +63,6 @@ rule compare:
         mem_mb=1000,
         runtime=10,
     shell:
-        "{PY} -m pipeline.compare --drive {wildcards.drive} --params {params.p:q} "
+        "python -m pipeline.compare --drive {wildcards.drive} --params {params.p:q} "
         "--simulation {input.simulation:q} --trajectory {input.trajectory:q} "
         "--out-comparison {output.comparison:q} 2> {log:q}"

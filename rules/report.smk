@@ -2,24 +2,6 @@
 # and the study summary across drives.
 
 
-def optional_inputs(wildcards):
-    d = drive_of(wildcards)
-    extra = {}
-    if d.truth_dir is not None:
-        extra["validation"] = f"{RES}/{wildcards.drive}/validation.json"
-    if d.tracker_file is not None:
-        extra["tracker_comparison"] = f"{RES}/{wildcards.drive}/tracker_comparison.json"
-    return extra
-
-
-def optional_args(wildcards, input):
-    return " ".join(
-        f"--{k.replace('_', '-')} {input[k]}"
-        for k in ("validation", "tracker_comparison")
-        if k in input.keys()
-    )
-
-
 rule validate:
     input:
         meta=meta_of,
@@ -46,7 +28,7 @@ rule validate:
         mem_mb=1000,
         runtime=10,
     shell:
-        "{PY} -m pipeline.validate --drive {wildcards.drive} --params {params.p:q} "
+        "python -m pipeline.validate --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} --truth {input.truth:q} --track {input.track:q} "
         "--trajectory {input.trajectory:q} --sync {input.sync:q} --slip-json {input.slip_json:q} "
         "--out-validation {output.validation:q} 2> {log:q}"
@@ -72,7 +54,7 @@ rule plots:
         },
     params:
         p=params_of(robot=True),
-        plots_dir=lambda wc: f"{RES}/{wc.drive}/plots",
+        plots_dir=lambda wc, output: os.path.dirname(output[0]),
     log:
         log_of("plots"),
     benchmark:
@@ -82,7 +64,7 @@ rule plots:
         mem_mb=2000,
         runtime=10,
     shell:
-        "{PY} -m pipeline.plots --drive {wildcards.drive} --params {params.p:q} "
+        "python -m pipeline.plots --drive {wildcards.drive} --params {params.p:q} "
         "--trajectory {input.trajectory:q} --commanded {input.commanded:q} "
         "--slip-csv {input.slip_csv:q} --slip-json {input.slip_json:q} --fit {input.fit:q} "
         "--simulation {input.simulation:q} --out-dir {params.plots_dir:q} 2> {log:q}"
@@ -106,7 +88,7 @@ rule drive_report:
         ),
     params:
         p=params_of(),
-        plots_dir=lambda wc: f"{RES}/{wc.drive}/plots",
+        plots_dir=lambda wc, input: os.path.dirname(input.plots[0]),
         optional=optional_args,
     log:
         log_of("report"),
@@ -117,7 +99,7 @@ rule drive_report:
         mem_mb=1000,
         runtime=10,
     shell:
-        "{PY} -m pipeline.report --drive {wildcards.drive} --params {params.p:q} "
+        "python -m pipeline.report --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} --plots-dir {params.plots_dir:q} --sync {input.sync:q} "
         "--slip-json {input.slip_json:q} --fit {input.fit:q} --comparison {input.comparison:q} "
         "{params.optional} --out-report {output.report:q} 2> {log:q}"
@@ -147,21 +129,11 @@ rule recording:
         mem_mb=3000,
         runtime=30,
     shell:
-        "{PY} -m pipeline.recording --drive {wildcards.drive} --params {params.p:q} "
+        "python -m pipeline.recording --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} --video {input.video:q} --track {input.track:q} "
         "--sync {input.sync:q} --trajectory {input.trajectory:q} --commanded {input.commanded:q} "
         "--slip-csv {input.slip_csv:q} --fit {input.fit:q} --simulation {input.simulation:q} "
         "--out-recording {output.recording:q} 2> {log:q}"
-
-
-def study_inputs(wildcards):
-    files = {}
-    for d in DRIVE_IDS:
-        for name in ("slip.json", "fit.json", "comparison.json", "report.html"):
-            files[f"{d}/{name}"] = f"{RES}/{d}/{name}"
-        if DRIVES[d].truth_dir is not None:
-            files[f"{d}/validation.json"] = f"{RES}/{d}/validation.json"
-    return list(files.values())
 
 
 rule study:
@@ -176,7 +148,7 @@ rule study:
         report=f"{RES}/study/report.html",
     params:
         drives=" ".join(DRIVE_IDS),
-        results_dir=RES,
+        results_dir=lambda wc, output: os.path.dirname(os.path.dirname(output.summary)),
     log:
         f"{RES}/study/logs/study.log",
     benchmark:
@@ -186,6 +158,6 @@ rule study:
         mem_mb=1000,
         runtime=10,
     shell:
-        "{PY} -m pipeline.study --drive study --results-dir {params.results_dir:q} "
+        "python -m pipeline.study --drive study --results-dir {params.results_dir:q} "
         "--drives {params.drives} --out-summary {output.summary:q} "
         "--out-report {output.report:q} 2> {log:q}"

@@ -19,6 +19,6 @@ rule slip:
         mem_mb=1000,
         runtime=10,
     shell:
-        "{PY} -m pipeline.slip --drive {wildcards.drive} --params {params.p:q} "
+        "python -m pipeline.slip --drive {wildcards.drive} --params {params.p:q} "
         "--trajectory {input.trajectory:q} --commanded {input.commanded:q} "
         "--out-slip-csv {output.slip_csv:q} --out-slip-json {output.slip_json:q} 2> {log:q}"
