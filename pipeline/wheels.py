@@ -1,18 +1,543 @@
-"""Wheel log (CSV or ROS bag) to commanded displacement (commanded.csv)."""
+"""Wheel log (CSV or ROS bag) to commanded displacement (commanded.csv).
+
+Two steps, both pure:
+
+1. :func:`read_wheel_log` reads ``wheels.csv`` (SPEC section 2) or a ROS bag (ROS 1 ``.bag``,
+   ROS 2 bag folder with sqlite3 or mcap storage, bare ``.mcap`` file) into one table of
+   cumulative wheel angles on the log clock: ``t_s, FL_rad, FR_rad, RL_rad, RR_rad`` plus, when
+   the log has them, ``*_vel_rads``, ``*_torque_Nm``, ``*_cmd_rads``.
+2. :func:`commanded_from_angles` turns the angles into wheel displacement ``r_k * (angle - angle
+   at start)`` per wheel, their mean ``s_cmd_m`` and its rate ``v_cmd_mps``.
+
+``v_cmd_mps`` is the derivative of ``s_cmd_m`` by a local quadratic least-squares fit in time
+(a Savitzky-Golay derivative on the non-uniform time grid): for each sample, a parabola in
+``t - t_i`` is fitted to the samples within ``+-window_s/2`` (at least the two neighbours), and
+its slope at ``t_i`` is the rate. With three samples this is the exact second-order central
+difference of a non-uniform grid; at the ends the fit is one-sided.
+"""
 from __future__ import annotations
 
-from typing import Sequence
+import csv
+import io
+import logging
+import math
+import re
+import warnings
+from pathlib import Path
+from typing import Mapping, Sequence
 
-from pipeline.cli import not_implemented, run_stage, stage_parser
+import numpy as np
+import pandas as pd
+
+from pipeline.cli import run_stage, stage_parser
+from pipeline.errors import PipelineError
+
+log = logging.getLogger("slipstudy")
+
+WHEELS = ("FL", "FR", "RL", "RR")
+# Optional per-wheel columns kept from the log: suffix -> meaning.
+OPTIONAL_SUFFIXES = ("vel_rads", "torque_Nm", "cmd_rads")
+# Window of the local quadratic fit giving v_cmd (s). At 20 Hz it spans the two neighbours.
+DERIVATIVE_WINDOW_S = 0.1
+
+COMMANDED_COLUMNS = ["t_s", "FL_m", "FR_m", "RL_m", "RR_m", "s_cmd_m", "v_cmd_mps"]
+
+
+# --------------------------------------------------------------------------------------------
+# Encoder ticks
+
+
+def unwrap_ticks(ticks: Sequence[int] | np.ndarray, counter_bits: int | None) -> np.ndarray:
+    """Unwrap a raw encoder counter into a cumulative count.
+
+    Parameters
+    ----------
+    ticks : sequence of int, shape (n,)
+        Raw counter values. With ``counter_bits``, any integer is read modulo
+        ``2**counter_bits`` (so signed and unsigned representations both work).
+    counter_bits : int or None
+        Width of the counter. ``None``: the values are already cumulative.
+
+    Returns
+    -------
+    ndarray of int64, shape (n,)
+        Cumulative counts relative to the first sample (first value 0). Between two samples the
+        wheel must turn less than half the counter range (the shortest signed step is taken).
+    """
+    if counter_bits is None:
+        values = [int(v) for v in ticks]
+        rel = [v - values[0] for v in values]
+        if any(not -(1 << 63) <= v < (1 << 63) for v in rel):
+            raise PipelineError("encoder counts differ by more than 2**63 ticks",
+                                key="encoder.counter_bits")
+        return np.asarray(rel, dtype=np.int64)
+    if not 1 <= counter_bits <= 64:
+        raise PipelineError(f"counter_bits must be in 1..64, got {counter_bits}",
+                            key="encoder.counter_bits")
+    modulus = 1 << counter_bits
+    half = modulus >> 1
+    raw = [int(v) % modulus for v in ticks]
+    out = np.zeros(len(raw), dtype=np.int64)
+    total = 0
+    for i in range(1, len(raw)):
+        step = (raw[i] - raw[i - 1]) % modulus
+        if step >= half:
+            step -= modulus
+        total += step
+        if not -(1 << 63) <= total < (1 << 63):
+            raise PipelineError("the unwrapped encoder count exceeds 2**63 ticks "
+                                "(is encoder.counter_bits right?)", key="encoder.counter_bits")
+        out[i] = total
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# CSV
+
+
+def _row_label(index: int) -> str:
+    return f"data row {index + 1} (line {index + 2} of the file)"
+
+
+def _numeric_column(frame: pd.DataFrame, column: str, *, path, drive) -> np.ndarray:
+    """A column as float64; names the first row that is empty, not a number or NaN."""
+    text = frame[column]
+    values = pd.to_numeric(text, errors="coerce").to_numpy(dtype=float)
+    bad = np.flatnonzero(~np.isfinite(values))
+    if bad.size:
+        i = int(bad[0])
+        raw = text.iloc[i]
+        what = "empty" if (raw is None or (isinstance(raw, str) and raw.strip() == "")
+                           or (isinstance(raw, float) and math.isnan(raw))) else f"{raw!r}"
+        raise PipelineError(f"expected a finite number in {_row_label(i)}, got {what}",
+                            drive=drive, file=path, key=column)
+    return values
+
+
+def _integer_column(frame: pd.DataFrame, column: str, *, path, drive) -> list[int]:
+    """A ticks column as Python ints (exact beyond 2**53); names the first bad row."""
+    out = []
+    for i, raw in enumerate(frame[column].tolist()):
+        s = "" if raw is None else str(raw).strip()
+        try:
+            out.append(int(s))
+            continue
+        except ValueError:
+            pass
+        try:
+            f = float(s)
+        except ValueError:
+            f = math.nan
+        if not math.isfinite(f) or f != int(f):
+            raise PipelineError(f"expected an integer encoder count in {_row_label(i)}, "
+                                f"got {s!r}" if s else
+                                f"expected an integer encoder count in {_row_label(i)}, got empty",
+                                drive=drive, file=path, key=column)
+        out.append(int(f))
+    return out
+
+
+def _check_time(t_s: np.ndarray, *, path, drive, what: str = "data row") -> None:
+    if t_s.size == 0:
+        raise PipelineError("the wheel log has no samples", drive=drive, file=path, key="t_s")
+    dt = np.diff(t_s)
+    bad = np.flatnonzero(~(dt > 0))
+    if bad.size:
+        i = int(bad[0]) + 1
+        where = _row_label(i) if what == "data row" else f"{what} {i + 1}"
+        raise PipelineError(
+            f"t_s must be strictly increasing; {where} has t_s = {t_s[i]!r} after "
+            f"{t_s[i - 1]!r}", drive=drive, file=path, key="t_s")
+
+
+def parse_wheel_csv(text: str, meta: Mapping | None = None, *, path: str | Path = "wheels.csv",
+                    drive: str | None = None) -> pd.DataFrame:
+    """Parse the text of a ``wheels.csv`` (SPEC section 2).
+
+    Parameters
+    ----------
+    text : str
+        The file's content: comma-separated, one header row.
+    meta : mapping, optional
+        The drive's metadata; ``encoder.ticks_per_rev`` / ``encoder.counter_bits`` are used for
+        ``*_ticks`` columns.
+    path, drive : for error messages.
+
+    Returns
+    -------
+    DataFrame
+        ``t_s, FL_rad, FR_rad, RL_rad, RR_rad`` and the optional groups present
+        (``*_vel_rads``, ``*_torque_Nm``, ``*_cmd_rads``), float64, one row per sample.
+
+    Raises
+    ------
+    PipelineError
+        Empty file, missing column, non-numeric or NaN value (column and row named), ``t_s``
+        not strictly increasing (row named), ticks without ``encoder.ticks_per_rev``.
+    """
+    meta = meta or {}
+    if not text.strip():
+        raise PipelineError("the wheel log is empty (expected a header row t_s, FL_rad, ... "
+                            "and one row per sample)", drive=drive, file=path)
+    try:
+        with warnings.catch_warnings():
+            # A row longer than the header would silently lose values: refuse it instead.
+            warnings.simplefilter("error", pd.errors.ParserWarning)
+            frame = pd.read_csv(io.StringIO(text), dtype=str, keep_default_na=False,
+                                skipinitialspace=True, index_col=False)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, pd.errors.ParserWarning,
+            ValueError, csv.Error) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise PipelineError(f"not a readable comma-separated table: {first}",
+                            drive=drive, file=path) from None
+    frame.columns = [str(c).strip() for c in frame.columns]
+    dup = sorted({c for c in frame.columns if list(frame.columns).count(c) > 1})
+    if dup:
+        raise PipelineError("duplicate column in the header", drive=drive, file=path, key=dup[0])
+    columns = set(frame.columns)
+    if "t_s" not in columns:
+        raise PipelineError(f"missing column (expected t_s, then FL_rad ... or FL_ticks ...; "
+                            f"found {', '.join(frame.columns) or 'none'})",
+                            drive=drive, file=path, key="t_s")
+    if len(frame) == 0:
+        raise PipelineError("the wheel log has a header but no samples", drive=drive, file=path,
+                            key="t_s")
+    t_s = _numeric_column(frame, "t_s", path=path, drive=drive)
+    _check_time(t_s, path=path, drive=drive)
+    out = {"t_s": t_s}
+    encoder = meta.get("encoder") or {}
+    for wheel in WHEELS:
+        rad, ticks = f"{wheel}_rad", f"{wheel}_ticks"
+        if rad in columns:
+            out[rad] = _numeric_column(frame, rad, path=path, drive=drive)
+        elif ticks in columns:
+            tpr = encoder.get("ticks_per_rev")
+            if tpr is None:
+                raise PipelineError(f"column {ticks} holds raw encoder counts, which need "
+                                    f"encoder.ticks_per_rev in drive.yaml",
+                                    drive=drive, file=path, key=ticks)
+            counts = unwrap_ticks(_integer_column(frame, ticks, path=path, drive=drive),
+                                  encoder.get("counter_bits"))
+            out[rad] = counts.astype(float) * (2.0 * math.pi / float(tpr))
+        else:
+            raise PipelineError(f"missing column: expected {rad} (rad) or {ticks} (encoder "
+                                f"counts); found {', '.join(frame.columns)}",
+                                drive=drive, file=path, key=rad)
+    for suffix in OPTIONAL_SUFFIXES:
+        names = [f"{w}_{suffix}" for w in WHEELS]
+        present = [n for n in names if n in columns]
+        if present and len(present) < 4:
+            missing = [n for n in names if n not in columns]
+            raise PipelineError(f"optional columns *_{suffix} must be given for all four wheels; "
+                                f"missing {', '.join(missing)}",
+                                drive=drive, file=path, key=missing[0])
+        for name in present:
+            out[name] = _numeric_column(frame, name, path=path, drive=drive)
+    return pd.DataFrame(out)
+
+
+# --------------------------------------------------------------------------------------------
+# ROS bags
+
+_JOINT_PATTERNS = {
+    "FL": re.compile(r"(?:^|[^a-z])(fl|front_left|left_front)(?:[^a-z]|$)"),
+    "FR": re.compile(r"(?:^|[^a-z])(fr|front_right|right_front)(?:[^a-z]|$)"),
+    "RL": re.compile(r"(?:^|[^a-z])(rl|rear_left|left_rear|back_left|bl)(?:[^a-z]|$)"),
+    "RR": re.compile(r"(?:^|[^a-z])(rr|rear_right|right_rear|back_right|br)(?:[^a-z]|$)"),
+}
+
+
+def joint_wheel(name: str) -> str | None:
+    """The wheel (FL/FR/RL/RR) a joint name such as ``wheel_FL_joint`` refers to, or None."""
+    low = name.lower()
+    found = [w for w, pat in _JOINT_PATTERNS.items() if pat.search(low)]
+    return found[0] if len(found) == 1 else None
+
+
+def _stamp_s(stamp) -> float:
+    return float(stamp.sec) + float(stamp.nanosec) * 1e-9
+
+
+def _bag_kind(path: Path) -> int:
+    if path.is_dir() or path.suffix == ".mcap" or path.suffix == ".db3":
+        return 2
+    if path.suffix == ".bag":
+        return 1
+    raise PipelineError("not a ROS bag (expected wheels.bag, wheels.mcap or a ROS 2 bag folder)",
+                        file=path)
+
+
+def read_wheel_bag(path: str | Path, *, drive: str | None = None) -> pd.DataFrame:
+    """Read the wheel states from a ROS bag.
+
+    Reads ``leo_msgs/msg/WheelStates`` (preferably on ``/firmware/wheel_states``; arrays in the
+    firmware's order FL, RL, FR, RR) or, for older firmware, ``sensor_msgs/msg/JointState``
+    (preferably on ``/joint_states``; joints mapped to wheels by name). ``t_s`` is the
+    message's own stamp (``stamp`` / ``header.stamp``); if every stamp is zero (never set) the
+    bag's receive time is used instead, with a warning.
+
+    Returns
+    -------
+    DataFrame
+        As :func:`parse_wheel_csv`: ``t_s, FL_rad, FR_rad, RL_rad, RR_rad`` and, when the
+        messages carry them, ``*_vel_rads`` and ``*_torque_Nm`` (WheelStates ``torque``,
+        JointState ``effort``).
+    """
+    from rosbags.highlevel import AnyReader
+
+    from pipeline.leo_msgs import (JOINT_STATES_TOPIC, WHEEL_STATES_ORDER, WHEEL_STATES_TOPIC,
+                                   WHEEL_STATES_TYPE, typestore_with_leo_msgs)
+
+    path = Path(path)
+    version = _bag_kind(path)
+    store = typestore_with_leo_msgs(version)
+    joint_type = "sensor_msgs/msg/JointState"
+    try:
+        reader = AnyReader([path], default_typestore=store)
+        reader.open()
+    except Exception as exc:  # rosbags raises several types for unreadable bags
+        raise PipelineError(f"cannot open the ROS bag: {exc}", drive=drive, file=path) from None
+    try:
+        conns = reader.connections
+
+        def pick(msgtype, topic):
+            of_type = [c for c in conns if c.msgtype == msgtype]
+            on_topic = [c for c in of_type if c.topic == topic]
+            return on_topic or of_type
+
+        chosen = pick(WHEEL_STATES_TYPE, WHEEL_STATES_TOPIC)
+        kind = "wheel_states"
+        if not chosen:
+            chosen = pick(joint_type, JOINT_STATES_TOPIC)
+            kind = "joint_states"
+        if not chosen:
+            found = ", ".join(sorted({f"{c.topic} ({c.msgtype})" for c in conns})) or "none"
+            raise PipelineError(
+                f"no wheel states in the bag: expected {WHEEL_STATES_TYPE} on "
+                f"{WHEEL_STATES_TOPIC} or {joint_type} on {JOINT_STATES_TOPIC}; topics found: "
+                f"{found}", drive=drive, file=path, key=WHEEL_STATES_TOPIC)
+        topic = chosen[0].topic
+        chosen = [c for c in chosen if c.topic == topic]
+        known = reader.typestore.fielddefs
+
+        def deserialize(raw, msgtype):
+            if msgtype in known:
+                return reader.deserialize(raw, msgtype)
+            if version == 2:
+                return store.deserialize_cdr(raw, msgtype)
+            return store.deserialize_ros1(raw, msgtype)
+
+        rows_t, rows_recv, pos, vel, trq = [], [], [], [], []
+        for index, (conn, timestamp, raw) in enumerate(reader.messages(connections=chosen)):
+            try:
+                msg = deserialize(raw, conn.msgtype)
+            except Exception as exc:
+                raise PipelineError(f"message {index + 1} on {topic} cannot be decoded: {exc}",
+                                    drive=drive, file=path, key=topic) from None
+            rows_recv.append(timestamp * 1e-9)
+            if kind == "wheel_states":
+                rows_t.append(_stamp_s(msg.stamp))
+                order = {w: WHEEL_STATES_ORDER.index(w) for w in WHEELS}
+                p, v, q = (np.asarray(a, dtype=np.float32)
+                           for a in (msg.position, msg.velocity, msg.torque))
+                pos.append([float(p[order[w]]) for w in WHEELS])
+                vel.append([float(v[order[w]]) for w in WHEELS] if len(v) == 4 else None)
+                trq.append([float(q[order[w]]) for w in WHEELS] if len(q) == 4 else None)
+            else:
+                rows_t.append(_stamp_s(msg.header.stamp))
+                idx = {}
+                for j, name in enumerate(msg.name):
+                    wheel = joint_wheel(name)
+                    if wheel is not None:
+                        idx[wheel] = j
+                missing = [w for w in WHEELS if w not in idx]
+                if missing:
+                    raise PipelineError(
+                        f"message {index + 1} on {topic} has no joint for wheel(s) "
+                        f"{', '.join(missing)} (joint names: {', '.join(msg.name) or 'none'}; "
+                        f"expected names like wheel_FL_joint)",
+                        drive=drive, file=path, key=topic)
+                p = np.asarray(msg.position, dtype=float)
+                v = np.asarray(msg.velocity, dtype=float)
+                e = np.asarray(msg.effort, dtype=float)
+                n = len(msg.name)
+                pos.append([float(p[idx[w]]) for w in WHEELS])
+                vel.append([float(v[idx[w]]) for w in WHEELS] if len(v) == n else None)
+                trq.append([float(e[idx[w]]) for w in WHEELS] if len(e) == n else None)
+    finally:
+        reader.close()
+    if not rows_t:
+        raise PipelineError(f"the bag has no messages on {topic}", drive=drive, file=path,
+                            key=topic)
+    t_s = np.asarray(rows_t, dtype=float)
+    if np.all(t_s == 0.0):
+        log.warning("%s: every message stamp on %s is zero; using the bag's receive time",
+                    path, topic)
+        t_s = np.asarray(rows_recv, dtype=float)
+    _check_time(t_s, path=path, drive=drive, what=f"message on {topic} number")
+    out = {"t_s": t_s}
+    pos = np.asarray(pos, dtype=float)
+    for k, w in enumerate(WHEELS):
+        out[f"{w}_rad"] = pos[:, k]
+    for name, rows in (("vel_rads", vel), ("torque_Nm", trq)):
+        if all(r is not None for r in rows):
+            arr = np.asarray(rows, dtype=float)
+            for k, w in enumerate(WHEELS):
+                out[f"{w}_{name}"] = arr[:, k]
+    frame = pd.DataFrame(out)
+    value_cols = [c for c in frame.columns if c != "t_s"]
+    bad = ~np.isfinite(frame[value_cols].to_numpy())
+    if bad.any():
+        i, j = np.argwhere(bad)[0]
+        raise PipelineError(f"NaN or infinite value in message {i + 1} on {topic}",
+                            drive=drive, file=path, key=value_cols[j])
+    return frame
+
+
+# --------------------------------------------------------------------------------------------
+# Public entry points
+
+
+def read_wheel_log(path: str | Path, meta: Mapping | None = None, *,
+                   drive: str | None = None) -> pd.DataFrame:
+    """Read a drive's wheel log, CSV or ROS bag, into cumulative wheel angles.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``wheels.csv``, ``wheels.bag`` (ROS 1), ``wheels.mcap`` or a ROS 2 bag folder.
+    meta : mapping, optional
+        The drive's metadata (``encoder:`` for ``*_ticks`` columns).
+    drive : str, optional
+        Drive id for error messages.
+
+    Returns
+    -------
+    DataFrame
+        ``t_s`` (s, log clock, strictly increasing), ``FL_rad, FR_rad, RL_rad, RR_rad`` (rad,
+        cumulative, forward positive) and the optional ``*_vel_rads``, ``*_torque_Nm``,
+        ``*_cmd_rads`` present in the log; shape (n_samples, 5 + 4 * n_optional_groups).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise PipelineError("the wheel log does not exist", drive=drive, file=path)
+    if path.is_dir() or path.suffix in (".bag", ".mcap", ".db3"):
+        return read_wheel_bag(path, drive=drive)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise PipelineError("the wheel log is not UTF-8 text (expected a comma-separated table)",
+                            drive=drive, file=path) from None
+    return parse_wheel_csv(text, meta, path=path, drive=drive)
+
+
+def rate_of(t_s: np.ndarray, y: np.ndarray, *, window_s: float = DERIVATIVE_WINDOW_S) -> np.ndarray:
+    """Time derivative on a non-uniform grid by a local quadratic least-squares fit.
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (n,)
+        Strictly increasing times (s).
+    y : ndarray, shape (n,)
+        Values at those times.
+    window_s : float
+        Width of the fitting window centred on each sample; the two neighbours are always
+        included (so with three samples it is the second-order non-uniform central difference).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        dy/dt at each sample (units of y per second). Zero for a single sample; the secant
+        slope for two.
+    """
+    t = np.asarray(t_s, dtype=float)
+    y = np.asarray(y, dtype=float)
+    n = t.size
+    if n < 2:
+        return np.zeros(n)
+    if n == 2:
+        slope = (y[1] - y[0]) / (t[1] - t[0])
+        return np.array([slope, slope])
+    half = window_s / 2.0
+    lo = np.searchsorted(t, t - half, side="left")
+    hi = np.searchsorted(t, t + half, side="right")
+    idx = np.arange(n)
+    lo = np.minimum(lo, np.maximum(idx - 1, 0))
+    hi = np.maximum(hi, np.minimum(idx + 2, n))
+    # At the ends, keep at least three samples for the one-sided parabola.
+    hi = np.where(hi - lo < 3, np.minimum(lo + 3, n), hi)
+    lo = np.where(hi - lo < 3, np.maximum(hi - 3, 0), lo)
+    out = np.empty(n)
+    for i in range(n):
+        tau = t[lo[i]:hi[i]] - t[i]
+        yy = y[lo[i]:hi[i]] - y[i]
+        a = np.vander(tau, 3, increasing=True)  # columns 1, tau, tau^2
+        coef, *_ = np.linalg.lstsq(a, yy, rcond=None)
+        out[i] = coef[1]
+    return out
+
+
+def commanded_from_angles(log_df: pd.DataFrame, wheel_radius_m: float | Mapping[str, float], *,
+                          window_s: float = DERIVATIVE_WINDOW_S) -> pd.DataFrame:
+    """Wheel angles to commanded displacement and speed (commanded.csv).
+
+    Parameters
+    ----------
+    log_df : DataFrame
+        From :func:`read_wheel_log`: ``t_s, FL_rad, FR_rad, RL_rad, RR_rad`` (+ optional).
+    wheel_radius_m : float or mapping wheel -> float
+        Wheel radius r_k (m), one for all wheels or one per wheel.
+    window_s : float
+        Window of the local quadratic fit for ``v_cmd_mps`` (see :func:`rate_of`).
+
+    Returns
+    -------
+    DataFrame
+        ``t_s, FL_m, FR_m, RL_m, RR_m, s_cmd_m, v_cmd_mps`` (SPEC section 3): per-wheel
+        displacement ``r_k * (angle - angle at the first sample)`` (m), their mean (m) and its
+        rate (m/s); followed by the optional ``*_vel_rads``, ``*_torque_Nm``, ``*_cmd_rads``
+        columns of the log, unchanged, and, when ``*_vel_rads`` is present, ``v_wheels_mps``
+        (mean of ``r_k * *_vel_rads``, the controller's own speed).
+    """
+    radius = ({w: float(wheel_radius_m[w]) for w in WHEELS} if isinstance(wheel_radius_m, Mapping)
+              else {w: float(wheel_radius_m) for w in WHEELS})
+    t = log_df["t_s"].to_numpy(dtype=float)
+    out = {"t_s": t}
+    for w in WHEELS:
+        angle = log_df[f"{w}_rad"].to_numpy(dtype=float)
+        out[f"{w}_m"] = radius[w] * (angle - angle[0]) if angle.size else angle
+    s_cmd = (out["FL_m"] + out["FR_m"] + out["RL_m"] + out["RR_m"]) / 4.0
+    out["s_cmd_m"] = s_cmd
+    out["v_cmd_mps"] = rate_of(t, s_cmd, window_s=window_s)
+    frame = pd.DataFrame(out)
+    extra = [c for c in log_df.columns if c not in frame.columns and not c.endswith("_rad")]
+    for c in extra:
+        frame[c] = log_df[c].to_numpy()
+    if all(f"{w}_vel_rads" in log_df.columns for w in WHEELS):
+        frame["v_wheels_mps"] = sum(radius[w] * log_df[f"{w}_vel_rads"].to_numpy(dtype=float)
+                                    for w in WHEELS) / 4.0
+    return frame
 
 
 def main(argv: Sequence[str] | None = None) -> None:
+    from pipeline.config import read_yaml
+    from pipeline.io import write_csv
+
     parser = stage_parser(__doc__)
     parser.add_argument("--meta", required=True)
     parser.add_argument("--wheel-log", required=True)
     parser.add_argument("--out-commanded", required=True)
-    parser.parse_args(argv)
-    not_implemented("wheels")
+    args = parser.parse_args(argv)
+    meta = read_yaml(Path(args.meta)) or {}
+    robot = args.params.get("robot") or {}
+    if "wheel_radius_m" not in robot:
+        raise PipelineError("no robot wheel radius in the stage parameters",
+                            drive=args.drive, key="robots.<robot>.wheel_radius_m")
+    log_df = read_wheel_log(args.wheel_log, meta, drive=args.drive)
+    commanded = commanded_from_angles(log_df, robot["wheel_radius_m"])
+    log.info("%s: %d samples over %.3f s, s_cmd(end) = %.4f m", args.drive, len(commanded),
+             commanded["t_s"].iloc[-1] - commanded["t_s"].iloc[0], commanded["s_cmd_m"].iloc[-1])
+    write_csv(args.out_commanded, commanded, float_format="%.17g")
 
 
 if __name__ == "__main__":
