@@ -1,9 +1,310 @@
-"""Write one drive's self-contained HTML report (report.html)."""
+"""Write one drive's self-contained HTML report (report.html).
+
+The page carries everything inline: CSS in a ``<style>`` element, every figure as a base64
+``data:`` URI. It loads nothing (no scripts, no fonts, no external URLs), so it can be mailed,
+archived or opened offline.
+"""
 from __future__ import annotations
 
-from typing import Sequence
+import base64
+import html
+import json
+import math
+from pathlib import Path
+from typing import Any, Iterable, Sequence
 
-from pipeline.cli import not_implemented, run_stage, stage_parser
+import yaml
+
+from pipeline.cli import run_stage, stage_parser
+from pipeline.errors import PipelineError
+from pipeline.io import atomic_path, read_json
+from pipeline.plots import FIGURES
+
+PHASES = ("rest", "accelerate", "cruise", "brake")
+PHASE_METRICS = ("duration_s", "mean_slip_ratio", "displacement_difference_m")
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+# unit of a key, from the suffix of its name (SPEC: units in the names)
+UNIT_SUFFIXES = (("_pct", "%"), ("_Nm", "N·m"), ("_mps2", "m/s²"), ("_mps", "m/s"), ("_rads", "rad/s"),
+                 ("_rad", "rad"), ("_px", "px"), ("_m", "m"), ("_s", "s"), ("_N", "N"))
+
+# headline numbers: (file key, key, label, paper value or None)
+HEADLINES = (
+    ("slip", "displacement_difference_pct", "wheel vs tracked distance at the end", "paper: 6.58 %"),
+    ("slip", "velocity_difference_pct", "wheel vs tracked speed, cruise", "paper: < 1 %"),
+    ("fit", "mean_torque_Nm", "mean fitted effective torque", "paper: 0.133 N·m"),
+    ("comparison", "velocity_rel_diff_pct", "simulated vs tracked speed (RMS / max)", "paper: < 1 %"),
+    ("comparison", "position_rmse_m", "simulated vs tracked position RMSE", None),
+)
+
+CSS = """
+body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 0; color: #1d1d1f;
+       background: #f6f7f9; line-height: 1.45; }
+header { background: #24313f; color: #fff; padding: 18px 32px; }
+header h1 { margin: 0 0 4px 0; font-size: 1.6em; }
+header p { margin: 0; opacity: 0.85; }
+main { max-width: 1100px; margin: 0 auto; padding: 16px 32px 48px 32px; }
+nav { margin: 12px 0 8px 0; font-size: 0.95em; }
+nav a { margin-right: 14px; color: #24518f; }
+section { background: #fff; border: 1px solid #dde1e6; border-radius: 6px; padding: 8px 20px 16px 20px;
+          margin: 16px 0; }
+h2 { font-size: 1.25em; border-bottom: 1px solid #e4e7eb; padding-bottom: 4px; }
+h3 { font-size: 1.05em; margin-bottom: 6px; }
+table { border-collapse: collapse; margin: 6px 0 10px 0; font-size: 0.93em; }
+th, td { border: 1px solid #dde1e6; padding: 4px 10px; text-align: left; vertical-align: top; }
+th { background: #eef1f4; }
+td.num { text-align: right; font-variant-numeric: tabular-nums; font-family: ui-monospace, monospace; }
+.cards { display: flex; flex-wrap: wrap; gap: 12px; margin: 8px 0; }
+.card { flex: 1 1 180px; border: 1px solid #dde1e6; border-radius: 6px; padding: 10px 14px; background: #fafbfc; }
+.card .value { font-size: 1.5em; font-weight: 600; font-variant-numeric: tabular-nums; }
+.card .label { font-size: 0.88em; color: #555; }
+.card .ref { font-size: 0.8em; color: #888; }
+figure { margin: 14px 0 22px 0; }
+figure img { max-width: 100%; height: auto; border: 1px solid #e4e7eb; }
+figcaption { font-size: 0.9em; color: #444; margin-top: 4px; }
+.note { color: #666; font-size: 0.9em; }
+.bad { color: #b00020; font-weight: 600; }
+"""
+
+
+# ----------------------------------------------------------------------------- formatting
+
+def unit_of(key: str) -> str:
+    """The unit of a key from its suffix (``velocity_rmse_mps`` -> ``m/s``), or ``''``."""
+    for suffix, unit in UNIT_SUFFIXES:
+        if key.endswith(suffix):
+            return unit
+    return ""
+
+
+def format_value(value: Any) -> str:
+    """A cell's text: floats to 4 significant digits (thousands kept), lists compactly, None as —."""
+    if value is None:
+        return "—"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            return str(value)
+        if value == 0 or abs(value) < 1.0:
+            return f"{value:.4g}"
+        digits = max(4, int(math.log10(abs(value))) + 3)  # keep two decimals of large numbers (times)
+        return f"{value:.{digits}g}"
+    if isinstance(value, (list, tuple, dict)):
+        text = json.dumps(value, separators=(", ", ": "), default=str)
+        return text if len(text) <= 160 else text[:157] + "…"
+    return str(value)
+
+
+def flatten(data: Any, prefix: str = "") -> list[tuple[str, Any]]:
+    """Nested dicts as ``(dotted.key, value)`` rows; lists stay values."""
+    rows: list[tuple[str, Any]] = []
+    if isinstance(data, dict):
+        for k, v in data.items():
+            key = f"{prefix}.{k}" if prefix else str(k)
+            if isinstance(v, dict) and v:
+                rows += flatten(v, key)
+            else:
+                rows.append((key, v))
+    else:
+        rows.append((prefix, data))
+    return rows
+
+
+def _esc(text: Any) -> str:
+    return html.escape(str(text), quote=True)
+
+
+def _is_num(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def html_table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
+    """An HTML table; numeric cells right-aligned."""
+    out = ["<table>", "<tr>" + "".join(f"<th>{_esc(h)}</th>" for h in header) + "</tr>"]
+    for row in rows:
+        cells = []
+        for v in row:
+            cls = ' class="num"' if _is_num(v) else ""
+            cells.append(f"<td{cls}>{_esc(format_value(v))}</td>")
+        out.append("<tr>" + "".join(cells) + "</tr>")
+    out.append("</table>")
+    return "\n".join(out)
+
+
+def key_value_table(data: dict, *, skip: Iterable[str] = ()) -> str:
+    """A ``key | value | unit`` table of a (flattened) JSON object."""
+    skip = set(skip)
+    rows = [(k, v, unit_of(k)) for k, v in flatten(data) if k.split(".")[0] not in skip]
+    return html_table(("key", "value", "unit"), rows)
+
+
+# ----------------------------------------------------------------------------- content
+
+def phase_rows(slip: dict) -> list[dict]:
+    """Per-phase rows of slip.json, whatever its layout.
+
+    Accepts ``{"phases": {phase: {...}}}``, ``{"phases": [{"phase": ..., ...}]}`` (also under
+    ``per_phase``), top-level ``{phase: {...}}`` and flat ``<phase>_<metric>`` keys. Returns
+    ``[{"phase": name, metric: value, ...}]`` in the order rest, accelerate, cruise, brake.
+    """
+    found: dict[str, dict] = {}
+    for container in ("phases", "per_phase"):
+        block = slip.get(container)
+        if isinstance(block, dict):
+            for name, vals in block.items():
+                if isinstance(vals, dict):
+                    found[str(name)] = dict(vals)
+        elif isinstance(block, list):
+            for item in block:
+                if isinstance(item, dict) and "phase" in item:
+                    found[str(item["phase"])] = {k: v for k, v in item.items() if k != "phase"}
+    for name in PHASES:
+        if isinstance(slip.get(name), dict):
+            found.setdefault(name, dict(slip[name]))
+        flat = {m: slip[f"{name}_{m}"] for m in PHASE_METRICS if f"{name}_{m}" in slip}
+        if flat:
+            found.setdefault(name, {}).update(flat)
+    order = [p for p in PHASES if p in found] + [p for p in found if p not in PHASES]
+    return [{"phase": p, **found[p]} for p in order]
+
+
+def phase_table(slip: dict) -> str:
+    rows = phase_rows(slip)
+    if not rows:
+        return '<p class="note">slip.json has no per-phase figures.</p>'
+    metrics = list(PHASE_METRICS) + sorted({k for r in rows for k in r if k != "phase"} - set(PHASE_METRICS))
+    header = ["phase"] + [f"{m} [{unit_of(m)}]" if unit_of(m) else m for m in metrics]
+    return html_table(header, [[r["phase"]] + [r.get(m) for m in metrics] for r in rows])
+
+
+def knot_table(fit: dict) -> str:
+    """The fitted torque at its knots: time, left and right torque with standard errors."""
+    knots = fit.get("knots_t_s") or []
+    cols = [("torque_left_Nm", "left [N·m]"), ("torque_left_stderr_Nm", "left std. error [N·m]"),
+            ("torque_right_Nm", "right [N·m]"), ("torque_right_stderr_Nm", "right std. error [N·m]")]
+    rows = []
+    for i, t in enumerate(knots):
+        row = [t]
+        for key, _ in cols:
+            vals = fit.get(key) or []
+            row.append(vals[i] if i < len(vals) else None)
+        rows.append(row)
+    return html_table(["knot t [s]"] + [c[1] for c in cols], rows)
+
+
+def headline_cards(files: dict[str, dict]) -> str:
+    out = ['<div class="cards">']
+    for source, key, label, ref in HEADLINES:
+        value = files.get(source, {}).get(key)
+        if value is None:
+            continue
+        unit = unit_of(key)
+        text = format_value(value) + (f" {unit}" if unit else "")
+        out.append(f'<div class="card"><div class="value">{_esc(text)}</div>'
+                   f'<div class="label">{_esc(label)} <code>{_esc(key)}</code></div>'
+                   + (f'<div class="ref">{_esc(ref)}</div>' if ref else "") + "</div>")
+    out.append("</div>")
+    return "\n".join(out)
+
+
+def png_data_uri(png: bytes) -> str:
+    return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
+
+
+def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit: dict, comparison: dict,
+                      figures: dict[str, bytes], captions: dict[str, str] | None = None,
+                      validation: dict | None = None, tracker_comparison: dict | None = None) -> str:
+    """The report page of one drive as one HTML string.
+
+    Parameters
+    ----------
+    drive_id : str
+    meta : dict
+        drive.yaml.
+    sync, slip, fit, comparison : dict
+        sync.json, slip.json, fit.json, comparison.json.
+    figures : dict
+        ``{figure name: PNG bytes}``, shown in this order.
+    captions : dict, optional
+        ``{figure name: caption}`` (default: :data:`pipeline.plots.FIGURES`).
+    validation, tracker_comparison : dict, optional
+        validation.json and tracker_comparison.json, when the drive has them.
+    """
+    captions = FIGURES if captions is None else captions
+    sections: list[tuple[str, str, str]] = []  # (anchor, title, body)
+
+    sections.append(("summary", "Headline numbers",
+                     headline_cards({"slip": slip, "fit": fit, "comparison": comparison})
+                     + ('<p class="note">The fit did <span class="bad">not converge</span>.</p>'
+                        if fit.get("converged") is False else "")))
+    sections.append(("metadata", "Drive metadata (drive.yaml)", key_value_table(meta)))
+    sections.append(("sync", "Clock synchronisation (sync.json)",
+                     '<p class="note">t_log = t_video + offset_s</p>' + key_value_table(sync)))
+    phase_keys = {"phases", "per_phase", *PHASES}
+    sections.append(("slip", "Slip (slip.json)",
+                     key_value_table(slip, skip=phase_keys) + "<h3>Per phase</h3>" + phase_table(slip)))
+    list_keys = {"knots_t_s", "torque_left_Nm", "torque_right_Nm", "torque_left_stderr_Nm",
+                 "torque_right_stderr_Nm"}
+    sections.append(("fit", "Fitted effective drive torque (fit.json)",
+                     key_value_table(fit, skip=list_keys) + "<h3>Torque at the knots</h3>"
+                     + knot_table(fit)))
+    sections.append(("comparison", "Simulation vs tracked motion (comparison.json)",
+                     key_value_table(comparison)))
+    if validation is not None:
+        sections.append(("validation", "Accuracy against the synthetic truth (validation.json)",
+                         key_value_table(validation)))
+    if tracker_comparison is not None:
+        sections.append(("tracker", "Pipeline track vs the Tracker export (tracker_comparison.json)",
+                         key_value_table(tracker_comparison)))
+    figs = []
+    for name, png in figures.items():
+        cap = captions.get(name, name)
+        figs.append(f'<figure id="{_esc(name)}"><img src="{png_data_uri(png)}" alt="{_esc(cap)}">'
+                    f"<figcaption><b>{_esc(name)}</b>: {_esc(cap)}</figcaption></figure>")
+    sections.append(("figures", "Figures", "\n".join(figs)))
+
+    nav = " ".join(f'<a href="#{a}">{_esc(t.split(" (")[0])}</a>' for a, t, _ in sections)
+    body = "\n".join(f'<section id="{a}"><h2>{_esc(t)}</h2>\n{b}\n</section>' for a, t, b in sections)
+    desc = meta.get("description", "")
+    robot = meta.get("robot", "")
+    return (f'<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+            f'<meta name="viewport" content="width=device-width, initial-scale=1">\n'
+            f"<title>slipstudy — {_esc(drive_id)}</title>\n<style>{CSS}</style>\n</head>\n<body>\n"
+            f"<header><h1>Drive {_esc(drive_id)}</h1><p>{_esc(desc)} · robot {_esc(robot)}</p></header>\n"
+            f"<main>\n<nav>{nav}</nav>\n{body}\n</main>\n</body>\n</html>\n")
+
+
+# ----------------------------------------------------------------------------- I/O
+
+def read_figures(plots_dir: str | Path, *, drive: str) -> dict[str, bytes]:
+    """PNG bytes of every figure of :data:`FIGURES` (in that order), then any other PNG in the folder."""
+    plots_dir = Path(plots_dir)
+    names = list(FIGURES) + sorted(p.stem for p in plots_dir.glob("*.png") if p.stem not in FIGURES)
+    out = {}
+    for name in names:
+        path = plots_dir / f"{name}.png"
+        try:
+            data = path.read_bytes()
+        except OSError:
+            raise PipelineError("figure missing (expected one PNG per figure of the plots stage)",
+                                drive=drive, file=path) from None
+        if not data.startswith(PNG_MAGIC):
+            raise PipelineError("not a PNG image", drive=drive, file=path)
+        out[name] = data
+    return out
+
+
+def _read_json(path: str | Path, *, drive: str) -> dict:
+    try:
+        data = read_json(path)
+    except (OSError, json.JSONDecodeError) as exc:
+        raise PipelineError(f"cannot read JSON: {exc}", drive=drive, file=path) from None
+    if not isinstance(data, dict):
+        raise PipelineError("expected a JSON object", drive=drive, file=path)
+    return data
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -17,8 +318,22 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--out-report", required=True)
     parser.add_argument("--validation")
     parser.add_argument("--tracker-comparison")
-    parser.parse_args(argv)
-    not_implemented("report")
+    args = parser.parse_args(argv)
+    d = args.drive
+    try:
+        meta = yaml.safe_load(Path(args.meta).read_text(encoding="utf-8")) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise PipelineError(f"cannot read the drive metadata: {exc}", drive=d, file=args.meta) from None
+    page = build_report_html(
+        drive_id=d, meta=meta, sync=_read_json(args.sync, drive=d),
+        slip=_read_json(args.slip_json, drive=d), fit=_read_json(args.fit, drive=d),
+        comparison=_read_json(args.comparison, drive=d),
+        figures=read_figures(args.plots_dir, drive=d),
+        validation=_read_json(args.validation, drive=d) if args.validation else None,
+        tracker_comparison=(_read_json(args.tracker_comparison, drive=d)
+                            if args.tracker_comparison else None))
+    with atomic_path(args.out_report) as tmp:
+        tmp.write_text(page, encoding="utf-8")
 
 
 if __name__ == "__main__":
