@@ -1,19 +1,763 @@
-"""Track the marked body point in the video (track.csv, Tracker-importable text)."""
+"""Track the marked body point in the video (track.csv, Tracker-importable text).
+
+The algorithm, per frame (see ``docs/tracking.md``):
+
+1. *predict* the marker centre from the recent motion (constant velocity over the last two
+   found positions); with no motion known yet, or after a loss, search a widened window;
+2. *search* a window around the prediction with normalised cross-correlation
+   (``cv2.matchTemplate``, ``TM_CCOEFF_NORMED``) of the current template; the peak value,
+   clipped to [0, 1], is the frame's ``score``; below ``lost_score`` the frame is ``lost``
+   (no position is written, never an invented one);
+3. *refine* to sub-pixel: a 2-D quadratic fit of the 3x3 score neighbourhood of the peak
+   (skipped at the edge of the score map) gives the starting point of a Lucas-Kanade
+   alignment (translation, gain and bias; inverse compositional; robust weights) of the
+   **key-frame** template, which is what ``subpixel`` selects by default because it measured
+   most accurate (``docs/tracking.md``);
+4. *update* the template by the policy of :func:`update_template`.
+
+The marker is identified once, as in Tracker: ``drive.yaml``'s ``marker`` (frame, centre,
+radius). Frames before ``marker.frame`` are tracked backwards from it.
+"""
 from __future__ import annotations
 
-from typing import Sequence
+import logging
+import math
+import queue
+import sys
+import threading
+import time
+from dataclasses import dataclass, fields
+from typing import Iterable, Iterator, Sequence
 
-from pipeline.cli import not_implemented, run_stage, stage_parser
+import numpy as np
+import pandas as pd
+
+from pipeline.cli import run_stage, stage_parser
+from pipeline.errors import PipelineError
+
+log = logging.getLogger("slipstudy.track")
+
+TRACK_COLUMNS = ["frame", "t_video_s", "u_px", "v_px", "score", "lost"]
+SUBPIXEL_METHODS = ("lk", "quadratic", "gaussian", "centroid")
+
+
+@dataclass(frozen=True)
+class TrackingParams:
+    """Tunables of the tracker (config section ``tracking:``).
+
+    Attributes
+    ----------
+    search_radius_px : float
+        Half-size of the search window around the predicted centre, px.
+    reacquire_radius_px : float
+        Half-size of the widened search window used when no motion is known yet (the first
+        frames after the key frame) and after a lost frame, px.
+    lost_score : float
+        Normalised-correlation score below which a frame is ``lost``.
+    template_update_low, template_update_high : float
+        Scores between these two count as *fair* matches, the only ones that update the
+        template (see :func:`update_template`).
+    template_blend : float
+        Weight of the current frame's patch in the updated template; the rest is the key-frame
+        template (0 = never update, 1 = replace by the current patch).
+    template_scale : float
+        Template half-size as a multiple of ``marker.radius_px``.
+    subpixel : str
+        Sub-pixel refinement: ``lk`` (Lucas-Kanade alignment of the key-frame template),
+        ``quadratic`` or ``gaussian`` (peak fit on the score map), ``centroid``
+        (intensity-weighted centroid of the marker's disc).
+    lk_iterations : int
+        Maximum Lucas-Kanade iterations per frame.
+    lk_max_shift_px : float
+        The LK result is rejected (the peak fit kept) when it moves further than this from
+        the peak fit.
+    progress_min_frames : int
+        Videos with at least this many frames draw a progress bar on stderr.
+    """
+
+    search_radius_px: float = 24.0
+    reacquire_radius_px: float = 96.0
+    lost_score: float = 0.6
+    template_update_low: float = 0.8
+    template_update_high: float = 0.95
+    template_blend: float = 0.5
+    template_scale: float = 1.6
+    subpixel: str = "lk"
+    lk_iterations: int = 12
+    lk_max_shift_px: float = 1.5
+    progress_min_frames: int = 300
+
+    def __post_init__(self) -> None:
+        if self.subpixel not in SUBPIXEL_METHODS:
+            raise PipelineError(f"expected one of {', '.join(SUBPIXEL_METHODS)}, got "
+                                f"{self.subpixel!r}", key="tracking.subpixel")
+        if not self.template_update_low <= self.template_update_high:
+            raise PipelineError("expected template_update_low <= template_update_high",
+                                key="tracking.template_update_low")
+
+    @classmethod
+    def from_config(cls, section: dict | None) -> "TrackingParams":
+        """Build from the validated ``tracking:`` config section (unknown keys are ignored)."""
+        section = section or {}
+        known = {f.name: f.type for f in fields(cls)}
+        kwargs = {}
+        for k, v in section.items():
+            if k in known:
+                default = getattr(cls, k)
+                kwargs[k] = type(default)(v)
+        return cls(**kwargs)
+
+
+@dataclass(frozen=True)
+class Marker:
+    """The marked point as identified once by the user (``drive.yaml`` ``marker``)."""
+
+    frame: int
+    u_px: float
+    v_px: float
+    radius_px: float
+
+    @classmethod
+    def from_meta(cls, meta: dict) -> "Marker":
+        m = meta["marker"]
+        return cls(int(m["frame"]), float(m["center_px"][0]), float(m["center_px"][1]),
+                   float(m["radius_px"]))
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """One frame's match: centre (NaN when lost), score in [0, 1], and whether it was found."""
+
+    u_px: float
+    v_px: float
+    score: float
+    ok: bool
+
+
+# --------------------------------------------------------------------------------------
+# Image helpers
+
+
+def to_gray(bgr: np.ndarray) -> np.ndarray:
+    """BGR uint8 (H, W, 3) -> float32 grey (H, W)."""
+    import cv2
+
+    if bgr.ndim == 2:
+        return bgr.astype(np.float32)
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY).astype(np.float32)
+
+
+class Lens:
+    """Where the tracker looks: raw image pixels, or the *ideal* (undistorted) image.
+
+    With a camera matrix and distortion coefficients the marker is tracked in the ideal
+    pinhole image, where a planar marker keeps its shape across the field, so the key-frame
+    template fits everywhere; the distorted image of a disc is egg-shaped and its centre of
+    shape is off the projected centre by up to ~0.1 px on strong lenses. The ideal image is
+    sampled through a look-up map computed once (``cv2.initUndistortRectifyMap``), only in
+    the small windows the tracker reads. Positions are converted back to raw pixels for
+    ``track.csv``.
+
+    Without a lens model every method is the identity.
+    """
+
+    def __init__(self, size_wh: tuple[int, int], camera_matrix=None, dist_coeffs=None,
+                 margin_px: int = 0):
+        import cv2
+
+        self.w, self.h = size_wh
+        self.K = None if camera_matrix is None else np.asarray(camera_matrix, float)
+        self.D = None if dist_coeffs is None else np.asarray(dist_coeffs, float)
+        self.distorted = self.K is not None and self.D is not None and np.any(self.D != 0)
+        self.m = 0
+        if self.distorted:
+            self.m = int(margin_px or 0.25 * max(self.w, self.h))
+            Kc = self.K.copy()
+            Kc[0, 2] += self.m
+            Kc[1, 2] += self.m
+            self.mapx, self.mapy = cv2.initUndistortRectifyMap(
+                self.K, self.D, None, Kc, (self.w + 2 * self.m, self.h + 2 * self.m), cv2.CV_32FC1)
+
+    @property
+    def ideal_size(self) -> tuple[int, int]:
+        return self.w + 2 * self.m, self.h + 2 * self.m
+
+    def to_ideal(self, u: float, v: float) -> tuple[float, float]:
+        """Raw pixel -> canvas coordinates of the ideal image."""
+        if not self.distorted:
+            return u, v
+        import cv2
+
+        p = cv2.undistortPoints(np.array([[[u, v]]], float), self.K, self.D, P=self.K,
+                                criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10))
+        return float(p[0, 0, 0]) + self.m, float(p[0, 0, 1]) + self.m
+
+    def to_raw(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Canvas coordinates of the ideal image -> raw pixels (arrays; NaN stays NaN)."""
+        u = np.asarray(u, float)
+        v = np.asarray(v, float)
+        if not self.distorted:
+            return u, v
+        import cv2
+
+        ok = np.isfinite(u) & np.isfinite(v)
+        ru, rv = np.full(u.shape, np.nan), np.full(v.shape, np.nan)
+        if ok.any():
+            obj = np.column_stack([(u[ok] - self.m - self.K[0, 2]) / self.K[0, 0],
+                                   (v[ok] - self.m - self.K[1, 2]) / self.K[1, 1],
+                                   np.ones(int(ok.sum()))])
+            p, _ = cv2.projectPoints(obj, np.zeros(3), np.zeros(3), self.K, self.D)
+            ru[ok], rv[ok] = p[:, 0, 0], p[:, 0, 1]
+        return ru, rv
+
+    def region(self, gray: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
+        """The ideal image's pixels ``[y0:y1, x0:x1]`` (canvas coordinates), float32."""
+        if not self.distorted:
+            return gray[y0:y1, x0:x1]
+        import cv2
+
+        return cv2.remap(gray, self.mapx[y0:y1, x0:x1], self.mapy[y0:y1, x0:x1],
+                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+    def patch(self, gray: np.ndarray, size: int, u: float, v: float) -> np.ndarray:
+        """Square ``size`` x ``size`` patch of the ideal image centred (sub-pixel) at (u, v)."""
+        import cv2
+
+        if not self.distorted:
+            return cv2.getRectSubPix(gray, (size, size), (float(u), float(v)))
+        x0, y0 = int(math.floor(u)) - size // 2 - 2, int(math.floor(v)) - size // 2 - 2
+        W, H = self.ideal_size
+        x0 = min(max(x0, 0), W - size - 5)
+        y0 = min(max(y0, 0), H - size - 5)
+        reg = self.region(gray, x0, y0, x0 + size + 5, y0 + size + 5)
+        return cv2.getRectSubPix(reg, (size, size), (float(u - x0), float(v - y0)))
+
+
+def _patch(gray: np.ndarray, size: int, u: float, v: float, lens: "Lens | None" = None
+           ) -> np.ndarray:
+    """Square ``size`` x ``size`` patch centred (sub-pixel, bilinear) at ``(u, v)``."""
+    import cv2
+
+    if lens is not None:
+        return lens.patch(gray, size, u, v)
+    return cv2.getRectSubPix(gray, (size, size), (float(u), float(v)))
+
+
+class Template:
+    """The tracker's appearance model: the key-frame patch, the current (possibly updated)
+    patch used for the search, and what the Lucas-Kanade refinement needs of the key patch.
+
+    Parameters
+    ----------
+    key_patch : ndarray, shape (n, n), float32
+        The key-frame patch, centred at the marked point (n odd).
+    radius_px : float
+        Marker radius; the refinement weights pixels within ``1.6 * radius_px`` of the centre.
+    """
+
+    def __init__(self, key_patch: np.ndarray, radius_px: float):
+        import cv2
+
+        self.size = key_patch.shape[0]
+        self.half = (self.size - 1) / 2.0
+        self.key = key_patch.astype(np.float32)
+        self.current = self.key.copy()
+        self.radius_px = radius_px
+        yy, xx = np.mgrid[0:self.size, 0:self.size].astype(np.float32) - self.half
+        r = np.hypot(xx, yy)
+        # soft circular window: the marker and its immediate surround, not the floor corners
+        self.window = np.clip(self.half - r, 0.0, 1.0).astype(np.float32)
+        self.xx, self.yy = xx, yy
+        self.key_n = self._normalise(self.key)
+        gx = cv2.Sobel(self.key_n, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+        gy = cv2.Sobel(self.key_n, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+        self.gx, self.gy = gx, gy
+
+    def _normalise(self, patch: np.ndarray) -> np.ndarray:
+        w = self.window
+        m = float((patch * w).sum() / w.sum())
+        d = patch - m
+        s = math.sqrt(float((d * d * w).sum() / w.sum())) or 1.0
+        return d / s
+
+
+# --------------------------------------------------------------------------------------
+# Sub-pixel peak fits on the score map
+
+
+def quadratic_peak(score: np.ndarray, iy: int, ix: int) -> tuple[float, float]:
+    """Sub-pixel peak offset (dx, dy) from a least-squares 2-D quadratic on the 3x3 neighbourhood.
+
+    Returns (0, 0) at the edge of the score map (no neighbourhood to fit) or when the fit has
+    no maximum; offsets are clipped to half a pixel.
+    """
+    h, w = score.shape
+    if iy < 1 or ix < 1 or iy > h - 2 or ix > w - 2:
+        return 0.0, 0.0
+    z = score[iy - 1:iy + 2, ix - 1:ix + 2].astype(np.float64)
+    # f = a + b x + c y + d x^2 + e x y + f y^2 on x, y in {-1, 0, 1}
+    b = (z[:, 2].sum() - z[:, 0].sum()) / 6.0
+    c = (z[2, :].sum() - z[0, :].sum()) / 6.0
+    d = (z[:, 0].sum() + z[:, 2].sum()) / 6.0 - z[:, 1].sum() / 3.0
+    f = (z[0, :].sum() + z[2, :].sum()) / 6.0 - z[1, :].sum() / 3.0
+    e = (z[2, 2] + z[0, 0] - z[0, 2] - z[2, 0]) / 4.0
+    det = 4 * d * f - e * e
+    if det <= 0 or d >= 0:
+        return 0.0, 0.0
+    dx = (e * c - 2 * f * b) / det
+    dy = (e * b - 2 * d * c) / det
+    return float(np.clip(dx, -0.5, 0.5)), float(np.clip(dy, -0.5, 0.5))
+
+
+def gaussian_peak(score: np.ndarray, iy: int, ix: int) -> tuple[float, float]:
+    """Sub-pixel peak offset (dx, dy) from separable 3-point Gaussian fits (log-parabola)."""
+    h, w = score.shape
+    if iy < 1 or ix < 1 or iy > h - 2 or ix > w - 2:
+        return 0.0, 0.0
+    eps = 1e-6
+    z = np.log(np.clip(score[iy - 1:iy + 2, ix - 1:ix + 2].astype(np.float64), eps, None))
+
+    def one(lm: float, c0: float, rp: float) -> float:
+        den = lm - 2 * c0 + rp
+        return 0.0 if den >= 0 else float(np.clip(0.5 * (lm - rp) / den, -0.5, 0.5))
+
+    return one(z[1, 0], z[1, 1], z[1, 2]), one(z[0, 1], z[1, 1], z[2, 1])
+
+
+# --------------------------------------------------------------------------------------
+# The tracker
+
+
+def _search(gray: np.ndarray, tmpl: Template, u: float, v: float, radius: float,
+            lens: Lens | None = None) -> tuple[float, float, float] | None:
+    """NCC search of ``tmpl.current`` within ``radius`` of (u, v).
+
+    Returns (u, v, score) at the integer peak refined by the quadratic fit, or None when the
+    window does not fit inside the image.
+    """
+    import cv2
+
+    w, h = lens.ideal_size if lens is not None else (gray.shape[1], gray.shape[0])
+    half = int(tmpl.half)
+    r = int(math.ceil(radius))
+    x0 = max(int(round(u)) - r - half, 0)
+    y0 = max(int(round(v)) - r - half, 0)
+    x1 = min(int(round(u)) + r + half + 1, w)
+    y1 = min(int(round(v)) + r + half + 1, h)
+    if x1 - x0 < tmpl.size or y1 - y0 < tmpl.size:
+        return None
+    region = lens.region(gray, x0, y0, x1, y1) if lens is not None else gray[y0:y1, x0:x1]
+    score = cv2.matchTemplate(region, tmpl.current, cv2.TM_CCOEFF_NORMED)
+    _, peak, _, (ix, iy) = cv2.minMaxLoc(score)
+    if not np.isfinite(peak):
+        return None
+    dx, dy = quadratic_peak(score, iy, ix)
+    return x0 + ix + half + dx, y0 + iy + half + dy, float(np.clip(peak, 0.0, 1.0))
+
+
+def _search_score_map(gray: np.ndarray, tmpl: Template, u: float, v: float,
+                      lens: Lens | None = None):
+    """The 3x3-capable score map around an integer position (for the Gaussian peak fit)."""
+    import cv2
+
+    size = tmpl.size + 4
+    region = _patch(gray, size, round(u), round(v), lens)
+    return cv2.matchTemplate(region, tmpl.current, cv2.TM_CCOEFF_NORMED)
+
+
+def refine_lk(gray: np.ndarray, tmpl: Template, u: float, v: float, *, iterations: int,
+              lens: Lens | None = None) -> tuple[float, float, bool]:
+    """Align the key-frame template to the image near (u, v): sub-pixel translation.
+
+    Inverse-compositional Lucas-Kanade on mean/variance-normalised patches (so gain and bias
+    changes of the lighting do not bias it), with Tukey weights on the residuals (pixels
+    covered by an occluder or a reflection stop counting) inside the template's circular
+    window.
+
+    Returns
+    -------
+    (u_px, v_px, converged)
+    """
+    gx, gy, key_n, win = tmpl.gx, tmpl.gy, tmpl.key_n, tmpl.window
+    converged = False
+    weights = win
+    for it in range(iterations):
+        patch = tmpl._normalise(_patch(gray, tmpl.size, u, v, lens))
+        err = patch - key_n
+        if it >= 2:  # robust re-weighting once roughly aligned
+            scale = 1.4826 * float(np.median(np.abs(err[win > 0.5]))) + 1e-3
+            c = 4.685 * scale
+            rr = np.clip(1.0 - (err / c) ** 2, 0.0, None)
+            weights = win * rr * rr
+        wgx, wgy = weights * gx, weights * gy
+        h11, h12, h22 = float((wgx * gx).sum()), float((wgx * gy).sum()), float((wgy * gy).sum())
+        b1, b2 = float((wgx * err).sum()), float((wgy * err).sum())
+        det = h11 * h22 - h12 * h12
+        if det <= 1e-9:
+            break
+        du = -(h22 * b1 - h12 * b2) / det
+        dv = -(h11 * b2 - h12 * b1) / det
+        u, v = u + du, v + dv
+        if du * du + dv * dv < 1e-6:
+            converged = True
+            break
+    return u, v, converged
+
+
+def refine_centroid(gray: np.ndarray, tmpl: Template, u: float, v: float, *,
+                    iterations: int = 3, lens: Lens | None = None) -> tuple[float, float]:
+    """Centroid of the marker's contrast against its surround, within the marker's radius.
+
+    Weights are ``|I - I_ring_mean|`` inside ``radius_px + 1`` of the current estimate,
+    iterated a few times so the window re-centres.
+    """
+    r = tmpl.radius_px + 1.0
+    for _ in range(iterations):
+        p = _patch(gray, tmpl.size, u, v, lens)
+        rr = np.hypot(tmpl.xx, tmpl.yy)
+        inner = np.clip(r - rr + 0.5, 0, 1)
+        ring = (rr > r + 1) & (rr < r + 3)
+        ref = float(p[ring].mean()) if ring.any() else float(p.mean())
+        wgt = np.abs(p - ref) * inner
+        s = float(wgt.sum())
+        if s <= 0:
+            break
+        u += float((wgt * tmpl.xx).sum() / s)
+        v += float((wgt * tmpl.yy).sum() / s)
+    return u, v
+
+
+def update_template(tmpl: Template, gray: np.ndarray, u: float, v: float, score: float,
+                    params: TrackingParams, lens: Lens | None = None) -> None:
+    """The template policy, in one place.
+
+    * ``score >= template_update_high`` (good match): keep the template; it still fits, and
+      every update would add the position error of this frame to all later frames.
+    * ``template_update_low <= score < template_update_high`` (fair match): the marker's
+      appearance has changed (lighting, perspective, blur), so the *search* template becomes
+      ``(1 - template_blend) * key + template_blend * patch``, the patch resampled at the
+      sub-pixel position just found. It is always a blend with the **key-frame** template,
+      never with the previous template, so errors cannot accumulate: no drift (unlike
+      Tracker's AutoTracker, whose template evolves 20 % per frame from the previous one).
+    * ``score < template_update_low`` (poor match: occlusion, motion blur, a reflection):
+      keep the template, so the occluder is never learned.
+
+    The sub-pixel refinement always aligns the key-frame template, whatever the search
+    template is, so the tracked point stays the point the user marked.
+    """
+    if params.template_update_low <= score < params.template_update_high:
+        patch = _patch(gray, tmpl.size, u, v, lens)
+        a = params.template_blend
+        tmpl.current = ((1.0 - a) * tmpl.key + a * patch).astype(np.float32)
+
+
+def track_step(gray: np.ndarray, tmpl: Template, u_pred: float, v_pred: float,
+               radius_px: float, params: TrackingParams, lens: Lens | None = None
+               ) -> StepResult:
+    """Find the marker in one frame.
+
+    Parameters
+    ----------
+    gray : ndarray, shape (H, W), float32
+        The frame in grey levels.
+    tmpl : Template
+        The appearance model (its search template may be updated by the caller).
+    u_pred, v_pred : float
+        Predicted centre, px.
+    radius_px : float
+        Search half-size around the prediction, px.
+
+    Returns
+    -------
+    StepResult
+        Lost (``ok=False``, NaN centre) when the score is below ``lost_score`` or the search
+        window does not fit in the image; a lost frame is data, never an exception.
+    """
+    w, h = lens.ideal_size if lens is not None else (gray.shape[1], gray.shape[0])
+    u_pred = float(np.clip(u_pred, 0, w - 1))
+    v_pred = float(np.clip(v_pred, 0, h - 1))
+    found = _search(gray, tmpl, u_pred, v_pred, radius_px, lens)
+    if found is None:
+        return StepResult(math.nan, math.nan, 0.0, False)
+    u, v, score = found
+    if score < params.lost_score:
+        return StepResult(math.nan, math.nan, score, False)
+    if params.subpixel == "lk":
+        u1, v1, _ = refine_lk(gray, tmpl, u, v, iterations=params.lk_iterations, lens=lens)
+        if math.hypot(u1 - u, v1 - v) <= params.lk_max_shift_px:
+            u, v = u1, v1
+    elif params.subpixel == "gaussian":
+        iu, iv = round(u), round(v)
+        smap = _search_score_map(gray, tmpl, iu, iv, lens)
+        _, _, _, (ix, iy) = __import__("cv2").minMaxLoc(smap)
+        dx, dy = gaussian_peak(smap, iy, ix)
+        u = iu + (ix - (smap.shape[1] - 1) / 2.0) + dx
+        v = iv + (iy - (smap.shape[0] - 1) / 2.0) + dy
+    elif params.subpixel == "centroid":
+        u, v = refine_centroid(gray, tmpl, u, v, lens=lens)
+    if not (0 <= u <= w - 1 and 0 <= v <= h - 1):
+        return StepResult(math.nan, math.nan, score, False)
+    return StepResult(float(u), float(v), score, True)
+
+
+class _Predictor:
+    """Constant-velocity prediction from the last two found positions (px per frame)."""
+
+    def __init__(self, frame: int, u: float, v: float):
+        self.hist: list[tuple[int, float, float]] = [(frame, u, v)]
+        self.lost_since_found = False
+
+    def found(self, frame: int, u: float, v: float) -> None:
+        self.hist = (self.hist + [(frame, u, v)])[-2:]
+        self.lost_since_found = False
+
+    def lost(self) -> None:
+        self.lost_since_found = True
+
+    def predict(self, frame: int, params: TrackingParams) -> tuple[float, float, float]:
+        """(u, v, search radius) for ``frame``."""
+        f1, u1, v1 = self.hist[-1]
+        if len(self.hist) < 2:
+            return u1, v1, params.reacquire_radius_px
+        f0, u0, v0 = self.hist[-2]
+        k = (frame - f1) / (f1 - f0)
+        u, v = u1 + (u1 - u0) * k, v1 + (v1 - v0) * k
+        radius = params.reacquire_radius_px if self.lost_since_found else params.search_radius_px
+        return u, v, radius
+
+
+def _template_size(radius_px: float, params: TrackingParams) -> int:
+    half = max(3, int(math.ceil(params.template_scale * radius_px)))
+    return 2 * half + 1
+
+
+class _Progress:
+    """A one-line progress bar on stderr for long videos (no dependency)."""
+
+    def __init__(self, total: int | None, enabled: bool, stream=sys.stderr):
+        self.total, self.enabled, self.stream = total, enabled and bool(total), stream
+        self.n, self.t0, self.last = 0, time.perf_counter(), 0.0
+
+    def tick(self) -> None:
+        self.n += 1
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if now - self.last < 0.5 and self.n < self.total:
+            return
+        self.last = now
+        frac = min(self.n / self.total, 1.0)
+        bar = "#" * int(30 * frac)
+        fps = self.n / max(now - self.t0, 1e-9)
+        self.stream.write(f"\rtracking [{bar:<30}] {self.n}/{self.total} frames {fps:7.0f} fps")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def track_frames(frames: Iterable[tuple[int, float, np.ndarray]], marker: Marker,
+                 params: TrackingParams, *, n_frames: int | None = None,
+                 camera_matrix=None, dist_coeffs=None) -> pd.DataFrame:
+    """Track the marker through a sequence of frames.
+
+    Parameters
+    ----------
+    frames : iterable of (frame_index, t_video_s, bgr)
+        As yielded by :func:`pipeline.video.iter_frames`, in order from frame 0.
+    marker : Marker
+        The marked point in its key frame (raw pixels).
+    params : TrackingParams
+    n_frames : int, optional
+        Number of frames (for the progress bar).
+    camera_matrix : array (3, 3), optional
+    dist_coeffs : array (4..8,), optional
+        The lens model of ``calibration``; when both are given the marker is tracked in the
+        undistorted image (see :class:`Lens`); positions are always reported in raw pixels.
+
+    Returns
+    -------
+    DataFrame
+        ``frame, t_video_s, u_px, v_px, score, lost`` (track.csv), one row per frame; lost
+        frames have NaN ``u_px, v_px``.
+
+    Raises
+    ------
+    PipelineError
+        If the marker's centre is outside the image (key ``marker.center_px``) or the video
+        ends before ``marker.frame`` (key ``marker.frame``).
+    """
+    rows: dict[int, tuple[float, float, float, float, bool]] = {}
+    before: list[tuple[int, float, np.ndarray]] = []  # grey frames before the key frame
+    tmpl: Template | None = None
+    lens: Lens | None = None
+    progress = _Progress(n_frames, n_frames is not None and n_frames >= params.progress_min_frames)
+    t0 = time.perf_counter()
+    n_seen = 0
+
+    def run(i: int, t: float, gray: np.ndarray, p: _Predictor) -> None:
+        u, v, radius = p.predict(i, params)
+        res = track_step(gray, tmpl, u, v, radius, params, lens)
+        if res.ok:
+            p.found(i, res.u_px, res.v_px)
+            update_template(tmpl, gray, res.u_px, res.v_px, res.score, params, lens)
+        else:
+            p.lost()
+        rows[i] = (t, res.u_px, res.v_px, res.score, not res.ok)
+
+    for i, t, bgr in frames:
+        n_seen += 1
+        gray = to_gray(bgr)
+        if i < marker.frame:
+            before.append((i, t, gray))
+        elif i == marker.frame:
+            h, w = gray.shape
+            if not (0 <= marker.u_px <= w - 1 and 0 <= marker.v_px <= h - 1):
+                raise PipelineError(f"the marker centre ({marker.u_px}, {marker.v_px}) is outside "
+                                    f"the {w}x{h} image; expected 0 <= u <= {w - 1}, "
+                                    f"0 <= v <= {h - 1}", key="marker.center_px")
+            lens = Lens((w, h), camera_matrix, dist_coeffs)
+            u0, v0 = lens.to_ideal(marker.u_px, marker.v_px)
+            size = _template_size(marker.radius_px, params)
+            tmpl = Template(_patch(gray, size, u0, v0, lens), marker.radius_px)
+            rows[i] = (t, u0, v0, 1.0, False)
+            pred = _Predictor(i, u0, v0)
+            back = _Predictor(i, u0, v0)
+            for j, tj, gj in reversed(before):   # frames before the key frame: backwards
+                run(j, tj, gj, back)
+            before.clear()
+        else:
+            run(i, t, gray, pred)
+        progress.tick()
+    progress.close()
+    if tmpl is None:
+        raise PipelineError(f"the video has only {n_seen} frames, so the marker's frame "
+                            f"{marker.frame} does not exist", key="marker.frame")
+    dt = time.perf_counter() - t0
+    idx = sorted(rows)
+    data = np.array([rows[i] for i in idx], dtype=float)
+    u_raw, v_raw = lens.to_raw(data[:, 1], data[:, 2])
+    key = idx.index(marker.frame)
+    u_raw[key], v_raw[key] = marker.u_px, marker.v_px   # the user's click, exactly
+    track = pd.DataFrame({
+        "frame": np.asarray(idx, dtype=int),
+        "t_video_s": data[:, 0],
+        "u_px": u_raw,
+        "v_px": v_raw,
+        "score": data[:, 3],
+        "lost": data[:, 4].astype(bool),
+    })
+    log.info("tracked %d frames in %.2f s (%.0f frames/s, decoding included); %d lost",
+             len(track), dt, len(track) / max(dt, 1e-9), int(track["lost"].sum()))
+    return track
+
+
+def prefetch(iterator: Iterator, depth: int = 16) -> Iterator:
+    """Run ``iterator`` (frame decoding) in a background thread, ``depth`` items ahead.
+
+    OpenCV releases the GIL while decoding, so decoding and tracking overlap on two cores.
+    Exceptions of the producer are re-raised in the consumer.
+    """
+    q: queue.Queue = queue.Queue(maxsize=depth)
+    done = object()
+    stop = threading.Event()
+
+    def produce() -> None:
+        try:
+            for item in iterator:
+                if stop.is_set():
+                    return
+                q.put(item)
+            q.put(done)
+        except BaseException as exc:  # handed to the consumer
+            q.put(exc)
+
+    th = threading.Thread(target=produce, daemon=True)
+    th.start()
+    try:
+        while True:
+            item = q.get()
+            if item is done:
+                break
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+    finally:
+        stop.set()
+        while th.is_alive():   # drain so the producer can finish
+            try:
+                q.get_nowait()
+            except queue.Empty:
+                th.join(timeout=0.05)
+
+
+def track_video(path, marker: Marker, params: TrackingParams, *,
+                fps_override: float | None = None, camera_matrix=None,
+                dist_coeffs=None) -> pd.DataFrame:
+    """Decode ``path`` (in a background thread) and track the marker (:func:`track_frames`)."""
+    from pipeline.video import iter_frames, probe_video
+
+    info = probe_video(path, fps_override)
+    return track_frames(prefetch(iter_frames(path, fps_override)), marker, params,
+                        n_frames=info.n_frames, camera_matrix=camera_matrix,
+                        dist_coeffs=dist_coeffs)
+
+
+def to_tracker_text(track: pd.DataFrame, *, width: int, height: int,
+                    name: str = "slipstudy marker") -> str:
+    """Our track as delimited text that Tracker imports as a data track.
+
+    Tracker's data-track format: an optional first line with the track's name, then a header
+    row of column names (``t``, ``x``, ``y``), then one tab-separated row per step. Positions
+    are in Tracker's *default* coordinate system of the video (origin at the image centre,
+    y up, 1 unit = 1 pixel), so the imported track lies on the marker in a fresh Tracker tab.
+    Tracker's image positions put pixel corners on integers (pixel centres at ``+0.5``);
+    ours (OpenCV's) put pixel centres on integers. Lost frames are left out (no invented
+    positions); ``frame`` and ``score`` columns follow for reference.
+    """
+    ok = ~track["lost"].astype(bool)
+    t = track.loc[ok, "t_video_s"].to_numpy(float)
+    x = track.loc[ok, "u_px"].to_numpy(float) + 0.5 - width / 2.0
+    y = height / 2.0 - (track.loc[ok, "v_px"].to_numpy(float) + 0.5)
+    lines = [name, "t\tx\ty\tframe\tscore"]
+    for ti, xi, yi, fi, si in zip(t, x, y, track.loc[ok, "frame"], track.loc[ok, "score"]):
+        lines.append(f"{ti:.6f}\t{xi:.4f}\t{yi:.4f}\t{int(fi)}\t{si:.4f}")
+    return "\n".join(lines) + "\n"
 
 
 def main(argv: Sequence[str] | None = None) -> None:
+    from pipeline.config import read_yaml
+    from pipeline.io import atomic_path, write_csv
+    from pipeline.video import probe_video
+
     parser = stage_parser(__doc__)
     parser.add_argument("--meta", required=True)
     parser.add_argument("--video", required=True)
     parser.add_argument("--out-track", required=True)
     parser.add_argument("--out-tracker-text", required=True)
-    parser.parse_args(argv)
-    not_implemented("track")
+    args = parser.parse_args(argv)
+    try:
+        meta = read_yaml(args.meta)
+        params = TrackingParams.from_config(args.params.get("tracking"))
+        marker = Marker.from_meta(meta)
+        fps = (meta.get("video") or {}).get("fps")
+        info = probe_video(args.video, fps)
+        try:
+            cal = meta.get("calibration") or {}
+            track = track_video(args.video, marker, params, fps_override=fps,
+                                camera_matrix=cal.get("camera_matrix"),
+                                dist_coeffs=cal.get("dist_coeffs"))
+        except PipelineError as exc:
+            f = args.meta if exc.key and exc.key.startswith("marker") else args.video
+            raise exc.with_context(drive=args.drive, file=f) from None
+    except PipelineError as exc:
+        raise exc.with_context(drive=args.drive, file=args.video) from None
+    write_csv(args.out_track, track)
+    with atomic_path(args.out_tracker_text) as tmp:
+        tmp.write_text(to_tracker_text(track, width=info.width, height=info.height,
+                                       name=f"{args.drive} marker"), encoding="utf-8")
 
 
 if __name__ == "__main__":
