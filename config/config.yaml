@@ -25,10 +25,17 @@ tracking:
   lost_score: 0.6             # normalised-correlation score below which a frame is `lost`
   template_update_low: 0.80   # replace the template only on fair matches, between these two scores
   template_update_high: 0.95
+  template_blend: 0.5         # weight of the current patch in an updated template (rest: key frame)
+  template_scale: 1.6         # template half-size, in marker radii
+  subpixel: lk                # lk (key-template alignment) | quadratic | gaussian | centroid
+  lk_iterations: 12           # Lucas-Kanade iterations per frame (at most)
+  lk_max_shift_px: 1.5        # LK result rejected if further than this from the peak fit
+  progress_min_frames: 300    # progress bar on stderr from this many frames on
 
 trajectory:
   savgol_window_s: 0.25       # Savitzky-Golay window for positions, speed and acceleration
   savgol_polyorder: 3
+  max_gap_s: 0.2              # lost-frame gaps longer than this split the smoothing into segments
 
 sync:
   max_offset_s: 10.0          # search range of the clock offset

@@ -1,19 +1,216 @@
-"""Calibrated, smoothed marker trajectory on the log clock (trajectory.csv)."""
+"""Calibrated, smoothed marker trajectory on the log clock (trajectory.csv).
+
+``track_to_world`` maps the visible frames of ``track.csv`` to metres (``pipeline.calibration``);
+``smooth_trajectory`` smooths them with a Savitzky–Golay filter and differentiates:
+
+* the window is ``savgol_window_s`` seconds (an odd number of samples, at least
+  ``polyorder + 2``), the polynomial order ``savgol_polyorder``; position, velocity and
+  acceleration come from the same local polynomial fits (``scipy.signal.savgol_filter`` with
+  ``deriv=0, 1, 2``), which at the ends of a segment are fitted to the segment's first/last
+  window (``mode="interp"``), not padded;
+* lost frames are gaps. The visible frames are split into *segments* at gaps longer than
+  ``max_gap_s``; each segment is smoothed on its own. Inside a segment, short gaps are bridged
+  by linear interpolation **for the filter only**: the output has rows at visible frames only,
+  never at invented ones;
+* ``v_mps`` is the speed ``|(vx, vy)|``; ``a_mps2`` the tangential acceleration
+  ``(v . a) / |v|`` (0 where the speed is below 1 mm/s, where the direction is undefined);
+* ``s_m`` is the path length on the *smoothed* positions (so tracking jitter, above all at
+  rest, adds next to no length); across a gap between segments the straight chord between
+  the segment ends is added (the least distance the marker travelled).
+"""
 from __future__ import annotations
 
+import logging
+from dataclasses import dataclass
 from typing import Sequence
 
-from pipeline.cli import not_implemented, run_stage, stage_parser
+import numpy as np
+import pandas as pd
+
+from pipeline.cli import run_stage, stage_parser
+from pipeline.errors import PipelineError
+
+log = logging.getLogger("slipstudy.trajectory")
+
+TRAJECTORY_COLUMNS = ["t_s", "x_m", "y_m", "s_m", "v_mps", "a_mps2"]
+_REST_SPEED_MPS = 1e-3
+
+
+@dataclass(frozen=True)
+class TrajectoryParams:
+    """Tunables of the smoother (config section ``trajectory:``)."""
+
+    savgol_window_s: float = 0.25
+    savgol_polyorder: int = 3
+    max_gap_s: float = 0.2
+
+    @classmethod
+    def from_config(cls, section: dict | None) -> "TrajectoryParams":
+        section = section or {}
+        return cls(**{k: type(getattr(cls, k))(v) for k, v in section.items()
+                      if k in cls.__dataclass_fields__})
+
+
+def track_to_world(track: pd.DataFrame, calibration) -> pd.DataFrame:
+    """Visible frames of a track in world metres.
+
+    Parameters
+    ----------
+    track : DataFrame
+        ``track.csv``: ``frame, t_video_s, u_px, v_px, score, lost``.
+    calibration : pipeline.calibration.Calibration
+
+    Returns
+    -------
+    DataFrame
+        ``t_video_s, x_m, y_m`` (plus ``frame``), one row per visible frame, time-ordered.
+    """
+    for col in ("t_video_s", "u_px", "v_px", "lost"):
+        if col not in track.columns:
+            raise PipelineError(f"missing column (expected frame, t_video_s, u_px, v_px, "
+                                f"score, lost)", key=col)
+    lost = track["lost"].astype(str).str.lower().isin(["true", "1"])
+    ok = ~lost & track["u_px"].notna() & track["v_px"].notna()
+    vis = track.loc[ok].sort_values("t_video_s")
+    x, y = calibration.image_to_world(vis["u_px"].to_numpy(float), vis["v_px"].to_numpy(float))
+    out = pd.DataFrame({"t_video_s": vis["t_video_s"].to_numpy(float), "x_m": x, "y_m": y})
+    if "frame" in vis.columns:
+        out.insert(0, "frame", vis["frame"].to_numpy(int))
+    return out.reset_index(drop=True)
+
+
+def _odd_window(n: int, polyorder: int, n_avail: int) -> int:
+    n = max(n, polyorder + 2)
+    n = min(n, n_avail)
+    if n % 2 == 0:
+        n -= 1
+    return n
+
+
+def _smooth_segment(t: np.ndarray, x: np.ndarray, y: np.ndarray, window_s: float,
+                    polyorder: int) -> tuple[np.ndarray, ...]:
+    """Smooth one segment; returns x, y, vx, vy, ax, ay at the segment's samples."""
+    from scipy.signal import savgol_filter
+
+    n = len(t)
+    if n == 1:
+        z = np.zeros(1)
+        return x.copy(), y.copy(), z, z, z, z
+    dts = np.diff(t)
+    dt = float(np.median(dts))
+    # Uniform grid through the segment (bridges short gaps for the filter only).
+    k = np.rint((t - t[0]) / dt).astype(int)
+    grid_t = t[0] + np.arange(k[-1] + 1) * dt
+    gx = np.interp(grid_t, t, x)
+    gy = np.interp(grid_t, t, y)
+    m = len(grid_t)
+    win = _odd_window(int(round(window_s / dt)) | 1, polyorder, m)
+    order = min(polyorder, win - 1)
+    if win < 3:  # two or three samples: finite differences
+        vx = np.gradient(gx, dt)
+        vy = np.gradient(gy, dt)
+        res = gx, gy, vx, vy, np.zeros(m), np.zeros(m)
+    else:
+        kw = dict(window_length=win, polyorder=order, delta=dt, mode="interp")
+        res = (savgol_filter(gx, deriv=0, **kw), savgol_filter(gy, deriv=0, **kw),
+               savgol_filter(gx, deriv=1, **kw), savgol_filter(gy, deriv=1, **kw),
+               savgol_filter(gx, deriv=2, **kw) if order >= 2 else np.zeros(m),
+               savgol_filter(gy, deriv=2, **kw) if order >= 2 else np.zeros(m))
+    # back to the visible samples (grid points nearest to them)
+    k = np.clip(k, 0, m - 1)
+    return tuple(r[k] for r in res)
+
+
+def smooth_trajectory(t_s, x_m, y_m, *, window_s: float, polyorder: int,
+                      max_gap_s: float | None = None) -> pd.DataFrame:
+    """Savitzky–Golay smoothed positions, path length, speed and tangential acceleration.
+
+    Parameters
+    ----------
+    t_s, x_m, y_m : array_like, shape (n,)
+        Visible samples, time-ordered (s, m).
+    window_s : float
+        Filter window, seconds.
+    polyorder : int
+        Local polynomial order.
+    max_gap_s : float, optional
+        Gaps longer than this split the samples into separately smoothed segments; default
+        ``window_s``.
+
+    Returns
+    -------
+    DataFrame
+        ``t_s, x_m, y_m, s_m, v_mps, a_mps2``, one row per input sample.
+    """
+    t = np.asarray(t_s, float)
+    x = np.asarray(x_m, float)
+    y = np.asarray(y_m, float)
+    if not (len(t) == len(x) == len(y)):
+        raise ValueError("t_s, x_m and y_m must have the same length")
+    if len(t) == 0:
+        return pd.DataFrame({c: np.zeros(0) for c in TRAJECTORY_COLUMNS})
+    if np.any(np.diff(t) <= 0):
+        raise PipelineError("time is not strictly increasing", key="t_video_s")
+    max_gap = window_s if max_gap_s is None else max_gap_s
+    dts = np.diff(t)
+    dt_med = float(np.median(dts)) if len(dts) else 1.0
+    cuts = np.flatnonzero(dts > max(max_gap, 1.5 * dt_med)) + 1
+    bounds = np.concatenate([[0], cuts, [len(t)]])
+    parts = []
+    s_prev_end = 0.0
+    last_xy = None
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        sx, sy, vx, vy, ax, ay = _smooth_segment(t[a:b], x[a:b], y[a:b], window_s, polyorder)
+        steps = np.hypot(np.diff(sx), np.diff(sy))
+        start = s_prev_end + (0.0 if last_xy is None else
+                              float(np.hypot(sx[0] - last_xy[0], sy[0] - last_xy[1])))
+        s = start + np.concatenate([[0.0], np.cumsum(steps)])
+        speed = np.hypot(vx, vy)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            a_t = np.where(speed > _REST_SPEED_MPS, (vx * ax + vy * ay) / speed, 0.0)
+        parts.append(pd.DataFrame({"t_s": t[a:b], "x_m": sx, "y_m": sy, "s_m": s,
+                                   "v_mps": speed, "a_mps2": a_t}))
+        s_prev_end, last_xy = float(s[-1]), (sx[-1], sy[-1])
+    if len(parts) > 1:
+        log.info("trajectory: %d segments (gaps longer than %.3f s are not bridged)",
+                 len(parts), max_gap)
+    return pd.concat(parts, ignore_index=True)
 
 
 def main(argv: Sequence[str] | None = None) -> None:
+    from pipeline.calibration import calibration_from_meta
+    from pipeline.config import read_yaml
+    from pipeline.io import read_json, write_csv
+
     parser = stage_parser(__doc__)
     parser.add_argument("--meta", required=True)
     parser.add_argument("--track", required=True)
     parser.add_argument("--sync", required=True)
     parser.add_argument("--out-trajectory", required=True)
-    parser.parse_args(argv)
-    not_implemented("trajectory")
+    args = parser.parse_args(argv)
+    params = TrajectoryParams.from_config(args.params.get("trajectory"))
+    meta = read_yaml(args.meta)
+    calibration = calibration_from_meta(meta, drive=args.drive, file=args.meta)
+    try:
+        track = pd.read_csv(args.track)
+        world = track_to_world(track, calibration)
+    except PipelineError as exc:
+        raise exc.with_context(drive=args.drive, file=args.track) from None
+    sync = read_json(args.sync)
+    offset = sync.get("offset_s")
+    if offset is None or not np.isfinite(float(offset)):
+        raise PipelineError("expected a number offset_s (t_log - t_video)", drive=args.drive,
+                            file=args.sync, key="offset_s")
+    if len(world) < 2:
+        raise PipelineError(f"only {len(world)} visible frames: the marker was lost in "
+                            f"(nearly) all of the video", drive=args.drive, file=args.track,
+                            key="lost")
+    traj = smooth_trajectory(world["t_video_s"].to_numpy() + float(offset), world["x_m"],
+                             world["y_m"], window_s=params.savgol_window_s,
+                             polyorder=params.savgol_polyorder, max_gap_s=params.max_gap_s)
+    log.info("trajectory: %d samples, path %.3f m, max speed %.3f m/s", len(traj),
+             float(traj["s_m"].iloc[-1]), float(traj["v_mps"].max()))
+    write_csv(args.out_trajectory, traj[TRAJECTORY_COLUMNS])
 
 
 if __name__ == "__main__":

@@ -37,12 +37,19 @@ properties:
       lost_score: {type: number, minimum: 0, maximum: 1, default: 0.6}
       template_update_low: {type: number, minimum: 0, maximum: 1, default: 0.8}
       template_update_high: {type: number, minimum: 0, maximum: 1, default: 0.95}
+      template_blend: {type: number, minimum: 0, maximum: 1, default: 0.5, description: "weight of the current patch in a template updated on a fair match; the rest is the key-frame template"}
+      template_scale: {type: number, minimum: 1, maximum: 4, default: 1.6, description: template half-size in marker radii}
+      subpixel: {type: string, enum: [lk, quadratic, gaussian, centroid], default: lk, description: "sub-pixel refinement: Lucas-Kanade alignment of the key-frame template, quadratic or Gaussian peak fit on the score map, or the marker's contrast centroid"}
+      lk_iterations: {type: integer, minimum: 1, maximum: 100, default: 12, description: maximum Lucas-Kanade iterations per frame}
+      lk_max_shift_px: {type: number, exclusiveMinimum: 0, default: 1.5, description: the LK result is rejected when it lies further than this from the peak fit}
+      progress_min_frames: {type: integer, minimum: 1, default: 300, description: videos with at least this many frames draw a progress bar on stderr}
   trajectory:
     type: object
     additionalProperties: false
     properties:
       savgol_window_s: {type: number, exclusiveMinimum: 0, default: 0.25}
       savgol_polyorder: {type: integer, minimum: 1, maximum: 5, default: 3}
+      max_gap_s: {type: number, exclusiveMinimum: 0, default: 0.2, description: "gaps of lost frames longer than this split the trajectory into separately smoothed segments (shorter ones are bridged for the filter only)"}
   sync:
     type: object
     additionalProperties: false
