@@ -1,9 +1,303 @@
-"""Write one drive's Rerun recording (recording.rrd)."""
+"""Write one drive's Rerun recording (recording.rrd).
+
+What is in it (entity paths; every time-varying entity sits on the timeline ``t_s``, the log clock):
+
+- ``video/frame``: the camera frames as JPEG ``EncodedImage`` at reduced size, each at
+  ``t_video_s + offset_s`` (also on the ``frame`` sequence timeline); ``video/marker`` the tracked
+  point (green, labelled with its score; red and labelled ``lost`` at the last known position
+  when the frame is lost); ``video/trail`` the last ``trail_s`` seconds of the tracked point.
+- ``plane/...``: the paths in the world plane (metres, z = 0): ``plane/tracked``,
+  ``plane/commanded`` (wheel odometry from the commanded wheel displacements),
+  ``plane/simulated``, ``plane/wheels/<wheel>`` (simulated wheel tracks), each a static
+  ``LineStrips3D`` ``path`` with a moving ``position`` point.
+- ``series/...``: speeds, slip ratio, fitted torque, per-wheel forces, tracking score, as
+  ``Scalars`` sent column-wise with ``send_columns`` and styled once with static ``SeriesLines``.
+- a blueprint (video, plane, four time-series views) sent with the recording, so the viewer opens
+  laid out.
+
+Why JPEG frames rather than an H.264 ``AssetVideo``: the native viewer decodes H.264 only through
+an ``ffmpeg`` executable on the user's PATH, while JPEG images decode in every viewer; each frame
+stays individually addressable; downscaling to ``max_width_px`` keeps the file small (a few tens
+of kB per frame).
+
+Why the plane is a 3D view seen from above rather than a 2D view: Rerun's 2D views draw y
+downwards (image convention); the world plane has y up. In a 3D view with ``Z_UP`` coordinates
+the paths keep their true coordinates (hovering shows the real x, y) and the camera looks
+straight down, so it reads as a map.
+"""
 from __future__ import annotations
 
-from typing import Sequence
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator, Sequence
 
-from pipeline.cli import not_implemented, run_stage, stage_parser
+import cv2
+import numpy as np
+import pandas as pd
+import rerun as rr
+import rerun.blueprint as rrb
+import yaml
+
+from pipeline.cli import run_stage, stage_parser
+from pipeline.errors import PipelineError
+from pipeline.io import atomic_path, read_json
+from pipeline.plots import (WHEELS, check_fit, dead_reckoning, initial_heading_rad,
+                            read_table, torque_course, wheel_tracks)
+
+TIMELINE = "t_s"
+APPLICATION_ID = "slipstudy"
+
+GREEN = (40, 200, 60)
+RED = (230, 30, 30)
+COLOURS = {"v_track": (20, 20, 20), "v_cmd": (214, 39, 40), "v_sim": (31, 119, 180),
+           "tracked": (255, 255, 255), "commanded": (214, 39, 40), "simulated": (31, 119, 180),
+           "left": (44, 160, 44), "right": (148, 103, 189), "paper": (128, 128, 128),
+           "FL": (27, 158, 119), "FR": (217, 95, 2), "RL": (117, 112, 179), "RR": (231, 41, 138),
+           "slip": (240, 240, 240), "score": (200, 200, 60)}
+TRACK_COLUMNS = ("frame", "t_video_s", "u_px", "v_px", "score", "lost")
+
+
+@dataclass(frozen=True)
+class RecordingParams:
+    """Tunables of the recording (sizes in pixels, times in seconds)."""
+
+    max_width_px: int = 640     # frames wider than this are downscaled (keeps the .rrd small)
+    jpeg_quality: int = 75      # 0..100
+    trail_s: float = 2.0        # length of the drawn trail of the tracked point
+    max_fps: float = 30.0       # frames closer together than 1/max_fps are skipped (0 = log all)
+
+
+@dataclass(frozen=True)
+class DriveRecordingData:
+    """Inputs of one drive's recording (tables as in SPEC section 3)."""
+
+    drive_id: str
+    video: Path
+    fps_override: float | None
+    offset_s: float
+    track: pd.DataFrame        # frame, t_video_s, u_px, v_px, score, lost
+    trajectory: pd.DataFrame   # t_s, x_m, y_m, s_m, v_mps, ...
+    commanded: pd.DataFrame    # t_s, FL_m .. RR_m, s_cmd_m, v_cmd_mps
+    slip: pd.DataFrame         # t_s, ..., v_track_mps, v_cmd_mps, slip_ratio, phase
+    fit: dict
+    simulation: pd.DataFrame   # t_s, x_m, y_m, beta_rad, ..., v_mps, Fx_*_N
+    robot: dict
+
+
+# ----------------------------------------------------------------------------- video
+
+def _frames(video: Path, fps_override: float | None) -> Iterator[tuple[int, float, np.ndarray]]:
+    from pipeline.video import iter_frames
+
+    yield from iter_frames(video, fps_override=fps_override)
+
+
+def encode_jpeg(bgr: np.ndarray, *, max_width_px: int, quality: int) -> tuple[bytes, float]:
+    """JPEG bytes of a frame downscaled to at most ``max_width_px`` wide, and the scale used."""
+    h, w = bgr.shape[:2]
+    scale = min(1.0, max_width_px / float(w))
+    if scale < 1.0:
+        bgr = cv2.resize(bgr, (max(1, round(w * scale)), max(1, round(h * scale))),
+                         interpolation=cv2.INTER_AREA)
+    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise PipelineError("JPEG encoding of a video frame failed")
+    return buf.tobytes(), scale
+
+
+def log_video(rec: rr.RecordingStream, data: DriveRecordingData, params: RecordingParams) -> int:
+    """Log the frames with the tracked point, its trail and lost-frame markers; return frames logged."""
+    track = data.track.set_index("frame")
+    visible = track[~track["lost"]]
+    vis_frames = visible.index.to_numpy()
+    vis_t = visible["t_video_s"].to_numpy(float)
+    vis_uv = visible[["u_px", "v_px"]].to_numpy(float)
+    n_logged = 0
+    last_uv = None
+    next_t = -np.inf
+    for i, t_video, bgr in _frames(data.video, data.fps_override):
+        row = track.loc[i] if i in track.index else None
+        if row is not None and not bool(row["lost"]):
+            last_uv = np.array([row["u_px"], row["v_px"]], float)
+        if t_video < next_t - 1e-9:
+            continue
+        next_t = t_video + (1.0 / params.max_fps if params.max_fps > 0 else 0.0)
+        jpeg, scale = encode_jpeg(bgr, max_width_px=params.max_width_px, quality=params.jpeg_quality)
+        rec.set_time("frame", sequence=int(i))
+        rec.set_time(TIMELINE, duration=float(t_video) + data.offset_s)
+        rec.log("video/frame", rr.EncodedImage(contents=jpeg, media_type="image/jpeg"))
+        # trail: visible positions within trail_s before this frame
+        in_trail = (vis_frames <= i) & (vis_t >= t_video - params.trail_s)
+        if in_trail.sum() >= 2:
+            rec.log("video/trail", rr.LineStrips2D([vis_uv[in_trail] * scale], colors=[GREEN],
+                                                   radii=[1.0]))
+        else:
+            rec.log("video/trail", rr.Clear(recursive=False))
+        lost = row is None or bool(row["lost"])
+        if not lost:
+            rec.log("video/marker", rr.Points2D([last_uv * scale], colors=[GREEN], radii=[3.0],
+                                                labels=[f"score {float(row['score']):.2f}"],
+                                                show_labels=False))
+        elif last_uv is not None:
+            rec.log("video/marker", rr.Points2D([last_uv * scale], colors=[RED], radii=[5.0],
+                                                labels=["lost"], show_labels=True))
+        else:
+            rec.log("video/marker", rr.Clear(recursive=False))
+        n_logged += 1
+    return n_logged
+
+
+# ----------------------------------------------------------------------------- plane
+
+def _xyz(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    return np.column_stack([np.asarray(x, float), np.asarray(y, float), np.zeros(len(x))])
+
+
+def plane_paths(data: DriveRecordingData) -> dict[str, pd.DataFrame]:
+    """The planar paths ``{name: DataFrame[t_s, x_m, y_m]}``: tracked, commanded (odometry), simulated."""
+    traj = data.trajectory
+    dr = dead_reckoning(data.commanded, track_m=float(data.robot.get("track_m", 0.358)),
+                        x0_m=float(traj["x_m"].iloc[0]), y0_m=float(traj["y_m"].iloc[0]),
+                        heading0_rad=initial_heading_rad(traj), t_ref_s=float(traj["t_s"].iloc[0]))
+    dr = dr[(dr["t_s"] >= traj["t_s"].iloc[0]) & (dr["t_s"] <= traj["t_s"].iloc[-1])]
+    return {"tracked": traj[["t_s", "x_m", "y_m"]],
+            "commanded": dr[["t_s", "x_m", "y_m"]],
+            "simulated": data.simulation[["t_s", "x_m", "y_m"]]}
+
+
+def log_plane(rec: rr.RecordingStream, data: DriveRecordingData) -> None:
+    """Static paths and wheel tracks, and a moving point per path on ``t_s``."""
+    rec.log("plane", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    widths = {"tracked": 0.008, "commanded": 0.005, "simulated": 0.005}
+    for name, path in plane_paths(data).items():
+        if len(path) == 0:
+            continue
+        xyz = _xyz(path["x_m"], path["y_m"])
+        rec.log(f"plane/{name}/path", rr.LineStrips3D([xyz], colors=[COLOURS[name]],
+                                                      radii=[widths[name]], labels=[name]), static=True)
+        rec.send_columns(f"plane/{name}/position",
+                         indexes=[rr.TimeColumn(TIMELINE, duration=path["t_s"].to_numpy(float))],
+                         columns=rr.Points3D.columns(positions=xyz))
+        rec.log(f"plane/{name}/position", rr.Points3D.from_fields(colors=[COLOURS[name]], radii=[0.02]),
+                static=True)
+    tracks = wheel_tracks(data.simulation, wheelbase_m=float(data.robot.get("wheelbase_m", 0.305)),
+                          track_m=float(data.robot.get("track_m", 0.358)))
+    for w, tr in tracks.items():
+        rec.log(f"plane/wheels/{w}", rr.LineStrips3D([_xyz(tr["x_m"], tr["y_m"])], colors=[COLOURS[w]],
+                                                     radii=[0.003], labels=[f"wheel {w}"]), static=True)
+
+
+# ----------------------------------------------------------------------------- time series
+
+def _series(rec: rr.RecordingStream, entity: str, t_s: np.ndarray, values: np.ndarray, *, name: str,
+            colour: tuple[int, int, int], width: float = 1.5) -> None:
+    """One scalar series: static SeriesLines style, then all samples in one send_columns call."""
+    t_s = np.asarray(t_s, float)
+    values = np.asarray(values, float)
+    keep = np.isfinite(t_s) & np.isfinite(values)
+    rec.log(entity, rr.SeriesLines(names=[name], colors=[colour], widths=[width]), static=True)
+    rec.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=t_s[keep])],
+                     columns=rr.Scalars.columns(scalars=values[keep]))
+
+
+def log_series(rec: rr.RecordingStream, data: DriveRecordingData) -> list[str]:
+    """Speeds, slip ratio, torque, wheel forces and tracking score; return the entity paths."""
+    s, sim, fit = data.slip, data.simulation, data.fit
+    entities = []
+
+    def add(entity, t, v, name, colour, width=1.5):
+        _series(rec, entity, t, v, name=name, colour=colour, width=width)
+        entities.append(entity)
+
+    add("series/speed/v_track", s["t_s"], s["v_track_mps"], "v_track [m/s] (tracked)", COLOURS["v_track"], 2.5)
+    add("series/speed/v_cmd", s["t_s"], s["v_cmd_mps"], "v_cmd [m/s] (wheels)", COLOURS["v_cmd"])
+    add("series/speed/v_sim", sim["t_s"], sim["v_mps"], "v_sim [m/s] (simulated)", COLOURS["v_sim"])
+    add("series/slip_ratio", s["t_s"], s["slip_ratio"], "slip ratio [-]", COLOURS["slip"])
+    knots = np.asarray(fit["knots_t_s"], float)
+    t0 = float(fit.get("t_start_s", knots.min()))
+    t1 = float(fit.get("t_end_s", knots.max()))
+    t_torque = np.union1d(knots, [min(t0, knots.min()), max(t1, knots.max())])
+    course = torque_course(fit, t_torque)   # piecewise linear: the knots (and ends) draw it exactly
+    add("series/torque/left", t_torque, course["torque_left_Nm"], "left torque [N·m]", COLOURS["left"], 2)
+    add("series/torque/right", t_torque, course["torque_right_Nm"], "right torque [N·m]", COLOURS["right"], 2)
+    paper = data.robot.get("effective_torque_Nm")
+    if paper is not None:
+        add("series/torque/paper", t_torque[[0, -1]], [float(paper)] * 2,
+            f"paper {float(paper):.3f} N·m", COLOURS["paper"], 1)
+    for w in WHEELS:
+        add(f"series/forces/{w}", sim["t_s"], sim[f"Fx_{w}_N"], f"Fx {w} [N]", COLOURS[w])
+    tr = data.track
+    score = np.where(tr["lost"].to_numpy(bool), 0.0, tr["score"].to_numpy(float))
+    add("series/tracking/score", tr["t_video_s"].to_numpy(float) + data.offset_s, score,
+        "tracking score (0 = lost)", COLOURS["score"])
+    return entities
+
+
+# ----------------------------------------------------------------------------- blueprint / file
+
+def make_blueprint(data: DriveRecordingData) -> rrb.Blueprint:
+    """Video and plane on the left, the time series on the right, the ``t_s`` timeline selected."""
+    traj = data.trajectory
+    cx, cy = float(traj["x_m"].mean()), float(traj["y_m"].mean())
+    extent = float(max(np.ptp(traj["x_m"]), np.ptp(traj["y_m"]), 0.5))
+    eye = rrb.EyeControls3D(position=(cx, cy, 1.6 * extent), look_target=(cx, cy, 0.0), eye_up=(0.0, 1.0, 0.0))
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial2DView(origin="video", name="video with tracked point"),
+                rrb.Spatial3DView(origin="plane", name="plane, seen from above (x, y in m)",
+                                  eye_controls=eye, line_grid=rrb.LineGrid3D(visible=True)),
+                row_shares=[3, 2]),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="series/speed", name="speed [m/s]"),
+                rrb.TimeSeriesView(origin="series/slip_ratio", name="slip ratio [-]"),
+                rrb.TimeSeriesView(origin="series/torque", name="effective torque [N·m]"),
+                rrb.TimeSeriesView(origin="series/forces", name="wheel forces Fx [N]"),
+                rrb.TimeSeriesView(origin="series/tracking", name="tracking score"),
+                row_shares=[3, 2, 2, 2, 1]),
+            column_shares=[1, 1]),
+        rrb.TimePanel(timeline=TIMELINE, state="expanded"),
+        collapse_panels=False,
+    )
+
+
+def write_recording(path: str | Path, data: DriveRecordingData,
+                    params: RecordingParams = RecordingParams()) -> dict:
+    """Write the recording atomically; return a summary (frames logged, series entities)."""
+    rec = rr.RecordingStream(APPLICATION_ID,
+                             recording_id=uuid.uuid5(uuid.NAMESPACE_URL, f"slipstudy/{data.drive_id}"))
+    rec.set_log_time_enabled(False)   # wall-clock timelines would only make files differ run to run
+    rec.set_log_tick_enabled(False)
+    with atomic_path(path) as tmp:
+        rec.save(tmp)
+        rec.send_recording_name(f"slipstudy {data.drive_id}")
+        rec.send_blueprint(make_blueprint(data), make_active=True, make_default=True)
+        log_plane(rec, data)
+        entities = log_series(rec, data)
+        n_frames = log_video(rec, data, params)
+        rec.flush()
+        rec.disconnect()
+    return {"frames": n_frames, "series": entities}
+
+
+# ----------------------------------------------------------------------------- CLI
+
+def read_track(path: str | Path, *, drive: str) -> pd.DataFrame:
+    """track.csv with ``lost`` as booleans (PipelineError naming a missing column)."""
+    try:
+        track = pd.read_csv(path)
+    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        raise PipelineError(f"cannot read the track: {exc}", drive=drive, file=path) from None
+    for col in TRACK_COLUMNS:
+        if col not in track.columns:
+            raise PipelineError(f"column missing (expected {', '.join(TRACK_COLUMNS)})",
+                                drive=drive, file=path, key=col)
+    lost = track["lost"]
+    if lost.dtype != bool:
+        lost = lost.astype(str).str.strip().str.lower().isin(("true", "1", "yes"))
+    track["lost"] = lost | track["u_px"].isna() | track["v_px"].isna()
+    return track
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -18,8 +312,27 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--fit", required=True)
     parser.add_argument("--simulation", required=True)
     parser.add_argument("--out-recording", required=True)
-    parser.parse_args(argv)
-    not_implemented("recording")
+    args = parser.parse_args(argv)
+    d = args.drive
+    meta = yaml.safe_load(Path(args.meta).read_text(encoding="utf-8")) or {}
+    sync = read_json(args.sync)
+    if not isinstance(sync.get("offset_s"), (int, float)):
+        raise PipelineError("expected a number (t_log - t_video in s)", drive=d, file=args.sync,
+                            key="offset_s")
+    fit = read_json(args.fit)
+    check_fit(fit, drive=d, path=args.fit)
+    data = DriveRecordingData(
+        drive_id=d, video=Path(args.video), fps_override=(meta.get("video") or {}).get("fps"),
+        offset_s=float(sync["offset_s"]), track=read_track(args.track, drive=d),
+        trajectory=read_table(args.trajectory, "trajectory", drive=d),
+        commanded=read_table(args.commanded, "commanded", drive=d),
+        slip=read_table(args.slip_csv, "slip", drive=d), fit=fit,
+        simulation=read_table(args.simulation, "simulation", drive=d),
+        robot=args.params.get("robot", {}))
+    try:
+        write_recording(args.out_recording, data)
+    except PipelineError as exc:
+        raise exc.with_context(drive=d, file=args.video) from None
 
 
 if __name__ == "__main__":

@@ -1,9 +1,164 @@
-"""Summarise every drive of the study (study/summary.csv, study/report.html)."""
+"""Summarise every drive of the study (study/summary.csv, study/report.html).
+
+``summary.csv`` has one row per drive: ``drive_id`` and the headline numbers of its ``slip.json``,
+``fit.json`` and ``comparison.json`` (and, for drives with ground truth, ``validation.json`` with
+its keys prefixed ``validation_``). ``report.html`` is self-contained like the drive reports: a
+table of the drives linking each one's page (``../<drive_id>/report.html``) and one figure
+comparing the drives, embedded as a data URI.
+"""
 from __future__ import annotations
 
+import html
+import io
+import json
+from pathlib import Path
 from typing import Sequence
 
-from pipeline.cli import not_implemented, run_stage, stage_parser
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from pipeline.cli import run_stage, stage_parser  # noqa: E402
+from pipeline.errors import PipelineError  # noqa: E402
+from pipeline.io import atomic_path, read_json, write_csv  # noqa: E402
+from pipeline.report import CSS, format_value, png_data_uri, unit_of  # noqa: E402
+
+# summary column -> (source file, key)
+HEADLINE_COLUMNS: dict[str, tuple[str, str]] = {
+    "displacement_difference_pct": ("slip.json", "displacement_difference_pct"),
+    "velocity_difference_pct": ("slip.json", "velocity_difference_pct"),
+    "mean_torque_Nm": ("fit.json", "mean_torque_Nm"),
+    "residual_rms_mps": ("fit.json", "residual_rms_mps"),
+    "fit_converged": ("fit.json", "converged"),
+    "velocity_rel_diff_pct": ("comparison.json", "velocity_rel_diff_pct"),
+    "displacement_rel_diff_pct": ("comparison.json", "displacement_rel_diff_pct"),
+    "velocity_rmse_mps": ("comparison.json", "velocity_rmse_mps"),
+    "position_rmse_m": ("comparison.json", "position_rmse_m"),
+    "max_position_error_m": ("comparison.json", "max_position_error_m"),
+}
+VALIDATION_KEYS = ("track_rmse_px", "position_rmse_m", "sync_error_s", "displacement_difference_error_pct")
+PAPER = {"displacement_difference_pct": 6.58, "mean_torque_Nm": 0.133}
+
+
+def _read(path: Path, *, drive: str, required: bool = True) -> dict | None:
+    if not path.is_file():
+        if required:
+            raise PipelineError("result missing (expected the drive's stages to have run)",
+                                drive=drive, file=path)
+        return None
+    try:
+        data = read_json(path)
+    except (OSError, json.JSONDecodeError) as exc:
+        raise PipelineError(f"cannot read JSON: {exc}", drive=drive, file=path) from None
+    if not isinstance(data, dict):
+        raise PipelineError("expected a JSON object", drive=drive, file=path)
+    return data
+
+
+def summary_row(results_dir: str | Path, drive_id: str) -> dict:
+    """The headline numbers of one drive (missing keys are empty cells, missing files an error)."""
+    folder = Path(results_dir) / drive_id
+    files = {name: _read(folder / name, drive=drive_id)
+             for name in ("slip.json", "fit.json", "comparison.json")}
+    row: dict = {"drive_id": drive_id}
+    for col, (fname, key) in HEADLINE_COLUMNS.items():
+        value = files[fname].get(key)
+        row[col] = value if isinstance(value, (int, float, bool)) else np.nan
+    validation = _read(folder / "validation.json", drive=drive_id, required=False)
+    for key in VALIDATION_KEYS:
+        value = validation.get(key) if validation else None
+        row[f"validation_{key}"] = value if isinstance(value, (int, float)) else np.nan
+    return row
+
+
+def build_summary(results_dir: str | Path, drives: Sequence[str]) -> pd.DataFrame:
+    """One row per drive (sorted by id); validation columns dropped when no drive has truth."""
+    frame = pd.DataFrame([summary_row(results_dir, d) for d in sorted(drives)],
+                         columns=["drive_id", *HEADLINE_COLUMNS, *(f"validation_{k}" for k in VALIDATION_KEYS)])
+    val_cols = [c for c in frame.columns if c.startswith("validation_")]
+    if frame[val_cols].isna().all().all():
+        frame = frame.drop(columns=val_cols)
+    return frame
+
+
+def study_figure(summary: pd.DataFrame) -> bytes:
+    """PNG: per drive, the wheel-vs-tracked distance difference and the model's speed error, and the
+    fitted mean torque, with the paper's values dashed."""
+    n = max(len(summary), 1)
+    fig = Figure(figsize=(max(8.0, 0.7 * n + 4), 4.5), dpi=120, layout="constrained")
+    ax1, ax2 = fig.subplots(1, 2, width_ratios=[2, 1])
+    x = np.arange(len(summary))
+    ids = summary["drive_id"].tolist()
+    w = 0.38
+    ax1.bar(x - w / 2, summary["displacement_difference_pct"], w, color="#d62728",
+            label="wheels vs tracked distance at the end [%]")
+    ax1.bar(x + w / 2, summary["velocity_rel_diff_pct"], w, color="#1f77b4",
+            label="simulated vs tracked speed, RMS/max [%]")
+    ax1.axhline(PAPER["displacement_difference_pct"], color="#d62728", ls="--", lw=1,
+                label="paper: 6.58 % distance difference")
+    ax1.axhline(0, color="k", lw=0.6)
+    ax1.set_xticks(x, ids, rotation=30 if n > 4 else 0, ha="right" if n > 4 else "center")
+    ax1.set_ylabel("difference [%]")
+    ax1.set_title("Slip and model error per drive")
+    vals = np.r_[summary["displacement_difference_pct"].to_numpy(float),
+                 summary["velocity_rel_diff_pct"].to_numpy(float), PAPER["displacement_difference_pct"], 0.0]
+    vals = vals[np.isfinite(vals)]
+    span = vals.max() - vals.min()
+    ax1.set_ylim(vals.min() - 0.05 * span, vals.max() + 0.45 * span)  # room for the legend on top
+    ax1.legend(fontsize=9, loc="upper left")
+    ax1.grid(True, axis="y", alpha=0.3)
+    ax2.bar(x, summary["mean_torque_Nm"], 0.6, color="#2ca02c", label="fitted mean torque")
+    ax2.axhline(PAPER["mean_torque_Nm"], color="k", ls="--", lw=1, label="paper: 0.133 N·m")
+    ax2.set_xticks(x, ids, rotation=30 if n > 2 else 0, ha="right" if n > 2 else "center")
+    ax2.set_ylabel("effective torque [N·m]")
+    ax2.set_title("Fitted effective torque")
+    top = np.nanmax(np.r_[summary["mean_torque_Nm"].to_numpy(float), PAPER["mean_torque_Nm"]])
+    bottom = min(0.0, np.nanmin(np.r_[summary["mean_torque_Nm"].to_numpy(float), 0.0]))
+    ax2.set_ylim(bottom, top * 1.4)
+    ax2.legend(fontsize=9, loc="upper left")
+    ax2.grid(True, axis="y", alpha=0.3)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    return buf.getvalue()
+
+
+def build_study_html(summary: pd.DataFrame, figure_png: bytes) -> str:
+    """The study page: the summary table with a link per drive, and the figure."""
+    esc = html.escape
+    cols = [c for c in summary.columns if c != "drive_id"]
+    head = "<tr><th>drive</th>" + "".join(
+        f"<th>{esc(c).replace('_', '_<wbr>')}" + (f" [{esc(unit_of(c))}]" if unit_of(c) else "") + "</th>" for c in cols) + "</tr>"
+    rows = []
+    for rec in summary.to_dict(orient="records"):
+        d = str(rec["drive_id"])
+        link = f'<a href="../{esc(d, quote=True)}/report.html">{esc(d)}</a>'
+        cells = []
+        for c in cols:
+            v = rec[c]
+            v = None if isinstance(v, float) and np.isnan(v) else v
+            v = bool(v) if isinstance(v, np.bool_) else v
+            v = float(v) if isinstance(v, np.floating) else v
+            cls = ' class="num"' if isinstance(v, (int, float)) and not isinstance(v, bool) else ""
+            cells.append(f"<td{cls}>{esc(format_value(v))}</td>")
+        rows.append(f"<tr><td>{link}</td>{''.join(cells)}</tr>")
+    table = '<div style="overflow-x: auto">\n<table>\n' + head + "\n" + "\n".join(rows) + "\n</table>\n</div>"
+    return ('<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+            '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
+            f"<title>slipstudy — study of {len(summary)} drives</title>\n<style>{CSS}</style>\n</head>\n<body>\n"
+            f"<header><h1>slipstudy: {len(summary)} drives</h1>"
+            "<p>Slip between wheels and tracked body, fitted effective torque, RK4 model vs measurement</p>"
+            "</header>\n<main>\n"
+            '<section><h2>Drives</h2><p class="note">Each drive id links to its report.</p>\n'
+            f"{table}\n</section>\n"
+            f'<section><h2>Across drives</h2><figure><img src="{png_data_uri(figure_png)}" '
+            'alt="per-drive slip, model error and fitted torque"><figcaption>Left: distance difference '
+            "wheels vs tracked at the end of each drive (red) and the model's speed error (blue); right: "
+            "the fitted mean effective torque. Dashed: the paper's values.</figcaption></figure></section>\n"
+            "</main>\n</body>\n</html>\n")
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -12,8 +167,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--out-summary", required=True)
     parser.add_argument("--out-report", required=True)
     parser.add_argument("--drives", nargs="*", default=[])
-    parser.parse_args(argv)
-    not_implemented("study")
+    args = parser.parse_args(argv)
+    if not args.drives:
+        raise PipelineError("no drives given (expected --drives <id> ...)", drive=args.drive)
+    summary = build_summary(args.results_dir, args.drives)
+    page = build_study_html(summary, study_figure(summary))
+    write_csv(args.out_summary, summary)
+    with atomic_path(args.out_report) as tmp:
+        tmp.write_text(page, encoding="utf-8")
 
 
 if __name__ == "__main__":
