@@ -1,0 +1,171 @@
+"""The drive report: one self-contained page that loads nothing, embeds every figure (the very
+bytes of the PNGs) and shows the numbers of every JSON table, with optional sections when given."""
+from __future__ import annotations
+
+import base64
+import json
+import re
+import subprocess
+import sys
+from html.parser import HTMLParser
+from pathlib import Path
+
+import pytest
+
+from pipeline import report
+from pipeline.plots import FIGURES
+from test_report_inputs import ROBOT, write_drive_results
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+class _Loads(HTMLParser):
+    """Every attribute that would make a browser load something, and every embedded image."""
+
+    def __init__(self):
+        super().__init__()
+        self.loads: list[tuple[str, str, str]] = []
+        self.images: list[str] = []
+        self.tags: set[str] = set()
+
+    def handle_starttag(self, tag, attrs):
+        self.tags.add(tag)
+        for name, value in attrs:
+            if name in ("src", "href", "srcset", "poster", "data", "action", "background") and value:
+                self.loads.append((tag, name, value))
+        if tag == "img":
+            self.images.append(dict(attrs).get("src", ""))
+
+
+def parse(page: str) -> _Loads:
+    p = _Loads()
+    p.feed(page)
+    return p
+
+
+def assert_self_contained(page: str) -> _Loads:
+    p = parse(page)
+    for tag, attr, value in p.loads:
+        ok = value.startswith("#") or value.startswith("data:") or (
+            attr == "href" and not re.match(r"^[a-z][a-z0-9+.-]*:", value, re.I))
+        assert ok, f"<{tag} {attr}={value[:80]!r}> would load something"
+        assert not re.match(r"^(https?:)?//", value), value[:80]
+    assert "script" not in p.tags and "link" not in p.tags and "iframe" not in p.tags
+    assert not re.search(r"url\(\s*['\"]?(https?:)?//", page), "CSS loads a remote resource"
+    assert "@import" not in page
+    return p
+
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory):
+    results = tmp_path_factory.mktemp("report") / "results"
+    paths = write_drive_results(results, "synth_a", with_validation=True)
+    plots_dir = results / "synth_a" / "plots"
+    run = subprocess.run(
+        [sys.executable, "-m", "pipeline.plots", "--drive", "synth_a", "--params",
+         json.dumps({"robot": ROBOT}), "--trajectory", str(paths["trajectory"]),
+         "--commanded", str(paths["commanded"]), "--slip-csv", str(paths["slip"]),
+         "--slip-json", str(paths["slip_json"]), "--fit", str(paths["fit"]),
+         "--simulation", str(paths["simulation"]), "--out-dir", str(plots_dir)],
+        capture_output=True, text=True, cwd=REPO)
+    assert run.returncode == 0, run.stderr
+    tracker = results / "synth_a" / "tracker_comparison.json"
+    tracker.write_text(json.dumps({"rmse_px": 0.77, "n_common_frames": 123}))
+    return dict(paths, plots_dir=plots_dir, tracker_comparison=tracker)
+
+
+def _run(drive, out: Path, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "pipeline.report", "--drive", "synth_a", "--params", "{}",
+         "--meta", str(drive["meta"]), "--plots-dir", str(drive["plots_dir"]), "--sync", str(drive["sync"]),
+         "--slip-json", str(drive["slip_json"]), "--fit", str(drive["fit"]),
+         "--comparison", str(drive["comparison"]), *extra, "--out-report", str(out)],
+        capture_output=True, text=True, cwd=REPO)
+
+
+def test_report_is_self_contained_and_embeds_every_plot(drive, tmp_path):
+    out = tmp_path / "report.html"
+    run = _run(drive, out, "--validation", str(drive["validation"]),
+               "--tracker-comparison", str(drive["tracker_comparison"]))
+    assert run.returncode == 0, run.stderr
+    page = out.read_text(encoding="utf-8")
+    p = assert_self_contained(page)
+    embedded = {base64.b64decode(src.split(",", 1)[1]) for src in p.images}
+    assert all(src.startswith("data:image/png;base64,") for src in p.images)
+    for name in FIGURES:
+        assert (drive["plots_dir"] / f"{name}.png").read_bytes() in embedded, name
+        assert f'id="{name}"' in page
+    assert len(p.images) == len(FIGURES)
+
+
+def test_report_shows_the_numbers_of_every_table(drive, tmp_path):
+    out = tmp_path / "report.html"
+    assert _run(drive, out, "--validation", str(drive["validation"]),
+                "--tracker-comparison", str(drive["tracker_comparison"])).returncode == 0
+    page = out.read_text(encoding="utf-8")
+    slip = json.loads(Path(drive["slip_json"]).read_text())
+    fit = json.loads(Path(drive["fit"]).read_text())
+    comparison = json.loads(Path(drive["comparison"]).read_text())
+    sync = json.loads(Path(drive["sync"]).read_text())
+    for value in (slip["displacement_difference_pct"], slip["velocity_difference_pct"],
+                  fit["mean_torque_Nm"], fit["residual_rms_mps"], comparison["position_rmse_m"],
+                  comparison["velocity_rel_diff_pct"], sync["offset_s"]):
+        assert report.format_value(value) in page, value
+    for phase, vals in slip["phases"].items():
+        assert f"<td>{phase}</td>" in page
+        assert report.format_value(vals["mean_slip_ratio"]) in page
+    for t, torque in zip(fit["knots_t_s"], fit["torque_left_Nm"]):
+        assert report.format_value(t) in page and report.format_value(torque) in page
+    assert "track_rmse_px" in page and report.format_value(0.31) in page          # validation
+    assert "n_common_frames" in page and "123" in page                             # tracker comparison
+    assert "synthetic straight run synth_a" in page                                # drive.yaml
+
+
+def test_optional_sections_absent_without_their_files(drive, tmp_path):
+    out = tmp_path / "report.html"
+    assert _run(drive, out).returncode == 0
+    page = out.read_text(encoding="utf-8")
+    assert 'id="validation"' not in page and 'id="tracker"' not in page
+
+
+def test_missing_figure_is_named(drive, tmp_path):
+    plots_dir = tmp_path / "plots"
+    plots_dir.mkdir()
+    for p in drive["plots_dir"].glob("*.png"):
+        if p.stem != "fig10_torque":
+            (plots_dir / p.name).write_bytes(p.read_bytes())
+    out = tmp_path / "report.html"
+    run = _run(dict(drive, plots_dir=plots_dir), out)
+    assert run.returncode == 1
+    assert "fig10_torque.png" in run.stderr and "synth_a" in run.stderr
+    assert not out.exists()
+
+
+def test_text_from_the_metadata_is_escaped():
+    page = report.build_report_html(
+        drive_id="d1", meta={"description": '<script src="http://evil/x.js"></script>', "robot": "r"},
+        sync={}, slip={}, fit={}, comparison={}, figures={})
+    assert "<script" not in page
+    assert_self_contained(page)
+
+
+@pytest.mark.parametrize("slip", [
+    {"phases": {"cruise": {"duration_s": 2.0, "mean_slip_ratio": 0.01}}},
+    {"phases": [{"phase": "cruise", "duration_s": 2.0, "mean_slip_ratio": 0.01}]},
+    {"per_phase": {"cruise": {"duration_s": 2.0, "mean_slip_ratio": 0.01}}},
+    {"cruise": {"duration_s": 2.0, "mean_slip_ratio": 0.01}},
+    {"cruise_duration_s": 2.0, "cruise_mean_slip_ratio": 0.01},
+])
+def test_phase_rows_read_every_layout(slip):
+    rows = report.phase_rows(slip)
+    assert rows == [{"phase": "cruise", "duration_s": 2.0, "mean_slip_ratio": 0.01}]
+
+
+def test_units_and_number_format():
+    assert report.unit_of("velocity_rmse_mps") == "m/s"
+    assert report.unit_of("mean_torque_Nm") == "N·m"
+    assert report.unit_of("displacement_difference_pct") == "%"
+    assert report.unit_of("offset_s") == "s" and report.unit_of("method") == ""
+    assert report.format_value(6.5812) == "6.581"
+    assert report.format_value(101.25) == "101.25"
+    assert report.format_value(None) == "—" and report.format_value(True) == "yes"
