@@ -1,19 +1,372 @@
-"""Synchronise the video and log clocks (sync.json)."""
+"""Synchronise the video and log clocks (sync.json).
+
+``offset_s`` is defined by ``t_log = t_video + offset_s`` (SPEC section 3). When ``drive.yaml``
+gives ``sync.offset_s`` it is used as is (method ``given``, uncertainty 0). Otherwise it is
+estimated from the data by aligning the commanded speed (log clock) with the tracked speed
+(video clock), in two steps (:func:`estimate_offset`):
+
+1. **Coarse**: both speeds (``|v_cmd|`` and the tracked ``v``) are resampled on a common uniform
+   grid (``coarse_step_s``), zero where a recording has no sample, and their globally normalised
+   cross-correlation is computed over every lag within ``+-max_offset_s`` of the offset that
+   aligns the two recordings' starts. The best lag is the coarse offset.
+2. **Fine**: least squares on the speed curves with slip modelled. Slip makes the body slower
+   than the wheels while they accelerate and faster while they brake; a slip ratio proportional
+   to the traction force (the linear part of any tyre curve) gives
+   ``v_track(t) = g * V(t + o) - k * V(t + o) * A(t + o)``, ``V``/``A`` the commanded speed and
+   acceleration, ``g`` a constant ratio (the rolling-radius error, cruise slip) and ``k`` the
+   acceleration slip. A plain delay would be ``-delta * A``; the factor ``V`` makes the slip term
+   vanish at the start of motion, which is what pins the offset. The commanded speed is smoothed
+   with the same Savitzky-Golay window as the tracked one, so both curves have the same shape
+   at the kinks. For each offset on a 1 ms scan of ``+-refine_range_s`` around the coarse value,
+   ``g`` and ``k`` are solved linearly (variable projection); a parabola through the three best
+   points of the cost gives the sub-millisecond minimum.
+
+The uncertainty is the profile-likelihood standard error from the cost's curvature,
+``sqrt(2 sigma^2 / SSR'')``, with ``sigma^2`` the residual variance and the sample count
+reduced to the effective number of independent residuals (their autocorrelation; smoothing
+correlates neighbouring samples).
+"""
 from __future__ import annotations
 
-from typing import Sequence
+import logging
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Mapping, Sequence
 
-from pipeline.cli import not_implemented, run_stage, stage_parser
+import numpy as np
+import pandas as pd
+from scipy.interpolate import CubicSpline
+from scipy.signal import correlate, correlation_lags, savgol_filter
+
+from pipeline.cli import run_stage, stage_parser
+from pipeline.errors import PipelineError
+
+log = logging.getLogger("slipstudy")
+
+FINE_STEP_S = 0.001          # step of the fine offset scan (s)
+
+
+@dataclass(frozen=True)
+class SyncParams:
+    """Tunables of the offset estimate (config ``sync:`` and ``trajectory:`` sections)."""
+
+    max_offset_s: float = 10.0          # search half-width around the start-aligned offset
+    motion_threshold_mps: float = 0.03  # below this the robot is at rest
+    min_correlation: float = 0.5        # weakest acceptable coarse correlation peak
+    coarse_step_s: float = 0.01         # grid of the coarse cross-correlation
+    refine_range_s: float = 0.1         # half-width of the fine scan around the coarse offset
+    smooth_window_s: float | None = 0.25  # Savitzky-Golay window of the tracked speed
+    smooth_polyorder: int = 3
+
+    @staticmethod
+    def from_config(params: Mapping) -> "SyncParams":
+        sync = dict(params.get("sync") or {})
+        traj = dict(params.get("trajectory") or {})
+        fields = {k: sync[k] for k in ("max_offset_s", "motion_threshold_mps", "min_correlation",
+                                       "coarse_step_s", "refine_range_s") if k in sync}
+        if "savgol_window_s" in traj:
+            fields["smooth_window_s"] = traj["savgol_window_s"]
+        if "savgol_polyorder" in traj:
+            fields["smooth_polyorder"] = traj["savgol_polyorder"]
+        return SyncParams(**fields)
+
+
+@dataclass(frozen=True)
+class SyncResult:
+    """The clock offset ``t_log = t_video + offset_s`` and how it was found."""
+
+    offset_s: float
+    method: str
+    uncertainty_s: float
+    coarse_offset_s: float | None = None
+    correlation: float | None = None
+    speed_gain: float | None = None        # g of the fine model
+    slip_accel_coef_s: float | None = None  # k of the fine model (s)
+    n_samples: int | None = None
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def _resample(t: np.ndarray, v: np.ndarray, t0: float, step: float, n: int) -> np.ndarray:
+    """``v`` on the grid ``t0 + step * arange(n)``, zero outside ``[t[0], t[-1]]``."""
+    grid = t0 + step * np.arange(n)
+    out = np.interp(grid, t, v, left=0.0, right=0.0)
+    return out
+
+
+def coarse_offset(t_video_s: np.ndarray, v_track_mps: np.ndarray, t_log_s: np.ndarray,
+                  v_cmd_mps: np.ndarray, *, max_offset_s: float, step_s: float = 0.01,
+                  min_coverage: float = 0.5) -> tuple[float, float]:
+    """Offset maximising the normalised cross-correlation of the two speed curves.
+
+    The correlation at each lag is taken over the overlap of the two recordings only (a
+    masked normalised cross-correlation, ``sum a b / sqrt(sum a^2 sum b^2)`` over the samples
+    both recordings have), so a video that starts mid-drive is not matched against invented
+    zeros. Lags at which the overlap holds less than ``min_coverage`` of the motion energy
+    (``sum v^2``) of both signals are not considered.
+
+    Parameters
+    ----------
+    t_video_s, v_track_mps : ndarray, shape (n,)
+        Tracked speed (m/s, >= 0) on the video clock.
+    t_log_s, v_cmd_mps : ndarray, shape (m,)
+        Commanded speed (m/s; its magnitude is used) on the log clock.
+    max_offset_s : float
+        Half-width of the searched range around ``t_log_s[0] - t_video_s[0]``.
+    step_s : float
+        Grid step (s); the result is a multiple of it away from the start-aligned offset.
+    min_coverage : float
+        Smallest share of either signal's energy inside the overlap.
+
+    Returns
+    -------
+    (offset_s, correlation)
+        Best offset and its correlation coefficient in [0, 1] (0 when no lag qualifies).
+    """
+    tv0, tl0 = float(t_video_s[0]), float(t_log_s[0])
+    nv = int(math.floor((t_video_s[-1] - tv0) / step_s)) + 1
+    nl = int(math.floor((t_log_s[-1] - tl0) / step_s)) + 1
+    b = _resample(t_video_s, v_track_mps, tv0, step_s, nv)
+    a = _resample(t_log_s, np.abs(v_cmd_mps), tl0, step_s, nl)
+    ea, eb = float(np.dot(a, a)), float(np.dot(b, b))
+    if ea == 0.0 or eb == 0.0:
+        return tl0 - tv0, 0.0
+    ones_a, ones_b = np.ones_like(a), np.ones_like(b)
+    # c[m] = sum_j a[j + m] b[j]: video sample j at log sample j + m, offset (tl0 - tv0) + m step
+    num = correlate(a, b, mode="full")
+    a2 = correlate(a * a, ones_b, mode="full")     # log energy inside the overlap
+    b2 = correlate(ones_a, b * b, mode="full")     # video energy inside the overlap
+    lags = correlation_lags(a.size, b.size, mode="full")
+    offsets = (tl0 - tv0) + lags * step_s
+    cover = np.minimum(a2 / ea, b2 / eb)
+    keep = (np.abs(offsets - (tl0 - tv0)) <= max_offset_s + 1e-12) & (cover >= min_coverage)
+    if not keep.any():
+        return tl0 - tv0, 0.0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = num / np.sqrt(np.maximum(a2, 1e-300) * np.maximum(b2, 1e-300))
+    c = np.where(keep, c, -np.inf)
+    i = int(np.argmax(c))
+    return float(offsets[i]), float(c[i])
+
+
+def _effective_fraction(residual: np.ndarray) -> float:
+    """N_eff / N from the residuals' autocorrelation (Bartlett sum up to the first zero)."""
+    r = residual - residual.mean()
+    denom = float(np.dot(r, r))
+    if denom == 0.0 or r.size < 4:
+        return 1.0
+    total = 0.0
+    for lag in range(1, r.size // 2):
+        rho = float(np.dot(r[:-lag], r[lag:])) / denom
+        if rho <= 0.0:
+            break
+        total += rho
+    return 1.0 / (1.0 + 2.0 * total)
+
+
+def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
+                    max_offset_s: float = 10.0, motion_threshold_mps: float = 0.03,
+                    min_correlation: float = 0.5, coarse_step_s: float = 0.01,
+                    refine_range_s: float = 0.1, smooth_window_s: float | None = 0.25,
+                    smooth_polyorder: int = 3, drive: str | None = None) -> SyncResult:
+    """Estimate ``offset_s = t_log - t_video`` from the tracked and the commanded speed.
+
+    Parameters
+    ----------
+    t_video_s, v_track_mps : array_like, shape (n,)
+        Tracked (smoothed) speed of the marker, m/s, on the video clock; visible frames only,
+        strictly increasing times. NaN samples are ignored.
+    t_log_s, v_cmd_mps : array_like, shape (m,)
+        Commanded speed from the wheels (``commanded.csv``), m/s, on the log clock.
+    s_cmd_m : array_like, shape (m,), optional
+        Commanded displacement (m) at ``t_log_s``; the fine step interpolates it with a cubic
+        spline. Without it, the integral of ``v_cmd_mps`` is used.
+    max_offset_s : float
+        The offset is searched within ``+-max_offset_s`` of ``t_log_s[0] - t_video_s[0]``
+        (the recordings are assumed to start within that time of each other).
+    motion_threshold_mps : float
+        Speeds below this count as rest; each signal must exceed it somewhere.
+    min_correlation : float
+        Smallest coarse correlation accepted as a match.
+    coarse_step_s, refine_range_s : float
+        Coarse grid step; half-width of the fine scan around the coarse offset.
+    smooth_window_s, smooth_polyorder :
+        Savitzky-Golay smoothing the tracked speed went through; applied to the commanded speed
+        so that both have the same shape (``None``: no smoothing).
+
+    Returns
+    -------
+    SyncResult
+        ``offset_s``, ``method='xcorr+slip-lsq'``, ``uncertainty_s`` and diagnostics.
+
+    Raises
+    ------
+    PipelineError
+        When the data cannot decide the offset (no motion in one of the signals, no overlap, a
+        weak correlation); the message asks for ``sync.offset_s`` in ``drive.yaml``.
+    """
+    tv = np.asarray(t_video_s, dtype=float)
+    vt = np.asarray(v_track_mps, dtype=float)
+    ok = np.isfinite(tv) & np.isfinite(vt)
+    tv, vt = tv[ok], vt[ok]
+    tl = np.asarray(t_log_s, dtype=float)
+    vc = np.abs(np.asarray(v_cmd_mps, dtype=float))
+    okl = np.isfinite(tl) & np.isfinite(vc)
+    tl, vc = tl[okl], vc[okl]
+    ask = "set sync.offset_s (t_log - t_video, seconds) in drive.yaml"
+
+    def fail(why: str):
+        raise PipelineError(f"cannot estimate the clock offset: {why}; {ask}", drive=drive,
+                            key="sync.offset_s")
+
+    if tv.size < 5 or tl.size < 5:
+        fail("too few samples (tracked %d, log %d)" % (tv.size, tl.size))
+    if np.any(np.diff(tv) <= 0) or np.any(np.diff(tl) <= 0):
+        fail("times are not strictly increasing")
+    if not np.nanmax(vc) > motion_threshold_mps:
+        fail(f"the wheels never move faster than {motion_threshold_mps} m/s")
+    if not np.nanmax(vt) > motion_threshold_mps:
+        fail(f"the tracked marker never moves faster than {motion_threshold_mps} m/s")
+
+    # 1. coarse: normalised cross-correlation on a common grid
+    o_coarse, corr = coarse_offset(tv, vt, tl, vc, max_offset_s=max_offset_s,
+                                   step_s=coarse_step_s)
+    if corr < min_correlation:
+        fail(f"the wheel and tracked speeds do not match at any offset within "
+             f"+-{max_offset_s} s (best correlation {corr:.2f} < {min_correlation})")
+
+    # 2. fine: the commanded displacement, sampled at the (shifted) frame times of a uniform
+    # frame grid and differentiated by the same Savitzky-Golay filter as the tracked positions
+    if s_cmd_m is None:
+        s_log = np.concatenate([[0.0], np.cumsum(0.5 * (vc[1:] + vc[:-1]) * np.diff(tl))])
+    else:
+        s_log = np.abs(np.asarray(s_cmd_m, dtype=float)[okl])
+    spline = CubicSpline(tl, s_log)
+    dt = float(np.median(np.diff(tv)))
+    frame_index = np.rint((tv - tv[0]) / dt).astype(int)
+    half_w = (smooth_window_s or 0) / 2
+    margin = refine_range_s + 2 * coarse_step_s
+    lo, hi = tl[0] + half_w + margin, tl[-1] - half_w - margin
+    sel = (tv + o_coarse >= lo) & (tv + o_coarse <= hi)
+    if sel.sum() < 10:
+        fail("video and log barely overlap")
+    tvs, vts, idx = tv[sel], vt[sel], frame_index[sel]
+    if (vts > motion_threshold_mps).sum() < 3:
+        fail("the robot does not move while both recordings run")
+    # the uniform frame grid covering the selected samples plus the filter's half window
+    n_half = int(round(half_w / dt)) + 1
+    g0, g1 = idx[0] - n_half, idx[-1] + n_half
+    grid = tv[0] + dt * np.arange(g0, g1 + 1)
+    pick = idx - g0
+    window = (int(round(smooth_window_s / dt)) | 1) if smooth_window_s else 0
+    use_savgol = window > smooth_polyorder + 1 and window <= grid.size
+
+    def commanded_at(o: float):
+        t = np.clip(grid + o, tl[0], tl[-1])
+        if use_savgol:
+            S = spline(t)
+            V = savgol_filter(S, window, smooth_polyorder, deriv=1, delta=dt, mode="interp")
+            A = savgol_filter(S, window, max(smooth_polyorder, 2), deriv=2, delta=dt,
+                              mode="interp")
+        else:
+            V, A = spline(t, 1), spline(t, 2)
+        return np.abs(V[pick]), (np.sign(V) * A)[pick]
+
+    def solve(o: float):
+        V, A = commanded_at(o)
+        X = np.stack([V, -V * A], axis=1)
+        coef, *_ = np.linalg.lstsq(X, vts, rcond=None)
+        resid = vts - X @ coef
+        return float(np.dot(resid, resid)), coef, resid
+
+    scan = o_coarse + np.arange(-refine_range_s, refine_range_s + 0.5 * FINE_STEP_S, FINE_STEP_S)
+    cost = np.array([solve(o)[0] for o in scan])
+    i = int(np.argmin(cost))
+    o_best = float(scan[i])
+    curvature = None
+    if 0 < i < scan.size - 1:
+        c0, c1, c2 = cost[i - 1], cost[i], cost[i + 1]
+        denom = c0 - 2 * c1 + c2
+        if denom > 0:
+            o_best = float(scan[i] + 0.5 * FINE_STEP_S * (c0 - c2) / denom)
+            curvature = denom / FINE_STEP_S ** 2
+    else:
+        log.warning("fine sync scan hit its edge (coarse %.4f s, fine %.4f s)", o_coarse, o_best)
+    ssr, coef, resid = solve(o_best)
+    n = resid.size
+    n_eff = max(4.0, n * _effective_fraction(resid))
+    sigma2 = ssr / max(n_eff - 3.0, 1.0)
+    if curvature is None or curvature <= 0:
+        uncertainty = refine_range_s
+    else:
+        # profile cost of n samples has curvature 2 * sum(J^2); var = sigma^2 / sum(J^2)
+        uncertainty = math.sqrt(2.0 * sigma2 / curvature)
+    return SyncResult(offset_s=o_best, method="xcorr+slip-lsq", uncertainty_s=float(uncertainty),
+                      coarse_offset_s=o_coarse, correlation=corr, speed_gain=float(coef[0]),
+                      slip_accel_coef_s=float(coef[1]), n_samples=int(n))
+
+
+def sync_from_meta(meta: Mapping) -> SyncResult | None:
+    """The offset given in ``drive.yaml`` (``sync.offset_s``), or None to estimate it."""
+    given = (meta.get("sync") or {}).get("offset_s")
+    if given is None:
+        return None
+    return SyncResult(offset_s=float(given), method="given", uncertainty_s=0.0)
+
+
+def tracked_speed(meta: Mapping, track: pd.DataFrame, *, window_s: float, polyorder: int
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Tracked speed on the video clock, as the trajectory stage computes it.
+
+    Returns ``(t_video_s, v_mps)``, visible frames only.
+    """
+    from pipeline.calibration import calibration_from_meta
+    from pipeline.trajectory import smooth_trajectory, track_to_world
+
+    world = track_to_world(track, calibration_from_meta(meta))
+    smooth = smooth_trajectory(world["t_video_s"].to_numpy(float), world["x_m"].to_numpy(float),
+                               world["y_m"].to_numpy(float), window_s=window_s,
+                               polyorder=polyorder)
+    return world["t_video_s"].to_numpy(float), smooth["v_mps"].to_numpy(float)
 
 
 def main(argv: Sequence[str] | None = None) -> None:
+    from pipeline.config import read_yaml
+    from pipeline.io import write_json
+
     parser = stage_parser(__doc__)
     parser.add_argument("--meta", required=True)
     parser.add_argument("--track", required=True)
     parser.add_argument("--commanded", required=True)
     parser.add_argument("--out-sync", required=True)
-    parser.parse_args(argv)
-    not_implemented("sync")
+    args = parser.parse_args(argv)
+    meta = read_yaml(Path(args.meta)) or {}
+    result = sync_from_meta(meta)
+    if result is None:
+        p = SyncParams.from_config(args.params)
+        track = pd.read_csv(args.track)
+        commanded = pd.read_csv(args.commanded)
+        for col in ("t_s", "v_cmd_mps"):
+            if col not in commanded.columns:
+                raise PipelineError("missing column", drive=args.drive, file=args.commanded,
+                                    key=col)
+        t_video, v_track = tracked_speed(meta, track, window_s=p.smooth_window_s or 0.25,
+                                         polyorder=p.smooth_polyorder)
+        try:
+            result = estimate_offset(
+                t_video, v_track, commanded["t_s"].to_numpy(float),
+                commanded["v_cmd_mps"].to_numpy(float), max_offset_s=p.max_offset_s,
+                motion_threshold_mps=p.motion_threshold_mps, min_correlation=p.min_correlation,
+                coarse_step_s=p.coarse_step_s, refine_range_s=p.refine_range_s,
+                smooth_window_s=p.smooth_window_s, smooth_polyorder=p.smooth_polyorder,
+                drive=args.drive)
+        except PipelineError as exc:
+            raise exc.with_context(drive=args.drive, file=args.meta) from None
+    log.info("%s: offset %.4f s (%s, +- %.4f s)", args.drive, result.offset_s, result.method,
+             result.uncertainty_s)
+    write_json(args.out_sync, result.to_json())
 
 
 if __name__ == "__main__":

@@ -1,0 +1,180 @@
+"""Clock offset between video and wheel log (pipeline.sync)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.signal import savgol_filter
+
+from pipeline.errors import PipelineError
+from pipeline.sync import coarse_offset, estimate_offset, sync_from_meta
+from pipeline.wheels import WHEELS, commanded_from_angles
+
+R_NOMINAL = 0.064
+
+
+def slipping_drive(*, ramp_s=0.8, cruise_s=3.0, brake_s=0.5, v_mps=0.35, t_end_s=7.0,
+                   seed=0):
+    """A straight drive with realistic slip, independent of the sync model.
+
+    The wheels follow a trapezoid speed command through a first-order motor lag (30 ms); the
+    body is pushed by a saturating tyre force ``mu N tanh(B kappa)`` of the slip
+    ``kappa = (omega r_e - v) / max(v, 0.02)`` against rolling resistance, with a loaded rolling
+    radius 5.5 % below the nominal one. Returns a dense solution: ``t, theta(t) (rad),
+    x_body(t) (m)``.
+    """
+    m, N, mu, B, f_rr, r_e = 6.2, 61.0, 0.7, 12.0, 0.03, 0.0605
+    t0 = 1.0
+    knots_t = [0, t0, t0 + ramp_s, t0 + ramp_s + cruise_s, t0 + ramp_s + cruise_s + brake_s, 99]
+    knots_v = [0, 0, v_mps, v_mps, 0, 0]
+
+    def rhs(t, y):
+        omega, theta, v, x = y
+        cmd = np.interp(t, knots_t, knots_v) / R_NOMINAL
+        kappa = (omega * r_e - v) / max(abs(v), 0.02)
+        force = mu * N * np.tanh(B * kappa) - f_rr * N * np.tanh(v / 0.005)
+        return [(cmd - omega) / 0.03, omega, force / m, v]
+
+    sol = solve_ivp(rhs, (0, t_end_s), [0, 0, 0, 0], max_step=0.002, dense_output=True,
+                    rtol=1e-9, atol=1e-11)
+    return sol
+
+
+def signals(sol, *, offset_s, noise_m, seed, log_t0=1_700_000_000.0, fps=30.0,
+            window_s=0.25, t_end_s=7.0):
+    """Wheel log (20 Hz, jittered, float32 angles) and tracked speed (fps, noisy positions)."""
+    rng = np.random.default_rng(seed)
+    t_sim_log = np.arange(0.1, t_end_s - 0.1, 0.05)
+    t_sim_log = np.sort(t_sim_log + rng.uniform(-0.004, 0.004, t_sim_log.size))
+    theta = sol.sol(t_sim_log)[1].astype(np.float32).astype(float)
+    log = pd.DataFrame({"t_s": log_t0 + t_sim_log} | {f"{w}_rad": theta for w in WHEELS})
+    com = commanded_from_angles(log, R_NOMINAL)
+    # video clock: t_log = t_video + offset, with t_log = log_t0 + t_sim
+    t_video = np.arange(0.0, 200.0, 1.0 / fps)
+    t_sim = t_video + offset_s - log_t0
+    keep = (t_sim >= 0.0) & (t_sim <= t_end_s)
+    t_video, t_sim = t_video[keep], t_sim[keep]
+    x = sol.sol(t_sim)[3] + rng.normal(0, noise_m, t_sim.size)
+    y = 0.3 + rng.normal(0, noise_m, t_sim.size)
+    n = int(round(window_s * fps)) | 1
+    vx = savgol_filter(x, n, 3, deriv=1, delta=1 / fps)
+    vy = savgol_filter(y, n, 3, deriv=1, delta=1 / fps)
+    return t_video, np.hypot(vx, vy), com
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_recovers_known_offset_with_slip_and_noise(seed):
+    rng = np.random.default_rng(100 + seed)
+    sol = slipping_drive(ramp_s=rng.uniform(0.4, 1.2), v_mps=rng.uniform(0.2, 0.45))
+    offset = 1_700_000_000.0 + rng.uniform(-1.5, 1.5)
+    tv, vt, com = signals(sol, offset_s=offset, noise_m=0.0005, seed=seed)
+    res = estimate_offset(tv, vt, com["t_s"], com["v_cmd_mps"], s_cmd_m=com["s_cmd_m"],
+                          max_offset_s=10.0)
+    assert abs(res.offset_s - offset) < 0.005
+    assert res.method == "xcorr+slip-lsq"
+    assert 0 < res.uncertainty_s < 0.02
+    # the constant part of the speed ratio is the rolling-radius error, seen through the slip
+    assert 0.9 < res.speed_gain < 0.96
+
+
+def test_noise_free_bias_is_sub_millisecond():
+    sol = slipping_drive()
+    offset = 1_700_000_000.0 + 0.4321
+    tv, vt, com = signals(sol, offset_s=offset, noise_m=0.0, seed=1)
+    res = estimate_offset(tv, vt, com["t_s"], com["v_cmd_mps"], s_cmd_m=com["s_cmd_m"])
+    assert abs(res.offset_s - offset) < 0.001
+
+
+def test_without_displacement_uses_integrated_speed():
+    sol = slipping_drive()
+    offset = 1_700_000_000.0 - 0.25
+    tv, vt, com = signals(sol, offset_s=offset, noise_m=0.0003, seed=2)
+    res = estimate_offset(tv, vt, com["t_s"], com["v_cmd_mps"])
+    assert abs(res.offset_s - offset) < 0.005
+
+
+def test_coarse_offset_within_a_grid_step():
+    sol = slipping_drive()
+    offset = 1_700_000_000.0 + 2.345
+    tv, vt, com = signals(sol, offset_s=offset, noise_m=0.0005, seed=3)
+    o, corr = coarse_offset(tv, vt, com["t_s"].to_numpy(), com["v_cmd_mps"].to_numpy(),
+                            max_offset_s=10.0, step_s=0.01)
+    assert abs(o - offset) < 0.03 and corr > 0.9
+
+
+def test_offset_outside_search_range_is_not_found():
+    sol = slipping_drive()
+    offset = 1_700_000_000.0 + 0.3
+    tv, vt, com = signals(sol, offset_s=offset, noise_m=0.0005, seed=3)
+    # the true offset is 0.3 s from the start-aligned one; a 0.05 s range cannot reach it
+    res_or_err = None
+    try:
+        res_or_err = estimate_offset(tv, vt, com["t_s"], com["v_cmd_mps"], max_offset_s=0.05)
+    except PipelineError as exc:
+        assert "sync.offset_s" in str(exc)
+        return
+    assert abs(res_or_err.offset_s - offset) > 0.01
+
+
+def test_no_motion_asks_for_offset():
+    t = np.arange(0, 5, 1 / 30)
+    tl = np.arange(0, 5, 0.05)
+    with pytest.raises(PipelineError, match="sync.offset_s"):
+        estimate_offset(t, np.full(t.size, 0.001), tl, np.zeros(tl.size), drive="d")
+
+
+def test_unrelated_signals_ask_for_offset():
+    rng = np.random.default_rng(0)
+    t = np.arange(0, 10, 1 / 30)
+    tl = np.arange(0, 10, 0.05)
+    v_track = np.where((t > 1) & (t < 2), 0.3, 0.0)
+    v_cmd = np.where((tl > 0.2) & (tl < 9.5), 0.3, 0.0) * (rng.uniform(size=tl.size) > 0.5)
+    with pytest.raises(PipelineError, match="sync.offset_s"):
+        estimate_offset(t, v_track, tl, v_cmd, max_offset_s=0.5, min_correlation=0.8)
+
+
+def test_given_offset_is_used():
+    res = sync_from_meta({"sync": {"offset_s": 1.25}})
+    assert (res.offset_s, res.method, res.uncertainty_s) == (1.25, "given", 0.0)
+    assert sync_from_meta({"sync": {"offset_s": None}}) is None
+    assert sync_from_meta({}) is None
+
+
+def test_cli_given_offset(tmp_path):
+    from pipeline.sync import main
+
+    meta = tmp_path / "drive.yaml"
+    meta.write_text("robot: leo_rover\nsync:\n  offset_s: -0.5\n")
+    out = tmp_path / "sync.json"
+    main(["--drive", "d", "--meta", str(meta), "--track", str(tmp_path / "none.csv"),
+          "--commanded", str(tmp_path / "none.csv"), "--out-sync", str(out)])
+    assert json.loads(out.read_text()) == {
+        "offset_s": -0.5, "method": "given", "uncertainty_s": 0.0, "coarse_offset_s": None,
+        "correlation": None, "speed_gain": None, "slip_accel_coef_s": None, "n_samples": None}
+
+
+def test_truth_simulator_drive():
+    """The synth helper's truth model (Pacejka tyres, PI motors): another slip model."""
+    truth = pytest.importorskip("pipeline.synth.truth")
+    p = truth.VehicleParams()
+    prof = truth.CommandProfile.trapezoid(1.0, 0.8, 3.0, 0.6, 0.3)
+    sol = truth.simulate_truth(p, prof, 7.0)
+    rng = np.random.default_rng(5)
+    tl = np.arange(0.2, 6.8, 0.05)
+    th = sol.state(tl)[10:14].astype(np.float32).astype(float)
+    log = pd.DataFrame({"t_s": 50.0 + tl} | {f"{w}_rad": th[k] for k, w in enumerate(WHEELS)})
+    com = commanded_from_angles(log, 0.064)
+    offset = 50.0 + 0.137
+    tv = np.arange(0, 6.8, 1 / 30)
+    pw = sol.point_world(tv + offset - 50.0, (0.1, 0.0))
+    keep = np.ones(tv.size, bool)
+    x = pw["x_m"] + rng.normal(0, 0.0005, tv.size)
+    y = pw["y_m"] + rng.normal(0, 0.0005, tv.size)
+    vt = np.hypot(savgol_filter(x, 7, 3, deriv=1, delta=1 / 30),
+                  savgol_filter(y, 7, 3, deriv=1, delta=1 / 30))
+    res = estimate_offset(tv[keep], vt[keep], com["t_s"], com["v_cmd_mps"],
+                          s_cmd_m=com["s_cmd_m"], smooth_window_s=7 / 30)
+    assert abs(res.offset_s - offset) < 0.005
