@@ -1,19 +1,305 @@
-"""Slip between wheel-commanded and tracked motion, per phase (slip.csv, slip.json)."""
+"""Slip between wheel-commanded and tracked motion, per phase (slip.csv, slip.json).
+
+Everything is evaluated on the trajectory's time samples (log clock) inside the span the video
+and the log share, ``[t_start, T]``:
+
+* ``s_track_m``: the tracked path length minus its value at ``t_start``;
+* ``s_cmd_m``: the commanded displacement (``commanded.csv``, cubic-spline interpolated) minus its
+  value at ``t_start``;
+* ``v_track_mps``: the tracked speed; ``v_cmd_mps``: the commanded speed (linear interpolation of
+  ``commanded.csv``);
+* ``slip_ratio = (|v_cmd| - v_track) / max(|v_cmd|, v_track)``, 0 where both are below
+  ``rest_speed_mps`` (SPEC section 4; ``|v_cmd|`` so that reversing drives keep the sign rule:
+  positive when the wheels run ahead, negative when the body runs ahead);
+* ``phase``: see :func:`classify_phases`.
+
+``slip.json`` holds ``displacement_difference_pct = 100 (s_cmd(T) - s_track(T)) / s_track(T)``,
+``velocity_difference_pct = 100 (mean |v_cmd| - mean v_track) / mean v_track`` over the
+``cruise`` samples, the span used, and per phase its ``duration_s``, ``mean_slip_ratio`` and
+``displacement_difference_m`` (the phase's share of ``s_cmd(T) - s_track(T)``; the four add
+up to the total).
+"""
 from __future__ import annotations
 
-from typing import Sequence
+import logging
+from dataclasses import dataclass
+from typing import Mapping, Sequence
 
-from pipeline.cli import not_implemented, run_stage, stage_parser
+import numpy as np
+import pandas as pd
+from scipy.interpolate import CubicSpline
+
+from pipeline.cli import run_stage, stage_parser
+from pipeline.errors import PipelineError
+from pipeline.wheels import rate_of
+
+log = logging.getLogger("slipstudy")
+
+PHASES = ("rest", "accelerate", "cruise", "brake")
+SLIP_COLUMNS = ["t_s", "s_track_m", "s_cmd_m", "v_track_mps", "v_cmd_mps", "slip_ratio", "phase"]
+
+
+@dataclass(frozen=True)
+class SlipParams:
+    """Tunables of the slip stage (config ``slip:`` section)."""
+
+    rest_speed_mps: float = 0.02     # both speeds below this: rest, slip ratio 0
+    cruise_accel_mps2: float = 0.08  # |d|v_cmd|/dt| below this while moving: cruise
+    min_phase_s: float = 0.2         # shorter phase segments are merged into a neighbour
+    accel_window_s: float = 0.2      # window of the local fit giving d|v_cmd|/dt
+
+    @staticmethod
+    def from_config(params: Mapping) -> "SlipParams":
+        section = dict(params.get("slip") or {})
+        known = {k: section[k] for k in ("rest_speed_mps", "cruise_accel_mps2", "min_phase_s",
+                                         "accel_window_s") if k in section}
+        return SlipParams(**known)
+
+
+# --------------------------------------------------------------------------------------------
+# Phases
+
+
+def _segments(labels: Sequence[str]) -> list[list]:
+    """Runs of equal labels as ``[label, first_index, last_index_exclusive]``."""
+    out: list[list] = []
+    for i, lab in enumerate(labels):
+        if out and out[-1][0] == lab:
+            out[-1][2] = i + 1
+        else:
+            out.append([lab, i, i + 1])
+    return out
+
+
+def _segment_duration(seg, t: np.ndarray) -> float:
+    end = t[seg[2]] if seg[2] < t.size else t[-1]
+    return float(end - t[seg[1]])
+
+
+def classify_phases(t_s: np.ndarray, v_cmd_mps: np.ndarray, dv_cmd_mps2: np.ndarray,
+                    v_track_mps: np.ndarray, params: SlipParams = SlipParams()) -> np.ndarray:
+    """Label each sample ``rest``, ``accelerate``, ``cruise`` or ``brake``.
+
+    The rule:
+
+    1. ``rest`` where ``|v_cmd|`` and ``v_track`` are both below ``rest_speed_mps``;
+    2. otherwise, from the rate of the commanded speed magnitude ``d|v_cmd|/dt``:
+       ``accelerate`` above ``+cruise_accel_mps2``, ``brake`` below ``-cruise_accel_mps2``,
+       ``cruise`` in between;
+    3. against flicker, the shortest segment lasting less than ``min_phase_s`` is merged into
+       its neighbours (both, when they carry the same label, else the longer one), repeatedly,
+       until every segment lasts at least ``min_phase_s`` (or one segment is left).
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (n,)
+        Sample times (s), increasing.
+    v_cmd_mps, dv_cmd_mps2 : ndarray, shape (n,)
+        Commanded speed (m/s, signed) and the rate of its magnitude (m/s^2).
+    v_track_mps : ndarray, shape (n,)
+        Tracked speed (m/s).
+
+    Returns
+    -------
+    ndarray of str, shape (n,)
+    """
+    t = np.asarray(t_s, dtype=float)
+    vc = np.abs(np.asarray(v_cmd_mps, dtype=float))
+    dv = np.asarray(dv_cmd_mps2, dtype=float)
+    vt = np.asarray(v_track_mps, dtype=float)
+    labels = np.where(dv > params.cruise_accel_mps2, "accelerate",
+                      np.where(dv < -params.cruise_accel_mps2, "brake", "cruise")).astype(object)
+    labels[(vc < params.rest_speed_mps) & ~(vt >= params.rest_speed_mps)] = "rest"
+    segs = _segments(list(labels))
+    while len(segs) > 1:
+        durations = [_segment_duration(s, t) for s in segs]
+        k = int(np.argmin(durations))
+        if durations[k] >= params.min_phase_s:
+            break
+        left = segs[k - 1] if k > 0 else None
+        right = segs[k + 1] if k + 1 < len(segs) else None
+        if left is not None and right is not None and left[0] == right[0]:
+            left[2] = right[2]
+            del segs[k:k + 2]
+            continue
+        if right is None or (left is not None
+                             and durations[k - 1] >= durations[k + 1]):
+            left[2] = segs[k][2]
+        else:
+            right[1] = segs[k][1]
+        del segs[k]
+    out = np.empty(t.size, dtype=object)
+    for lab, a, b in segs:
+        out[a:b] = lab
+    return out
+
+
+def phase_intervals(slip: pd.DataFrame) -> list[tuple[str, float, float]]:
+    """The phases of a ``slip.csv`` table as ``[(phase, t_start_s, t_end_s), ...]``.
+
+    A segment ends where the next begins (the last one at the last sample), so the intervals
+    tile the shared span without gaps; the model fit places its torque knots inside them.
+    """
+    t = slip["t_s"].to_numpy(dtype=float)
+    out = []
+    for lab, a, b in _segments(list(slip["phase"].astype(str))):
+        end = t[b] if b < t.size else t[-1]
+        out.append((lab, float(t[a]), float(end)))
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Slip table and summary
+
+
+def slip_ratio(v_cmd_mps: np.ndarray, v_track_mps: np.ndarray, rest_speed_mps: float) -> np.ndarray:
+    """``(|v_cmd| - v_track) / max(|v_cmd|, v_track)``, 0 where both are below ``rest_speed_mps``."""
+    vc = np.abs(np.asarray(v_cmd_mps, dtype=float))
+    vt = np.abs(np.asarray(v_track_mps, dtype=float))
+    den = np.maximum(vc, vt)
+    moving = den >= rest_speed_mps
+    return np.where(moving, (vc - vt) / np.where(moving, den, 1.0), 0.0)
+
+
+def slip_table(trajectory: pd.DataFrame, commanded: pd.DataFrame,
+               params: SlipParams = SlipParams(), *, drive: str | None = None) -> pd.DataFrame:
+    """Tracked and commanded motion side by side on the trajectory's samples (slip.csv).
+
+    Parameters
+    ----------
+    trajectory : DataFrame
+        ``trajectory.csv``: ``t_s`` (log clock), ``s_m``, ``v_mps`` (and more).
+    commanded : DataFrame
+        ``commanded.csv``: ``t_s``, ``s_cmd_m``, ``v_cmd_mps``.
+    params : SlipParams
+
+    Returns
+    -------
+    DataFrame
+        ``t_s, s_track_m, s_cmd_m, v_track_mps, v_cmd_mps, slip_ratio, phase``, one row per
+        trajectory sample inside the shared span.
+
+    Raises
+    ------
+    PipelineError
+        When video and log share fewer than two samples.
+    """
+    t_traj = trajectory["t_s"].to_numpy(dtype=float)
+    t_log = commanded["t_s"].to_numpy(dtype=float)
+    inside = (t_traj >= t_log[0]) & (t_traj <= t_log[-1])
+    if inside.sum() < 2:
+        raise PipelineError(
+            f"the trajectory ({t_traj.min() if t_traj.size else float('nan'):.3f} .. "
+            f"{t_traj.max() if t_traj.size else float('nan'):.3f} s on the log clock) and the "
+            f"wheel log ({t_log[0]:.3f} .. {t_log[-1]:.3f} s) share fewer than two samples; "
+            f"check sync.offset_s", drive=drive, key="t_s")
+    tr = trajectory.loc[inside]
+    t = tr["t_s"].to_numpy(dtype=float)
+    s_track = tr["s_m"].to_numpy(dtype=float)
+    v_track = tr["v_mps"].to_numpy(dtype=float)
+    s_spline = CubicSpline(t_log, commanded["s_cmd_m"].to_numpy(dtype=float))
+    s_cmd = s_spline(t)
+    v_log = commanded["v_cmd_mps"].to_numpy(dtype=float)
+    v_cmd = np.interp(t, t_log, v_log)
+    # rate of the commanded speed magnitude, on the log grid, for the phase rule
+    dv_log = rate_of(t_log, np.abs(v_log), window_s=params.accel_window_s)
+    dv_cmd = np.interp(t, t_log, dv_log)
+    phase = classify_phases(t, v_cmd, dv_cmd, v_track, params)
+    return pd.DataFrame({
+        "t_s": t,
+        "s_track_m": s_track - s_track[0],
+        "s_cmd_m": s_cmd - s_cmd[0],
+        "v_track_mps": v_track,
+        "v_cmd_mps": v_cmd,
+        "slip_ratio": slip_ratio(v_cmd, v_track, params.rest_speed_mps),
+        "phase": phase.astype(str),
+    })
+
+
+def _pct(num: float, den: float) -> float | None:
+    return None if den == 0 or not np.isfinite(den) else float(100.0 * num / den)
+
+
+def slip_summary(slip: pd.DataFrame) -> dict:
+    """The headline figures of a slip table (slip.json).
+
+    Returns
+    -------
+    dict
+        ``displacement_difference_pct``, ``velocity_difference_pct`` (over ``cruise``; None
+        without cruise), ``t_start_s``, ``t_end_s`` (T), ``span_s``, ``s_track_m`` and
+        ``s_cmd_m`` at T, ``phases: {phase: {duration_s, mean_slip_ratio,
+        displacement_difference_m, n_samples}}`` for all four phases, and ``phase_intervals``.
+    """
+    t = slip["t_s"].to_numpy(dtype=float)
+    s_track = slip["s_track_m"].to_numpy(dtype=float)
+    s_cmd = np.abs(slip["s_cmd_m"].to_numpy(dtype=float))
+    vc = np.abs(slip["v_cmd_mps"].to_numpy(dtype=float))
+    vt = slip["v_track_mps"].to_numpy(dtype=float)
+    labels = slip["phase"].astype(str).to_numpy()
+    cruise = labels == "cruise"
+    velocity_pct = (_pct(vc[cruise].mean() - vt[cruise].mean(), vt[cruise].mean())
+                    if cruise.any() else None)
+    phases = {p: {"duration_s": 0.0, "mean_slip_ratio": None, "displacement_difference_m": 0.0,
+                  "n_samples": 0} for p in PHASES}
+    index_of = {float(v): i for i, v in enumerate(t)}
+    for lab, t0, t1 in phase_intervals(slip):
+        i0, i1 = index_of[t0], index_of[t1]
+        entry = phases.setdefault(lab, {"duration_s": 0.0, "mean_slip_ratio": None,
+                                        "displacement_difference_m": 0.0, "n_samples": 0})
+        entry["duration_s"] += t1 - t0
+        entry["displacement_difference_m"] += float((s_cmd[i1] - s_cmd[i0])
+                                                    - (s_track[i1] - s_track[i0]))
+    ratios = slip["slip_ratio"].to_numpy(dtype=float)
+    for p, entry in phases.items():
+        sel = labels == p
+        entry["n_samples"] = int(sel.sum())
+        entry["mean_slip_ratio"] = float(ratios[sel].mean()) if sel.any() else None
+    return {
+        "displacement_difference_pct": _pct(s_cmd[-1] - s_track[-1], s_track[-1]),
+        "velocity_difference_pct": velocity_pct,
+        "t_start_s": float(t[0]),
+        "t_end_s": float(t[-1]),
+        "span_s": float(t[-1] - t[0]),
+        "s_track_m": float(s_track[-1]),
+        "s_cmd_m": float(s_cmd[-1]),
+        "phases": phases,
+        "phase_intervals": [{"phase": p, "t_start_s": a, "t_end_s": b}
+                            for p, a, b in phase_intervals(slip)],
+    }
+
+
+def _require(frame: pd.DataFrame, columns: Sequence[str], *, drive, file) -> None:
+    for col in columns:
+        if col not in frame.columns:
+            raise PipelineError(f"missing column (expected {', '.join(columns)})", drive=drive,
+                                file=file, key=col)
 
 
 def main(argv: Sequence[str] | None = None) -> None:
+    from pipeline.io import write_csv, write_json
+
     parser = stage_parser(__doc__)
     parser.add_argument("--trajectory", required=True)
     parser.add_argument("--commanded", required=True)
     parser.add_argument("--out-slip-csv", required=True)
     parser.add_argument("--out-slip-json", required=True)
-    parser.parse_args(argv)
-    not_implemented("slip")
+    args = parser.parse_args(argv)
+    params = SlipParams.from_config(args.params)
+    trajectory = pd.read_csv(args.trajectory)
+    commanded = pd.read_csv(args.commanded)
+    _require(trajectory, ("t_s", "s_m", "v_mps"), drive=args.drive, file=args.trajectory)
+    _require(commanded, ("t_s", "s_cmd_m", "v_cmd_mps"), drive=args.drive, file=args.commanded)
+    try:
+        table = slip_table(trajectory, commanded, params, drive=args.drive)
+    except PipelineError as exc:
+        raise exc.with_context(drive=args.drive, file=args.trajectory) from None
+    summary = slip_summary(table)
+    log.info("%s: displacement difference %.3f %%, velocity difference %s %%", args.drive,
+             summary["displacement_difference_pct"] or float("nan"),
+             summary["velocity_difference_pct"])
+    write_csv(args.out_slip_csv, table)
+    write_json(args.out_slip_json, summary)
 
 
 if __name__ == "__main__":
