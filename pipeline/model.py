@@ -1,0 +1,670 @@
+"""The paper's planar rigid-body model of a four-wheeled skid-steer platform, and its RK4 integrator.
+
+Jaskot & Posiadała (2021), eqs. (1)-(9). State ``y = [X, Y, beta, vX, vY, omega]`` (world frame:
+position of the reference point C in m, heading in rad, velocity in m/s, yaw rate in rad/s).
+Body axes: x forward, y left. Wheels, in this order everywhere: FL, FR, RL, RR at
+``(+-wheelbase/2, +-track/2)`` relative to the geometric centre, shifted by the CoM offset.
+
+Per wheel ``i`` with normal load ``N_i`` and contact-point velocity ``(v_w, v_p)`` in body axes:
+
+* active force (eq. 4): ``F_c = clip(M_n / r_k, -mu_w N, +mu_w N)`` -- the torque is transmitted by
+  longitudinal friction up to its limit ``mu_w N`` (the ``T_w`` of eq. 5); beyond it the wheel slips;
+* motion resistance (eq. 6): ``F_o = -f N sign(v_w)``;
+* transverse friction (eq. 5): ``T_p = -mu_p N sign(v_p)``.
+
+``sign()`` is a stick-slip rule (see :data:`STABILITY_HK` and ``docs/model.md``): a saturated linear
+regularisation ``clip(S (1 - |v|/eps)+ - c N v/eps, -c N, +c N)``, where ``S`` is the *static* share
+that cancels the applied (actuator) force while the contact is stuck. Hence a robot at rest with zero
+torque or a torque below the resistance stays exactly at rest, and the resistance never reverses a
+velocity within an RK4 step. The forces are summed in body axes and rotated to the world frame
+(eqs. 7-9; the moment ``sum a_i F_y,i - b_i F_x,i`` equals the world-frame ``s_X W_Y - s_Y W_X``).
+
+The hot path (RHS + integration loop, single run and batch of parameter sets) is compiled with
+numba (``cache=True``); :func:`rhs_numpy` is an independent, vectorised numpy RHS of the same model
+(the peer for ``scipy.integrate.solve_ivp`` and a cross-check in the tests).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Mapping
+
+import numpy as np
+from numba import njit
+
+from pipeline.errors import PipelineError
+
+#: standard gravity, m/s^2 (weight G in N -> mass G / g)
+G_ACCEL_MPS2 = 9.80665
+#: wheel order of every per-wheel array
+WHEELS = ("FL", "FR", "RL", "RR")
+#: True for the wheels driven by the left-side torque
+LEFT_SIDE = (True, False, True, False)
+#: largest ``h * k`` allowed for the linear part of the regularised friction (stiffness ``k``, 1/s);
+#: RK4 is stable on the negative real axis up to 2.78 and its amplification factor stays positive,
+#: so with ``h k <= 2`` a friction force never reverses a velocity within a step.
+STABILITY_HK = 2.0
+
+#: classical Runge-Kutta 4 Butcher tableau (A: stage weights, B: output weights, C: stage times)
+RK4_A = np.array([[0.0, 0.0, 0.0, 0.0],
+                  [0.5, 0.0, 0.0, 0.0],
+                  [0.0, 0.5, 0.0, 0.0],
+                  [0.0, 0.0, 1.0, 0.0]])
+RK4_B = np.array([1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0])
+RK4_C = np.array([0.0, 0.5, 0.5, 1.0])
+RK4_N_STAGES = 4
+
+# layout of the packed parameter vector used by the compiled kernels: the base parameters, then
+# derived constants (reciprocals, per-wheel friction limits, the lateral split weights)
+_P_MASS, _P_IZ, _P_R, _P_MUW, _P_MUP, _P_F, _P_EPS = range(7)
+_P_A, _P_B, _P_N = 7, 11, 15
+_P_INV_EPS, _P_INV_R, _P_INV_M, _P_INV_IZ = 19, 20, 21, 22
+_P_LIM_W, _P_LIM_O, _P_LIM_P, _P_SPLIT = 23, 27, 31, 35
+N_PARAMS = 39
+N_STATE = 6
+
+#: numba options of every kernel (on-disk cache; numpy error model: no ZeroDivision checks)
+_JIT = dict(cache=True, error_model="numpy", inline="always")
+
+
+# ---------------------------------------------------------------------------------------------
+# Generic RK4 (any rhs)
+# ---------------------------------------------------------------------------------------------
+
+def rk4_step(rhs: Callable[[float, np.ndarray], np.ndarray], t: float, y: np.ndarray,
+             h: float) -> np.ndarray:
+    """One classical Runge-Kutta 4 step from the Butcher tableau :data:`RK4_A`, :data:`RK4_B`, :data:`RK4_C`.
+
+    Parameters
+    ----------
+    rhs : callable ``rhs(t, y) -> dy/dt``
+        Pure right-hand side; ``y`` and the result have shape ``(n,)``.
+    t : float
+        Time at the start of the step.
+    y : ndarray, shape (n,)
+        State at ``t``.
+    h : float
+        Step size.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        State at ``t + h``.
+    """
+    y = np.asarray(y, dtype=float)
+    k = np.empty((RK4_N_STAGES, y.size))
+    for s in range(RK4_N_STAGES):
+        dy = RK4_A[s, :s] @ k[:s] if s else 0.0
+        k[s] = rhs(t + RK4_C[s] * h, y + h * dy)
+    return y + h * (RK4_B @ k)
+
+
+def _substeps(dt: float, h_max: float) -> int:
+    return max(1, int(np.ceil(dt / h_max - 1e-9)))
+
+
+def integrate_rk4(rhs: Callable[[float, np.ndarray], np.ndarray], t_out: np.ndarray,
+                  y0: np.ndarray, h_max: float) -> np.ndarray:
+    """Integrate ``rhs`` with fixed-step RK4 and return the states at the times ``t_out``.
+
+    Each output interval ``[t_out[j], t_out[j+1]]`` is split into ``ceil(dt / h_max)`` equal steps, so
+    the step never exceeds ``h_max`` and every output time is hit exactly (uniform ``t_out`` gives a
+    uniform step).
+
+    Parameters
+    ----------
+    t_out : ndarray, shape (n_out,)
+        Increasing output times; the integration starts at ``t_out[0]`` with state ``y0``.
+    y0 : ndarray, shape (n,)
+    h_max : float
+        Largest step.
+
+    Returns
+    -------
+    ndarray, shape (n_out, n)
+    """
+    t_out = np.asarray(t_out, dtype=float)
+    y = np.asarray(y0, dtype=float).copy()
+    out = np.empty((t_out.size, y.size))
+    out[0] = y
+    for j in range(t_out.size - 1):
+        n = _substeps(t_out[j + 1] - t_out[j], h_max)
+        h = (t_out[j + 1] - t_out[j]) / n
+        for m in range(n):
+            y = rk4_step(rhs, t_out[j] + m * h, y, h)
+        out[j + 1] = y
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Parameters and the torque input
+# ---------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Physical parameters of the model (SI units); per-wheel arrays in :data:`WHEELS` order.
+
+    Attributes
+    ----------
+    mass_kg, yaw_inertia_kgm2, wheel_radius_m : float
+    mu_w, mu_p : float
+        Longitudinal and transverse friction coefficients.
+    rolling_resistance : float
+        Motion resistance coefficient ``f`` of eq. (6).
+    sign_eps_mps : float
+        Velocity scale of the regularised ``sign()`` actually used (never below the stability floor,
+        see :func:`stable_sign_eps`).
+    wheel_x_m, wheel_y_m : tuple of 4 float
+        Contact points relative to the reference point C (the CoM), body axes.
+    normal_N : tuple of 4 float
+        Static normal loads, summing to the weight.
+    """
+
+    mass_kg: float
+    yaw_inertia_kgm2: float
+    wheel_radius_m: float
+    mu_w: float
+    mu_p: float
+    rolling_resistance: float
+    sign_eps_mps: float
+    wheel_x_m: tuple[float, float, float, float]
+    wheel_y_m: tuple[float, float, float, float]
+    normal_N: tuple[float, float, float, float]
+
+    @property
+    def weight_N(self) -> float:
+        return float(sum(self.normal_N))
+
+    def vector(self) -> np.ndarray:
+        """The packed parameter vector of the compiled kernels, shape ``(N_PARAMS,)``."""
+        return pack_params(self.mass_kg, self.yaw_inertia_kgm2, self.wheel_radius_m, self.mu_w, self.mu_p,
+                           self.rolling_resistance, self.sign_eps_mps, self.wheel_x_m, self.wheel_y_m,
+                           self.normal_N)
+
+    def saturation_torque_Nm(self) -> float:
+        """Smallest per-wheel torque at which eq. (4) saturates, ``r_k mu_w min(N_i)``."""
+        return self.wheel_radius_m * self.mu_w * min(self.normal_N)
+
+    def with_rolling_resistance(self, f: float) -> "RobotParams":
+        from dataclasses import replace
+        return replace(self, rolling_resistance=float(f))
+
+
+def pack_params(mass_kg, yaw_inertia_kgm2, wheel_radius_m, mu_w, mu_p, f, eps, wheel_x_m, wheel_y_m,
+                normal_N) -> np.ndarray:
+    """Packed parameter vector (base values and derived constants), shape ``(N_PARAMS,)``."""
+    p = np.empty(N_PARAMS)
+    a = np.asarray(wheel_x_m, float)
+    n = np.asarray(normal_N, float)
+    p[_P_MASS], p[_P_IZ], p[_P_R] = mass_kg, yaw_inertia_kgm2, wheel_radius_m
+    p[_P_MUW], p[_P_MUP], p[_P_F], p[_P_EPS] = mu_w, mu_p, f, eps
+    p[_P_A:_P_A + 4] = a
+    p[_P_B:_P_B + 4] = wheel_y_m
+    p[_P_N:_P_N + 4] = n
+    p[_P_INV_EPS], p[_P_INV_R] = 1.0 / eps, 1.0 / wheel_radius_m
+    p[_P_INV_M], p[_P_INV_IZ] = 1.0 / mass_kg, 1.0 / yaw_inertia_kgm2
+    p[_P_LIM_W:_P_LIM_W + 4] = mu_w * n
+    p[_P_LIM_O:_P_LIM_O + 4] = f * n
+    p[_P_LIM_P:_P_LIM_P + 4] = mu_p * n
+    d = a - a.mean()
+    p[_P_SPLIT:_P_SPLIT + 4] = d / np.sum(d * d)
+    return p
+
+
+def stable_sign_eps(requested_mps: float, h_s: float, *, mass_kg: float, yaw_inertia_kgm2: float,
+                    weight_N: float, wheel_x_m, wheel_y_m, normal_N, mu_p: float, f: float) -> float:
+    """The regularisation scale of ``sign()``: ``max(requested, k_coef h / STABILITY_HK)``.
+
+    In the linear band the friction acts like a damper of stiffness ``k = c_max k_coef / eps`` (1/s),
+    ``k_coef = G/m + sum_i N_i (a_i^2 + b_i^2) / I_z`` (a Gershgorin bound over the translation and yaw
+    of all four contacts, ``c_max = max(mu_p, f)``); choosing ``eps`` so that ``h k <= STABILITY_HK``
+    keeps RK4 stable and free of chatter at the configured step.
+    """
+    a = np.asarray(wheel_x_m, float)
+    b = np.asarray(wheel_y_m, float)
+    n = np.asarray(normal_N, float)
+    k_coef = max(mu_p, f) * (weight_N / mass_kg + float(np.sum(n * (a * a + b * b))) / yaw_inertia_kgm2)
+    return max(float(requested_mps), k_coef * h_s / STABILITY_HK)
+
+
+def robot_params_from_config(robot: Mapping, model: Mapping, *,
+                             rolling_resistance: float | None = None) -> RobotParams:
+    """Build :class:`RobotParams` from the ``robot`` and ``model`` sections of ``--params``.
+
+    Normal loads: static; with the CoM at ``(com_x_m, com_y_m)`` from the geometric centre (optional
+    robot keys, default 0) the bilinear split ``N = G (1/2 +- x_c/L)(1/2 +- y_c/T)`` (front/rear,
+    left/right) satisfies the vertical force and both tilt-moment balances; ``G/4`` each when centred.
+    Yaw inertia: ``yaw_inertia_kgm2`` if given, else a uniform box ``m (l^2 + w^2) / 12``.
+    """
+    try:
+        r = float(robot["wheel_radius_m"])
+        weight = float(robot["weight_N"])
+        L, T = float(robot["wheelbase_m"]), float(robot["track_m"])
+        mu_w, mu_p = float(robot["mu_longitudinal"]), float(robot["mu_transverse"])
+        h = float(model["rk4_step_s"])
+        eps_req = float(model["sign_smoothing_mps"])
+    except KeyError as exc:
+        raise PipelineError(f"missing parameter {exc.args[0]!r} for the model", key=str(exc.args[0])) from None
+    f = float(robot.get("rolling_resistance", 0.0) if rolling_resistance is None else rolling_resistance)
+    xc, yc = float(robot.get("com_x_m", 0.0)), float(robot.get("com_y_m", 0.0))
+    if abs(xc) >= L / 2 or abs(yc) >= T / 2:
+        raise PipelineError("the centre of mass must lie inside the wheel rectangle", key="robot.com_x_m")
+    m = weight / G_ACCEL_MPS2
+    iz = float(robot.get("yaw_inertia_kgm2") or
+               m * (float(robot["body_length_m"]) ** 2 + float(robot["body_width_m"]) ** 2) / 12.0)
+    sx = np.array([1.0, 1.0, -1.0, -1.0])   # front +, rear -
+    sy = np.array([1.0, -1.0, 1.0, -1.0])   # left +, right -
+    a = sx * L / 2 - xc
+    b = sy * T / 2 - yc
+    normal = weight * (0.5 + sx * xc / L) * (0.5 + sy * yc / T)
+    eps = stable_sign_eps(eps_req, h, mass_kg=m, yaw_inertia_kgm2=iz, weight_N=weight, wheel_x_m=a,
+                          wheel_y_m=b, normal_N=normal, mu_p=mu_p, f=f)
+    return RobotParams(mass_kg=m, yaw_inertia_kgm2=iz, wheel_radius_m=r, mu_w=mu_w, mu_p=mu_p,
+                       rolling_resistance=f, sign_eps_mps=eps, wheel_x_m=tuple(a), wheel_y_m=tuple(b),
+                       normal_N=tuple(normal))
+
+
+@dataclass(frozen=True)
+class TorqueProfile:
+    """Per-side drive torque, piecewise linear between knots, constant outside them.
+
+    Attributes
+    ----------
+    knots_t_s : ndarray, shape (K,)
+        Strictly increasing knot times, s.
+    left_Nm, right_Nm : ndarray, shape (K,)
+        Per-wheel torque of the left (FL, RL) and right (FR, RR) wheels at the knots, N m.
+    """
+
+    knots_t_s: np.ndarray
+    left_Nm: np.ndarray
+    right_Nm: np.ndarray
+
+    def __post_init__(self):
+        for name in ("knots_t_s", "left_Nm", "right_Nm"):
+            object.__setattr__(self, name, np.ascontiguousarray(getattr(self, name), dtype=float))
+        k = self.knots_t_s
+        if k.ndim != 1 or k.size < 1 or self.left_Nm.shape != k.shape or self.right_Nm.shape != k.shape:
+            raise PipelineError("torque profile: knots and torques must be 1-D arrays of equal length >= 1")
+        if np.any(np.diff(k) <= 0) or not np.all(np.isfinite(k)):
+            raise PipelineError("torque profile: knot times must be finite and strictly increasing")
+
+    def at(self, t_s) -> tuple[np.ndarray, np.ndarray]:
+        """Left and right torque at times ``t_s`` (any shape), N m."""
+        return (np.interp(t_s, self.knots_t_s, self.left_Nm),
+                np.interp(t_s, self.knots_t_s, self.right_Nm))
+
+    @classmethod
+    def constant(cls, left_Nm: float, right_Nm: float | None = None) -> "TorqueProfile":
+        return cls(np.array([0.0]), np.array([left_Nm]),
+                   np.array([left_Nm if right_Nm is None else right_Nm]))
+
+
+# ---------------------------------------------------------------------------------------------
+# Compiled kernels
+# ---------------------------------------------------------------------------------------------
+
+@njit(**_JIT)
+def _interp(t, kt, vals):
+    """np.interp for one point (constant extension), binary search."""
+    n = kt.size
+    if t <= kt[0]:
+        return vals[0]
+    if t >= kt[n - 1]:
+        return vals[n - 1]
+    lo, hi = 0, n - 1
+    while hi - lo > 1:
+        mid = (lo + hi) >> 1
+        if kt[mid] <= t:
+            lo = mid
+        else:
+            hi = mid
+    w = (t - kt[lo]) / (kt[hi] - kt[lo])
+    return vals[lo] + w * (vals[hi] - vals[lo])
+
+
+@njit(**_JIT)
+def _clip(x, lim):
+    return min(max(x, -lim), lim)
+
+
+N_DRIVE = 12
+
+
+@njit(**_JIT)
+def _drive(tau_l, tau_r, p, d):
+    """The torque-only part of the wheel forces into ``d`` (shape (12,), N).
+
+    ``d[0:4]``: active force of eq. (4), ``M_n / r_k`` clipped at ``mu_w N``; ``d[4:8]``: static share
+    of the rolling resistance, the part of ``-F_c`` it can hold (``|.| <= f N``); ``d[8:12]``: static
+    share of the transverse friction, cancelling the remaining applied yaw moment (least-norm split
+    with zero net lateral force, scaled as a whole into ``mu_p N``). ``tau_l, tau_r``: per-wheel torque
+    of the left (FL, RL) and right (FR, RR) wheels, N m.
+    """
+    m_applied = 0.0
+    for i in range(4):
+        tau = tau_l if (i == 0 or i == 2) else tau_r
+        fc = _clip(tau * p[_P_INV_R], p[_P_LIM_W + i])
+        static = _clip(-fc, p[_P_LIM_O + i])
+        d[i] = fc
+        d[4 + i] = static
+        m_applied -= p[_P_B + i] * (fc + static)
+    scale = 0.0
+    if m_applied != 0.0:
+        scale = -m_applied
+        for i in range(4):
+            scale *= min(1.0, p[_P_LIM_P + i] / abs(scale * p[_P_SPLIT + i]))
+    for i in range(4):
+        d[8 + i] = scale * p[_P_SPLIT + i]
+
+
+@njit(**_JIT)
+def _wheel_force(i, d, u, v, w, p):
+    """Ground force (F_x, F_y) of wheel ``i`` in body axes, N, for the body-frame velocity (u, v) of C
+    (m/s), the yaw rate w (rad/s) and the torque-only part ``d`` from :func:`_drive`."""
+    inv_eps = p[_P_INV_EPS]
+    # longitudinal: active force (eq. 4) + resistance (eq. 6), stick-slip regularised sign
+    lim = p[_P_LIM_O + i]
+    vw = u - w * p[_P_B + i]
+    band = max(1.0 - abs(vw) * inv_eps, 0.0)
+    fx = d[i] + _clip(d[4 + i] * band - lim * vw * inv_eps, lim)
+    # transverse friction (eq. 5), stick-slip regularised sign
+    lim = p[_P_LIM_P + i]
+    vp = v + w * p[_P_A + i]
+    band = max(1.0 - abs(vp) * inv_eps, 0.0)
+    fy = _clip(d[8 + i] * band - lim * vp * inv_eps, lim)
+    return fx, fy
+
+
+@njit(**_JIT)
+def _accel(d, c, s, vx, vy, w, p):
+    """Accelerations (d vX/dt, d vY/dt, d omega/dt) of eqs. (7)-(9).
+
+    ``c, s``: cos, sin of beta; ``vx, vy``: world velocity, m/s; ``w``: yaw rate, rad/s.
+    """
+    u = c * vx + s * vy          # body-frame velocity of C
+    v = -s * vx + c * vy
+    sx = 0.0
+    sy = 0.0
+    mz = 0.0
+    for i in range(4):
+        fx, fy = _wheel_force(i, d, u, v, w, p)
+        sx += fx
+        sy += fy
+        mz += p[_P_A + i] * fy - p[_P_B + i] * fx
+    return (c * sx - s * sy) * p[_P_INV_M], (s * sx + c * sy) * p[_P_INV_M], mz * p[_P_INV_IZ]
+
+
+@njit(**_JIT)
+def _rhs(tau_l, tau_r, y, p, dy):
+    """dy/dt of the state (eqs. 7-9) into ``dy`` (shape (6,)) for the given side torques."""
+    d = np.empty(N_DRIVE)
+    _drive(tau_l, tau_r, p, d)
+    ax, ay, aw = _accel(d, np.cos(y[2]), np.sin(y[2]), y[3], y[4], y[5], p)
+    dy[0] = y[3]
+    dy[1] = y[4]
+    dy[2] = y[5]
+    dy[3] = ax
+    dy[4] = ay
+    dy[5] = aw
+
+
+@njit(**_JIT)
+def _cos_sin_near(c0, s0, d):
+    """cos and sin of (beta0 + d) from c0 = cos(beta0), s0 = sin(beta0): angle addition with Taylor
+    series of cos d, sin d for |d| <= 0.02 (truncation < 1e-18); libm otherwise."""
+    if abs(d) > 0.02:
+        b = np.arctan2(s0, c0) + d
+        return np.cos(b), np.sin(b)
+    d2 = d * d
+    cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0)))
+    sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))))
+    return c0 * cd - s0 * sd, s0 * cd + c0 * sd
+
+
+@njit(**_JIT)
+def _interp_sides(t, kt, tl, tr, lo):
+    """Both side torques at ``t`` with a search that starts at knot ``lo`` (times increase along a
+    run, so the index only moves forward); returns (tau_l, tau_r, lo)."""
+    n = kt.size
+    if t <= kt[0]:
+        return tl[0], tr[0], 0
+    if t >= kt[n - 1]:
+        return tl[n - 1], tr[n - 1], lo
+    if kt[lo] > t:
+        lo = 0
+    while kt[lo + 1] <= t:
+        lo += 1
+    w = (t - kt[lo]) / (kt[lo + 1] - kt[lo])
+    return tl[lo] + w * (tl[lo + 1] - tl[lo]), tr[lo] + w * (tr[lo + 1] - tr[lo]), lo
+
+
+# The compiled step below is the tableau above written out stage by stage; it relies on the tableau
+# being explicit with one non-zero entry per row of A, and on C[1] == C[2] (checked at import).
+assert np.count_nonzero(np.tril(RK4_A, -2)) == 0 and np.count_nonzero(np.triu(RK4_A)) == 0
+assert RK4_C[0] == 0.0 and RK4_C[1] == RK4_C[2] and RK4_C[3] == 1.0
+_A10, _A21, _A32 = float(RK4_A[1, 0]), float(RK4_A[2, 1]), float(RK4_A[3, 2])
+_B0, _B1, _B2, _B3 = (float(b) for b in RK4_B)
+_C1 = float(RK4_C[1])
+
+
+@njit(**_JIT)
+def _integrate(t_out, y0, h_max, p, kt, tl, tr, out):
+    """Fixed-step RK4 of the model onto ``t_out``; ``out`` has shape (n_out, 6).
+
+    Scalar state, the heading's cos/sin once per step (stages by a series, :func:`_cos_sin_near`),
+    the side torques once per distinct stage time.
+    """
+    d0 = np.empty(N_DRIVE)
+    dm = np.empty(N_DRIVE)
+    d1 = np.empty(N_DRIVE)
+    X, Y, B, VX, VY, W = y0[0], y0[1], y0[2], y0[3], y0[4], y0[5]
+    out[0, 0], out[0, 1], out[0, 2], out[0, 3], out[0, 4], out[0, 5] = X, Y, B, VX, VY, W
+    lo = 0
+    for j in range(t_out.size - 1):
+        dt = t_out[j + 1] - t_out[j]
+        n = int(np.ceil(dt / h_max - 1e-9))
+        if n < 1:
+            n = 1
+        h = dt / n
+        for m in range(n):
+            t = t_out[j] + m * h
+            c0 = np.cos(B)
+            s0 = np.sin(B)
+            tl0, tr0, lo = _interp_sides(t, kt, tl, tr, lo)
+            _drive(tl0, tr0, p, d0)
+            tl0, tr0, lo = _interp_sides(t + _C1 * h, kt, tl, tr, lo)
+            _drive(tl0, tr0, p, dm)
+            tl0, tr0, lo = _interp_sides(t + h, kt, tl, tr, lo)
+            _drive(tl0, tr0, p, d1)
+            # stage 1
+            a1x, a1y, a1w = _accel(d0, c0, s0, VX, VY, W, p)
+            # stage 2
+            vx2, vy2, w2 = VX + h * _A10 * a1x, VY + h * _A10 * a1y, W + h * _A10 * a1w
+            c, s = _cos_sin_near(c0, s0, h * _A10 * W)
+            a2x, a2y, a2w = _accel(dm, c, s, vx2, vy2, w2, p)
+            # stage 3
+            vx3, vy3, w3 = VX + h * _A21 * a2x, VY + h * _A21 * a2y, W + h * _A21 * a2w
+            c, s = _cos_sin_near(c0, s0, h * _A21 * w2)
+            a3x, a3y, a3w = _accel(dm, c, s, vx3, vy3, w3, p)
+            # stage 4
+            vx4, vy4, w4 = VX + h * _A32 * a3x, VY + h * _A32 * a3y, W + h * _A32 * a3w
+            c, s = _cos_sin_near(c0, s0, h * _A32 * w3)
+            a4x, a4y, a4w = _accel(d1, c, s, vx4, vy4, w4, p)
+            # combine
+            X += h * (_B0 * VX + _B1 * vx2 + _B2 * vx3 + _B3 * vx4)
+            Y += h * (_B0 * VY + _B1 * vy2 + _B2 * vy3 + _B3 * vy4)
+            B += h * (_B0 * W + _B1 * w2 + _B2 * w3 + _B3 * w4)
+            VX += h * (_B0 * a1x + _B1 * a2x + _B2 * a3x + _B3 * a4x)
+            VY += h * (_B0 * a1y + _B1 * a2y + _B2 * a3y + _B3 * a4y)
+            W += h * (_B0 * a1w + _B1 * a2w + _B2 * a3w + _B3 * a4w)
+        out[j + 1, 0], out[j + 1, 1], out[j + 1, 2] = X, Y, B
+        out[j + 1, 3], out[j + 1, 4], out[j + 1, 5] = VX, VY, W
+
+
+@njit(**_JIT)
+def _integrate_batch(t_out, y0, h_max, P, kt, TL, TR, out):
+    """:func:`_integrate` for a batch: P (nb, N_PARAMS), TL/TR (nb, K), out (nb, n_out, 6)."""
+    for b in range(P.shape[0]):
+        _integrate(t_out, y0, h_max, P[b], kt, TL[b], TR[b], out[b])
+
+
+@njit(**_JIT)
+def _forces_along(t, Y, p, kt, tl, tr, FX, FY):
+    d = np.empty(N_DRIVE)
+    for j in range(t.size):
+        _drive(_interp(t[j], kt, tl), _interp(t[j], kt, tr), p, d)
+        c = np.cos(Y[j, 2])
+        s = np.sin(Y[j, 2])
+        u = c * Y[j, 3] + s * Y[j, 4]
+        v = -s * Y[j, 3] + c * Y[j, 4]
+        for i in range(4):
+            FX[j, i], FY[j, i] = _wheel_force(i, d, u, v, Y[j, 5], p)
+
+
+@njit(**_JIT)
+def _rhs_alloc(t, y, p, kt, tl, tr):
+    dy = np.empty(N_STATE)
+    _rhs(_interp(t, kt, tl), _interp(t, kt, tr), y, p, dy)
+    return dy
+
+
+# ---------------------------------------------------------------------------------------------
+# Public API
+# ---------------------------------------------------------------------------------------------
+
+def _check_grid(t_out: np.ndarray, y0: np.ndarray, h_max: float) -> tuple[np.ndarray, np.ndarray]:
+    t_out = np.ascontiguousarray(t_out, dtype=float)
+    y0 = np.ascontiguousarray(y0, dtype=float)
+    if t_out.ndim != 1 or t_out.size < 1 or not np.all(np.isfinite(t_out)) or np.any(np.diff(t_out) <= 0):
+        raise PipelineError("simulation times must be a finite, strictly increasing 1-D array")
+    if y0.shape != (N_STATE,) or not np.all(np.isfinite(y0)):
+        raise PipelineError("initial state must be 6 finite numbers [X, Y, beta, vX, vY, omega]")
+    if not (h_max > 0 and np.isfinite(h_max)):
+        raise PipelineError("the RK4 step must be a positive number", key="model.rk4_step_s")
+    return t_out, y0
+
+
+def simulate(params: RobotParams, torque: TorqueProfile, t_out: np.ndarray, y0: np.ndarray,
+             h_max: float) -> np.ndarray:
+    """Run the compiled RK4 model.
+
+    Parameters
+    ----------
+    params : RobotParams
+    torque : TorqueProfile
+    t_out : ndarray, shape (n_out,)
+        Output times, s (strictly increasing; the run starts at ``t_out[0]``).
+    y0 : ndarray, shape (6,)
+        Initial state ``[X_m, Y_m, beta_rad, vX_mps, vY_mps, omega_rads]``.
+    h_max : float
+        Largest RK4 step, s (see :func:`integrate_rk4` for how output times are hit).
+
+    Returns
+    -------
+    ndarray, shape (n_out, 6)
+    """
+    t_out, y0 = _check_grid(t_out, y0, h_max)
+    out = np.empty((t_out.size, N_STATE))
+    _integrate(t_out, y0, float(h_max), params.vector(), torque.knots_t_s, torque.left_Nm,
+               torque.right_Nm, out)
+    return out
+
+
+def simulate_batch(params: np.ndarray, knots_t_s: np.ndarray, left_Nm: np.ndarray, right_Nm: np.ndarray,
+                   t_out: np.ndarray, y0: np.ndarray, h_max: float) -> np.ndarray:
+    """Run the model for a batch of parameter sets in one compiled call.
+
+    Parameters
+    ----------
+    params : ndarray, shape (nb, N_PARAMS)
+        Packed parameter vectors (:meth:`RobotParams.vector`).
+    knots_t_s : ndarray, shape (K,)
+        Shared knot times.
+    left_Nm, right_Nm : ndarray, shape (nb, K)
+    t_out, y0, h_max : as :func:`simulate`
+
+    Returns
+    -------
+    ndarray, shape (nb, n_out, 6)
+    """
+    t_out, y0 = _check_grid(t_out, y0, h_max)
+    P = np.ascontiguousarray(params, dtype=float)
+    TL = np.ascontiguousarray(left_Nm, dtype=float)
+    TR = np.ascontiguousarray(right_Nm, dtype=float)
+    out = np.empty((P.shape[0], t_out.size, N_STATE))
+    _integrate_batch(t_out, y0, float(h_max), P, np.ascontiguousarray(knots_t_s, dtype=float), TL, TR, out)
+    return out
+
+
+def wheel_forces(params: RobotParams, torque: TorqueProfile, t_s: np.ndarray,
+                 states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-wheel ground forces along a solution.
+
+    Returns
+    -------
+    fx_N, fy_N : ndarray, shape (n, 4)
+        Longitudinal and transverse force of each wheel (FL, FR, RL, RR) on the body, body axes, N.
+    """
+    t_s = np.ascontiguousarray(t_s, dtype=float)
+    states = np.ascontiguousarray(states, dtype=float)
+    FX = np.empty((t_s.size, 4))
+    FY = np.empty((t_s.size, 4))
+    _forces_along(t_s, states, params.vector(), torque.knots_t_s, torque.left_Nm, torque.right_Nm, FX, FY)
+    return FX, FY
+
+
+def rhs_compiled(params: RobotParams, torque: TorqueProfile) -> Callable[[float, np.ndarray], np.ndarray]:
+    """``rhs(t, y)`` calling the compiled kernel (for :func:`rk4_step` or solve_ivp)."""
+    p = params.vector()
+    kt, tl, tr = torque.knots_t_s, torque.left_Nm, torque.right_Nm
+    return lambda t, y: _rhs_alloc(float(t), np.ascontiguousarray(y, dtype=float), p, kt, tl, tr)
+
+
+def _sat(x: np.ndarray, lim: np.ndarray) -> np.ndarray:
+    return np.clip(x, -lim, lim)
+
+
+def rhs_numpy(params: RobotParams, torque: TorqueProfile) -> Callable[[float, np.ndarray], np.ndarray]:
+    """The same model as a pure numpy RHS, vectorised over the four wheels (no numba).
+
+    Written independently of the compiled kernel: the peer for ``scipy.integrate.solve_ivp`` in the
+    benchmark and a cross-check in the tests.
+    """
+    a = np.array(params.wheel_x_m)
+    b = np.array(params.wheel_y_m)
+    n = np.array(params.normal_N)
+    left = np.array(LEFT_SIDE)
+    eps, r = params.sign_eps_mps, params.wheel_radius_m
+    lim_o = params.rolling_resistance * n
+    lim_p = params.mu_p * n
+    lim_w = params.mu_w * n
+    d = a - a.mean()
+    m, iz = params.mass_kg, params.yaw_inertia_kgm2
+
+    def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        c, s = np.cos(y[2]), np.sin(y[2])
+        u, v, w = c * y[3] + s * y[4], -s * y[3] + c * y[4], y[5]
+        tau_l, tau_r = torque.at(t)
+        fc = _sat(np.where(left, tau_l, tau_r) / r, lim_w)                      # eq. (4)
+        static_x = _sat(-fc, lim_o)
+        vw = u - w * b
+        fx = fc + _sat(static_x * np.maximum(1 - np.abs(vw) / eps, 0) - lim_o * vw / eps, lim_o)  # eq. (6)
+        m_applied = -np.sum(b * (fc + static_x))
+        want = -m_applied * d / np.sum(d * d)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(np.abs(want) > 0, lim_p / np.abs(want), np.inf)
+        static_y = want * min(1.0, float(ratio.min()))
+        vp = v + w * a
+        fy = _sat(static_y * np.maximum(1 - np.abs(vp) / eps, 0) - lim_p * vp / eps, lim_p)  # eq. (5)
+        sx, sy = fx.sum(), fy.sum()
+        mz = np.sum(a * fy - b * fx)                                            # eq. (9)
+        return np.array([y[3], y[4], y[5], (c * sx - s * sy) / m, (s * sx + c * sy) / m, mz / iz])
+
+    return rhs
+
+
+def kinetic_energy_J(params: RobotParams, states: np.ndarray) -> np.ndarray:
+    """Translational + rotational kinetic energy, shape (n,), J."""
+    states = np.atleast_2d(states)
+    return 0.5 * params.mass_kg * (states[:, 3] ** 2 + states[:, 4] ** 2) + \
+        0.5 * params.yaw_inertia_kgm2 * states[:, 5] ** 2
