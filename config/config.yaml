@@ -40,10 +40,15 @@ trajectory:
 sync:
   max_offset_s: 10.0          # search range of the clock offset
   motion_threshold_mps: 0.03  # below this, the robot is at rest
+  min_correlation: 0.5        # weakest acceptable coarse cross-correlation of the speeds
+  coarse_step_s: 0.01         # grid step of the coarse cross-correlation
+  refine_range_s: 0.1         # half-width of the fine least-squares scan around the coarse offset
 
 slip:
   rest_speed_mps: 0.02        # both speeds below this: `rest`, slip ratio 0
   cruise_accel_mps2: 0.08     # |dv/dt| below this while moving: `cruise`
+  min_phase_s: 0.2            # shorter phase segments are merged into a neighbour (no flicker)
+  accel_window_s: 0.2         # window of the local fit giving d|v_cmd|/dt for the phase rule
 
 fit:
   knots_per_phase: 2          # torque profile knots placed inside each accelerate/cruise/brake phase

@@ -54,14 +54,19 @@ properties:
     type: object
     additionalProperties: false
     properties:
-      max_offset_s: {type: number, exclusiveMinimum: 0, default: 10.0}
-      motion_threshold_mps: {type: number, exclusiveMinimum: 0, default: 0.03}
+      max_offset_s: {type: number, exclusiveMinimum: 0, default: 10.0, description: "the offset is searched within +- this of the offset aligning the starts of video and log"}
+      motion_threshold_mps: {type: number, exclusiveMinimum: 0, default: 0.03, description: speeds below this count as rest; both signals must exceed it}
+      min_correlation: {type: number, minimum: 0, maximum: 1, default: 0.5, description: weakest coarse normalised cross-correlation accepted as a match}
+      coarse_step_s: {type: number, exclusiveMinimum: 0, default: 0.01, description: grid step of the coarse cross-correlation}
+      refine_range_s: {type: number, exclusiveMinimum: 0, default: 0.1, description: half-width of the fine least-squares scan around the coarse offset}
   slip:
     type: object
     additionalProperties: false
     properties:
-      rest_speed_mps: {type: number, exclusiveMinimum: 0, default: 0.02}
-      cruise_accel_mps2: {type: number, exclusiveMinimum: 0, default: 0.08}
+      rest_speed_mps: {type: number, exclusiveMinimum: 0, default: 0.02, description: "both speeds below this: rest, slip ratio 0"}
+      cruise_accel_mps2: {type: number, exclusiveMinimum: 0, default: 0.08, description: "|d|v_cmd|/dt| below this while moving: cruise; above: accelerate / brake"}
+      min_phase_s: {type: number, minimum: 0, default: 0.2, description: phase segments shorter than this are merged into a neighbour}
+      accel_window_s: {type: number, exclusiveMinimum: 0, default: 0.2, description: window of the local quadratic fit giving d|v_cmd|/dt}
   fit:
     type: object
     additionalProperties: false
