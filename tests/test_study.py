@@ -1,0 +1,103 @@
+"""The study summary: one row per drive with the numbers of its JSON files, validation columns only
+when a drive has truth, and a self-contained page linking every drive's report."""
+from __future__ import annotations
+
+import base64
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline import study
+from test_report import assert_self_contained, parse
+from test_report_inputs import write_drive_results
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _run(results: Path, drives: list[str]) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "pipeline.study", "--drive", "study", "--results-dir", str(results),
+         "--drives", *drives, "--out-summary", str(results / "study" / "summary.csv"),
+         "--out-report", str(results / "study" / "report.html")],
+        capture_output=True, text=True, cwd=REPO)
+
+
+@pytest.fixture
+def results(tmp_path):
+    results = tmp_path / "results"
+    write_drive_results(results, "b_truth", with_validation=True, slip_scale=2.0)
+    write_drive_results(results, "a-plain")
+    return results
+
+
+def test_summary_rows_hold_each_drives_numbers(results):
+    run = _run(results, ["b_truth", "a-plain"])
+    assert run.returncode == 0, run.stderr
+    summary = pd.read_csv(results / "study" / "summary.csv")
+    assert summary["drive_id"].tolist() == ["a-plain", "b_truth"]
+    for _, row in summary.iterrows():
+        folder = results / row["drive_id"]
+        slip = json.loads((folder / "slip.json").read_text())
+        fit = json.loads((folder / "fit.json").read_text())
+        comparison = json.loads((folder / "comparison.json").read_text())
+        assert np.isclose(row["displacement_difference_pct"], slip["displacement_difference_pct"])
+        assert np.isclose(row["velocity_difference_pct"], slip["velocity_difference_pct"])
+        assert np.isclose(row["mean_torque_Nm"], fit["mean_torque_Nm"])
+        assert np.isclose(row["residual_rms_mps"], fit["residual_rms_mps"])
+        assert np.isclose(row["velocity_rel_diff_pct"], comparison["velocity_rel_diff_pct"])
+        assert np.isclose(row["displacement_rel_diff_pct"], comparison["displacement_rel_diff_pct"])
+        assert np.isclose(row["position_rmse_m"], comparison["position_rmse_m"])
+    truth = summary.set_index("drive_id")
+    assert np.isclose(truth.loc["b_truth", "validation_track_rmse_px"], 0.31)
+    assert np.isnan(truth.loc["a-plain", "validation_track_rmse_px"])
+    # slip_scale=2 doubles the displacement difference
+    assert np.isclose(truth.loc["b_truth", "displacement_difference_pct"],
+                      2 * truth.loc["a-plain", "displacement_difference_pct"])
+
+
+def test_no_validation_columns_without_truth(tmp_path):
+    results = tmp_path / "results"
+    write_drive_results(results, "only")
+    assert _run(results, ["only"]).returncode == 0
+    summary = pd.read_csv(results / "study" / "summary.csv")
+    assert not [c for c in summary.columns if c.startswith("validation_")]
+    assert len(summary) == 1
+
+
+def test_study_page_links_every_drive_and_embeds_a_figure(results):
+    assert _run(results, ["b_truth", "a-plain"]).returncode == 0
+    page = (results / "study" / "report.html").read_text(encoding="utf-8")
+    p = assert_self_contained(page)
+    links = [v for tag, attr, v in p.loads if tag == "a" and attr == "href"]
+    assert links == ["../a-plain/report.html", "../b_truth/report.html"]
+    # the links resolve from study/ to each drive's folder
+    for link in links:
+        assert (results / "study" / link).resolve().parent.is_dir()
+    assert len(p.images) == 1
+    png = base64.b64decode(p.images[0].split(",", 1)[1])
+    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+    assert img is not None and img.shape[1] >= 900 and cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).std() > 5
+
+
+def test_missing_result_names_drive_and_file(results):
+    (results / "a-plain" / "fit.json").unlink()
+    run = _run(results, ["b_truth", "a-plain"])
+    assert run.returncode == 1
+    assert "a-plain" in run.stderr and "fit.json" in run.stderr
+    assert not (results / "study" / "summary.csv").exists()
+
+
+def test_build_summary_sorts_and_keeps_missing_keys_empty(results):
+    fit = json.loads((results / "a-plain" / "fit.json").read_text())
+    del fit["residual_rms_mps"]
+    (results / "a-plain" / "fit.json").write_text(json.dumps(fit))
+    summary = study.build_summary(results, ["b_truth", "a-plain"])
+    assert summary["drive_id"].tolist() == ["a-plain", "b_truth"]
+    assert np.isnan(summary.loc[0, "residual_rms_mps"]) and summary.loc[1, "residual_rms_mps"] > 0
+    assert parse(study.build_study_html(summary, b"")).loads[0] == ("a", "href", "../a-plain/report.html")
