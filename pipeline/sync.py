@@ -357,7 +357,10 @@ def main(argv: Sequence[str] | None = None) -> None:
         try:
             result = estimate_offset(
                 t_video, v_track, commanded["t_s"].to_numpy(float),
-                commanded["v_cmd_mps"].to_numpy(float), max_offset_s=p.max_offset_s,
+                commanded["v_cmd_mps"].to_numpy(float),
+                s_cmd_m=(commanded["s_cmd_m"].to_numpy(float) if "s_cmd_m" in commanded.columns
+                         else None),
+                max_offset_s=p.max_offset_s,
                 motion_threshold_mps=p.motion_threshold_mps, min_correlation=p.min_correlation,
                 coarse_step_s=p.coarse_step_s, refine_range_s=p.refine_range_s,
                 smooth_window_s=p.smooth_window_s, smooth_polyorder=p.smooth_polyorder,

@@ -178,3 +178,43 @@ def test_truth_simulator_drive():
     res = estimate_offset(tv[keep], vt[keep], com["t_s"], com["v_cmd_mps"],
                           s_cmd_m=com["s_cmd_m"], smooth_window_s=7 / 30)
     assert abs(res.offset_s - offset) < 0.005
+
+
+def test_cli_estimates_offset_from_track_and_commanded(tmp_path):
+    """track.csv (pixels, video clock) + commanded.csv through the calibration and trajectory
+    smoothing of the tracking stage, to sync.json."""
+    pytest.importorskip("pipeline.calibration")
+    from pipeline.sync import main
+
+    sol = slipping_drive()
+    offset = 12.3456
+    rng = np.random.default_rng(7)
+    fps = 30.0
+    t_video = np.arange(0, 7.0 - offset + 12.0, 1 / fps)
+    t_video = t_video[(t_video + offset - 12.0 >= 0) & (t_video + offset - 12.0 <= 7.0)]
+    x = sol.sol(t_video + offset - 12.0)[3]
+    scale = 0.002  # m per px
+    u = 100 + x / scale + rng.normal(0, 0.25, t_video.size)
+    v = 300 + rng.normal(0, 0.25, t_video.size)
+    lost = np.zeros(t_video.size, bool)
+    lost[50:53] = True
+    track = pd.DataFrame({"frame": np.arange(t_video.size), "t_video_s": t_video,
+                          "u_px": np.where(lost, np.nan, u), "v_px": np.where(lost, np.nan, v),
+                          "score": 0.9, "lost": lost})
+    track.to_csv(tmp_path / "track.csv", index=False)
+    t_log = np.arange(0.1, 6.9, 0.05)
+    theta = sol.sol(t_log)[1]
+    log = pd.DataFrame({"t_s": 12.0 + t_log} | {f"{w}_rad": theta for w in WHEELS})
+    commanded_from_angles(log, R_NOMINAL).to_csv(tmp_path / "commanded.csv", index=False)
+    (tmp_path / "drive.yaml").write_text(
+        "robot: leo_rover\ncalibration:\n  image_points: [[0, 0], [500, 0]]\n"
+        "  world_points: [[0, 0], [1.0, 0]]\nmarker: {frame: 0, center_px: [100, 300], "
+        "radius_px: 8}\n")
+    params = {"sync": {"max_offset_s": 10.0, "motion_threshold_mps": 0.03},
+              "trajectory": {"savgol_window_s": 0.25, "savgol_polyorder": 3}}
+    main(["--drive", "d", "--params", json.dumps(params), "--meta", str(tmp_path / "drive.yaml"),
+          "--track", str(tmp_path / "track.csv"), "--commanded", str(tmp_path / "commanded.csv"),
+          "--out-sync", str(tmp_path / "sync.json")])
+    out = json.loads((tmp_path / "sync.json").read_text())
+    assert out["method"] == "xcorr+slip-lsq"
+    assert abs(out["offset_s"] - offset) < 0.005
