@@ -134,11 +134,34 @@ def html_table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
     return "\n".join(out)
 
 
+def _is_records(value: Any) -> bool:
+    return isinstance(value, list) and bool(value) and all(isinstance(v, dict) for v in value)
+
+
+def records_table(records: list[dict]) -> str:
+    """A list of JSON objects (``phase_intervals``) as a table, one column per key."""
+    cols: list[str] = []
+    for r in records:
+        cols += [k for k in r if k not in cols]
+    header = [f"{c} [{unit_of(c)}]" if unit_of(c) else c for c in cols]
+    return html_table(header, [[r.get(c) for c in cols] for r in records])
+
+
 def key_value_table(data: dict, *, skip: Iterable[str] = ()) -> str:
-    """A ``key | value | unit`` table of a (flattened) JSON object."""
+    """A ``key | value | unit`` table of a (flattened) JSON object.
+
+    Values that are lists of objects (e.g. ``phase_intervals``) follow as tables of their own.
+    """
     skip = set(skip)
-    rows = [(k, v, unit_of(k)) for k, v in flatten(data) if k.split(".")[0] not in skip]
-    return html_table(("key", "value", "unit"), rows)
+    rows, extra = [], []
+    for k, v in flatten(data):
+        if k.split(".")[0] in skip:
+            continue
+        if _is_records(v):
+            extra.append(f"<h3>{_esc(k)}</h3>\n" + records_table(v))
+        else:
+            rows.append((k, v, unit_of(k)))
+    return html_table(("key", "value", "unit"), rows) + "\n".join(extra)
 
 
 # ----------------------------------------------------------------------------- content

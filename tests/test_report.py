@@ -169,3 +169,11 @@ def test_units_and_number_format():
     assert report.format_value(6.5812) == "6.581"
     assert report.format_value(101.25) == "101.25"
     assert report.format_value(None) == "—" and report.format_value(True) == "yes"
+
+
+def test_lists_of_objects_become_tables():
+    html = report.key_value_table({"a_m": 1.5, "phase_intervals": [
+        {"phase": "rest", "t_start_s": 0.0, "t_end_s": 1.25}, {"phase": "cruise", "t_start_s": 1.25,
+                                                              "t_end_s": 3.0}]})
+    assert "<th>t_start_s [s]</th>" in html and "<td>cruise</td>" in html
+    assert "1.25" in html and "[{" not in html
