@@ -1,0 +1,37 @@
+"""Generate the example drives: ``python -m pipeline.synth --out raw [--only <drive_id>]``.
+
+Not part of the workflow's default target: the drives it writes are committed in ``raw/``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Sequence
+
+from pipeline.synth.scenarios import SCENARIOS
+from pipeline.synth.write import generate_drive
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--out", required=True, help="raw folder to write the drives into")
+    parser.add_argument("--only", action="append", choices=sorted(SCENARIOS),
+                        help="generate only this drive (repeatable)")
+    parser.add_argument("--frames-dir", default="docs/frames",
+                        help="where to save one PNG frame per drive ('' = none)")
+    args = parser.parse_args(argv)
+    names = args.only or list(SCENARIOS)
+    t0 = time.perf_counter()
+    for name in names:
+        png = Path(args.frames_dir) / f"{name}.png" if args.frames_dir else None
+        summary = generate_drive(args.out, name, still_png=png)
+        print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in summary.items()}),
+              flush=True)
+    print(json.dumps({"total_s": round(time.perf_counter() - t0, 2)}), file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
