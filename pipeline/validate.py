@@ -1,9 +1,196 @@
-"""Compare a synthetic drive's results with its ground truth (validation.json)."""
+"""Compare a synthetic drive's results with its ground truth (validation.json).
+
+Truth comes from ``raw/<drive>/truth/`` (written by :mod:`pipeline.synth`): ``marker.csv``
+(``frame, t_video_s, u_px, v_px, x_m, y_m`` and optionally ``visible_fraction``) and
+``truth.json`` (``offset_s``, ``displacement_difference_pct``, ``velocity_difference_pct``, ...).
+
+Figures (SPEC section 3):
+
+* ``track_rmse_px``: RMS distance between the pipeline's marker centre (``track.csv``) and the
+  true one, over the frames where the marker is visible in truth and the tracker did not
+  report ``lost``.
+* ``position_rmse_m``: RMS distance between ``trajectory.csv`` (log clock) and the true marker
+  position on the log clock (``t_video + truth offset_s``), linearly interpolated at the
+  trajectory's times. It includes the effect of any clock-offset error; the extra
+  ``position_rmse_frame_matched_m`` compares at the same video frames instead (recovered with
+  the estimated offset), i.e. the position error alone.
+* ``sync_error_s`` = estimated ``offset_s`` - true ``offset_s``.
+* ``displacement_difference_error_pct`` = estimated - true ``displacement_difference_pct``
+  (percentage points); likewise ``velocity_difference_error_pct``.
+"""
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Sequence
 
-from pipeline.cli import not_implemented, run_stage, stage_parser
+import numpy as np
+import pandas as pd
+
+from pipeline.cli import run_stage, stage_parser
+from pipeline.errors import PipelineError
+from pipeline.io import read_json, write_json
+
+TRACK_COLUMNS = ("frame", "u_px", "v_px", "lost")
+MARKER_COLUMNS = ("frame", "t_video_s", "u_px", "v_px", "x_m", "y_m")
+TRAJECTORY_COLUMNS = ("t_s", "x_m", "y_m")
+
+
+@dataclass(frozen=True)
+class ValidationParams:
+    """Tunables of the comparison."""
+
+    visible_min_fraction: float = 0.999   # truth marker counts as visible from this fraction on
+    frame_match_tol_frac: float = 0.25    # frame matching tolerance, in frame periods
+
+
+def _require(frame: pd.DataFrame, columns: Sequence[str], *, file, drive) -> None:
+    for col in columns:
+        if col not in frame.columns:
+            raise PipelineError(f"missing column (expected columns {', '.join(columns)})",
+                                drive=drive, file=file, key=col)
+
+
+def _as_bool(series: pd.Series) -> np.ndarray:
+    if series.dtype == bool:
+        return series.to_numpy()
+    text = series.astype(str).str.strip().str.lower()
+    return text.isin(("true", "1", "1.0", "yes")).to_numpy()
+
+
+def _rms(values: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(values ** 2))) if values.size else math.nan
+
+
+def track_errors(track: pd.DataFrame, marker: pd.DataFrame,
+                 params: ValidationParams = ValidationParams()) -> dict:
+    """Pixel errors of the tracked marker centre against truth.
+
+    Parameters
+    ----------
+    track : DataFrame
+        ``track.csv``: ``frame, u_px, v_px, lost`` (others ignored).
+    marker : DataFrame
+        truth ``marker.csv``: ``frame, u_px, v_px`` (+ optional ``visible_fraction``).
+
+    Returns
+    -------
+    dict
+        ``track_rmse_px``, ``track_max_error_px``, ``track_frames_compared``,
+        ``track_frames_visible``, ``track_lost_fraction_visible`` (visible frames the tracker
+        reported lost) and ``track_reported_while_hidden`` (frames fully hidden in truth for
+        which the tracker still reported a position).
+    """
+    m = marker[["frame", "u_px", "v_px"]].copy()
+    m["vis"] = (marker["visible_fraction"].to_numpy() if "visible_fraction" in marker.columns
+                else np.ones(len(marker)))
+    t = pd.DataFrame({"frame": track["frame"].to_numpy(), "tu": pd.to_numeric(track["u_px"]),
+                      "tv": pd.to_numeric(track["v_px"]), "lost": _as_bool(track["lost"])})
+    j = m.merge(t, on="frame", how="inner")
+    reported = ~j["lost"].to_numpy() & j["tu"].notna().to_numpy() & j["tv"].notna().to_numpy()
+    visible = j["vis"].to_numpy() >= params.visible_min_fraction
+    use = visible & reported
+    err = np.hypot(j["tu"].to_numpy()[use] - j["u_px"].to_numpy()[use],
+                   j["tv"].to_numpy()[use] - j["v_px"].to_numpy()[use])
+    n_vis = int(visible.sum())
+    return {"track_rmse_px": _rms(err),
+            "track_max_error_px": float(err.max()) if err.size else math.nan,
+            "track_frames_compared": int(use.sum()), "track_frames_visible": n_vis,
+            "track_lost_fraction_visible": float((visible & ~reported).sum() / n_vis) if n_vis else math.nan,
+            "track_reported_while_hidden": int((reported & (j["vis"].to_numpy() <= 0.0)).sum())}
+
+
+def position_errors(trajectory: pd.DataFrame, marker: pd.DataFrame, *, truth_offset_s: float,
+                    estimated_offset_s: float | None,
+                    params: ValidationParams = ValidationParams()) -> dict:
+    """World-position errors of ``trajectory.csv`` against the true marker path.
+
+    Parameters
+    ----------
+    trajectory : DataFrame
+        ``t_s`` (log clock, s), ``x_m``, ``y_m``.
+    marker : DataFrame
+        truth ``t_video_s, x_m, y_m`` per frame.
+    truth_offset_s, estimated_offset_s : float
+        True and estimated ``t_log - t_video`` (s).
+
+    Returns
+    -------
+    dict
+        ``position_rmse_m`` and ``position_max_error_m`` (log clock, truth mapped with the true
+        offset, interpolated at the trajectory's times inside the truth's span),
+        ``position_samples``, and ``position_rmse_frame_matched_m`` (same video frames).
+    """
+    tt = marker["t_video_s"].to_numpy() + truth_offset_s
+    ts = trajectory["t_s"].to_numpy(dtype=float)
+    inside = (ts >= tt[0]) & (ts <= tt[-1]) & trajectory["x_m"].notna().to_numpy() \
+        & trajectory["y_m"].notna().to_numpy()
+    ex = trajectory["x_m"].to_numpy(float)[inside] - np.interp(ts[inside], tt, marker["x_m"].to_numpy())
+    ey = trajectory["y_m"].to_numpy(float)[inside] - np.interp(ts[inside], tt, marker["y_m"].to_numpy())
+    err = np.hypot(ex, ey)
+    out = {"position_rmse_m": _rms(err), "position_max_error_m": float(err.max()) if err.size else math.nan,
+           "position_samples": int(inside.sum()), "position_rmse_frame_matched_m": math.nan}
+    if estimated_offset_s is not None and len(marker) > 1:
+        tv = ts - estimated_offset_s
+        period = float(np.median(np.diff(marker["t_video_s"].to_numpy())))
+        idx = np.clip(np.searchsorted(marker["t_video_s"].to_numpy(), tv), 1, len(marker) - 1)
+        tvm = marker["t_video_s"].to_numpy()
+        near = np.where(np.abs(tvm[idx - 1] - tv) < np.abs(tvm[idx] - tv), idx - 1, idx)
+        ok = (np.abs(tvm[near] - tv) <= params.frame_match_tol_frac * period) \
+            & trajectory["x_m"].notna().to_numpy()
+        e2 = np.hypot(trajectory["x_m"].to_numpy(float)[ok] - marker["x_m"].to_numpy()[near[ok]],
+                      trajectory["y_m"].to_numpy(float)[ok] - marker["y_m"].to_numpy()[near[ok]])
+        out["position_rmse_frame_matched_m"] = _rms(e2)
+    return out
+
+
+def _difference(estimated, true) -> float:
+    if estimated is None or true is None:
+        return math.nan
+    return float(estimated) - float(true)
+
+
+def validate(track: pd.DataFrame, trajectory: pd.DataFrame, sync: dict, slip: dict,
+             marker: pd.DataFrame, truth: dict,
+             params: ValidationParams = ValidationParams()) -> dict:
+    """All ``validation.json`` figures of one drive (see the module docstring)."""
+    out = {}
+    out.update(track_errors(track, marker, params))
+    out.update(position_errors(trajectory, marker, truth_offset_s=float(truth["offset_s"]),
+                               estimated_offset_s=sync.get("offset_s"), params=params))
+    out["sync_error_s"] = _difference(sync.get("offset_s"), truth["offset_s"])
+    out["displacement_difference_error_pct"] = _difference(slip.get("displacement_difference_pct"),
+                                                           truth.get("displacement_difference_pct"))
+    out["velocity_difference_error_pct"] = _difference(slip.get("velocity_difference_pct"),
+                                                       truth.get("velocity_difference_pct"))
+    out["truth"] = {k: truth.get(k) for k in ("offset_s", "displacement_difference_pct",
+                                               "velocity_difference_pct", "rolling_radius_m")}
+    out["estimated"] = {"offset_s": sync.get("offset_s"),
+                        "displacement_difference_pct": slip.get("displacement_difference_pct"),
+                        "velocity_difference_pct": slip.get("velocity_difference_pct")}
+    order = ["track_rmse_px", "position_rmse_m", "sync_error_s", "displacement_difference_error_pct"]
+    return {**{k: out[k] for k in order}, **{k: v for k, v in out.items() if k not in order}}
+
+
+def _read_csv(path: Path, columns, drive) -> pd.DataFrame:
+    try:
+        frame = pd.read_csv(path)
+    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        raise PipelineError(f"cannot read CSV: {exc}", drive=drive, file=path) from None
+    _require(frame, columns, file=path, drive=drive)
+    return frame
+
+
+def _read_json(path: Path, keys, drive) -> dict:
+    try:
+        data = read_json(path)
+    except (OSError, ValueError) as exc:
+        raise PipelineError(f"cannot read JSON: {exc}", drive=drive, file=path) from None
+    for key in keys:
+        if key not in data:
+            raise PipelineError("missing key", drive=drive, file=path, key=key)
+    return data
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -15,8 +202,18 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--sync", required=True)
     parser.add_argument("--slip-json", required=True)
     parser.add_argument("--out-validation", required=True)
-    parser.parse_args(argv)
-    not_implemented("validate")
+    args = parser.parse_args(argv)
+    d = args.drive
+    truth_dir = Path(args.truth)
+    p = args.params.get("validate", {}) if isinstance(args.params, dict) else {}
+    params = ValidationParams(**{k: v for k, v in p.items() if k in ValidationParams.__dataclass_fields__})
+    marker = _read_csv(truth_dir / "marker.csv", MARKER_COLUMNS, d)
+    truth = _read_json(truth_dir / "truth.json", ("offset_s", "displacement_difference_pct"), d)
+    track = _read_csv(Path(args.track), TRACK_COLUMNS, d)
+    trajectory = _read_csv(Path(args.trajectory), TRAJECTORY_COLUMNS, d)
+    sync = _read_json(Path(args.sync), ("offset_s",), d)
+    slip = _read_json(Path(args.slip_json), ("displacement_difference_pct",), d)
+    write_json(args.out_validation, validate(track, trajectory, sync, slip, marker, truth, params))
 
 
 if __name__ == "__main__":
