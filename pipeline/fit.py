@@ -1,9 +1,423 @@
-"""Fit the effective drive torque course of the RK4 model (fit.json)."""
+"""Fit the effective drive torque course of the RK4 model (fit.json).
+
+The effective drive torque (paper Fig. 10: "the excess of drive torque over the moment of resistance
+to motion") is a piecewise-linear profile per side (left: FL, RL; right: FR, RR; per wheel, N m),
+with knots placed from the phases of the slip stage (``slip.csv`` column ``phase``):
+
+* every ``accelerate`` / ``cruise`` / ``brake`` segment gets free knots at its two ends and
+  ``knots_per_phase`` evenly spaced inside it;
+* every ``rest`` segment gets knots fixed at zero torque one sample inside its ends (so the torque is
+  switched on/off within one sample at the start/end of the motion, and zero while at rest).
+
+``scipy.optimize.least_squares`` (trust-region reflective, bounds: the torque at which eq. (4)
+saturates, ``0 <= f <= 0.5``) minimises, on the trajectory's samples,
+
+* ``v_sim - v_track`` (m/s, every sample), and
+* ``yaw_rate_weight_m * (omega_sim - omega_track)`` where ``v_track > yaw_min_speed_mps``.
+
+``omega_track`` is the rate of the tracked course angle ``atan2(dy/dt, dx/dt)`` (the heading of a
+skid-steer robot follows its course up to a small, steady side-slip angle). The tracked marker is a
+body point; the model's reference point C is put at the marker (initial position = first tracked
+sample, initial heading = direction from it to the first sample ``heading_distance_m`` away, initial
+speed = first tracked speed along that heading). The finite-difference Jacobian is computed with one
+batched, compiled simulation of all perturbed parameter sets. Standard errors:
+``sqrt(diag((J^T J)^-1) * s^2)``, ``s^2 = sum(r^2) / (n - p)``. A fit that does not converge
+(``status <= 0``), has a singular Jacobian or non-finite residuals raises :class:`PipelineError`.
+"""
 from __future__ import annotations
 
-from typing import Sequence
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
 
-from pipeline.cli import not_implemented, run_stage, stage_parser
+import numpy as np
+import pandas as pd
+from scipy.optimize import least_squares
+
+from pipeline import model as mdl
+from pipeline.cli import run_stage, stage_parser
+from pipeline.errors import PipelineError
+
+PHASES = ("rest", "accelerate", "cruise", "brake")
+#: upper bound of a fitted rolling-resistance coefficient
+MAX_ROLLING_RESISTANCE = 0.5
+#: smallest/largest singular value ratio of the Jacobian accepted as non-singular
+MIN_SINGULAR_RATIO = 1e-9
+#: relative/absolute finite-difference step of the Jacobian (torque in N m, f dimensionless)
+FD_REL_STEP = 1e-6
+FD_ABS_STEP = 1e-7
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """Tunables of the fit (config section ``fit:``) and the model step (``model:``)."""
+
+    knots_per_phase: int = 2
+    fit_rolling_resistance: bool = False
+    max_nfev: int = 400
+    yaw_rate_weight_m: float = 0.18
+    yaw_min_speed_mps: float = 0.05
+    heading_distance_m: float = 0.03
+    sides: str = "auto"
+    turn_min_rad: float = 0.1
+    rk4_step_s: float = 0.001
+
+    @classmethod
+    def from_params(cls, fit: Mapping, model: Mapping) -> "FitSettings":
+        keys = {k: fit[k] for k in ("knots_per_phase", "fit_rolling_resistance", "max_nfev",
+                                    "yaw_rate_weight_m", "yaw_min_speed_mps", "heading_distance_m", "sides",
+                                    "turn_min_rad")
+                if k in fit}
+        return cls(**keys, rk4_step_s=float(model.get("rk4_step_s", cls.rk4_step_s)))
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """The fitted torque course and its diagnostics (the content of ``fit.json``)."""
+
+    torque: mdl.TorqueProfile
+    knot_fitted: np.ndarray              # (K,) bool
+    left_stderr_Nm: np.ndarray           # (K,), 0 at fixed knots
+    right_stderr_Nm: np.ndarray
+    rolling_resistance: float
+    rolling_resistance_stderr: float | None
+    y0: np.ndarray                       # (6,) initial state
+    t_start_s: float
+    t_end_s: float
+    residual_rms_mps: float
+    yaw_rate_residual_rms_rads: float | None
+    n_samples: int
+    n_parameters: int
+    mean_torque_Nm: float
+    mean_torque_stderr_Nm: float
+    mean_torque_drive_Nm: float
+    peak_torque_Nm: float
+    phases: list = field(default_factory=list)
+    message: str = ""
+    status: int = 0
+    nfev: int = 0
+    njev: int = 0
+    sign_eps_mps: float = 0.0
+    rk4_step_s: float = 0.0
+    sides: str = "symmetric"
+    course_change_rad: float = 0.0
+
+    def to_json(self) -> dict:
+        d = {
+            "knots_t_s": self.torque.knots_t_s,
+            "torque_left_Nm": self.torque.left_Nm,
+            "torque_right_Nm": self.torque.right_Nm,
+            "torque_left_stderr_Nm": self.left_stderr_Nm,
+            "torque_right_stderr_Nm": self.right_stderr_Nm,
+            "knot_fitted": self.knot_fitted,
+            "sides": self.sides,
+            "course_change_rad": self.course_change_rad,
+            "rolling_resistance": self.rolling_resistance,
+            "rolling_resistance_fitted": self.rolling_resistance_stderr is not None,
+            "rolling_resistance_stderr": self.rolling_resistance_stderr,
+            "residual_rms_mps": self.residual_rms_mps,
+            "yaw_rate_residual_rms_rads": self.yaw_rate_residual_rms_rads,
+            "n_samples": self.n_samples,
+            "n_parameters": self.n_parameters,
+            "converged": True,
+            "mean_torque_Nm": self.mean_torque_Nm,
+            "mean_torque_stderr_Nm": self.mean_torque_stderr_Nm,
+            "mean_torque_drive_Nm": self.mean_torque_drive_Nm,
+            "peak_torque_Nm": self.peak_torque_Nm,
+            "t_start_s": self.t_start_s,
+            "t_end_s": self.t_end_s,
+            "x0_m": self.y0[0], "y0_m": self.y0[1], "beta0_rad": self.y0[2],
+            "vx0_mps": self.y0[3], "vy0_mps": self.y0[4], "omega0_rads": self.y0[5],
+            "phases": [{"phase": p, "t_start_s": a, "t_end_s": b} for p, a, b in self.phases],
+            "optimizer_status": self.status,
+            "optimizer_message": self.message,
+            "nfev": self.nfev,
+            "njev": self.njev,
+            "sign_smoothing_effective_mps": self.sign_eps_mps,
+            "rk4_step_s": self.rk4_step_s,
+            "torque_definition": "per-wheel effective drive torque, left = FL,RL, right = FR,RR; "
+                                 "piecewise linear between knots, constant outside",
+            "mean_torque_definition": "time average of (left+right)/2 over the accelerate phases",
+        }
+        return d
+
+
+# ---------------------------------------------------------------------------------------------
+# Inputs: phases, knots, initial state, yaw rate
+# ---------------------------------------------------------------------------------------------
+
+def phase_segments(t_s: np.ndarray, phase: Sequence[str]) -> list[tuple[str, float, float]]:
+    """Contiguous phase runs as ``[(phase, t_start_s, t_end_s)]``; a run ends where the next starts."""
+    t = np.asarray(t_s, float)
+    labels = [str(p) for p in phase]
+    out = []
+    a = 0
+    for i in range(1, len(labels) + 1):
+        if i == len(labels) or labels[i] != labels[a]:
+            end = t[i] if i < len(labels) else t[-1]
+            out.append((labels[a], float(t[a]), float(end)))
+            a = i
+    return out
+
+
+def place_knots(segments: Sequence[tuple[str, float, float]], knots_per_phase: int,
+                dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Knot times and which of them are fitted (see the module docstring).
+
+    Returns
+    -------
+    knots_t_s : ndarray, shape (K,)
+    fitted : ndarray of bool, shape (K,)
+    """
+    free, fixed = [], []
+    for ph, a, b in segments:
+        if ph == "rest":
+            for t in (a + dt_s, b - dt_s):
+                if a < t < b:
+                    fixed.append(t)
+        else:
+            free.extend(a + (b - a) * np.arange(knots_per_phase + 2) / (knots_per_phase + 1))
+    knots = np.array(sorted(free + fixed))
+    kind = np.array([t in set(free) for t in knots])
+    if knots.size == 0:
+        return knots, kind
+    # merge knots closer than half a sample (shared segment ends); a free knot wins
+    keep_t, keep_f = [knots[0]], [kind[0]]
+    for t, f in zip(knots[1:], kind[1:]):
+        if t - keep_t[-1] < 0.5 * dt_s:
+            keep_f[-1] = keep_f[-1] or f
+        else:
+            keep_t.append(t)
+            keep_f.append(f)
+    return np.array(keep_t), np.array(keep_f, dtype=bool)
+
+
+def initial_state(t_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, v_mps: np.ndarray,
+                  heading_distance_m: float) -> np.ndarray:
+    """``[X, Y, beta, vX, vY, omega]`` at the first tracked sample (omega = 0).
+
+    Heading: direction from the first sample to the first one at least ``heading_distance_m`` away
+    (the direction of early motion).
+    """
+    d = np.hypot(x_m - x_m[0], y_m - y_m[0])
+    far = np.flatnonzero(d >= heading_distance_m)
+    if far.size == 0:
+        raise PipelineError(f"the tracked point never moves {heading_distance_m} m from its start; "
+                            "nothing to fit", key="x_m")
+    k = far[0]
+    beta = float(np.arctan2(y_m[k] - y_m[0], x_m[k] - x_m[0]))
+    v0 = float(v_mps[0])
+    return np.array([x_m[0], y_m[0], beta, v0 * np.cos(beta), v0 * np.sin(beta), 0.0])
+
+
+def course_rate(t_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+    """Rate of the course angle ``atan2(dy/dt, dx/dt)`` of a path, shape (n,), rad/s."""
+    vx = np.gradient(x_m, t_s)
+    vy = np.gradient(y_m, t_s)
+    chi = np.unwrap(np.arctan2(vy, vx))
+    return np.gradient(chi, t_s)
+
+
+# ---------------------------------------------------------------------------------------------
+# The fit
+# ---------------------------------------------------------------------------------------------
+
+def _check_inputs(trajectory: pd.DataFrame, slip: pd.DataFrame) -> None:
+    for col in ("t_s", "x_m", "y_m", "v_mps"):
+        if col not in trajectory.columns:
+            raise PipelineError("trajectory column missing", key=col)
+    if "phase" not in slip.columns or "t_s" not in slip.columns:
+        raise PipelineError("slip table needs columns t_s and phase", key="phase")
+    if len(trajectory) < 4:
+        raise PipelineError(f"the trajectory has {len(trajectory)} samples; at least 4 are needed",
+                            key="t_s")
+    for col in ("t_s", "x_m", "y_m", "v_mps"):
+        if not np.all(np.isfinite(trajectory[col].to_numpy(float))):
+            raise PipelineError("non-finite values (NaN/inf) in the trajectory", key=col)
+    if np.any(np.diff(trajectory["t_s"].to_numpy(float)) <= 0):
+        raise PipelineError("trajectory time is not strictly increasing", key="t_s")
+    bad = sorted(set(slip["phase"].astype(str)) - set(PHASES))
+    if bad:
+        raise PipelineError(f"unknown phase labels {bad}; expected {list(PHASES)}", key="phase")
+
+
+def fit_torque(trajectory: pd.DataFrame, slip: pd.DataFrame, robot: Mapping, model: Mapping,
+               settings: FitSettings) -> FitResult:
+    """Fit the per-side effective torque course (and optionally ``f``) to a tracked drive.
+
+    Parameters
+    ----------
+    trajectory : DataFrame
+        ``trajectory.csv``: ``t_s, x_m, y_m, v_mps`` (s, m, m/s; log clock).
+    slip : DataFrame
+        ``slip.csv``: ``t_s, phase`` (the phases place the knots).
+    robot, model : mapping
+        The ``robot`` and ``model`` sections of the stage parameters.
+    settings : FitSettings
+
+    Returns
+    -------
+    FitResult
+    """
+    _check_inputs(trajectory, slip)
+    t = trajectory["t_s"].to_numpy(float)
+    x = trajectory["x_m"].to_numpy(float)
+    y = trajectory["y_m"].to_numpy(float)
+    v = trajectory["v_mps"].to_numpy(float)
+    h = settings.rk4_step_s
+    params0 = mdl.robot_params_from_config(robot, model)
+    # knots from the slip phases (restricted to the trajectory's span)
+    st = slip["t_s"].to_numpy(float)
+    inside = (st >= t[0]) & (st <= t[-1])
+    if inside.sum() < 2:
+        raise PipelineError("slip.csv and trajectory.csv share fewer than 2 samples", key="t_s")
+    segments = phase_segments(st[inside], slip["phase"].astype(str).to_numpy()[inside])
+    dt = float(np.median(np.diff(t)))
+    knots, fitted = place_knots(segments, settings.knots_per_phase, dt)
+    n_free = int(fitted.sum())
+    if n_free == 0:
+        raise PipelineError("no accelerate/cruise/brake phase in slip.csv: nothing to fit", key="phase")
+    y0 = initial_state(t, x, y, v, settings.heading_distance_m)
+    if segments[0][0] == "rest":      # at rest: the tracked speed is smoothing noise, start from 0
+        y0[3:] = 0.0
+    omega_track = course_rate(t, x, y)
+    yaw_mask = v > settings.yaw_min_speed_mps
+    w_yaw = settings.yaw_rate_weight_m
+
+    # sides: one course for both (straight drives: a left/right difference below the turning
+    # resistance has no effect at all, see model._drive) or one per side (turning drives)
+    chi = np.unwrap(np.arctan2(np.gradient(y, t), np.gradient(x, t))[yaw_mask])
+    # the 5-95 % range of the course angle (robust to the noisy course at low speed)
+    course_change = float(np.subtract(*np.percentile(chi, [95, 5]))) if chi.size > 1 else 0.0
+    if settings.sides not in ("auto", "symmetric", "independent"):
+        raise PipelineError(f"unknown value {settings.sides!r}; expected auto, symmetric or independent",
+                            key="fit.sides")
+    independent = settings.sides == "independent" or (settings.sides == "auto" and
+                                                       course_change > settings.turn_min_rad)
+    n_side = 2 if independent else 1
+    # parameters: theta = [left (or both) torques at free knots, (right torques at free knots), (f)]
+    sat = params0.saturation_torque_Nm() * 0.999
+    fit_f = bool(settings.fit_rolling_resistance)
+    n_par = n_side * n_free + int(fit_f)
+    if n_par >= t.size + int(yaw_mask.sum()):
+        raise PipelineError(f"{n_par} parameters but only {t.size} samples: fewer knots needed",
+                            key="fit.knots_per_phase")
+    a_track = trajectory["a_mps2"].to_numpy(float) if "a_mps2" in trajectory.columns else np.gradient(v, t)
+    a_knot = np.interp(knots[fitted], t, np.nan_to_num(a_track))
+    tau0 = np.clip(params0.mass_kg * a_knot * params0.wheel_radius_m / 4.0, -0.9 * sat, 0.9 * sat)
+    theta0 = np.concatenate([tau0] * n_side + ([[params0.rolling_resistance]] if fit_f else []))
+    lower = np.concatenate([np.full(n_side * n_free, -sat)] + ([[0.0]] if fit_f else []))
+    upper = np.concatenate([np.full(n_side * n_free, sat)] + ([[MAX_ROLLING_RESISTANCE]] if fit_f else []))
+    theta0 = np.clip(theta0, lower + 1e-12, upper - 1e-12)
+    free_idx = np.flatnonzero(fitted)
+    K = knots.size
+
+    def unpack(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        tl = np.zeros(K)
+        tr = np.zeros(K)
+        tl[free_idx] = theta[:n_free]
+        tr[free_idx] = theta[(n_side - 1) * n_free:n_side * n_free]
+        f = float(theta[-1]) if fit_f else params0.rolling_resistance
+        return tl, tr, f
+
+    def pvec(f: float) -> np.ndarray:
+        return params0.with_rolling_resistance(f).vector() if fit_f else params0.vector()
+
+    def residuals_from(states: np.ndarray) -> np.ndarray:
+        v_sim = np.hypot(states[..., 3], states[..., 4])
+        r_v = v_sim - v
+        r_w = w_yaw * (states[..., 5][..., yaw_mask] - omega_track[yaw_mask])
+        return np.concatenate([r_v, r_w], axis=-1)
+
+    def fun(theta: np.ndarray) -> np.ndarray:
+        tl, tr, f = unpack(theta)
+        states = mdl.simulate_batch(pvec(f)[None], knots, tl[None], tr[None], t, y0, h)[0]
+        return residuals_from(states)
+
+    def jac(theta: np.ndarray) -> np.ndarray:
+        steps = FD_REL_STEP * np.maximum(np.abs(theta), 1.0) + FD_ABS_STEP
+        # step away from a bound that would be crossed
+        steps = np.where(theta + steps > upper, -steps, steps)
+        thetas = np.vstack([theta, theta + np.diag(steps)])
+        P, TL, TR = [], [], []
+        for th in thetas:
+            tl, tr, f = unpack(th)
+            P.append(pvec(f))
+            TL.append(tl)
+            TR.append(tr)
+        states = mdl.simulate_batch(np.array(P), knots, np.array(TL), np.array(TR), t, y0, h)
+        r = residuals_from(states)
+        return ((r[1:] - r[0]) / steps[:, None]).T
+
+    r0 = fun(theta0)
+    if not np.all(np.isfinite(r0)):
+        raise PipelineError("the model gives non-finite residuals at the start values", key="v_mps")
+    res = least_squares(fun, theta0, jac=jac, bounds=(lower, upper), method="trf",
+                        x_scale="jac", max_nfev=settings.max_nfev)
+    if res.status <= 0 or not np.all(np.isfinite(res.fun)):
+        raise PipelineError(f"the torque fit did not converge (status {res.status}: {res.message}; "
+                            f"{res.nfev} evaluations, max_nfev {settings.max_nfev})", key="v_mps")
+    J = jac(res.x)
+    sv = np.linalg.svd(J, compute_uv=False)
+    if not np.all(np.isfinite(sv)) or sv[-1] <= MIN_SINGULAR_RATIO * sv[0]:
+        raise PipelineError(f"singular Jacobian (singular values {sv[0]:.3g} ... {sv[-1]:.3g}): the "
+                            "torque knots are not identifiable from this drive; use fewer knots",
+                            key="fit.knots_per_phase")
+    n_res = res.fun.size
+    dof = max(n_res - n_par, 1)
+    s2 = float(res.fun @ res.fun) / dof
+    cov = np.linalg.inv(J.T @ J) * s2
+    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    tl, tr, f = unpack(res.x)
+    sel, ser, _ = unpack(se)
+    if fit_f:
+        sel[~fitted] = 0.0
+        ser[~fitted] = 0.0
+    profile = mdl.TorqueProfile(knots, tl, tr)
+    # mean torque over the accelerate phases (linear in theta: propagate the covariance)
+    mean_w, mean_drive, peak = _torque_means(profile, segments, free_idx, n_free, n_par, n_side)
+    mean_torque = float(mean_w @ res.x) if mean_w is not None else float("nan")
+    mean_se = float(np.sqrt(mean_w @ cov @ mean_w)) if mean_w is not None else float("nan")
+    speed_res = res.fun[:t.size]
+    yaw_res = res.fun[t.size:] / w_yaw if yaw_mask.any() else None
+    params = params0.with_rolling_resistance(f)
+    return FitResult(
+        torque=profile, knot_fitted=fitted, left_stderr_Nm=sel, right_stderr_Nm=ser,
+        rolling_resistance=f, rolling_resistance_stderr=float(se[-1]) if fit_f else None, y0=y0,
+        t_start_s=float(t[0]), t_end_s=float(t[-1]),
+        residual_rms_mps=float(np.sqrt(np.mean(speed_res ** 2))),
+        yaw_rate_residual_rms_rads=float(np.sqrt(np.mean(yaw_res ** 2))) if yaw_res is not None else None,
+        n_samples=int(t.size), n_parameters=n_par, mean_torque_Nm=mean_torque,
+        mean_torque_stderr_Nm=mean_se, mean_torque_drive_Nm=mean_drive, peak_torque_Nm=peak,
+        phases=segments, message=str(res.message), status=int(res.status), nfev=int(res.nfev),
+        njev=int(res.njev or 0), sign_eps_mps=params.sign_eps_mps, rk4_step_s=h,
+        sides="independent" if independent else "symmetric", course_change_rad=course_change)
+
+
+def _torque_means(profile: mdl.TorqueProfile, segments, free_idx, n_free, n_par, n_side):
+    """Weights w with ``mean_torque = w @ theta`` (accelerate phases), the drive mean and the peak."""
+    tt = []
+    acc_t = []
+    for ph, a, b in segments:
+        grid = np.linspace(a, b, 201)
+        if ph != "rest":
+            tt.append(grid)
+        if ph == "accelerate":
+            acc_t.append(grid)
+    mean_side = lambda g: 0.5 * (np.mean(profile.at(g)[0]) + np.mean(profile.at(g)[1]))  # noqa: E731
+    drive_grid = np.concatenate(tt) if tt else np.array([profile.knots_t_s[0]])
+    mean_drive = float(mean_side(drive_grid))
+    tl, tr = profile.at(drive_grid)
+    peak = float(np.max(np.abs(np.concatenate([tl, tr]))))
+    if not acc_t:
+        return None, mean_drive, peak
+    g = np.concatenate(acc_t)
+    # interpolation weights of each free knot, averaged over the grid
+    K = profile.knots_t_s.size
+    basis = np.array([np.interp(g, profile.knots_t_s, np.eye(K)[k]) for k in range(K)]).mean(axis=1)
+    w = np.zeros(n_par)
+    for side in range(n_side):
+        w[side * n_free:(side + 1) * n_free] = basis[free_idx] / n_side
+    return w, mean_drive, peak
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -12,8 +426,29 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--commanded", required=True)
     parser.add_argument("--slip-csv", required=True)
     parser.add_argument("--out-fit", required=True)
-    parser.parse_args(argv)
-    not_implemented("fit")
+    args = parser.parse_args(argv)
+    from pipeline.io import write_json
+
+    params = args.params
+    settings = FitSettings.from_params(params.get("fit", {}), params.get("model", {}))
+    trajectory = _read_csv(args.trajectory, args.drive)
+    slip = _read_csv(args.slip_csv, args.drive)
+    try:
+        result = fit_torque(trajectory, slip, params.get("robot", {}), params.get("model", {}), settings)
+    except PipelineError as exc:
+        raise exc.with_context(drive=args.drive, file=args.trajectory) from None
+    out = result.to_json()
+    out["robot"] = params.get("robot", {}).get("name")
+    out["inputs"] = {"trajectory": args.trajectory, "slip": args.slip_csv,
+                     "commanded": args.commanded, "commanded_used": False}
+    write_json(args.out_fit, out)
+
+
+def _read_csv(path: str, drive: str) -> pd.DataFrame:
+    try:
+        return pd.read_csv(path)
+    except (OSError, ValueError) as exc:
+        raise PipelineError(f"cannot read CSV: {exc}", drive=drive, file=path) from None
 
 
 if __name__ == "__main__":
