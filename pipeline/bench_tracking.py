@@ -171,3 +171,68 @@ def _encode(path: str | Path, frames: list[np.ndarray], *, fps: float, codec: st
                 out.mux(packet)
         for packet in stream.encode():
             out.mux(packet)
+
+
+def _bench_input(tmpdir: Path) -> tuple[Path, dict, str]:
+    """The benchmark video, its drive metadata (marker, calibration) and a label."""
+    from pipeline.config import read_yaml
+
+    if DEFAULT_VIDEO.is_file() and (DEFAULT_VIDEO.parent / "drive.yaml").is_file():
+        meta = read_yaml(DEFAULT_VIDEO.parent / "drive.yaml")
+        return DEFAULT_VIDEO, meta, "raw/paper_straight/video.mp4"
+    video = tmpdir / "bench.mp4"
+    truth = render_marker_video(video, width=320, height=240, n_frames=150, radius_px=9.0)
+    meta = {"marker": {"frame": 0, "center_px": [float(truth.u_px[0]), float(truth.v_px[0])],
+                       "radius_px": 9.0}}
+    return video, meta, "synthetic 320x240, 150 frames"
+
+
+def run(repeats: int = 3) -> list[dict]:
+    """``decode_fps``, ``track_fps`` and their ratio on one video, in one run.
+
+    Each figure is the best of ``repeats`` passes (the least disturbed by other work on the
+    machine); both read the file through :func:`pipeline.video.iter_frames`, the tracker with
+    its decoding thread, exactly as the ``track`` stage runs.
+    """
+    import logging
+
+    from pipeline.track import Marker, TrackingParams, track_video
+    from pipeline.video import iter_frames, probe_video
+    from pipeline.config import validate_config
+
+    logging.getLogger("slipstudy").setLevel(logging.WARNING)
+    import yaml
+
+    with open(REPO / "config" / "config.yaml", encoding="utf-8") as fh:
+        config = validate_config(yaml.safe_load(fh))
+    params = TrackingParams.from_config(dict(config["tracking"], progress_min_frames=10**9))
+    with tempfile.TemporaryDirectory() as tmp:
+        video, meta, label = _bench_input(Path(tmp))
+        fps = (meta.get("video") or {}).get("fps")
+        cal = meta.get("calibration") or {}
+        marker = Marker.from_meta(meta)
+        n = probe_video(video, fps).n_frames
+        decode, track = [], []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for _frame in iter_frames(video, fps):
+                pass
+            decode.append(n / (time.perf_counter() - t0))
+            t0 = time.perf_counter()
+            tr = track_video(video, marker, params, fps_override=fps,
+                             camera_matrix=cal.get("camera_matrix"),
+                             dist_coeffs=cal.get("dist_coeffs"))
+            track.append(len(tr) / (time.perf_counter() - t0))
+    d, t = max(decode), max(track)
+    return [
+        {"name": "decode_fps", "value": round(d, 1), "unit": f"frames/s ({label})"},
+        {"name": "track_fps", "value": round(t, 1), "unit": f"frames/s ({label})"},
+        {"name": "track_fps_over_decode_fps", "value": round(t / d, 3), "unit": "ratio"},
+    ]
+
+
+if __name__ == "__main__":
+    import json
+
+    for record in run():
+        print(json.dumps(record))

@@ -27,6 +27,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, fields
+from functools import lru_cache
 from typing import Iterable, Iterator, Sequence
 
 import numpy as np
@@ -38,6 +39,9 @@ from pipeline.errors import PipelineError
 log = logging.getLogger("slipstudy.track")
 
 TRACK_COLUMNS = ["frame", "t_video_s", "u_px", "v_px", "score", "lost"]
+_LK_MAX_POINTS = 1500      # sample points of the sub-pixel alignment, at most
+_LK_STEP_TOL_PX = 0.003    # the alignment has converged when a step is shorter than this
+_COARSE_RADIUS_PX = 10.0   # markers larger than this are searched coarse-to-fine
 SUBPIXEL_METHODS = ("lk", "quadratic", "gaussian", "centroid")
 
 
@@ -219,6 +223,17 @@ class Lens:
         return cv2.remap(gray, self.mapx[y0:y1, x0:x1], self.mapy[y0:y1, x0:x1],
                          cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
+    def sample(self, gray: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Bilinear samples of the ideal image at canvas points (u, v), shape (n,)."""
+        import cv2
+
+        mu = u.reshape(1, -1).astype(np.float32)
+        mv = v.reshape(1, -1).astype(np.float32)
+        if self.distorted:  # ideal canvas -> raw pixel, by interpolating the look-up map
+            mu, mv = (cv2.remap(self.mapx, mu, mv, cv2.INTER_LINEAR),
+                      cv2.remap(self.mapy, mu, mv, cv2.INTER_LINEAR))
+        return cv2.remap(gray, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).ravel()
+
     def patch(self, gray: np.ndarray, size: int, u: float, v: float) -> np.ndarray:
         """Square ``size`` x ``size`` patch of the ideal image centred (sub-pixel) at (u, v)."""
         import cv2
@@ -261,17 +276,49 @@ class Template:
         self.size = key_patch.shape[0]
         self.half = (self.size - 1) / 2.0
         self.key = key_patch.astype(np.float32)
-        self.current = self.key.copy()
         self.radius_px = radius_px
+        # Large markers: the wide search runs on a reduced image (2**level), so its cost
+        # does not grow with the marker's area; the final search and refinement are full size.
+        self.level = 0
+        while radius_px / 2 ** self.level > _COARSE_RADIUS_PX:
+            self.level += 1
+        self.set_current(self.key.copy())
         yy, xx = np.mgrid[0:self.size, 0:self.size].astype(np.float32) - self.half
         r = np.hypot(xx, yy)
         # soft circular window: the marker and its immediate surround, not the floor corners
         self.window = np.clip(self.half - r, 0.0, 1.0).astype(np.float32)
         self.xx, self.yy = xx, yy
-        self.key_n = self._normalise(self.key)
-        gx = cv2.Sobel(self.key_n, cv2.CV_32F, 1, 0, ksize=3) / 8.0
-        gy = cv2.Sobel(self.key_n, cv2.CV_32F, 0, 1, ksize=3) / 8.0
-        self.gx, self.gy = gx, gy
+        key_n = self._normalise(self.key)
+        gx = cv2.Sobel(key_n, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+        gy = cv2.Sobel(key_n, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+        # The refinement's sample points: pixels of the window, at most _LK_MAX_POINTS of them,
+        # those with the strongest gradient (where the alignment information is), so the
+        # cost per frame does not grow with the marker's area.
+        inside = np.flatnonzero(self.window.ravel() > 0.5)
+        if inside.size > _LK_MAX_POINTS:
+            mag = np.hypot(gx, gy).ravel()[inside]
+            inside = inside[np.argsort(-mag)[:_LK_MAX_POINTS]]
+        self.pts = inside
+        self.px = xx.ravel()[inside].astype(np.float64)   # offsets from the centre, px
+        self.py = yy.ravel()[inside].astype(np.float64)
+        self.key_s = self._normalise_pts(self.key.ravel()[inside].astype(np.float64))
+        self.gx_s = gx.ravel()[inside].astype(np.float64)
+        self.gy_s = gy.ravel()[inside].astype(np.float64)
+
+    @staticmethod
+    def _normalise_pts(values: np.ndarray) -> np.ndarray:
+        d = values - values.mean()
+        return d / (float(np.sqrt((d * d).mean())) or 1.0)
+
+    def set_current(self, patch: np.ndarray) -> None:
+        """Replace the search template (and its reduced copy for the coarse search)."""
+        import cv2
+
+        self.current = patch.astype(np.float32)
+        if self.level:
+            f = 2 ** self.level
+            n = max(3, self.size // f)
+            self.current_small = cv2.resize(self.current, (n, n), interpolation=cv2.INTER_AREA)
 
     def _normalise(self, patch: np.ndarray) -> np.ndarray:
         w = self.window
@@ -294,19 +341,21 @@ def quadratic_peak(score: np.ndarray, iy: int, ix: int) -> tuple[float, float]:
     h, w = score.shape
     if iy < 1 or ix < 1 or iy > h - 2 or ix > w - 2:
         return 0.0, 0.0
-    z = score[iy - 1:iy + 2, ix - 1:ix + 2].astype(np.float64)
+    z = score[iy - 1:iy + 2, ix - 1:ix + 2].tolist()   # plain floats: 9 values, no numpy overhead
+    col = [z[0][j] + z[1][j] + z[2][j] for j in range(3)]
+    row = [sum(z[i]) for i in range(3)]
     # f = a + b x + c y + d x^2 + e x y + f y^2 on x, y in {-1, 0, 1}
-    b = (z[:, 2].sum() - z[:, 0].sum()) / 6.0
-    c = (z[2, :].sum() - z[0, :].sum()) / 6.0
-    d = (z[:, 0].sum() + z[:, 2].sum()) / 6.0 - z[:, 1].sum() / 3.0
-    f = (z[0, :].sum() + z[2, :].sum()) / 6.0 - z[1, :].sum() / 3.0
-    e = (z[2, 2] + z[0, 0] - z[0, 2] - z[2, 0]) / 4.0
+    b = (col[2] - col[0]) / 6.0
+    c = (row[2] - row[0]) / 6.0
+    d = (col[0] + col[2]) / 6.0 - col[1] / 3.0
+    f = (row[0] + row[2]) / 6.0 - row[1] / 3.0
+    e = (z[2][2] + z[0][0] - z[0][2] - z[2][0]) / 4.0
     det = 4 * d * f - e * e
     if det <= 0 or d >= 0:
         return 0.0, 0.0
     dx = (e * c - 2 * f * b) / det
     dy = (e * b - 2 * d * c) / det
-    return float(np.clip(dx, -0.5, 0.5)), float(np.clip(dy, -0.5, 0.5))
+    return min(max(dx, -0.5), 0.5), min(max(dy, -0.5), 0.5)
 
 
 def gaussian_peak(score: np.ndarray, iy: int, ix: int) -> tuple[float, float]:
@@ -333,9 +382,19 @@ def _search(gray: np.ndarray, tmpl: Template, u: float, v: float, radius: float,
     """NCC search of ``tmpl.current`` within ``radius`` of (u, v).
 
     Returns (u, v, score) at the integer peak refined by the quadratic fit, or None when the
-    window does not fit inside the image.
+    window does not fit inside the image. For a large marker (``tmpl.level > 0``) a window
+    wider than a few pixels is searched on the image reduced by ``2**level`` first, then
+    at full size within ``2**level + 1`` px of the coarse peak.
     """
     import cv2
+
+    f = 2 ** tmpl.level
+    if tmpl.level and radius > f + 1:
+        coarse = _search_coarse(gray, tmpl, u, v, radius, lens)
+        if coarse is None:
+            return None
+        u, v = coarse
+        radius = f + 1
 
     w, h = lens.ideal_size if lens is not None else (gray.shape[1], gray.shape[0])
     half = int(tmpl.half)
@@ -355,6 +414,34 @@ def _search(gray: np.ndarray, tmpl: Template, u: float, v: float, radius: float,
     return x0 + ix + half + dx, y0 + iy + half + dy, float(np.clip(peak, 0.0, 1.0))
 
 
+def _search_coarse(gray: np.ndarray, tmpl: Template, u: float, v: float, radius: float,
+                   lens: Lens | None) -> tuple[float, float] | None:
+    """Integer-level peak of the search on the image reduced by ``2**tmpl.level``."""
+    import cv2
+
+    f = 2 ** tmpl.level
+    w, h = lens.ideal_size if lens is not None else (gray.shape[1], gray.shape[0])
+    half = int(tmpl.half)
+    r = int(math.ceil(radius))
+    x0 = max(int(round(u)) - r - half, 0)
+    y0 = max(int(round(v)) - r - half, 0)
+    x1 = min(int(round(u)) + r + half + 1, w)
+    y1 = min(int(round(v)) + r + half + 1, h)
+    nx, ny = (x1 - x0) // f, (y1 - y0) // f
+    n = tmpl.current_small.shape[0]
+    if nx < n or ny < n:
+        return None
+    x1, y1 = x0 + nx * f, y0 + ny * f
+    region = lens.region(gray, x0, y0, x1, y1) if lens is not None else gray[y0:y1, x0:x1]
+    small = cv2.resize(region, (nx, ny), interpolation=cv2.INTER_AREA)
+    score = cv2.matchTemplate(small, tmpl.current_small, cv2.TM_CCOEFF_NORMED)
+    _, peak, _, (ix, iy) = cv2.minMaxLoc(score)
+    if not np.isfinite(peak):
+        return None
+    # centre of the small template's footprint, back in full-size pixels
+    return x0 + (ix + n / 2.0) * f - 0.5, y0 + (iy + n / 2.0) * f - 0.5
+
+
 def _search_score_map(gray: np.ndarray, tmpl: Template, u: float, v: float,
                       lens: Lens | None = None):
     """The 3x3-capable score map around an integer position (for the Gaussian peak fit)."""
@@ -365,43 +452,105 @@ def _search_score_map(gray: np.ndarray, tmpl: Template, u: float, v: float,
     return cv2.matchTemplate(region, tmpl.current, cv2.TM_CCOEFF_NORMED)
 
 
+@lru_cache(maxsize=None)
+def _lk_kernel():
+    """The Lucas-Kanade loop compiled with numba (numpy's per-call overhead on a few hundred
+    points dominated the per-frame cost; compiled, the alignment takes ~20 us)."""
+    import numba
+
+    @numba.njit(cache=True, fastmath=False)
+    def bilinear(img, x, y):
+        h, w = img.shape
+        x = min(max(x, 0.0), w - 1.000001)
+        y = min(max(y, 0.0), h - 1.000001)
+        x0 = int(x)
+        y0 = int(y)
+        fx = x - x0
+        fy = y - y0
+        return ((1 - fy) * ((1 - fx) * img[y0, x0] + fx * img[y0, x0 + 1])
+                + fy * ((1 - fx) * img[y0 + 1, x0] + fx * img[y0 + 1, x0 + 1]))
+
+    @numba.njit(cache=True, fastmath=False)
+    def lk(img, mapx, mapy, use_map, px, py, key, gx, gy, u, v, iterations, tol):
+        n = px.shape[0]
+        vals = np.empty(n)
+        err = np.empty(n)
+        wts = np.ones(n)
+        converged = False
+        for it in range(iterations):
+            # sample, then normalise to zero mean and unit variance
+            m = 0.0
+            for k in range(n):
+                x = px[k] + u
+                y = py[k] + v
+                if use_map:
+                    x, y = bilinear(mapx, x, y), bilinear(mapy, x, y)
+                vals[k] = bilinear(img, x, y)
+                m += vals[k]
+            m /= n
+            var = 0.0
+            for k in range(n):
+                var += (vals[k] - m) ** 2
+            sd = np.sqrt(var / n)
+            if sd <= 0:
+                break
+            for k in range(n):
+                err[k] = (vals[k] - m) / sd - key[k]
+            if it == 2 or it == 4:   # Tukey weights once roughly aligned
+                scale = 1.4826 * np.median(np.abs(err)) + 1e-3
+                c = 4.685 * scale
+                for k in range(n):
+                    r = 1.0 - (err[k] / c) ** 2
+                    wts[k] = r * r if r > 0 else 0.0
+            h11 = h12 = h22 = b1 = b2 = 0.0
+            for k in range(n):
+                wx = wts[k] * gx[k]
+                wy = wts[k] * gy[k]
+                h11 += wx * gx[k]
+                h12 += wx * gy[k]
+                h22 += wy * gy[k]
+                b1 += wx * err[k]
+                b2 += wy * err[k]
+            det = h11 * h22 - h12 * h12
+            if det <= 1e-9:
+                break
+            du = -(h22 * b1 - h12 * b2) / det
+            dv = -(h11 * b2 - h12 * b1) / det
+            u += du
+            v += dv
+            if du * du + dv * dv < tol * tol and it >= 4:
+                converged = True
+                break
+        return u, v, converged
+
+    return lk
+
+
+_NO_MAP = np.zeros((2, 2), np.float32)
+
+
 def refine_lk(gray: np.ndarray, tmpl: Template, u: float, v: float, *, iterations: int,
-              lens: Lens | None = None) -> tuple[float, float, bool]:
+              lens: Lens) -> tuple[float, float, bool]:
     """Align the key-frame template to the image near (u, v): sub-pixel translation.
 
-    Inverse-compositional Lucas-Kanade on mean/variance-normalised patches (so gain and bias
-    changes of the lighting do not bias it), with Tukey weights on the residuals (pixels
-    covered by an occluder or a reflection stop counting) inside the template's circular
-    window.
+    Inverse-compositional Lucas-Kanade on mean/variance-normalised samples (so gain and bias
+    changes of the lighting do not bias it), at the template's sample points (the window's
+    strongest-gradient pixels), with Tukey weights on the residuals from the third iteration
+    on (pixels covered by an occluder or a reflection stop counting). With a lens model the
+    samples are taken in the ideal image through the look-up map.
 
     Returns
     -------
     (u_px, v_px, converged)
     """
-    gx, gy, key_n, win = tmpl.gx, tmpl.gy, tmpl.key_n, tmpl.window
-    converged = False
-    weights = win
-    for it in range(iterations):
-        patch = tmpl._normalise(_patch(gray, tmpl.size, u, v, lens))
-        err = patch - key_n
-        if it >= 2:  # robust re-weighting once roughly aligned
-            scale = 1.4826 * float(np.median(np.abs(err[win > 0.5]))) + 1e-3
-            c = 4.685 * scale
-            rr = np.clip(1.0 - (err / c) ** 2, 0.0, None)
-            weights = win * rr * rr
-        wgx, wgy = weights * gx, weights * gy
-        h11, h12, h22 = float((wgx * gx).sum()), float((wgx * gy).sum()), float((wgy * gy).sum())
-        b1, b2 = float((wgx * err).sum()), float((wgy * err).sum())
-        det = h11 * h22 - h12 * h12
-        if det <= 1e-9:
-            break
-        du = -(h22 * b1 - h12 * b2) / det
-        dv = -(h11 * b2 - h12 * b1) / det
-        u, v = u + du, v + dv
-        if du * du + dv * dv < 1e-6:
-            converged = True
-            break
-    return u, v, converged
+    lk = _lk_kernel()
+    if lens.distorted:
+        mapx, mapy, use_map = lens.mapx, lens.mapy, True
+    else:
+        mapx, mapy, use_map = _NO_MAP, _NO_MAP, False
+    u1, v1, ok = lk(gray, mapx, mapy, use_map, tmpl.px, tmpl.py, tmpl.key_s, tmpl.gx_s,
+                    tmpl.gy_s, float(u), float(v), int(iterations), _LK_STEP_TOL_PX)
+    return float(u1), float(v1), bool(ok)
 
 
 def refine_centroid(gray: np.ndarray, tmpl: Template, u: float, v: float, *,
@@ -448,7 +597,7 @@ def update_template(tmpl: Template, gray: np.ndarray, u: float, v: float, score:
     if params.template_update_low <= score < params.template_update_high:
         patch = _patch(gray, tmpl.size, u, v, lens)
         a = params.template_blend
-        tmpl.current = ((1.0 - a) * tmpl.key + a * patch).astype(np.float32)
+        tmpl.set_current((1.0 - a) * tmpl.key + a * patch)
 
 
 def track_step(gray: np.ndarray, tmpl: Template, u_pred: float, v_pred: float,
@@ -473,7 +622,9 @@ def track_step(gray: np.ndarray, tmpl: Template, u_pred: float, v_pred: float,
         Lost (``ok=False``, NaN centre) when the score is below ``lost_score`` or the search
         window does not fit in the image; a lost frame is data, never an exception.
     """
-    w, h = lens.ideal_size if lens is not None else (gray.shape[1], gray.shape[0])
+    if lens is None:
+        lens = Lens((gray.shape[1], gray.shape[0]))
+    w, h = lens.ideal_size
     u_pred = float(np.clip(u_pred, 0, w - 1))
     v_pred = float(np.clip(v_pred, 0, h - 1))
     found = _search(gray, tmpl, u_pred, v_pred, radius_px, lens)
