@@ -54,6 +54,11 @@ fit:
   knots_per_phase: 2          # torque profile knots placed inside each accelerate/cruise/brake phase
   fit_rolling_resistance: false
   max_nfev: 400
+  yaw_rate_weight_m: 0.18     # yaw-rate residual (rad/s) times this length joins the speed residuals (m/s)
+  yaw_min_speed_mps: 0.05     # the tracked course rate is used only above this speed
+  heading_distance_m: 0.03    # initial heading: direction to the first sample this far from the start
+  sides: auto                 # auto | symmetric | independent torque course per side (auto: independent if the course turns)
+  turn_min_rad: 0.1           # auto: 5-95 % range of the tracked course angle above which the drive turns
 
 model:
   rk4_step_s: 0.001           # fixed step of the classical Runge-Kutta 4 integrator

@@ -28,6 +28,8 @@ properties:
         body_length_m: {type: number, exclusiveMinimum: 0, description: body length, used for the yaw inertia}
         body_width_m: {type: number, exclusiveMinimum: 0, description: body width, used for the yaw inertia}
         yaw_inertia_kgm2: {type: number, exclusiveMinimum: 0, description: yaw moment of inertia I_z; default from a uniform box}
+        com_x_m: {type: number, default: 0.0, description: centre-of-mass offset forward of the geometric centre (static normal loads)}
+        com_y_m: {type: number, default: 0.0, description: centre-of-mass offset left of the geometric centre (static normal loads)}
   tracking:
     type: object
     additionalProperties: false
@@ -74,6 +76,11 @@ properties:
       knots_per_phase: {type: integer, minimum: 1, default: 2}
       fit_rolling_resistance: {type: boolean, default: false}
       max_nfev: {type: integer, minimum: 1, default: 400}
+      yaw_rate_weight_m: {type: number, minimum: 0, default: 0.18, description: length (m) scaling the yaw-rate residual to a speed residual}
+      yaw_min_speed_mps: {type: number, minimum: 0, default: 0.05, description: tracked speed above which the course rate enters the fit}
+      heading_distance_m: {type: number, exclusiveMinimum: 0, default: 0.03, description: initial heading from the direction to the first sample this far from the start}
+      sides: {enum: [auto, symmetric, independent], default: auto, description: one torque course for both sides or one per side (auto - per side when the course turns)}
+      turn_min_rad: {type: number, minimum: 0, default: 0.1, description: 5-95 % range of the course angle above which auto fits each side}
   model:
     type: object
     additionalProperties: false
