@@ -115,6 +115,7 @@ def log_video(rec: rr.RecordingStream, data: DriveRecordingData, params: Recordi
     vis_uv = visible[["u_px", "v_px"]].to_numpy(float)
     n_logged = 0
     last_uv = None
+    r_px = None
     next_t = -np.inf
     for i, t_video, bgr in _frames(data.video, data.fps_override):
         row = track.loc[i] if i in track.index else None
@@ -124,6 +125,8 @@ def log_video(rec: rr.RecordingStream, data: DriveRecordingData, params: Recordi
             continue
         next_t = t_video + (1.0 / params.max_fps if params.max_fps > 0 else 0.0)
         jpeg, scale = encode_jpeg(bgr, max_width_px=params.max_width_px, quality=params.jpeg_quality)
+        if r_px is None:   # marker size relative to the shown frame, so it is visible at any size
+            r_px = max(2.0, 0.008 * bgr.shape[1] * scale)
         rec.set_time("frame", sequence=int(i))
         rec.set_time(TIMELINE, duration=float(t_video) + data.offset_s)
         rec.log("video/frame", rr.EncodedImage(contents=jpeg, media_type="image/jpeg"))
@@ -131,16 +134,16 @@ def log_video(rec: rr.RecordingStream, data: DriveRecordingData, params: Recordi
         in_trail = (vis_frames <= i) & (vis_t >= t_video - params.trail_s)
         if in_trail.sum() >= 2:
             rec.log("video/trail", rr.LineStrips2D([vis_uv[in_trail] * scale], colors=[GREEN],
-                                                   radii=[1.0]))
+                                                   radii=[0.4 * r_px]))
         else:
             rec.log("video/trail", rr.Clear(recursive=False))
         lost = row is None or bool(row["lost"])
         if not lost:
-            rec.log("video/marker", rr.Points2D([last_uv * scale], colors=[GREEN], radii=[3.0],
+            rec.log("video/marker", rr.Points2D([last_uv * scale], colors=[GREEN], radii=[r_px],
                                                 labels=[f"score {float(row['score']):.2f}"],
                                                 show_labels=False))
         elif last_uv is not None:
-            rec.log("video/marker", rr.Points2D([last_uv * scale], colors=[RED], radii=[5.0],
+            rec.log("video/marker", rr.Points2D([last_uv * scale], colors=[RED], radii=[1.6 * r_px],
                                                 labels=["lost"], show_labels=True))
         else:
             rec.log("video/marker", rr.Clear(recursive=False))
@@ -175,7 +178,7 @@ def log_plane(rec: rr.RecordingStream, data: DriveRecordingData) -> None:
             continue
         xyz = _xyz(path["x_m"], path["y_m"])
         rec.log(f"plane/{name}/path", rr.LineStrips3D([xyz], colors=[COLOURS[name]],
-                                                      radii=[widths[name]], labels=[name]), static=True)
+                                                      radii=[widths[name]]), static=True)
         rec.send_columns(f"plane/{name}/position",
                          indexes=[rr.TimeColumn(TIMELINE, duration=path["t_s"].to_numpy(float))],
                          columns=rr.Points3D.columns(positions=xyz))
@@ -185,7 +188,7 @@ def log_plane(rec: rr.RecordingStream, data: DriveRecordingData) -> None:
                           track_m=float(data.robot.get("track_m", 0.358)))
     for w, tr in tracks.items():
         rec.log(f"plane/wheels/{w}", rr.LineStrips3D([_xyz(tr["x_m"], tr["y_m"])], colors=[COLOURS[w]],
-                                                     radii=[0.003], labels=[f"wheel {w}"]), static=True)
+                                                     radii=[0.003]), static=True)
 
 
 # ----------------------------------------------------------------------------- time series
@@ -241,7 +244,7 @@ def make_blueprint(data: DriveRecordingData) -> rrb.Blueprint:
     traj = data.trajectory
     cx, cy = float(traj["x_m"].mean()), float(traj["y_m"].mean())
     extent = float(max(np.ptp(traj["x_m"]), np.ptp(traj["y_m"]), 0.5))
-    eye = rrb.EyeControls3D(position=(cx, cy, 1.6 * extent), look_target=(cx, cy, 0.0), eye_up=(0.0, 1.0, 0.0))
+    eye = rrb.EyeControls3D(position=(cx, cy, 1.1 * extent), look_target=(cx, cy, 0.0), eye_up=(0.0, 1.0, 0.0))
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
