@@ -232,7 +232,8 @@ def resolve_scenario(scenario: Scenario | str, *, width: int | None = None, heig
                 clean=r.clean if clean is None else clean)
     sc = replace(sc, render=r, drive_id=drive_id or sc.drive_id)
     if log_kind is not None:
-        sc = replace(sc, log=replace(sc.log, kind=log_kind))
+        rate = 20.0 if log_kind == "ros2" else sc.log.rate_hz      # the firmware publishes ~20 Hz
+        sc = replace(sc, log=replace(sc.log, kind=log_kind, rate_hz=rate))
     return sc
 
 

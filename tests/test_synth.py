@@ -1,0 +1,170 @@
+"""The synthetic-drive generator: truth physics, rendering accuracy, written files."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import av
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline.config import load_drive_metadata
+from pipeline.synth.render import (Camera, MarkerSpec, RenderSpec, build_scene, leo_mesh,
+                                   marker_centre_world, marker_circle_world, render_subframes)
+from pipeline.synth.scenarios import scenario
+from pipeline.synth.truth import CommandProfile, VehicleParams, simulate_truth
+from pipeline.synth.write import generate_drive
+
+ROBOTS = {"leo_rover": {}}
+
+
+# ----------------------------------------------------------------------------- truth physics
+def test_no_torque_no_motion():
+    idle = CommandProfile(t_s=(0.0, 3.0), left_mps=(0.0, 0.0), right_mps=(0.0, 0.0))
+    sol = simulate_truth(VehicleParams(), idle, 3.0)
+    y = sol.state(np.linspace(0, 3, 301))
+    assert np.abs(y).max() == 0.0
+    # a command, but (almost) no torque available: the robot does not move either
+    weak = VehicleParams(torque_limit_Nm=1e-12)
+    sol = simulate_truth(weak, CommandProfile.trapezoid(0.2, 0.5, 1.0, 0.5, 0.4), 2.5)
+    y = sol.state(np.linspace(0, 2.5, 251))
+    assert np.abs(y[:6]).max() < 1e-9
+
+
+def test_equal_wheel_commands_drive_straight():
+    sol = simulate_truth(VehicleParams(), CommandProfile.trapezoid(0.5, 1.0, 2.0, 1.0, 0.4), 5.0)
+    y = sol.state(np.linspace(0, 5, 501))
+    assert y[0, -1] > 1.0                     # it moved forward ...
+    assert np.abs(y[1]).max() < 1e-9          # ... without drifting sideways
+    assert np.abs(y[2]).max() < 1e-9          # ... or turning
+
+
+def test_unequal_commands_turn_towards_the_slower_side():
+    prof = CommandProfile.trapezoid(0.5, 1.0, 2.0, 1.0, 0.1, 0.4)   # left slower
+    sol = simulate_truth(VehicleParams(), prof, 5.0)
+    end = sol.state(5.0)
+    assert end[2] > 0.05 and end[1] > 0.0    # yaw grows counter-clockwise (a left turn)
+
+
+def test_slip_positive_accelerating_negative_braking():
+    prof = CommandProfile.trapezoid(0.5, 1.0, 2.0, 1.0, 0.4)
+    sol = simulate_truth(VehicleParams(), prof, 5.0)
+    kappa_acc = sol.quantities(np.linspace(0.8, 1.4, 7))["kappa"]
+    kappa_brake = sol.quantities(np.linspace(3.7, 4.3, 7))["kappa"]
+    assert (kappa_acc > 1e-4).all()
+    assert (kappa_brake < -1e-5).all()
+
+
+def test_low_friction_spins_up_and_slides():
+    sc = scenario("low_friction")
+    sol = simulate_truth(sc.vehicle, sc.profile, sc.duration_s, sc.pose)
+    k = sol.quantities(np.linspace(0, sc.duration_s, 2001))["kappa"]
+    assert k.max() > 0.3 and k.min() < -0.3
+
+
+# ----------------------------------------------------------------------------- rendering
+def test_clean_marker_centroid_within_0p05_px_of_projected_centre():
+    W, H = 320, 240
+    marker = MarkerSpec(disc_radius_m=0.03, ring_radius_m=0.045)
+    cam = Camera.look_at((0.0, -3.2, 1.9), (0.0, 0.0, 0.1), width=W, height=H, hfov_deg=24)
+    scene = build_scene(cam, RenderSpec(width=W, height=H, supersample=6, clean=True), leo_mesh(),
+                        marker, None, plain_floor=True)
+    red_minus_green = marker.color_bgr[2] - marker.color_bgr[1]
+    vv, uu = np.mgrid[0:H, 0:W]
+    for pose in [(0.0, 0.0, 0.0), (0.13, 0.07, 0.6), (-0.21, 0.05, 2.0)]:
+        img, _ = render_subframes(scene, [pose], [np.zeros(4)])
+        centre = cam.project(marker_centre_world(pose, marker)[None])[0][0]
+        # coverage of the red disc: linear in R - G between the disc and the white ring
+        cover = np.clip((img[..., 2] - img[..., 1]) / red_minus_green, 0, 1)
+        mid = cam.project(marker_circle_world(pose, marker, 0.0375, n=200))[0]
+        mask = np.zeros((H, W), np.uint8)
+        cv2.fillPoly(mask, [np.round(mid).astype(np.int32)], 1)
+        cover = cover * mask
+        centroid = np.array([(cover * uu).sum(), (cover * vv).sum()]) / cover.sum()
+        assert np.abs(centroid - centre).max() < 0.05
+        # and the rasteriser is exact to 0.03 px against the projected disc's area centroid
+        P = cam.project(marker_circle_world(pose, marker, marker.disc_radius_m, n=4000))[0]
+        x, y = P[:, 0], P[:, 1]
+        x1, y1 = np.roll(x, -1), np.roll(y, -1)
+        cross = x * y1 - x1 * y
+        area_c = np.array([((x + x1) * cross).sum(), ((y + y1) * cross).sum()]) / (3 * cross.sum())
+        assert np.abs(centroid - area_c).max() < 0.03
+
+
+# ----------------------------------------------------------------------------- written drives
+@pytest.fixture(scope="module")
+def tiny_drives(tmp_path_factory):
+    raw = tmp_path_factory.mktemp("raw")
+    out = {}
+    for kind in ("csv_rad", "ros2", "csv_ticks"):
+        out[kind] = generate_drive(raw, "paper_straight", width=160, height=120, duration_s=2.0,
+                                   supersample=2, n_subframes=3, log_kind=kind,
+                                   drive_id=f"tiny_{kind}")
+    return raw, out
+
+
+def test_written_drive_is_valid_and_complete(tiny_drives):
+    raw, out = tiny_drives
+    folder = raw / "tiny_csv_rad"
+    meta = load_drive_metadata(folder / "drive.yaml", drive="tiny_csv_rad", robots=ROBOTS)
+    assert len(meta["calibration"]["image_points"]) >= 4
+    marker = pd.read_csv(folder / "truth" / "marker.csv")
+    assert list(marker.columns[:6]) == ["frame", "t_video_s", "u_px", "v_px", "x_m", "y_m"]
+    assert np.allclose(meta["marker"]["center_px"], marker.loc[0, ["u_px", "v_px"]], atol=0.06)
+    with av.open(str(folder / "video.mp4")) as c:
+        frames = [(f.pts * f.time_base, f.to_ndarray(format="bgr24").shape) for f in c.decode(video=0)]
+    assert len(frames) == len(marker)
+    assert frames[0][1] == (120, 160, 3)
+    assert np.allclose([float(t) for t, _ in frames], marker["t_video_s"], atol=1e-6)
+    log = pd.read_csv(folder / "wheels.csv")
+    assert (np.diff(log["t_s"]) > 0).all()
+    assert {"FL_rad", "RR_rad", "FL_vel_rads", "FL_torque_Nm", "FL_cmd_rads"} <= set(log.columns)
+    truth = pd.read_json(folder / "truth" / "truth.json", typ="series")
+    # the log clock is offset from the video clock
+    assert truth["offset_s"] > 100.0
+    assert truth["offset_s"] - log["t_s"].iloc[0] > 0.01      # the video starts after the log
+    assert 0.5 < truth["displacement_difference_pct"] < 15
+
+
+def test_bag_reads_back_in_leo_wheel_order(tiny_drives):
+    from rosbags.highlevel import AnyReader
+
+    from pipeline.leo_msgs import WHEEL_STATES_ORDER, WHEEL_STATES_TOPIC, typestore_with_leo_msgs
+
+    raw, _ = tiny_drives
+    csv = pd.read_csv(raw / "tiny_csv_rad" / "wheels.csv")
+    load_drive_metadata(raw / "tiny_ros2" / "drive.yaml", drive="tiny_ros2", robots=ROBOTS)
+    rows = []
+    with AnyReader([raw / "tiny_ros2" / "wheels"], default_typestore=typestore_with_leo_msgs(2)) as reader:
+        conns = [c for c in reader.connections if c.topic == WHEEL_STATES_TOPIC]
+        assert conns
+        for conn, ts, data in reader.messages(connections=conns):
+            msg = reader.deserialize(data, conn.msgtype)
+            stamp = msg.stamp.sec + msg.stamp.nanosec * 1e-9
+            rows.append([stamp, *msg.position])
+    got = np.array(rows)
+    assert 30 <= len(got) <= 50                     # ~20 Hz over 2 s
+    # same seed and times as the CSV drive but 20 Hz: compare at the bag's stamps
+    for j, w in enumerate(WHEEL_STATES_ORDER):
+        expect = np.interp(got[:, 0], csv["t_s"], csv[f"{w}_rad"])
+        assert np.allclose(got[:, 1 + j], expect, atol=2e-3), w
+
+
+def test_tick_counters_wrap_and_unwrap_to_the_angle(tiny_drives):
+    raw, _ = tiny_drives
+    meta = load_drive_metadata(raw / "tiny_csv_ticks" / "drive.yaml", drive="t", robots=ROBOTS)
+    tpr, bits = meta["encoder"]["ticks_per_rev"], meta["encoder"]["counter_bits"]
+    log = pd.read_csv(raw / "tiny_csv_ticks" / "wheels.csv")
+    ref = pd.read_csv(raw / "tiny_csv_rad" / "wheels.csv")
+    wrapped = 0
+    for w in ("FL", "FR", "RL", "RR"):
+        c = log[f"{w}_ticks"].to_numpy()
+        assert c.min() >= 0 and c.max() < 2 ** bits
+        d = np.diff(c)
+        wrapped += int((d < -(2 ** (bits - 1))).sum())
+        d = (d + 2 ** (bits - 1)) % 2 ** bits - 2 ** (bits - 1)
+        angle = np.concatenate([[0], np.cumsum(d)]) * 2 * np.pi / tpr
+        expect = np.interp(log["t_s"] - log["t_s"].iloc[0] + ref["t_s"].iloc[0], ref["t_s"], ref[f"{w}_rad"])
+        assert np.allclose(angle, expect - expect[0], atol=4 * 2 * np.pi / tpr + 0.02)
+    assert wrapped >= 1
