@@ -149,3 +149,22 @@ def test_cli_missing_column(tmp_path):
               "--out-slip-csv", str(tmp_path / "slip.csv"),
               "--out-slip-json", str(tmp_path / "slip.json")])
     assert not (tmp_path / "slip.csv").exists()
+
+
+def test_jitter_at_rest_adds_no_length():
+    from scipy.signal import savgol_filter
+
+    traj, com, truth_pct = drive(radius_gain=1.05)
+    rng = np.random.default_rng(0)
+    t = traj["t_s"].to_numpy()
+    x_true = traj["s_m"].to_numpy()
+    xn = x_true + rng.normal(0, 0.0005, t.size)
+    yn = 0.2 + rng.normal(0, 0.0005, t.size)
+    x, y = savgol_filter(xn, 9, 3), savgol_filter(yn, 9, 3)
+    v = np.hypot(savgol_filter(xn, 9, 3, deriv=1, delta=1 / 30),
+                 savgol_filter(yn, 9, 3, deriv=1, delta=1 / 30))
+    noisy = traj.assign(x_m=x, y_m=y, v_mps=v)
+    naive = np.sum(np.hypot(np.diff(x), np.diff(y))) - (x_true[-1] - x_true[0])
+    assert naive > 0.005  # the plain path length gains millimetres from jitter
+    summary = slip_summary(slip_table(noisy, com))
+    assert summary["displacement_difference_pct"] == pytest.approx(truth_pct, abs=0.1)
