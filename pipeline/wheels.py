@@ -537,7 +537,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     commanded = commanded_from_angles(log_df, robot["wheel_radius_m"])
     log.info("%s: %d samples over %.3f s, s_cmd(end) = %.4f m", args.drive, len(commanded),
              commanded["t_s"].iloc[-1] - commanded["t_s"].iloc[0], commanded["s_cmd_m"].iloc[-1])
-    write_csv(args.out_commanded, commanded, float_format="%.17g")
+    write_csv(args.out_commanded, commanded, float_format=None)  # shortest exact repr
 
 
 if __name__ == "__main__":
