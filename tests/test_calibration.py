@@ -1,0 +1,102 @@
+"""Calibration: scale stick, homography, undistortion, degenerate inputs."""
+import logging
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from pipeline.calibration import calibration_from_meta
+from pipeline.errors import PipelineError
+
+K = np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]])
+D = np.array([-0.3, 0.1, 0.001, -0.0005, 0.0])
+
+
+def _meta(img, world, **extra):
+    return {"calibration": {"image_points": np.asarray(img).tolist(),
+                            "world_points": np.asarray(world).tolist(), **extra}}
+
+
+def test_scale_stick_top_down():
+    c = calibration_from_meta(_meta([[100, 400], [500, 400]], [[0, 0], [2, 0]]))
+    assert c.kind == "scale_stick"
+    x, y = c.image_to_world([100, 500, 300, 100], [400, 400, 400, 300])
+    np.testing.assert_allclose(x, [0, 2, 1, 0], atol=1e-12)
+    np.testing.assert_allclose(y, [0, 0, 0, 0.5], atol=1e-12)   # y up: image v down
+    assert c.m_per_px == pytest.approx(0.005)
+    assert c.residual_px == pytest.approx(0, abs=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-0.3, 0.3), st.floats(0.5, 3.0), st.floats(-5e-4, 5e-4), st.floats(-5e-4, 5e-4))
+def test_homography_recovers_known_points(angle, scale, p1, p2):
+    c, s = np.cos(angle), np.sin(angle)
+    H_true = np.array([[scale * c / 400, -scale * s / 400, -0.5],
+                       [scale * s / 400, -scale * c / 400, 1.0], [p1, p2, 1.0]])
+    grid = np.array([[u, v] for u in (50, 320, 600) for v in (40, 240, 440)], float)
+    world = cv2.perspectiveTransform(grid.reshape(-1, 1, 2), H_true).reshape(-1, 2)
+    cal = calibration_from_meta(_meta(grid, world))
+    assert cal.kind == "homography"
+    test = np.array([[123.4, 321.0], [500.5, 77.7]])
+    want = cv2.perspectiveTransform(test.reshape(-1, 1, 2), H_true).reshape(-1, 2)
+    got = np.column_stack(cal.image_to_world(test[:, 0], test[:, 1]))
+    np.testing.assert_allclose(got, want, atol=1e-6 * max(1.0, np.abs(want).max()))
+    assert cal.residual_px < 1e-4
+
+
+def test_least_squares_homography_with_noise_reports_residual(caplog):
+    rng = np.random.default_rng(1)
+    world = np.array([[x, y] for x in (0, 1, 2) for y in (0, 1)], float)
+    img = world * 200 + [100, 50] + rng.normal(0, 0.5, world.shape)
+    with caplog.at_level(logging.INFO, logger="slipstudy"):
+        cal = calibration_from_meta(_meta(img, world))
+    assert 0.05 < cal.residual_px < 1.5
+    assert cal.residual_m == pytest.approx(cal.residual_px / 200, rel=0.3)
+    assert "residual" in caplog.text
+
+
+def test_undistortion_round_trip():
+    world = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0.5, 0.5]], float)
+    # a top-down camera: ideal image = affine of the plane, then distorted by the lens
+    ideal = world * 300 + [170, 90]
+    norm = np.column_stack([(ideal[:, 0] - K[0, 2]) / K[0, 0], (ideal[:, 1] - K[1, 2]) / K[1, 1],
+                            np.ones(len(ideal))])
+    raw, _ = cv2.projectPoints(norm, np.zeros(3), np.zeros(3), K, D)
+    raw = raw.reshape(-1, 2)
+    cal = calibration_from_meta(_meta(raw, world, camera_matrix=K.tolist(),
+                                      dist_coeffs=D.tolist()))
+    x, y = cal.image_to_world(raw[:, 0], raw[:, 1])
+    np.testing.assert_allclose(np.column_stack([x, y]), world, atol=1e-7)
+    u, v = cal.world_to_image(world[:, 0], world[:, 1])
+    np.testing.assert_allclose(np.column_stack([u, v]), raw, atol=1e-5)
+    # a held-out point: exact with the lens model, off by millimetres without it
+    probe_w = np.array([[0.1, 0.9]])
+    pi = probe_w * 300 + [170, 90]
+    pn = np.array([[(pi[0, 0] - K[0, 2]) / K[0, 0], (pi[0, 1] - K[1, 2]) / K[1, 1], 1.0]])
+    pr, _ = cv2.projectPoints(pn, np.zeros(3), np.zeros(3), K, D)
+    pr = pr.reshape(-1, 2)
+    assert np.hypot(*(np.ravel(cal.image_to_world(pr[:, 0], pr[:, 1])) - probe_w[0])) < 1e-7
+    plain = calibration_from_meta(_meta(raw, world))
+    assert np.hypot(*(np.ravel(plain.image_to_world(pr[:, 0], pr[:, 1])) - probe_w[0])) > 1e-3
+
+
+@pytest.mark.parametrize("img, world, key", [
+    ([[0, 0], [10, 10], [20, 20], [30, 30]], [[0, 0], [1, 0], [1, 1], [0, 1]], "calibration.image_points"),
+    ([[0, 0], [100, 0], [200, 0], [50, 80]], [[0, 0], [1, 0], [1, 1], [0, 1]], "calibration.image_points"),
+    ([[5, 5], [5.2, 5.1]], [[0, 0], [1, 0]], "calibration.image_points"),
+    ([[0, 0], [100, 0], [0, 100]], [[0, 0], [1, 0], [0, 1]], "calibration.image_points"),
+    ([[0, 0], [100, 0], [100, 100], [0, 100]], [[0, 0], [1, 0], [2, 0], [3, 0]], "calibration.world_points"),
+    ([[0, 0], [100, 0]], [[0, 0], [1, 0], [2, 0]], "calibration.world_points"),
+])
+def test_degenerate_calibrations_raise(img, world, key):
+    with pytest.raises(PipelineError) as exc:
+        calibration_from_meta(_meta(img, world), drive="d1", file="drive.yaml")
+    assert exc.value.key == key
+    assert "drive.yaml" in str(exc.value)
+
+
+def test_lens_needs_both_matrices():
+    with pytest.raises(PipelineError):
+        calibration_from_meta(_meta([[0, 0], [100, 0]], [[0, 0], [1, 0]],
+                                    camera_matrix=K.tolist()))
