@@ -180,6 +180,12 @@ class RobotParams:
                            self.rolling_resistance, self.sign_eps_mps, self.wheel_x_m, self.wheel_y_m,
                            self.normal_N)
 
+    def max_stable_step_s(self) -> float:
+        """Largest RK4 step for which the regularised friction stays stable (see :func:`stable_sign_eps`)."""
+        k_coef = _stiffness_coef(self.mass_kg, self.yaw_inertia_kgm2, self.weight_N, self.wheel_x_m,
+                                 self.wheel_y_m, self.normal_N, self.mu_p, self.rolling_resistance)
+        return np.inf if k_coef == 0 else STABILITY_HK * self.sign_eps_mps / k_coef * (1 + 1e-9)
+
     def saturation_torque_Nm(self) -> float:
         """Smallest per-wheel torque at which eq. (4) saturates, ``r_k mu_w min(N_i)``."""
         return self.wheel_radius_m * self.mu_w * min(self.normal_N)
@@ -219,11 +225,15 @@ def stable_sign_eps(requested_mps: float, h_s: float, *, mass_kg: float, yaw_ine
     of all four contacts, ``c_max = max(mu_p, f)``); choosing ``eps`` so that ``h k <= STABILITY_HK``
     keeps RK4 stable and free of chatter at the configured step.
     """
+    k_coef = _stiffness_coef(mass_kg, yaw_inertia_kgm2, weight_N, wheel_x_m, wheel_y_m, normal_N, mu_p, f)
+    return max(float(requested_mps), k_coef * h_s / STABILITY_HK)
+
+
+def _stiffness_coef(mass_kg, yaw_inertia_kgm2, weight_N, wheel_x_m, wheel_y_m, normal_N, mu_p, f) -> float:
     a = np.asarray(wheel_x_m, float)
     b = np.asarray(wheel_y_m, float)
     n = np.asarray(normal_N, float)
-    k_coef = max(mu_p, f) * (weight_N / mass_kg + float(np.sum(n * (a * a + b * b))) / yaw_inertia_kgm2)
-    return max(float(requested_mps), k_coef * h_s / STABILITY_HK)
+    return max(mu_p, f) * (weight_N / mass_kg + float(np.sum(n * (a * a + b * b))) / yaw_inertia_kgm2)
 
 
 def robot_params_from_config(robot: Mapping, model: Mapping, *,
@@ -564,6 +574,10 @@ def simulate(params: RobotParams, torque: TorqueProfile, t_out: np.ndarray, y0: 
     ndarray, shape (n_out, 6)
     """
     t_out, y0 = _check_grid(t_out, y0, h_max)
+    if h_max > params.max_stable_step_s():
+        raise PipelineError(f"RK4 step {h_max} s is too large for the friction regularisation "
+                            f"({params.sign_eps_mps:.3g} m/s, stable up to {params.max_stable_step_s():.3g} s); "
+                            "build the parameters with this step", key="model.rk4_step_s")
     out = np.empty((t_out.size, N_STATE))
     _integrate(t_out, y0, float(h_max), params.vector(), torque.knots_t_s, torque.left_Nm,
                torque.right_Nm, out)
