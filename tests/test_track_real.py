@@ -1,0 +1,54 @@
+"""The tracker on real footage in ../shared/real (skipped when absent).
+
+* BallToss.trz: Tracker's example project, a ball hand-marked in frames 2-12. We start from
+  the mark at frame 2 (as a user's click) and compare with the marks (goal: RMSE <= 1.5 px).
+* pendulum_film1_vga.mp4: a swinging globe-patterned bob, 1535 frames at 59.9 fps. The bob
+  centre in frame 0 was read off a saved frame: (214.5, 112.5) px, radius ~29 px. Goals:
+  no lost frame; the swing period constant over the film.
+"""
+import zipfile
+
+import numpy as np
+import pytest
+
+from conftest import SHARED_REAL
+from pipeline.track import Marker, TrackingParams, track_video
+from pipeline.tracker_io import compare_with_marks, read_tracker_project
+
+BALLTOSS = SHARED_REAL / "BallToss.trz"
+PENDULUM = SHARED_REAL / "pendulum_film1_vga.mp4"
+
+
+@pytest.mark.skipif(not BALLTOSS.is_file(), reason="../shared/real/BallToss.trz not present")
+def test_balltoss_against_tracker_hand_marks(tmp_path):
+    with zipfile.ZipFile(BALLTOSS) as z:
+        name = next(n for n in z.namelist() if n.endswith(".mp4"))
+        video = tmp_path / "balltoss.mp4"
+        video.write_bytes(z.read(name))
+    marks = read_tracker_project(BALLTOSS).tracks["ball"]
+    start = marks[marks.frame == 2].iloc[0]
+    track = track_video(video, Marker(2, start.u_px, start.v_px, 5.0), TrackingParams())
+    res = compare_with_marks(track, marks[(marks.frame >= 2) & (marks.frame <= 12)])
+    print(f"BallToss: RMSE {res['rmse_px']:.3f} px, max {res['max_error_px']:.3f} px over "
+          f"{res['n_frames']} frames")
+    assert res["n_frames"] == 11
+    assert res["rmse_px"] <= 1.5
+
+
+def _periods(t, u):
+    x = u - np.median(u)
+    i = np.flatnonzero((x[:-1] < 0) & (x[1:] >= 0))
+    crossings = t[i] - x[i] * (t[i + 1] - t[i]) / (x[i + 1] - x[i])
+    return np.diff(crossings)
+
+
+@pytest.mark.skipif(not PENDULUM.is_file(), reason="../shared/real/pendulum_film1_vga.mp4 not present")
+def test_pendulum_no_lost_frames_and_steady_period():
+    track = track_video(PENDULUM, Marker(0, 214.5, 112.5, 29.0), TrackingParams())
+    assert len(track) == 1535
+    assert int(track["lost"].sum()) == 0
+    p = _periods(track["t_video_s"].to_numpy(), track["u_px"].to_numpy())
+    print(f"pendulum: {len(p)} periods, mean {p.mean():.4f} s, std {1000 * p.std(ddof=1):.1f} ms, "
+          f"range {1000 * np.ptp(p):.1f} ms")
+    assert len(p) >= 20
+    assert p.std(ddof=1) < 0.01 * p.mean()
