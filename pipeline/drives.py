@@ -15,6 +15,8 @@ DRIVE_ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
 VIDEO_NAMES = ("video.mp4", "video.avi", "video.mov", "video.mkv")
 WHEEL_LOG_NAMES = ("wheels.csv", "wheels.bag", "wheels.mcap", "wheels")
 TRACKER_NAMES = ("tracker.txt", "tracker.trk")
+# results_dir/study/ holds the study-level outputs, so no drive may be called that.
+STUDY_DIR = "study"
 
 
 @dataclass(frozen=True)
@@ -55,6 +57,9 @@ def inspect_drive(folder: Path, robots: dict | None) -> tuple[Drive | None, list
     if not DRIVE_ID_PATTERN.fullmatch(folder.name):
         problems.append(f"{folder}: folder name '{folder.name}' is not a valid drive_id "
                         f"(expected letters, digits, '_' or '-', starting with a letter or digit)")
+    elif folder.name == STUDY_DIR:
+        problems.append(f"{folder}: '{STUDY_DIR}' is reserved for the study-level results; "
+                        f"rename the folder")
     try:
         meta = read_yaml(meta_path)
         problems += validate_drive_metadata(meta, path=meta_path, drive=folder.name, robots=robots)

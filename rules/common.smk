@@ -12,7 +12,7 @@ os.environ["PYTHONPATH"] = os.pathsep.join(
 )
 
 from pipeline.config import validate_config
-from pipeline.drives import DRIVE_ID_PATTERN, discover_drives
+from pipeline.drives import DRIVE_ID_PATTERN, STUDY_DIR, discover_drives
 from pipeline.errors import PipelineError
 
 # Stage commands run `python -m pipeline.<stage>` with the interpreter running this workflow.
@@ -29,8 +29,9 @@ RES = config["results_dir"]
 DRIVE_IDS = sorted(DRIVES)
 
 
+# "study" is the study-level folder of results_dir, never a drive (discovery refuses it).
 wildcard_constraints:
-    drive=DRIVE_ID_PATTERN.pattern,
+    drive=f"(?!{STUDY_DIR}(?![A-Za-z0-9_-])){DRIVE_ID_PATTERN.pattern}",
 
 
 def out(name):

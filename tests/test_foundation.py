@@ -169,3 +169,9 @@ def test_snakemake_refuses_bad_metadata_before_any_job(tmp_path):
     text = proc.stdout + proc.stderr
     assert "broken/drive.yaml: key 'marker.center_px': expected at least 2 items" in text
     assert not results.exists()
+
+
+def test_study_is_a_reserved_name(tmp_path):
+    write_drive_folder(tmp_path, "study")
+    with pytest.raises(PipelineError, match="'study' is reserved"):
+        discover_drives(tmp_path)
