@@ -304,7 +304,19 @@ def fit_torque(trajectory: pd.DataFrame, slip: pd.DataFrame, robot: Mapping, mod
     a_track = trajectory["a_mps2"].to_numpy(float) if "a_mps2" in trajectory.columns else np.gradient(v, t)
     a_knot = np.interp(knots[fitted], t, np.nan_to_num(a_track))
     tau0 = np.clip(params0.mass_kg * a_knot * params0.wheel_radius_m / 4.0, -0.9 * sat, 0.9 * sat)
-    theta0 = np.concatenate([tau0] * n_side + ([[params0.rolling_resistance]] if fit_f else []))
+    if independent:
+        # start beyond the dead zone of the Coulomb turning resistance where the tracked course turns:
+        # a side difference below r M_cap / track has no effect at all (zero gradient)
+        pv = params0.vector()
+        m_cap = float(np.sum(pv[mdl._P_LIM_P:mdl._P_LIM_P + 4] *
+                             np.abs(np.asarray(params0.wheel_x_m) - np.mean(params0.wheel_x_m))))
+        dead = params0.wheel_radius_m * m_cap / float(robot["track_m"])
+        w_knot = np.interp(knots[fitted], t, np.where(yaw_mask, omega_track, 0.0))
+        delta = np.where(np.abs(w_knot) > 0.05, np.sign(w_knot) * 1.5 * dead, 0.0)
+        theta0 = np.concatenate([tau0 - delta / 2, tau0 + delta / 2] +
+                                ([[params0.rolling_resistance]] if fit_f else []))
+    else:
+        theta0 = np.concatenate([tau0] + ([[params0.rolling_resistance]] if fit_f else []))
     lower = np.concatenate([np.full(n_side * n_free, -sat)] + ([[0.0]] if fit_f else []))
     upper = np.concatenate([np.full(n_side * n_free, sat)] + ([[MAX_ROLLING_RESISTANCE]] if fit_f else []))
     theta0 = np.clip(theta0, lower + 1e-12, upper - 1e-12)

@@ -1,0 +1,154 @@
+"""The torque fit: knots from phases, recovery of known torques from a noisy simulated run, errors."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.signal import savgol_filter
+
+from pipeline import fit as F
+from pipeline import model as mdl
+from pipeline.errors import PipelineError
+from tests.test_model import MODEL, ROBOT
+
+FPS = 30.0
+SEGMENTS = [("rest", 0.0, 1.0), ("accelerate", 1.0, 1.6), ("cruise", 1.6, 7.0), ("brake", 7.0, 7.6),
+            ("rest", 7.6, 9.15)]
+
+
+def noisy_run(seed=1, noise_m=1e-3, tl_free=None, tr_free=None):
+    """A drive simulated with the model, tracked with position noise and Savitzky-Golay smoothed."""
+    t = np.arange(0.0, 9.141, 1 / FPS)
+    knots, fitted = F.place_knots(SEGMENTS, 2, 1 / FPS)
+    tl = np.zeros(knots.size)
+    tr = np.zeros(knots.size)
+    tl[fitted] = [0.13, 0.12, 0.10, 0.01, 0.012, 0.011, 0.01, -0.10, -0.12, -0.09] if tl_free is None else tl_free
+    tr[fitted] = tl[fitted] if tr_free is None else tr_free
+    p = mdl.robot_params_from_config(ROBOT, MODEL)
+    truth = mdl.simulate(p, mdl.TorqueProfile(knots, tl, tr), t, np.zeros(6), MODEL["rk4_step_s"])
+    rng = np.random.default_rng(seed)
+    xn = truth[:, 0] + rng.normal(0, noise_m, t.size)
+    yn = truth[:, 1] + rng.normal(0, noise_m, t.size)
+    w = 9
+    xs, ys = savgol_filter(xn, w, 3), savgol_filter(yn, w, 3)
+    vx = savgol_filter(xn, w, 3, deriv=1, delta=1 / FPS)
+    vy = savgol_filter(yn, w, 3, deriv=1, delta=1 / FPS)
+    ax = savgol_filter(xn, w, 3, deriv=2, delta=1 / FPS)
+    s = np.concatenate([[0], np.cumsum(np.hypot(np.diff(xs), np.diff(ys)))])
+    traj = pd.DataFrame(dict(t_s=t, x_m=xs, y_m=ys, s_m=s, v_mps=np.hypot(vx, vy), a_mps2=ax))
+    phase = np.empty(t.size, dtype=object)
+    for name, a, b in SEGMENTS:
+        phase[(t >= a) & (t < b + 1e-9)] = name
+    slip = pd.DataFrame(dict(t_s=t, phase=phase))
+    return traj, slip, knots, fitted, tl, tr, truth
+
+
+def test_knots_from_phases():
+    knots, fitted = F.place_knots(SEGMENTS, 2, 1 / FPS)
+    assert np.all(np.diff(knots) > 0)
+    free = knots[fitted]
+    np.testing.assert_allclose(free, [1.0, 1.2, 1.4, 1.6, 3.4, 5.2, 7.0, 7.2, 7.4, 7.6])
+    fixed = knots[~fitted]
+    np.testing.assert_allclose(fixed, [1 / FPS, 1.0 - 1 / FPS, 7.6 + 1 / FPS, 9.15 - 1 / FPS])
+
+
+def test_phase_segments():
+    t = np.arange(6.0)
+    assert F.phase_segments(t, ["rest", "rest", "accelerate", "cruise", "cruise", "rest"]) == [
+        ("rest", 0.0, 2.0), ("accelerate", 2.0, 3.0), ("cruise", 3.0, 5.0), ("rest", 5.0, 5.0)]
+
+
+def test_fit_recovers_known_torques_from_a_noisy_run():
+    traj, slip, knots, fitted, tl, tr, truth = noisy_run()
+    res = F.fit_torque(traj, slip, ROBOT, MODEL, F.FitSettings())
+    assert res.sides == "symmetric"
+    err = res.torque.left_Nm[fitted] - tl[fitted]
+    se = res.left_stderr_Nm[fitted]
+    assert np.all(se > 0)
+    # every knot within 4 standard errors and 0.025 N m (the peak torque is 0.13 N m)
+    assert np.all(np.abs(err) <= 4 * se), (err, se)
+    assert np.max(np.abs(err)) < 0.025
+    # the time-averaged torque of the accelerate phase within 5 %
+    true_mean = F._torque_means(mdl.TorqueProfile(knots, tl, tr), SEGMENTS, np.flatnonzero(fitted),
+                                int(fitted.sum()), int(fitted.sum()), 1)[0] @ tl[fitted]
+    assert res.mean_torque_Nm == pytest.approx(true_mean, rel=0.05)
+    assert abs(res.mean_torque_Nm - true_mean) < 4 * res.mean_torque_stderr_Nm
+    assert res.residual_rms_mps < 0.01
+    assert res.n_samples == len(traj)
+    out = res.to_json()
+    for key in ("knots_t_s", "torque_left_Nm", "torque_right_Nm", "torque_left_stderr_Nm",
+                "torque_right_stderr_Nm", "rolling_resistance", "residual_rms_mps", "n_samples",
+                "converged", "mean_torque_Nm", "t_start_s", "t_end_s", "x0_m", "y0_m", "beta0_rad",
+                "optimizer_message", "nfev"):
+        assert key in out
+
+
+def test_fit_recovers_a_turn_with_independent_sides():
+    # low transverse friction so that a moderate differential turns the robot
+    robot = dict(ROBOT, mu_transverse=0.15)
+    t = np.arange(0.0, 6.0, 1 / FPS)
+    segs = [("rest", 0.0, 0.5), ("accelerate", 0.5, 1.2), ("cruise", 1.2, 5.0), ("brake", 5.0, 5.5),
+            ("rest", 5.5, t[-1])]
+    knots, fitted = F.place_knots(segs, 1, 1 / FPS)
+    n = int(fitted.sum())
+    tl = np.zeros(knots.size)
+    tr = np.zeros(knots.size)
+    # the side difference stays above the dead zone of the Coulomb turning resistance
+    # (r M_cap / track = 0.064 * 1.395 / 0.358 = 0.25 N m) while the robot moves
+    tl[fitted] = np.r_[0.10, 0.08, 0.05, 0.03, 0.0, -0.12, -0.15][:n]
+    tr[fitted] = tl[fitted] + 0.30
+    p = mdl.robot_params_from_config(robot, MODEL)
+    truth = mdl.simulate(p, mdl.TorqueProfile(knots, tl, tr), t, np.zeros(6), MODEL["rk4_step_s"])
+    assert np.ptp(truth[:, 2]) > 0.3
+    rng = np.random.default_rng(3)
+    xn = truth[:, 0] + rng.normal(0, 5e-4, t.size)
+    yn = truth[:, 1] + rng.normal(0, 5e-4, t.size)
+    xs, ys = savgol_filter(xn, 9, 3), savgol_filter(yn, 9, 3)
+    v = np.hypot(savgol_filter(xn, 9, 3, deriv=1, delta=1 / FPS), savgol_filter(yn, 9, 3, deriv=1, delta=1 / FPS))
+    traj = pd.DataFrame(dict(t_s=t, x_m=xs, y_m=ys, v_mps=v))
+    phase = np.empty(t.size, dtype=object)
+    for name, a, b in segs:
+        phase[(t >= a) & (t < b + 1e-9)] = name
+    res = F.fit_torque(traj, pd.DataFrame(dict(t_s=t, phase=phase)), robot, MODEL, F.FitSettings(knots_per_phase=1))
+    assert res.sides == "independent"
+    d_fit = (res.torque.right_Nm - res.torque.left_Nm)[fitted]
+    assert np.all(np.abs(d_fit - 0.30) < 0.05), d_fit
+    assert res.yaw_rate_residual_rms_rads < 0.1
+
+
+@pytest.mark.parametrize("broken", ["empty", "nan", "no_motion", "no_column", "bad_phase"])
+def test_fit_on_nonsense_raises(broken):
+    traj, slip, *_ = noisy_run()
+    if broken == "empty":
+        traj, slip = traj.iloc[:0], slip.iloc[:0]
+    elif broken == "nan":
+        traj.loc[10:20, "v_mps"] = np.nan
+    elif broken == "no_motion":
+        traj = traj.assign(x_m=0.0, y_m=0.0, v_mps=0.0)
+        slip = slip.assign(phase="rest")
+    elif broken == "no_column":
+        traj = traj.drop(columns="y_m")
+    elif broken == "bad_phase":
+        slip.loc[5, "phase"] = "flying"
+    with pytest.raises(PipelineError):
+        F.fit_torque(traj, slip, ROBOT, MODEL, F.FitSettings())
+
+
+def test_fit_that_does_not_converge_raises():
+    traj, slip, *_ = noisy_run()
+    with pytest.raises(PipelineError, match="did not converge"):
+        F.fit_torque(traj, slip, ROBOT, MODEL, F.FitSettings(max_nfev=1))
+
+
+def test_cli_writes_fit_json(tmp_path):
+    import json
+    traj, slip, *_ = noisy_run()
+    traj.to_csv(tmp_path / "trajectory.csv", index=False)
+    slip.to_csv(tmp_path / "slip.csv", index=False)
+    (tmp_path / "commanded.csv").write_text("t_s,FL_m,FR_m,RL_m,RR_m,s_cmd_m,v_cmd_mps\n0,0,0,0,0,0,0\n")
+    params = json.dumps({"fit": {"knots_per_phase": 2}, "model": MODEL, "robot": ROBOT})
+    F.main(["--drive", "d1", "--params", params, "--trajectory", str(tmp_path / "trajectory.csv"),
+            "--commanded", str(tmp_path / "commanded.csv"), "--slip-csv", str(tmp_path / "slip.csv"),
+            "--out-fit", str(tmp_path / "fit.json")])
+    out = json.loads((tmp_path / "fit.json").read_text())
+    assert out["converged"] is True and len(out["knots_t_s"]) == len(out["torque_left_Nm"])
