@@ -15,6 +15,11 @@ from pipeline.synth.scenarios import SCENARIOS
 from pipeline.synth.write import generate_drive
 
 
+def _one(job) -> dict:
+    out, name, png = job
+    return generate_drive(out, name, still_png=png)
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--out", required=True, help="raw folder to write the drives into")
@@ -22,12 +27,19 @@ def main(argv: Sequence[str] | None = None) -> None:
                         help="generate only this drive (repeatable)")
     parser.add_argument("--frames-dir", default="docs/frames",
                         help="where to save one PNG frame per drive ('' = none)")
+    parser.add_argument("--jobs", type=int, default=1, help="drives generated in parallel")
     args = parser.parse_args(argv)
     names = args.only or list(SCENARIOS)
     t0 = time.perf_counter()
-    for name in names:
-        png = Path(args.frames_dir) / f"{name}.png" if args.frames_dir else None
-        summary = generate_drive(args.out, name, still_png=png)
+    jobs = [(args.out, name, Path(args.frames_dir) / f"{name}.png" if args.frames_dir else None)
+            for name in names]
+    if args.jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor
+        with ProcessPoolExecutor(args.jobs) as pool:
+            summaries = list(pool.map(_one, jobs))
+    else:
+        summaries = map(_one, jobs)
+    for summary in summaries:
         print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in summary.items()}),
               flush=True)
     print(json.dumps({"total_s": round(time.perf_counter() - t0, 2)}), file=sys.stderr)
