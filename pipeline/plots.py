@@ -288,8 +288,8 @@ def _fig_velocity_zoom(d: DriveData, style: PlotStyle, which: str) -> Figure:
     _shade_phases(ax, segments, alpha=0.35)
     speeds = wheel_speeds_mps(d.commanded, window_s=style.wheel_speed_window_s)
     sel = (speeds["t_s"] >= t0) & (speeds["t_s"] <= t1)
-    for w in WHEELS:
-        ax.plot(speeds["t_s"][sel], speeds[f"{w}_mps"][sel], color=WHEEL_COLOURS[w], lw=1.4,
+    for w, lw in zip(WHEELS, (3.2, 2.4, 1.7, 1.0)):   # decreasing widths: equal wheels stay visible
+        ax.plot(speeds["t_s"][sel], speeds[f"{w}_mps"][sel], color=WHEEL_COLOURS[w], lw=lw,
                 label=f"wheel {w}")
     sel = (d.slip["t_s"] >= t0) & (d.slip["t_s"] <= t1)
     ax.plot(d.slip["t_s"][sel], d.slip["v_track_mps"][sel], color=C_TRACK, lw=2.2, ls="--",

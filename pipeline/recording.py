@@ -62,8 +62,8 @@ TRACK_COLUMNS = ("frame", "t_video_s", "u_px", "v_px", "score", "lost")
 class RecordingParams:
     """Tunables of the recording (sizes in pixels, times in seconds)."""
 
-    max_width_px: int = 640     # frames wider than this are downscaled (keeps the .rrd small)
-    jpeg_quality: int = 75      # 0..100
+    max_width_px: int = 480     # frames wider than this are downscaled (keeps the .rrd small)
+    jpeg_quality: int = 65      # 0..100
     trail_s: float = 2.0        # length of the drawn trail of the tracked point
     max_fps: float = 30.0       # frames closer together than 1/max_fps are skipped (0 = log all)
 
