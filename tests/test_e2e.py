@@ -1,0 +1,134 @@
+"""End to end: real `snakemake` runs on a tiny synthetic drive in a temp folder.
+
+One module-scoped drive and one uninterrupted run are shared by the tests: the SPEC outputs and their
+columns, accuracy against the drive's truth, raw/ untouched, and a run killed with SIGKILL mid-way
+then rerun, whose results must equal the uninterrupted run's.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from tests.conftest import REPO, SNAKEMAKE, snakemake_env, tree_checksums
+
+pytestmark = pytest.mark.slow
+
+DRIVE = "tiny_straight"
+SPEC_COLUMNS = {
+    "track.csv": ["frame", "t_video_s", "u_px", "v_px", "score", "lost"],
+    "trajectory.csv": ["t_s", "x_m", "y_m", "s_m", "v_mps", "a_mps2"],
+    "commanded.csv": ["t_s", "FL_m", "FR_m", "RL_m", "RR_m", "s_cmd_m", "v_cmd_mps"],
+    "slip.csv": ["t_s", "s_track_m", "s_cmd_m", "v_track_mps", "v_cmd_mps", "slip_ratio", "phase"],
+    "simulation.csv": ["t_s", "x_m", "y_m", "beta_rad", "vx_mps", "vy_mps", "omega_rads", "s_m", "v_mps"],
+}
+SPEC_KEYS = {
+    "sync.json": ["offset_s", "method", "uncertainty_s"],
+    "slip.json": ["displacement_difference_pct", "velocity_difference_pct", "phases"],
+    "comparison.json": ["velocity_rel_diff_pct", "displacement_rel_diff_pct", "velocity_rmse_mps",
+                        "position_rmse_m", "max_position_error_m"],
+    "validation.json": ["track_rmse_px", "position_rmse_m", "sync_error_s",
+                        "displacement_difference_error_pct"],
+}
+
+
+def snakemake(raw: Path, results: Path, *extra: str, **popen):
+    cmd = [SNAKEMAKE, *extra, "--cores", "2", "--config", f"raw_dir={raw}", f"results_dir={results}"]
+    return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, env=snakemake_env(),
+                          timeout=900, **popen)
+
+
+@pytest.fixture(scope="module")
+def tiny_raw(tmp_path_factory) -> Path:
+    from pipeline.synth.write import generate_drive
+
+    raw = tmp_path_factory.mktemp("e2e") / "raw"
+    generate_drive(raw, "paper_straight", width=320, height=240, duration_s=3.0, drive_id=DRIVE)
+    return raw
+
+
+@pytest.fixture(scope="module")
+def full_run(tiny_raw) -> Path:
+    before = tree_checksums(tiny_raw)
+    results = tiny_raw.parent / "results"
+    proc = snakemake(tiny_raw, results)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert tree_checksums(tiny_raw) == before, "the run wrote into raw_dir"
+    return results
+
+
+def test_every_spec_output_exists_with_its_columns(full_run):
+    out = full_run / DRIVE
+    for name, columns in SPEC_COLUMNS.items():
+        frame = pd.read_csv(out / name)
+        assert list(frame.columns[: len(columns)]) == columns, name
+        assert len(frame) > 10, name
+    for name, keys in SPEC_KEYS.items():
+        data = json.loads((out / name).read_text())
+        assert set(keys) <= set(data), name
+    for name in ("fit.json", "report.html", "recording.rrd", "track_tracker.txt"):
+        assert (out / name).stat().st_size > 0
+    assert len(list((out / "plots").glob("*.png"))) == 10
+    for rule in ("track", "commanded", "sync", "trajectory", "slip", "fit", "simulate", "compare",
+                 "plots", "report", "recording", "validate"):
+        assert (out / "logs" / f"{rule}.log").exists(), rule
+        assert (out / "benchmarks" / f"{rule}.tsv").exists(), rule
+    summary = pd.read_csv(full_run / "study" / "summary.csv")
+    assert list(summary["drive_id"]) == [DRIVE]
+    assert f"../{DRIVE}/report.html" in (full_run / "study" / "report.html").read_text()
+
+
+def test_lost_frames_have_no_invented_positions(full_run):
+    track = pd.read_csv(full_run / DRIVE / "track.csv")
+    lost = track["lost"].astype(str).str.lower() == "true"
+    assert track.loc[lost, ["u_px", "v_px"]].isna().all().all()
+    assert track.loc[~lost, ["u_px", "v_px"]].notna().all().all()
+    assert track["score"].between(0, 1).all()
+
+
+def test_accuracy_against_truth(full_run):
+    validation = json.loads((full_run / DRIVE / "validation.json").read_text())
+    assert validation["track_rmse_px"] < 0.25
+    assert abs(validation["sync_error_s"]) < 0.020
+    assert abs(validation["displacement_difference_error_pct"]) < 0.5
+    comparison = json.loads((full_run / DRIVE / "comparison.json").read_text())
+    assert comparison["velocity_rel_diff_pct"] < 3.0
+
+
+def test_second_run_has_nothing_to_do(tiny_raw, full_run):
+    proc = snakemake(tiny_raw, full_run, "-n")
+    assert proc.returncode == 0
+    assert "Nothing to be done" in proc.stdout + proc.stderr
+
+
+DETERMINISTIC = ["track.csv", "commanded.csv", "sync.json", "trajectory.csv", "slip.csv", "slip.json",
+                 "fit.json", "simulation.csv", "comparison.json", "validation.json"]
+
+
+def test_sigkill_mid_run_then_rerun_gives_identical_results(tiny_raw, full_run):
+    results = tiny_raw.parent / "results_killed"
+    cmd = [SNAKEMAKE, "--cores", "1", "--config", f"raw_dir={tiny_raw}", f"results_dir={results}"]
+    proc = subprocess.Popen(cmd, cwd=REPO, env=snakemake_env(), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    # Kill the whole process group (snakemake and its running job) once the run is well under way.
+    marker = results / DRIVE / "trajectory.csv"
+    deadline = time.monotonic() + 300
+    while not marker.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (results / DRIVE / "report.html").exists()
+    unlock = snakemake(tiny_raw, results, "--unlock")
+    assert unlock.returncode == 0, unlock.stderr
+    rerun = snakemake(tiny_raw, results)
+    assert rerun.returncode == 0, rerun.stdout[-3000:] + rerun.stderr[-3000:]
+    for name in DETERMINISTIC:
+        assert (results / DRIVE / name).read_bytes() == (full_run / DRIVE / name).read_bytes(), name
+    assert not list((results / DRIVE).rglob(".*.tmp*")), "temporary files left behind"
