@@ -55,3 +55,19 @@ def snakemake_env() -> dict:
     env = dict(os.environ)
     env["PATH"] = f"{VENV_BIN}{os.pathsep}{env.get('PATH', '')}"
     return env
+
+
+TINY_DRIVE = "tiny_straight"
+
+
+@pytest.fixture(scope="session")
+def tiny_drive_source(tmp_path_factory) -> Path:
+    """A tiny synthetic straight drive (320x240, 3 s), generated once per session; copy, never modify."""
+    from pipeline.synth.write import generate_drive
+
+    raw = tmp_path_factory.mktemp("tiny_source")
+    generate_drive(raw, "paper_straight", width=320, height=240, duration_s=3.0, drive_id=TINY_DRIVE)
+    for path in (raw / TINY_DRIVE).rglob("*"):
+        if path.is_file():
+            path.chmod(0o444)
+    return raw / TINY_DRIVE

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import time
@@ -16,11 +17,11 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from tests.conftest import REPO, SNAKEMAKE, snakemake_env, tree_checksums
+from tests.conftest import REPO, SNAKEMAKE, TINY_DRIVE, snakemake_env, tree_checksums
 
 pytestmark = pytest.mark.slow
 
-DRIVE = "tiny_straight"
+DRIVE = TINY_DRIVE
 SPEC_COLUMNS = {
     "track.csv": ["frame", "t_video_s", "u_px", "v_px", "score", "lost"],
     "trajectory.csv": ["t_s", "x_m", "y_m", "s_m", "v_mps", "a_mps2"],
@@ -45,11 +46,9 @@ def snakemake(raw: Path, results: Path, *extra: str, **popen):
 
 
 @pytest.fixture(scope="module")
-def tiny_raw(tmp_path_factory) -> Path:
-    from pipeline.synth.write import generate_drive
-
+def tiny_raw(tmp_path_factory, tiny_drive_source) -> Path:
     raw = tmp_path_factory.mktemp("e2e") / "raw"
-    generate_drive(raw, "paper_straight", width=320, height=240, duration_s=3.0, drive_id=DRIVE)
+    shutil.copytree(tiny_drive_source, raw / DRIVE)
     return raw
 
 
