@@ -101,6 +101,8 @@ def tiny_drives(tmp_path_factory):
         out[kind] = generate_drive(raw, "paper_straight", width=160, height=120, duration_s=2.0,
                                    supersample=2, n_subframes=3, log_kind=kind,
                                    drive_id=f"tiny_{kind}")
+    out["qvga"] = generate_drive(raw, "paper_straight", width=320, height=240, duration_s=2.0,
+                                 supersample=3, drive_id="tiny_qvga")
     return raw, out
 
 
@@ -168,3 +170,28 @@ def test_tick_counters_wrap_and_unwrap_to_the_angle(tiny_drives):
         expect = np.interp(log["t_s"] - log["t_s"].iloc[0] + ref["t_s"].iloc[0], ref["t_s"], ref[f"{w}_rad"])
         assert np.allclose(angle, expect - expect[0], atol=4 * 2 * np.pi / tpr + 0.02)
     assert wrapped >= 1
+
+
+def test_decoded_video_shows_the_marker_where_truth_says(tiny_drives):
+    """Through blur, noise, flicker and H.264: a plain red-centroid finds the truth centre."""
+    raw, _ = tiny_drives
+    folder = raw / "tiny_qvga"
+    marker = pd.read_csv(folder / "truth" / "marker.csv")
+    found = []
+    with av.open(str(folder / "video.mp4")) as c:
+        for k, frame in enumerate(c.decode(video=0)):
+            img = frame.to_ndarray(format="bgr24").astype(np.float32)
+            u, v = marker.loc[k, ["u_px", "v_px"]]
+            u0, v0, r = int(round(u)), int(round(v)), 5
+            win = img[v0 - r:v0 + r + 1, u0 - r:u0 + r + 1]
+            w = np.clip(win[..., 2] - win[..., 1] - 40, 0, None)
+            vv, uu = np.mgrid[v0 - r:v0 + r + 1, u0 - r:u0 + r + 1]
+            found.append([(w * uu).sum() / w.sum(), (w * vv).sum() / w.sum()])
+    found = np.array(found)
+    truth = marker[["u_px", "v_px"]].to_numpy()
+    errors = np.hypot(*(found - truth).T)
+    print(f"red-centroid vs truth: rms {np.sqrt(np.mean(errors ** 2)):.3f} px, max {errors.max():.3f} px")
+    assert np.sqrt(np.mean(errors ** 2)) < 0.35
+    # the truth belongs to its own frame: one frame off is clearly worse
+    late = np.hypot(*(found[1:] - truth[:-1]).T)
+    assert np.sqrt(np.mean(late ** 2)) > 1.5 * np.sqrt(np.mean(errors ** 2))
