@@ -25,15 +25,40 @@ def stage_parser(description: str) -> argparse.ArgumentParser:
     return parser
 
 
+# Top-level keys of drive.yaml: an error about one of them is an error in the drive's metadata file.
+DRIVE_YAML_KEYS = ("robot", "description", "video", "calibration", "marker", "encoder", "sync")
+
+
+def _argument(argv: Sequence[str], name: str) -> str | None:
+    for i, arg in enumerate(argv):
+        if arg == name and i + 1 < len(argv):
+            return argv[i + 1]
+        if arg.startswith(name + "="):
+            return arg.split("=", 1)[1]
+    return None
+
+
+def fill_context(exc: PipelineError, argv: Sequence[str]) -> PipelineError:
+    """Name the drive (``--drive``) and, for a drive.yaml key, the metadata file (``--meta``)."""
+    meta = _argument(argv, "--meta")
+    about_meta = exc.key is not None and exc.key.split(".")[0] in DRIVE_YAML_KEYS
+    return exc.with_context(drive=_argument(argv, "--drive"),
+                            file=meta if about_meta and exc.file is None else None)
+
+
 def run_stage(main: Callable[[Sequence[str] | None], None], argv: Sequence[str] | None = None,
               *, stage: str) -> None:
-    """Run a stage's ``main``; report a broken input as one line on stderr and exit 1."""
+    """Run a stage's ``main``; report a broken input as one line on stderr and exit 1.
+
+    The line always names the drive, and for problems with a ``drive.yaml`` key, that file.
+    """
     logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {stage} %(levelname)s %(message)s",
                         stream=sys.stderr)
+    args = list(sys.argv[1:] if argv is None else argv)
     try:
-        main(argv)
+        main(args)
     except PipelineError as exc:
-        print(f"slipstudy {stage} error: {exc.describe()}", file=sys.stderr)
+        print(f"slipstudy {stage} error: {fill_context(exc, args).describe()}", file=sys.stderr)
         sys.exit(1)
 
 

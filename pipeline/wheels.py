@@ -146,8 +146,8 @@ def _check_time(t_s: np.ndarray, *, path, drive, what: str = "data row") -> None
         i = int(bad[0]) + 1
         where = _row_label(i) if what == "data row" else f"{what} {i + 1}"
         raise PipelineError(
-            f"t_s must be strictly increasing; {where} has t_s = {t_s[i]!r} after "
-            f"{t_s[i - 1]!r}", drive=drive, file=path, key="t_s")
+            f"t_s must be strictly increasing; {where} has t_s = {float(t_s[i])!r} after "
+            f"{float(t_s[i - 1])!r}", drive=drive, file=path, key="t_s")
 
 
 def parse_wheel_csv(text: str, meta: Mapping | None = None, *, path: str | Path = "wheels.csv",
