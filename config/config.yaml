@@ -22,15 +22,16 @@ robots:
 tracking:
   search_radius_px: 24        # half-size of the search window around the predicted position
   reacquire_radius_px: 96     # widened search after a loss
-  lost_score: 0.6             # normalised-correlation score below which a frame is `lost`
+  lost_score: 0.75            # normalised-correlation score below which a frame is `lost`
   template_update_low: 0.80   # replace the template only on fair matches, between these two scores
   template_update_high: 0.95
-  template_blend: 0.5         # weight of the current patch in an updated template (rest: key frame)
+  lk_model: affine            # sub-pixel alignment warp: affine (size/perspective may change) | translation
   template_scale: 1.6         # template half-size, in marker radii
   subpixel: lk                # lk (key-template alignment) | quadratic | gaussian | centroid
   lk_iterations: 12           # Lucas-Kanade iterations per frame (at most)
   lk_max_shift_px: 1.5        # LK result rejected if further than this from the peak fit
   progress_min_frames: 300    # progress bar on stderr from this many frames on
+  snap_start: false           # move the click to the marker's centre of symmetry (measured: worse on oblique views)
 
 trajectory:
   savgol_window_s: 0.25       # Savitzky-Golay window for positions, speed and acceleration
@@ -51,7 +52,7 @@ slip:
   accel_window_s: 0.2         # window of the local fit giving d|v_cmd|/dt for the phase rule
 
 fit:
-  knots_per_phase: 2          # torque profile knots placed inside each accelerate/cruise/brake phase
+  knots_per_phase: 4          # torque profile knots placed inside each accelerate/cruise/brake phase
   fit_rolling_resistance: false
   max_nfev: 400
   yaw_rate_weight_m: 0.18     # yaw-rate residual (rad/s) times this length joins the speed residuals (m/s)

@@ -42,6 +42,8 @@ PHASES = ("rest", "accelerate", "cruise", "brake")
 MAX_ROLLING_RESISTANCE = 0.5
 #: smallest/largest singular value ratio of the Jacobian accepted as non-singular
 MIN_SINGULAR_RATIO = 1e-9
+#: tracked course rate above which a knot gets its own left/right difference (rad/s)
+TURNING_RATE_RADS = 0.05
 #: relative/absolute finite-difference step of the Jacobian (torque in N m, f dimensionless)
 FD_REL_STEP = 1e-6
 FD_ABS_STEP = 1e-7
@@ -100,6 +102,7 @@ class FitResult:
     rk4_step_s: float = 0.0
     sides: str = "symmetric"
     course_change_rad: float = 0.0
+    diff_knots_t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def to_json(self) -> dict:
         d = {
@@ -111,6 +114,7 @@ class FitResult:
             "knot_fitted": self.knot_fitted,
             "sides": self.sides,
             "course_change_rad": self.course_change_rad,
+            "side_difference_knots_t_s": self.diff_knots_t_s,
             "rolling_resistance": self.rolling_resistance,
             "rolling_resistance_fitted": self.rolling_resistance_stderr is not None,
             "rolling_resistance_stderr": self.rolling_resistance_stderr,
@@ -121,6 +125,8 @@ class FitResult:
             "converged": True,
             "mean_torque_Nm": self.mean_torque_Nm,
             "mean_torque_stderr_Nm": self.mean_torque_stderr_Nm,
+            "mean_torque_total_Nm": 4.0 * self.mean_torque_Nm,
+            "mean_torque_total_stderr_Nm": 4.0 * self.mean_torque_stderr_Nm,
             "mean_torque_drive_Nm": self.mean_torque_drive_Nm,
             "peak_torque_Nm": self.peak_torque_Nm,
             "t_start_s": self.t_start_s,
@@ -136,7 +142,8 @@ class FitResult:
             "rk4_step_s": self.rk4_step_s,
             "torque_definition": "per-wheel effective drive torque, left = FL,RL, right = FR,RR; "
                                  "piecewise linear between knots, constant outside",
-            "mean_torque_definition": "time average of (left+right)/2 over the accelerate phases",
+            "mean_torque_definition": "time average of the per-wheel (left+right)/2 over the accelerate "
+                                      "phases; mean_torque_total_Nm: the same summed over the 4 wheels",
         }
         return d
 
@@ -293,43 +300,29 @@ def fit_torque(trajectory: pd.DataFrame, slip: pd.DataFrame, robot: Mapping, mod
                             key="fit.sides")
     independent = settings.sides == "independent" or (settings.sides == "auto" and
                                                        course_change > settings.turn_min_rad)
-    n_side = 2 if independent else 1
-    # parameters: theta = [left (or both) torques at free knots, (right torques at free knots), (f)]
+    # parameters: theta = [mean torque (tl+tr)/2 at the free knots, side difference tr-tl at the
+    # turning knots, (f)]. A difference below the Coulomb turning resistance has no effect at all
+    # (zero gradient), so differences are fitted only at knots where the tracked course turns,
+    # started beyond that dead zone (r M_cap / track), and dropped again (fixed at 0) if their
+    # Jacobian column still vanishes at the solution.
     sat = params0.saturation_torque_Nm() * 0.999
     fit_f = bool(settings.fit_rolling_resistance)
-    n_par = n_side * n_free + int(fit_f)
-    if n_par >= t.size + int(yaw_mask.sum()):
-        raise PipelineError(f"{n_par} parameters but only {t.size} samples: fewer knots needed",
-                            key="fit.knots_per_phase")
+    free_idx = np.flatnonzero(fitted)
+    K = knots.size
     a_track = trajectory["a_mps2"].to_numpy(float) if "a_mps2" in trajectory.columns else np.gradient(v, t)
     a_knot = np.interp(knots[fitted], t, np.nan_to_num(a_track))
-    tau0 = np.clip(params0.mass_kg * a_knot * params0.wheel_radius_m / 4.0, -0.9 * sat, 0.9 * sat)
+    mean0 = np.clip(params0.mass_kg * a_knot * params0.wheel_radius_m / 4.0, -0.9 * sat, 0.9 * sat)
+    diff0 = np.zeros(n_free)
+    diff_on = np.zeros(n_free, dtype=bool)
     if independent:
-        # start beyond the dead zone of the Coulomb turning resistance where the tracked course turns:
-        # a side difference below r M_cap / track has no effect at all (zero gradient)
         pv = params0.vector()
         m_cap = float(np.sum(pv[mdl._P_LIM_P:mdl._P_LIM_P + 4] *
                              np.abs(np.asarray(params0.wheel_x_m) - np.mean(params0.wheel_x_m))))
         dead = params0.wheel_radius_m * m_cap / float(robot["track_m"])
         w_knot = np.interp(knots[fitted], t, np.where(yaw_mask, omega_track, 0.0))
-        delta = np.where(np.abs(w_knot) > 0.05, np.sign(w_knot) * 1.5 * dead, 0.0)
-        theta0 = np.concatenate([tau0 - delta / 2, tau0 + delta / 2] +
-                                ([[params0.rolling_resistance]] if fit_f else []))
-    else:
-        theta0 = np.concatenate([tau0] + ([[params0.rolling_resistance]] if fit_f else []))
-    lower = np.concatenate([np.full(n_side * n_free, -sat)] + ([[0.0]] if fit_f else []))
-    upper = np.concatenate([np.full(n_side * n_free, sat)] + ([[MAX_ROLLING_RESISTANCE]] if fit_f else []))
-    theta0 = np.clip(theta0, lower + 1e-12, upper - 1e-12)
-    free_idx = np.flatnonzero(fitted)
-    K = knots.size
-
-    def unpack(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        tl = np.zeros(K)
-        tr = np.zeros(K)
-        tl[free_idx] = theta[:n_free]
-        tr[free_idx] = theta[(n_side - 1) * n_free:n_side * n_free]
-        f = float(theta[-1]) if fit_f else params0.rolling_resistance
-        return tl, tr, f
+        diff_on = np.abs(w_knot) > TURNING_RATE_RADS
+        diff0 = np.where(diff_on, np.sign(w_knot) * min(1.5 * dead, 1.9 * sat), 0.0)
+    f0 = params0.rolling_resistance
 
     def pvec(f: float) -> np.ndarray:
         return params0.with_rolling_resistance(f).vector() if fit_f else params0.vector()
@@ -340,35 +333,74 @@ def fit_torque(trajectory: pd.DataFrame, slip: pd.DataFrame, robot: Mapping, mod
         r_w = w_yaw * (states[..., 5][..., yaw_mask] - omega_track[yaw_mask])
         return np.concatenate([r_v, r_w], axis=-1)
 
-    def fun(theta: np.ndarray) -> np.ndarray:
-        tl, tr, f = unpack(theta)
-        states = mdl.simulate_batch(pvec(f)[None], knots, tl[None], tr[None], t, y0, h)[0]
-        return residuals_from(states)
+    def solve(diff_on, mean_start, diff_start, f_start):
+        n_d = int(diff_on.sum())
+        d_idx = np.flatnonzero(diff_on)
+        n_par = n_free + n_d + int(fit_f)
+        if n_par >= t.size + int(yaw_mask.sum()):
+            raise PipelineError(f"{n_par} parameters but only {t.size} samples: fewer knots needed",
+                                key="fit.knots_per_phase")
 
-    def jac(theta: np.ndarray) -> np.ndarray:
-        steps = FD_REL_STEP * np.maximum(np.abs(theta), 1.0) + FD_ABS_STEP
-        # step away from a bound that would be crossed
-        steps = np.where(theta + steps > upper, -steps, steps)
-        thetas = np.vstack([theta, theta + np.diag(steps)])
-        P, TL, TR = [], [], []
-        for th in thetas:
-            tl, tr, f = unpack(th)
-            P.append(pvec(f))
-            TL.append(tl)
-            TR.append(tr)
-        states = mdl.simulate_batch(np.array(P), knots, np.array(TL), np.array(TR), t, y0, h)
-        r = residuals_from(states)
-        return ((r[1:] - r[0]) / steps[:, None]).T
+        def unpack(theta):
+            mean = np.zeros(K)
+            diff = np.zeros(K)
+            mean[free_idx] = theta[:n_free]
+            diff[free_idx[d_idx]] = theta[n_free:n_free + n_d]
+            f = float(theta[-1]) if fit_f else f0
+            return mean - 0.5 * diff, mean + 0.5 * diff, f
 
-    r0 = fun(theta0)
-    if not np.all(np.isfinite(r0)):
-        raise PipelineError("the model gives non-finite residuals at the start values", key="v_mps")
-    res = least_squares(fun, theta0, jac=jac, bounds=(lower, upper), method="trf",
-                        x_scale="jac", max_nfev=settings.max_nfev)
-    if res.status <= 0 or not np.all(np.isfinite(res.fun)):
-        raise PipelineError(f"the torque fit did not converge (status {res.status}: {res.message}; "
-                            f"{res.nfev} evaluations, max_nfev {settings.max_nfev})", key="v_mps")
-    J = jac(res.x)
+        lower = np.concatenate([np.full(n_free, -sat), np.full(n_d, -2 * sat)] + ([[0.0]] if fit_f else []))
+        upper = np.concatenate([np.full(n_free, sat), np.full(n_d, 2 * sat)] +
+                               ([[MAX_ROLLING_RESISTANCE]] if fit_f else []))
+        theta0 = np.concatenate([mean_start, diff_start[d_idx]] + ([[f_start]] if fit_f else []))
+        theta0 = np.clip(theta0, lower + 1e-12, upper - 1e-12)
+
+        def fun(theta):
+            tl, tr, f = unpack(theta)
+            return residuals_from(mdl.simulate_batch(pvec(f)[None], knots, tl[None], tr[None], t, y0, h)[0])
+
+        def jac(theta):
+            steps = FD_REL_STEP * np.maximum(np.abs(theta), 1.0) + FD_ABS_STEP
+            steps = np.where(theta + steps > upper, -steps, steps)   # never step across a bound
+            P, TL, TR = [], [], []
+            for th in np.vstack([theta, theta + np.diag(steps)]):
+                tl, tr, f = unpack(th)
+                P.append(pvec(f))
+                TL.append(tl)
+                TR.append(tr)
+            r = residuals_from(mdl.simulate_batch(np.array(P), knots, np.array(TL), np.array(TR), t, y0, h))
+            return ((r[1:] - r[0]) / steps[:, None]).T
+
+        r0 = fun(theta0)
+        if not np.all(np.isfinite(r0)):
+            raise PipelineError("the model gives non-finite residuals at the start values", key="v_mps")
+        res = least_squares(fun, theta0, jac=jac, bounds=(lower, upper), method="trf",
+                            x_scale="jac", max_nfev=settings.max_nfev)
+        if res.status <= 0 or not np.all(np.isfinite(res.fun)):
+            raise PipelineError(f"the torque fit did not converge (status {res.status}: {res.message}; "
+                                f"{res.nfev} evaluations, max_nfev {settings.max_nfev})", key="v_mps")
+        return res, jac(res.x), unpack, n_par, d_idx
+
+    nfev = 0
+    njev = 0
+    for _ in range(3):
+        res, J, unpack, n_par, d_idx = solve(diff_on, mean0, diff0, f0)
+        nfev += int(res.nfev)
+        njev += int(res.njev or 0)
+        if d_idx.size == 0:
+            break
+        norms = np.linalg.norm(J, axis=0)
+        dead_cols = norms[n_free:n_free + d_idx.size] <= 1e-8 * norms.max()
+        if not dead_cols.any():
+            break
+        # restart from the solution without the differences that have no effect
+        mean0 = res.x[:n_free]
+        diff0 = np.zeros(n_free)
+        diff0[d_idx] = res.x[n_free:n_free + d_idx.size]
+        f0 = float(res.x[-1]) if fit_f else f0
+        diff_on = diff_on.copy()
+        diff_on[d_idx[dead_cols]] = False
+        diff0[~diff_on] = 0.0
     sv = np.linalg.svd(J, compute_uv=False)
     if not np.all(np.isfinite(sv)) or sv[-1] <= MIN_SINGULAR_RATIO * sv[0]:
         raise PipelineError(f"singular Jacobian (singular values {sv[0]:.3g} ... {sv[-1]:.3g}): the "
@@ -378,15 +410,20 @@ def fit_torque(trajectory: pd.DataFrame, slip: pd.DataFrame, robot: Mapping, mod
     dof = max(n_res - n_par, 1)
     s2 = float(res.fun @ res.fun) / dof
     cov = np.linalg.inv(J.T @ J) * s2
-    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    # standard errors of the side torques: linear maps of (mean, diff)
+    A_l = np.zeros((K, n_par))
+    A_r = np.zeros((K, n_par))
+    A_l[free_idx, np.arange(n_free)] = 1.0
+    A_r[free_idx, np.arange(n_free)] = 1.0
+    A_l[free_idx[d_idx], n_free + np.arange(d_idx.size)] = -0.5
+    A_r[free_idx[d_idx], n_free + np.arange(d_idx.size)] = 0.5
+    sel = np.sqrt(np.clip(np.einsum("ij,jk,ik->i", A_l, cov, A_l), 0.0, None))
+    ser = np.sqrt(np.clip(np.einsum("ij,jk,ik->i", A_r, cov, A_r), 0.0, None))
     tl, tr, f = unpack(res.x)
-    sel, ser, _ = unpack(se)
-    if fit_f:
-        sel[~fitted] = 0.0
-        ser[~fitted] = 0.0
+    f_se = float(np.sqrt(max(cov[-1, -1], 0.0))) if fit_f else None
     profile = mdl.TorqueProfile(knots, tl, tr)
     # mean torque over the accelerate phases (linear in theta: propagate the covariance)
-    mean_w, mean_drive, peak = _torque_means(profile, segments, free_idx, n_free, n_par, n_side)
+    mean_w, mean_drive, peak = _torque_means(profile, segments, free_idx, n_free, n_par)
     mean_torque = float(mean_w @ res.x) if mean_w is not None else float("nan")
     mean_se = float(np.sqrt(mean_w @ cov @ mean_w)) if mean_w is not None else float("nan")
     speed_res = res.fun[:t.size]
@@ -394,18 +431,19 @@ def fit_torque(trajectory: pd.DataFrame, slip: pd.DataFrame, robot: Mapping, mod
     params = params0.with_rolling_resistance(f)
     return FitResult(
         torque=profile, knot_fitted=fitted, left_stderr_Nm=sel, right_stderr_Nm=ser,
-        rolling_resistance=f, rolling_resistance_stderr=float(se[-1]) if fit_f else None, y0=y0,
+        rolling_resistance=f, rolling_resistance_stderr=f_se, y0=y0,
         t_start_s=float(t[0]), t_end_s=float(t[-1]),
         residual_rms_mps=float(np.sqrt(np.mean(speed_res ** 2))),
         yaw_rate_residual_rms_rads=float(np.sqrt(np.mean(yaw_res ** 2))) if yaw_res is not None else None,
         n_samples=int(t.size), n_parameters=n_par, mean_torque_Nm=mean_torque,
         mean_torque_stderr_Nm=mean_se, mean_torque_drive_Nm=mean_drive, peak_torque_Nm=peak,
-        phases=segments, message=str(res.message), status=int(res.status), nfev=int(res.nfev),
-        njev=int(res.njev or 0), sign_eps_mps=params.sign_eps_mps, rk4_step_s=h,
-        sides="independent" if independent else "symmetric", course_change_rad=course_change)
+        phases=segments, message=str(res.message), status=int(res.status), nfev=nfev,
+        njev=njev, sign_eps_mps=params.sign_eps_mps, rk4_step_s=h,
+        sides="independent" if independent else "symmetric", course_change_rad=course_change,
+        diff_knots_t_s=knots[free_idx[d_idx]])
 
 
-def _torque_means(profile: mdl.TorqueProfile, segments, free_idx, n_free, n_par, n_side):
+def _torque_means(profile: mdl.TorqueProfile, segments, free_idx, n_free, n_par):
     """Weights w with ``mean_torque = w @ theta`` (accelerate phases), the drive mean and the peak."""
     tt = []
     acc_t = []
@@ -427,8 +465,7 @@ def _torque_means(profile: mdl.TorqueProfile, segments, free_idx, n_free, n_par,
     K = profile.knots_t_s.size
     basis = np.array([np.interp(g, profile.knots_t_s, np.eye(K)[k]) for k in range(K)]).mean(axis=1)
     w = np.zeros(n_par)
-    for side in range(n_side):
-        w[side * n_free:(side + 1) * n_free] = basis[free_idx] / n_side
+    w[:n_free] = basis[free_idx]
     return w, mean_drive, peak
 
 

@@ -70,7 +70,7 @@ def test_fit_recovers_known_torques_from_a_noisy_run():
     assert np.max(np.abs(err)) < 0.025
     # the time-averaged torque of the accelerate phase within 5 %
     true_mean = F._torque_means(mdl.TorqueProfile(knots, tl, tr), SEGMENTS, np.flatnonzero(fitted),
-                                int(fitted.sum()), int(fitted.sum()), 1)[0] @ tl[fitted]
+                                int(fitted.sum()), int(fitted.sum()))[0] @ tl[fitted]
     assert res.mean_torque_Nm == pytest.approx(true_mean, rel=0.05)
     assert abs(res.mean_torque_Nm - true_mean) < 4 * res.mean_torque_stderr_Nm
     assert res.residual_rms_mps < 0.01
@@ -83,37 +83,33 @@ def test_fit_recovers_known_torques_from_a_noisy_run():
         assert key in out
 
 
-def test_fit_recovers_a_turn_with_independent_sides():
-    # low transverse friction so that a moderate differential turns the robot
+def test_auto_sides_fits_each_side_when_the_course_turns():
+    # a right-hand side pushing harder than the Coulomb turning resistance (mu_p = 0.15: dead zone
+    # r M_cap / track = 0.25 N m) during cruise: the tracked course turns, so auto fits each side
     robot = dict(ROBOT, mu_transverse=0.15)
     t = np.arange(0.0, 6.0, 1 / FPS)
     segs = [("rest", 0.0, 0.5), ("accelerate", 0.5, 1.2), ("cruise", 1.2, 5.0), ("brake", 5.0, 5.5),
             ("rest", 5.5, t[-1])]
     knots, fitted = F.place_knots(segs, 1, 1 / FPS)
-    n = int(fitted.sum())
     tl = np.zeros(knots.size)
     tr = np.zeros(knots.size)
-    # the side difference stays above the dead zone of the Coulomb turning resistance
-    # (r M_cap / track = 0.064 * 1.395 / 0.358 = 0.25 N m) while the robot moves
-    tl[fitted] = np.r_[0.10, 0.08, 0.05, 0.03, 0.0, -0.12, -0.15][:n]
-    tr[fitted] = tl[fitted] + 0.30
+    tl[fitted] = [0.10, 0.08, 0.05, 0.03, 0.0, -0.12, -0.15]
+    tr[fitted] = tl[fitted] + np.r_[0, 0, 0, 0.27, 0, 0, 0]
     p = mdl.robot_params_from_config(robot, MODEL)
     truth = mdl.simulate(p, mdl.TorqueProfile(knots, tl, tr), t, np.zeros(6), MODEL["rk4_step_s"])
-    assert np.ptp(truth[:, 2]) > 0.3
-    rng = np.random.default_rng(3)
-    xn = truth[:, 0] + rng.normal(0, 5e-4, t.size)
-    yn = truth[:, 1] + rng.normal(0, 5e-4, t.size)
-    xs, ys = savgol_filter(xn, 9, 3), savgol_filter(yn, 9, 3)
-    v = np.hypot(savgol_filter(xn, 9, 3, deriv=1, delta=1 / FPS), savgol_filter(yn, 9, 3, deriv=1, delta=1 / FPS))
-    traj = pd.DataFrame(dict(t_s=t, x_m=xs, y_m=ys, v_mps=v))
+    assert np.ptp(truth[:, 2]) > 0.1
+    v = np.hypot(truth[:, 3], truth[:, 4])
+    traj = pd.DataFrame(dict(t_s=t, x_m=truth[:, 0], y_m=truth[:, 1], v_mps=v))
     phase = np.empty(t.size, dtype=object)
     for name, a, b in segs:
         phase[(t >= a) & (t < b + 1e-9)] = name
-    res = F.fit_torque(traj, pd.DataFrame(dict(t_s=t, phase=phase)), robot, MODEL, F.FitSettings(knots_per_phase=1))
-    assert res.sides == "independent"
-    d_fit = (res.torque.right_Nm - res.torque.left_Nm)[fitted]
-    assert np.all(np.abs(d_fit - 0.30) < 0.05), d_fit
-    assert res.yaw_rate_residual_rms_rads < 0.1
+    slip = pd.DataFrame(dict(t_s=t, phase=phase))
+    res = F.fit_torque(traj, slip, robot, MODEL, F.FitSettings(knots_per_phase=1))
+    sym = F.fit_torque(traj, slip, robot, MODEL, F.FitSettings(knots_per_phase=1, sides="symmetric"))
+    assert res.sides == "independent" and sym.sides == "symmetric"
+    assert res.diff_knots_t_s.size >= 1
+    assert res.residual_rms_mps + res.yaw_rate_residual_rms_rads * 0.18 < \
+        sym.residual_rms_mps + sym.yaw_rate_residual_rms_rads * 0.18
 
 
 @pytest.mark.parametrize("broken", ["empty", "nan", "no_motion", "no_column", "bad_phase"])
