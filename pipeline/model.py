@@ -59,7 +59,8 @@ _P_MASS, _P_IZ, _P_R, _P_MUW, _P_MUP, _P_F, _P_EPS = range(7)
 _P_A, _P_B, _P_N = 7, 11, 15
 _P_INV_EPS, _P_INV_R, _P_INV_M, _P_INV_IZ = 19, 20, 21, 22
 _P_LIM_W, _P_LIM_O, _P_LIM_P, _P_SPLIT = 23, 27, 31, 35
-N_PARAMS = 39
+_P_MCAP = 39
+N_PARAMS = 40
 N_STATE = 6
 
 #: numba options of every kernel (on-disk cache; numpy error model: no ZeroDivision checks)
@@ -212,7 +213,11 @@ def pack_params(mass_kg, yaw_inertia_kgm2, wheel_radius_m, mu_w, mu_p, f, eps, w
     p[_P_LIM_O:_P_LIM_O + 4] = f * n
     p[_P_LIM_P:_P_LIM_P + 4] = mu_p * n
     d = a - a.mean()
-    p[_P_SPLIT:_P_SPLIT + 4] = d / np.sum(d * d)
+    split = d / np.sum(d * d)
+    p[_P_SPLIT:_P_SPLIT + 4] = split
+    # the largest yaw moment the static transverse share can hold (its split saturates first at the
+    # wheel with the smallest mu_p N / |split|)
+    p[_P_MCAP] = float(np.min(mu_p * n / np.abs(split)))
     return p
 
 
@@ -358,11 +363,8 @@ def _drive(tau_l, tau_r, p, d):
         d[i] = fc
         d[4 + i] = static
         m_applied -= p[_P_B + i] * (fc + static)
-    scale = 0.0
-    if m_applied != 0.0:
-        scale = -m_applied
-        for i in range(4):
-            scale *= min(1.0, p[_P_LIM_P + i] / abs(scale * p[_P_SPLIT + i]))
+    # -m_applied, limited to the moment the transverse friction can hold
+    scale = -_clip(m_applied, p[_P_MCAP])
     for i in range(4):
         d[8 + i] = scale * p[_P_SPLIT + i]
 
