@@ -57,7 +57,7 @@ fit:
   max_nfev: 400
   yaw_rate_weight_m: 0.18     # yaw-rate residual (rad/s) times this length joins the speed residuals (m/s)
   yaw_min_speed_mps: 0.05     # the tracked course rate is used only above this speed
-  heading_distance_m: 0.03    # initial heading: direction to the first sample this far from the start
+  heading_distance_m: 0.10    # initial heading: direction to the first sample this far from the start
   sides: auto                 # auto | symmetric | independent torque course per side (auto: independent if the course turns)
   turn_min_rad: 0.1           # auto: 5-95 % range of the tracked course angle above which the drive turns
 

@@ -58,7 +58,7 @@ class FitSettings:
     max_nfev: int = 400
     yaw_rate_weight_m: float = 0.18
     yaw_min_speed_mps: float = 0.05
-    heading_distance_m: float = 0.03
+    heading_distance_m: float = 0.10
     sides: str = "auto"
     turn_min_rad: float = 0.1
     rk4_step_s: float = 0.001

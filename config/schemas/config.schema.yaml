@@ -78,7 +78,7 @@ properties:
       max_nfev: {type: integer, minimum: 1, default: 400}
       yaw_rate_weight_m: {type: number, minimum: 0, default: 0.18, description: length (m) scaling the yaw-rate residual to a speed residual}
       yaw_min_speed_mps: {type: number, minimum: 0, default: 0.05, description: tracked speed above which the course rate enters the fit}
-      heading_distance_m: {type: number, exclusiveMinimum: 0, default: 0.03, description: initial heading from the direction to the first sample this far from the start}
+      heading_distance_m: {type: number, exclusiveMinimum: 0, default: 0.10, description: initial heading from the direction to the first sample this far from the start}
       sides: {enum: [auto, symmetric, independent], default: auto, description: one torque course for both sides or one per side (auto - per side when the course turns)}
       turn_min_rad: {type: number, minimum: 0, default: 0.1, description: 5-95 % range of the course angle above which auto fits each side}
   model:
