@@ -118,18 +118,18 @@ def wrapping_ticks(folder: Path) -> None:
     _edit_meta(folder, lambda m: m.update(encoder={"ticks_per_rev": ticks_per_rev, "counter_bits": 12}))
 
 
-# case -> (builder, failing rule, words the message must contain besides drive and file)
+# case -> (builder, failing rule, file the message names, words it must contain besides drive and file)
 DATA_CASES = {
-    "truncated_video": (truncated_video, "track", "video.mp4"),
-    "empty_video": (empty_video, "track", "video.mp4"),
-    "not_a_video": (not_a_video, "track", "video.mp4"),
-    "t_not_increasing": (t_not_increasing, "commanded", "t_s"),
-    "missing_wheel_column": (missing_wheel_column, "commanded", "RR_"),
-    "nan_in_log": (nan_in_log, "commanded", "FL_"),
-    "marker_outside_image": (marker_outside_image, "track", "marker.center_px"),
-    "marker_never_visible": (marker_never_visible, "sync", "lost"),
-    "collinear_calibration": (collinear_calibration, "sync", "calibration.image_points"),
-    "no_motion_in_log": (no_motion_in_log, "sync", "sync.offset_s"),
+    "truncated_video": (truncated_video, "track", "video.mp4", "video"),
+    "empty_video": (empty_video, "track", "video.mp4", "video"),
+    "not_a_video": (not_a_video, "track", "video.mp4", "video"),
+    "t_not_increasing": (t_not_increasing, "commanded", "wheels.csv", "t_s must be strictly increasing"),
+    "missing_wheel_column": (missing_wheel_column, "commanded", "wheels.csv", "missing column"),
+    "nan_in_log": (nan_in_log, "commanded", "wheels.csv", "key/column 'FL_"),
+    "marker_outside_image": (marker_outside_image, "track", "drive.yaml", "marker.center_px"),
+    "marker_never_visible": (marker_never_visible, "track", "drive.yaml", "marker.center_px"),
+    "collinear_calibration": (collinear_calibration, "sync", "drive.yaml", "calibration.image_points"),
+    "no_motion_in_log": (no_motion_in_log, "sync", "drive.yaml", "sync.offset_s"),
 }
 GOOD_CASES = {"wrapping_ticks": wrapping_ticks}
 
