@@ -22,7 +22,8 @@ robots:
 tracking:
   search_radius_px: 24        # half-size of the search window around the predicted position
   reacquire_radius_px: 96     # widened search after a loss
-  lost_score: 0.75            # normalised-correlation score below which a frame is `lost`
+  lost_score: 0.6             # normalised-correlation score below which a frame is `lost`
+  reacquire_score: 0.8        # after a lost frame, the score a match needs to end the loss
   template_update_low: 0.80   # replace the template only on fair matches, between these two scores
   template_update_high: 0.95
   lk_model: affine            # sub-pixel alignment warp: affine (size/perspective may change) | translation

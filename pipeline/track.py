@@ -41,6 +41,8 @@ log = logging.getLogger("slipstudy.track")
 TRACK_COLUMNS = ["frame", "t_video_s", "u_px", "v_px", "score", "lost"]
 _LK_MAX_POINTS = 1500      # sample points of the sub-pixel alignment, at most
 _LK_STEP_TOL_PX = 0.003    # the alignment has converged when a step is shorter than this
+_LK_PARAMS = {"affine": 6, "scale": 4, "translation": 2}   # warp models of the alignment
+_MAX_SHAPE_CHANGE = 3.0    # an affine shape scaling by more than this is implausible: kept
 _COARSE_RADIUS_PX = 10.0   # markers larger than this are searched coarse-to-fine
 SUBPIXEL_METHODS = ("lk", "quadratic", "gaussian", "centroid")
 
@@ -58,12 +60,16 @@ class TrackingParams:
         frames after the key frame) and after a lost frame, px.
     lost_score : float
         Normalised-correlation score below which a frame is ``lost``.
+    reacquire_score : float
+        After a lost frame, the score a match needs to end the loss: a re-acquisition in the
+        widened window must be confident, or a half-hidden marker or a patch of floor that
+        happens to correlate could be taken for the marker and followed from then on.
     template_update_low, template_update_high : float
         Scores between these two count as *fair* matches, the only ones that update the
         template (see :func:`update_template`).
-    template_blend : float
-        Weight of the current frame's patch in the updated template; the rest is the key-frame
-        template (0 = never update, 1 = replace by the current patch).
+    lk_model : str
+        Warp of the sub-pixel alignment: ``affine`` (the marker may change size and
+        perspective; default) or ``translation``.
     template_scale : float
         Template half-size as a multiple of ``marker.radius_px``.
     subpixel : str
@@ -77,24 +83,33 @@ class TrackingParams:
         the peak fit.
     progress_min_frames : int
         Videos with at least this many frames draw a progress bar on stderr.
+    snap_start : bool
+        Move the click of ``marker.center_px`` to the marker's centre of point symmetry
+        (:func:`snap_to_symmetry_centre`), so a click a fraction of a pixel off does not
+        offset the whole track; False tracks exactly the clicked point.
     """
 
     search_radius_px: float = 24.0
     reacquire_radius_px: float = 96.0
     lost_score: float = 0.6
+    reacquire_score: float = 0.8
     template_update_low: float = 0.8
     template_update_high: float = 0.95
-    template_blend: float = 0.5
+    lk_model: str = "affine"
     template_scale: float = 1.6
     subpixel: str = "lk"
     lk_iterations: int = 12
     lk_max_shift_px: float = 1.5
     progress_min_frames: int = 300
+    snap_start: bool = False
 
     def __post_init__(self) -> None:
         if self.subpixel not in SUBPIXEL_METHODS:
             raise PipelineError(f"expected one of {', '.join(SUBPIXEL_METHODS)}, got "
                                 f"{self.subpixel!r}", key="tracking.subpixel")
+        if self.lk_model not in _LK_PARAMS:
+            raise PipelineError(f"expected one of {', '.join(_LK_PARAMS)}, got {self.lk_model!r}",
+                                key="tracking.lk_model")
         if not self.template_update_low <= self.template_update_high:
             raise PipelineError("expected template_update_low <= template_update_high",
                                 key="tracking.template_update_low")
@@ -108,7 +123,7 @@ class TrackingParams:
         for k, v in section.items():
             if k in known:
                 default = getattr(cls, k)
-                kwargs[k] = type(default)(v)
+                kwargs[k] = v if isinstance(default, bool) else type(default)(v)
         return cls(**kwargs)
 
 
@@ -270,10 +285,13 @@ class Template:
         Marker radius; the refinement weights pixels within ``1.6 * radius_px`` of the centre.
     """
 
-    def __init__(self, key_patch: np.ndarray, radius_px: float):
+    def __init__(self, key_patch: np.ndarray, radius_px: float,
+                 key_source: np.ndarray | None = None):
         import cv2
 
         self.size = key_patch.shape[0]
+        self.key_source = (key_patch if key_source is None else key_source).astype(np.float32)
+        self.shape = np.eye(2)   # affine shape of the marker now, relative to the key frame
         self.half = (self.size - 1) / 2.0
         self.key = key_patch.astype(np.float32)
         self.radius_px = radius_px
@@ -287,6 +305,7 @@ class Template:
         r = np.hypot(xx, yy)
         # soft circular window: the marker and its immediate surround, not the floor corners
         self.window = np.clip(self.half - r, 0.0, 1.0).astype(np.float32)
+        self.mask = (self.window > 0.5).astype(np.float32)
         self.xx, self.yy = xx, yy
         key_n = self._normalise(self.key)
         gx = cv2.Sobel(key_n, cv2.CV_32F, 1, 0, ksize=3) / 8.0
@@ -309,6 +328,19 @@ class Template:
     def _normalise_pts(values: np.ndarray) -> np.ndarray:
         d = values - values.mean()
         return d / (float(np.sqrt((d * d).mean())) or 1.0)
+
+    def warped_key(self) -> np.ndarray:
+        """The key-frame template seen through the current shape: ``S(y) = T(shape^-1 y)``,
+        sampled from the key frame's wider neighbourhood (so shrinking adds no border)."""
+        import cv2
+
+        Ainv = np.linalg.inv(self.shape)
+        cs = (self.key_source.shape[0] - 1) / 2.0
+        c = np.array([self.half, self.half])
+        M = np.hstack([Ainv, (np.array([cs, cs]) - Ainv @ c)[:, None]])
+        return cv2.warpAffine(self.key_source, M, (self.size, self.size),
+                              flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                              borderMode=cv2.BORDER_REPLICATE)
 
     def set_current(self, patch: np.ndarray) -> None:
         """Replace the search template (and its reduced copy for the coarse search)."""
@@ -410,8 +442,22 @@ def _search(gray: np.ndarray, tmpl: Template, u: float, v: float, radius: float,
     _, peak, _, (ix, iy) = cv2.minMaxLoc(score)
     if not np.isfinite(peak):
         return None
+    # The frame's score: the same correlation restricted to the template's circular window
+    # (the marker and its ring, not the square's corners, which show whatever lies behind
+    # the marker), on the 5x5 neighbourhood of the peak (a mask doubles matchTemplate's
+    # cost, so it is not used for the wide search).
+    cx, cy = x0 + ix + half, y0 + iy + half
+    bx0, by0 = cx - half - 2, cy - half - 2
+    if bx0 >= 0 and by0 >= 0 and bx0 + tmpl.size + 4 <= w and by0 + tmpl.size + 4 <= h:
+        near = lens.region(gray, bx0, by0, bx0 + tmpl.size + 4, by0 + tmpl.size + 4) \
+            if lens is not None else gray[by0:by0 + tmpl.size + 4, bx0:bx0 + tmpl.size + 4]
+        masked = cv2.matchTemplate(near, tmpl.current, cv2.TM_CCOEFF_NORMED, mask=tmpl.mask)
+        masked[~np.isfinite(masked)] = 0.0
+        _, peak, _, (jx, jy) = cv2.minMaxLoc(masked)
+        dx, dy = quadratic_peak(masked, jy, jx)
+        return bx0 + jx + half + dx, by0 + jy + half + dy, float(np.clip(peak, 0.0, 1.0))
     dx, dy = quadratic_peak(score, iy, ix)
-    return x0 + ix + half + dx, y0 + iy + half + dy, float(np.clip(peak, 0.0, 1.0))
+    return cx + dx, cy + dy, float(np.clip(peak, 0.0, 1.0))
 
 
 def _search_coarse(gray: np.ndarray, tmpl: Template, u: float, v: float, radius: float,
@@ -455,10 +501,10 @@ def _search_score_map(gray: np.ndarray, tmpl: Template, u: float, v: float,
 @lru_cache(maxsize=None)
 def _lk_kernel():
     """The Lucas-Kanade loop compiled with numba (numpy's per-call overhead on a few hundred
-    points dominated the per-frame cost; compiled, the alignment takes ~20 us)."""
+    points dominated the per-frame cost; compiled, the alignment takes tens of microseconds)."""
     import numba
 
-    @numba.njit(cache=True, fastmath=False)
+    @numba.njit(cache=True)
     def bilinear(img, x, y):
         h, w = img.shape
         x = min(max(x, 0.0), w - 1.000001)
@@ -470,19 +516,32 @@ def _lk_kernel():
         return ((1 - fy) * ((1 - fx) * img[y0, x0] + fx * img[y0, x0 + 1])
                 + fy * ((1 - fx) * img[y0 + 1, x0] + fx * img[y0 + 1, x0 + 1]))
 
-    @numba.njit(cache=True, fastmath=False)
-    def lk(img, mapx, mapy, use_map, px, py, key, gx, gy, u, v, iterations, tol):
+    @numba.njit(cache=True)
+    def lk(img, mapx, mapy, use_map, px, py, key, gx, gy, u, v, A, iterations, tol, n_par):
+        """Inverse-compositional LK of W(x) = A x + (u, v); n_par = 2 (translation) or 6."""
         n = px.shape[0]
         vals = np.empty(n)
         err = np.empty(n)
         wts = np.ones(n)
+        J = np.empty((n, n_par))
+        for k in range(n):
+            J[k, 0] = gx[k]
+            J[k, 1] = gy[k]
+            if n_par == 6:
+                J[k, 2] = gx[k] * px[k]
+                J[k, 3] = gx[k] * py[k]
+                J[k, 4] = gy[k] * px[k]
+                J[k, 5] = gy[k] * py[k]
+            elif n_par == 4:
+                J[k, 2] = gx[k] * px[k]
+                J[k, 3] = gy[k] * py[k]
+        a11, a12, a21, a22 = A[0, 0], A[0, 1], A[1, 0], A[1, 1]
         converged = False
         for it in range(iterations):
-            # sample, then normalise to zero mean and unit variance
             m = 0.0
-            for k in range(n):
-                x = px[k] + u
-                y = py[k] + v
+            for k in range(n):   # sample the warped template footprint, normalise
+                x = u + a11 * px[k] + a12 * py[k]
+                y = v + a21 * px[k] + a22 * py[k]
                 if use_map:
                     x, y = bilinear(mapx, x, y), bilinear(mapy, x, y)
                 vals[k] = bilinear(img, x, y)
@@ -502,26 +561,46 @@ def _lk_kernel():
                 for k in range(n):
                     r = 1.0 - (err[k] / c) ** 2
                     wts[k] = r * r if r > 0 else 0.0
-            h11 = h12 = h22 = b1 = b2 = 0.0
+            H = np.zeros((n_par, n_par))
+            b = np.zeros(n_par)
             for k in range(n):
-                wx = wts[k] * gx[k]
-                wy = wts[k] * gy[k]
-                h11 += wx * gx[k]
-                h12 += wx * gy[k]
-                h22 += wy * gy[k]
-                b1 += wx * err[k]
-                b2 += wy * err[k]
-            det = h11 * h22 - h12 * h12
-            if det <= 1e-9:
+                for i in range(n_par):
+                    wj = wts[k] * J[k, i]
+                    b[i] += wj * err[k]
+                    for j in range(i, n_par):
+                        H[i, j] += wj * J[k, j]
+            for i in range(n_par):
+                for j in range(i):
+                    H[i, j] = H[j, i]
+            if np.linalg.cond(H) > 1e10:
                 break
-            du = -(h22 * b1 - h12 * b2) / det
-            dv = -(h11 * b2 - h12 * b1) / det
-            u += du
-            v += dv
+            d = np.linalg.solve(H, b)
+            if n_par == 6:
+                m11, m12, m21, m22 = 1 + d[2], d[3], d[4], 1 + d[5]
+            elif n_par == 4:
+                m11, m12, m21, m22 = 1 + d[2], 0.0, 0.0, 1 + d[3]
+            else:
+                m11, m12, m21, m22 = 1.0, 0.0, 0.0, 1.0
+            det = m11 * m22 - m12 * m21
+            if abs(det) < 1e-6:
+                break
+            i11, i12, i21, i22 = m22 / det, -m12 / det, -m21 / det, m11 / det
+            # W <- W o dW^-1: A <- A M^-1, p <- p - A M^-1 d
+            b11 = a11 * i11 + a12 * i21
+            b12 = a11 * i12 + a12 * i22
+            b21 = a21 * i11 + a22 * i21
+            b22 = a21 * i12 + a22 * i22
+            du = b11 * d[0] + b12 * d[1]
+            dv = b21 * d[0] + b22 * d[1]
+            a11, a12, a21, a22 = b11, b12, b21, b22
+            u -= du
+            v -= dv
             if du * du + dv * dv < tol * tol and it >= 4:
                 converged = True
                 break
-        return u, v, converged
+        A2 = np.empty((2, 2))
+        A2[0, 0], A2[0, 1], A2[1, 0], A2[1, 1] = a11, a12, a21, a22
+        return u, v, A2, converged
 
     return lk
 
@@ -530,27 +609,37 @@ _NO_MAP = np.zeros((2, 2), np.float32)
 
 
 def refine_lk(gray: np.ndarray, tmpl: Template, u: float, v: float, *, iterations: int,
-              lens: Lens) -> tuple[float, float, bool]:
-    """Align the key-frame template to the image near (u, v): sub-pixel translation.
+              lens: Lens, shape: np.ndarray | None = None, model: str = "affine"
+              ) -> tuple[float, float, np.ndarray, bool]:
+    """Align the key-frame template to the image near (u, v).
 
-    Inverse-compositional Lucas-Kanade on mean/variance-normalised samples (so gain and bias
-    changes of the lighting do not bias it), at the template's sample points (the window's
-    strongest-gradient pixels), with Tukey weights on the residuals from the third iteration
-    on (pixels covered by an occluder or a reflection stop counting). With a lens model the
+    Inverse-compositional Lucas-Kanade of the warp ``x -> shape @ x + (u, v)`` (affine, 6
+    parameters, so the marker may shrink, grow and flatten in perspective; or translation
+    only) on mean/variance-normalised samples (gain and bias changes of the lighting do not
+    bias it), at the template's sample points, with Tukey weights on the residuals from the
+    third iteration on (pixels covered by an occluder stop counting). With a lens model the
     samples are taken in the ideal image through the look-up map.
+
+    Parameters
+    ----------
+    shape : ndarray (2, 2), optional
+        Starting shape of the warp (the last frame's); identity by default.
 
     Returns
     -------
-    (u_px, v_px, converged)
+    (u_px, v_px, shape, converged)
+        The key template's centre (the marked point) in this frame, and the warp's shape.
     """
     lk = _lk_kernel()
     if lens.distorted:
         mapx, mapy, use_map = lens.mapx, lens.mapy, True
     else:
         mapx, mapy, use_map = _NO_MAP, _NO_MAP, False
-    u1, v1, ok = lk(gray, mapx, mapy, use_map, tmpl.px, tmpl.py, tmpl.key_s, tmpl.gx_s,
-                    tmpl.gy_s, float(u), float(v), int(iterations), _LK_STEP_TOL_PX)
-    return float(u1), float(v1), bool(ok)
+    A = np.eye(2) if shape is None else np.asarray(shape, np.float64)
+    u1, v1, A1, ok = lk(gray, mapx, mapy, use_map, tmpl.px, tmpl.py, tmpl.key_s, tmpl.gx_s,
+                        tmpl.gy_s, float(u), float(v), A, int(iterations), _LK_STEP_TOL_PX,
+                        _LK_PARAMS[model])
+    return float(u1), float(v1), A1, bool(ok)
 
 
 def refine_centroid(gray: np.ndarray, tmpl: Template, u: float, v: float, *,
@@ -576,33 +665,78 @@ def refine_centroid(gray: np.ndarray, tmpl: Template, u: float, v: float, *,
     return u, v
 
 
-def update_template(tmpl: Template, gray: np.ndarray, u: float, v: float, score: float,
-                    params: TrackingParams, lens: Lens | None = None) -> None:
+def snap_to_symmetry_centre(gray: np.ndarray, u: float, v: float, radius_px: float, *,
+                            lens: Lens, iterations: int = 20) -> tuple[float, float, bool]:
+    """The centre of point symmetry of the marker near a click (u, v).
+
+    A round marker (a disc in a ring, a ball) is point-symmetric about its centre:
+    ``I(c + x) = I(c - x)``. Gauss-Newton on ``sum w (I(c + x) - I(c - x))^2`` over a disc of
+    radius ``1.6 * radius_px`` (the marker and its ring), with Tukey weights, finds ``c`` to a
+    few hundredths of a pixel from a click within about a radius. It fails (returns the click,
+    False) when it wanders further than half a radius: the marker is not symmetric.
+    """
+    import cv2
+
+    half = max(3, int(math.ceil(1.6 * radius_px)))
+    n = 2 * half + 1
+    yy, xx = np.mgrid[0:n, 0:n] - half
+    win = (np.hypot(xx, yy) <= half).astype(np.float64)
+    cu, cv = float(u), float(v)
+    ok = False
+    w = win
+    for it in range(iterations):
+        q = lens.patch(gray, n + 2, cu, cv).astype(np.float64)
+        gx = (q[1:-1, 2:] - q[1:-1, :-2]) / 2.0
+        gy = (q[2:, 1:-1] - q[:-2, 1:-1]) / 2.0
+        q = q[1:-1, 1:-1]
+        e = q - q[::-1, ::-1]
+        jx = gx - gx[::-1, ::-1]
+        jy = gy - gy[::-1, ::-1]
+        if it >= 3:
+            sc = 1.4826 * float(np.median(np.abs(e[win > 0]))) + 1e-6
+            r = np.clip(1 - (e / (4.685 * sc)) ** 2, 0, None)
+            w = win * r * r
+        h11, h12, h22 = (w * jx * jx).sum(), (w * jx * jy).sum(), (w * jy * jy).sum()
+        b1, b2 = (w * jx * e).sum(), (w * jy * e).sum()
+        det = h11 * h22 - h12 * h12
+        if det <= 1e-12:
+            break
+        du = -(h22 * b1 - h12 * b2) / det
+        dv = -(h11 * b2 - h12 * b1) / det
+        cu, cv = cu + du, cv + dv
+        if du * du + dv * dv < 1e-8:
+            ok = True
+            break
+    if not ok or math.hypot(cu - u, cv - v) > 0.5 * radius_px:
+        return float(u), float(v), False
+    return cu, cv, True
+
+
+def update_template(tmpl: Template, score: float, params: TrackingParams) -> None:
     """The template policy, in one place.
 
-    * ``score >= template_update_high`` (good match): keep the template; it still fits, and
-      every update would add the position error of this frame to all later frames.
-    * ``template_update_low <= score < template_update_high`` (fair match): the marker's
-      appearance has changed (lighting, perspective, blur), so the *search* template becomes
-      ``(1 - template_blend) * key + template_blend * patch``, the patch resampled at the
-      sub-pixel position just found. It is always a blend with the **key-frame** template,
-      never with the previous template, so errors cannot accumulate: no drift (unlike
-      Tracker's AutoTracker, whose template evolves 20 % per frame from the previous one).
-    * ``score < template_update_low`` (poor match: occlusion, motion blur, a reflection):
-      keep the template, so the occluder is never learned.
+    The *search* template is always the key-frame template, possibly warped by the marker's
+    current shape (``tmpl.shape``, the affine part found by the sub-pixel alignment); no
+    pixel of a later frame ever enters it, so errors cannot accumulate and the track cannot
+    drift (unlike Tracker's AutoTracker, whose template evolves 20 % a frame from the
+    previous one).
 
-    The sub-pixel refinement always aligns the key-frame template, whatever the search
-    template is, so the tracked point stays the point the user marked.
+    * ``score >= template_update_high`` (good match): keep the search template; it fits.
+    * ``template_update_low <= score < template_update_high`` (fair match): the marker's
+      appearance has changed (perspective, distance), so the search template is re-made from
+      the key-frame template warped to the current shape (Kinovea's rule: update on fair
+      matches only).
+    * ``score < template_update_low`` (poor match: occlusion, motion blur, a reflection):
+      keep the template, and (in :func:`track_step`) keep the previous shape, so an occluder
+      is never learned.
     """
     if params.template_update_low <= score < params.template_update_high:
-        patch = _patch(gray, tmpl.size, u, v, lens)
-        a = params.template_blend
-        tmpl.set_current((1.0 - a) * tmpl.key + a * patch)
+        tmpl.set_current(tmpl.warped_key())
 
 
 def track_step(gray: np.ndarray, tmpl: Template, u_pred: float, v_pred: float,
-               radius_px: float, params: TrackingParams, lens: Lens | None = None
-               ) -> StepResult:
+               radius_px: float, params: TrackingParams, lens: Lens | None = None, *,
+               after_loss: bool = False) -> StepResult:
     """Find the marker in one frame.
 
     Parameters
@@ -615,6 +749,8 @@ def track_step(gray: np.ndarray, tmpl: Template, u_pred: float, v_pred: float,
         Predicted centre, px.
     radius_px : float
         Search half-size around the prediction, px.
+    after_loss : bool
+        The previous frame was lost: the match must reach ``reacquire_score``.
 
     Returns
     -------
@@ -631,12 +767,22 @@ def track_step(gray: np.ndarray, tmpl: Template, u_pred: float, v_pred: float,
     if found is None:
         return StepResult(math.nan, math.nan, 0.0, False)
     u, v, score = found
-    if score < params.lost_score:
+    if score < (params.reacquire_score if after_loss else params.lost_score):
         return StepResult(math.nan, math.nan, score, False)
     if params.subpixel == "lk":
-        u1, v1, _ = refine_lk(gray, tmpl, u, v, iterations=params.lk_iterations, lens=lens)
+        # On a poor match (part of the marker hidden) the shape is not re-estimated: the
+        # occluder would pull it; only the position is aligned, with the last good shape.
+        poor = score < params.template_update_low
+        model = "translation" if poor else params.lk_model
+        affine = model != "translation"
+        u1, v1, A, _ = refine_lk(gray, tmpl, u, v, iterations=params.lk_iterations, lens=lens,
+                                 shape=tmpl.shape, model=model)
         if math.hypot(u1 - u, v1 - v) <= params.lk_max_shift_px:
             u, v = u1, v1
+            sv = np.linalg.svd(A, compute_uv=False)
+            plausible = sv[-1] > 1.0 / _MAX_SHAPE_CHANGE and sv[0] < _MAX_SHAPE_CHANGE
+            if affine and plausible and score >= params.template_update_low:
+                tmpl.shape = A
     elif params.subpixel == "gaussian":
         iu, iv = round(u), round(v)
         smap = _search_score_map(gray, tmpl, iu, iv, lens)
@@ -750,10 +896,10 @@ def track_frames(frames: Iterable[tuple[int, float, np.ndarray]], marker: Marker
 
     def run(i: int, t: float, gray: np.ndarray, p: _Predictor) -> None:
         u, v, radius = p.predict(i, params)
-        res = track_step(gray, tmpl, u, v, radius, params, lens)
+        res = track_step(gray, tmpl, u, v, radius, params, lens, after_loss=p.lost_since_found)
         if res.ok:
             p.found(i, res.u_px, res.v_px)
-            update_template(tmpl, gray, res.u_px, res.v_px, res.score, params, lens)
+            update_template(tmpl, res.score, params)
         else:
             p.lost()
         rows[i] = (t, res.u_px, res.v_px, res.score, not res.ok)
@@ -771,8 +917,17 @@ def track_frames(frames: Iterable[tuple[int, float, np.ndarray]], marker: Marker
                                     f"0 <= v <= {h - 1}", key="marker.center_px")
             lens = Lens((w, h), camera_matrix, dist_coeffs)
             u0, v0 = lens.to_ideal(marker.u_px, marker.v_px)
+            if params.snap_start:
+                u1, v1, snapped = snap_to_symmetry_centre(gray, u0, v0, marker.radius_px,
+                                                          lens=lens)
+                log.info("marker click (%.2f, %.2f) %s", marker.u_px, marker.v_px,
+                         f"snapped to the marker's centre of symmetry, moved "
+                         f"{math.hypot(u1 - u0, v1 - v0):.3f} px" if snapped else
+                         "kept (no centre of symmetry found near it)")
+                u0, v0 = u1, v1
             size = _template_size(marker.radius_px, params)
-            tmpl = Template(_patch(gray, size, u0, v0, lens), marker.radius_px)
+            tmpl = Template(_patch(gray, size, u0, v0, lens), marker.radius_px,
+                            _patch(gray, 2 * size + 1, u0, v0, lens))
             rows[i] = (t, u0, v0, 1.0, False)
             pred = _Predictor(i, u0, v0)
             back = _Predictor(i, u0, v0)
@@ -791,7 +946,8 @@ def track_frames(frames: Iterable[tuple[int, float, np.ndarray]], marker: Marker
     data = np.array([rows[i] for i in idx], dtype=float)
     u_raw, v_raw = lens.to_raw(data[:, 1], data[:, 2])
     key = idx.index(marker.frame)
-    u_raw[key], v_raw[key] = marker.u_px, marker.v_px   # the user's click, exactly
+    if not params.snap_start:
+        u_raw[key], v_raw[key] = marker.u_px, marker.v_px   # the user's click, exactly
     track = pd.DataFrame({
         "frame": np.asarray(idx, dtype=int),
         "t_video_s": data[:, 0],

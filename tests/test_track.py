@@ -66,7 +66,8 @@ def test_distortion_and_partial_occlusion_rmse_below_0_25_px(videos):
                          camera_matrix=K, dist_coeffs=D)
     rmse, _ = _rmse(track, truth)
     assert rmse <= 0.25, rmse
-    assert track["lost"].sum() <= 3
+    # only frames with a good part of the marker hidden may be lost
+    assert (truth["visible_fraction"][track["lost"]] < 0.9).all()
 
 
 def test_lens_model_matters(videos):
@@ -87,7 +88,7 @@ def test_hidden_marker_is_lost_then_reacquired(videos):
     assert lost[hidden].all()                       # never an invented position
     assert track.loc[lost, ["u_px", "v_px"]].isna().all().all()
     last_hidden = np.flatnonzero(hidden)[-1]
-    back = truth["visible_fraction"].to_numpy() > 0.8
+    back = truth["visible_fraction"].to_numpy() > 0.95
     assert not lost[last_hidden:][back[last_hidden:]].any()   # re-acquired after the occluder
     vis = truth["visible_fraction"].to_numpy() > 0.95
     ok = vis & ~lost
@@ -135,19 +136,23 @@ def test_quadratic_peak_recovers_offset_and_skips_edges():
 
 def test_template_policy():
     rng = np.random.default_rng(0)
-    gray = rng.uniform(0, 255, (60, 60)).astype(np.float32)
-    key = np.full((15, 15), 100, np.float32)
-    p = TrackingParams(template_update_low=0.8, template_update_high=0.95, template_blend=0.5)
-    t = Template(key.copy(), 4.0)
-    update_template(t, gray, 30, 30, 0.97, p)          # good: keep
+    src = rng.uniform(0, 255, (31, 31)).astype(np.float32)
+    key = src[8:23, 8:23].copy()
+    p = TrackingParams(template_update_low=0.8, template_update_high=0.95)
+    t = Template(key.copy(), 4.0, src)
+    t.shape = np.diag([0.8, 0.9])                      # the marker has shrunk since the key frame
+    update_template(t, 0.97, p)                        # good: keep
     assert np.array_equal(t.current, key)
-    update_template(t, gray, 30, 30, 0.5, p)           # poor: keep
+    update_template(t, 0.5, p)                         # poor (occlusion): keep
     assert np.array_equal(t.current, key)
-    update_template(t, gray, 30, 30, 0.9, p)           # fair: blend with the KEY template
-    first = t.current.copy()
-    assert not np.array_equal(first, key)
-    update_template(t, gray, 30, 30, 0.9, p)           # again: same result, no accumulation
-    assert np.allclose(t.current, first)
+    update_template(t, 0.9, p)                         # fair: the KEY template, re-warped
+    warped = t.current.copy()
+    assert not np.array_equal(warped, key)
+    # the warped template samples the key frame at shape^-1 y: its centre row, 2 px right,
+    # shows the key frame 2/0.8 = 2.5 px right of the centre
+    assert warped[7, 9] == pytest.approx(0.5 * (src[15, 17] + src[15, 18]), abs=1e-3)
+    update_template(t, 0.9, p)                         # again: identical, nothing accumulates
+    assert np.array_equal(t.current, warped)
     assert np.array_equal(t.key, key)
 
 

@@ -4,7 +4,8 @@
   the mark at frame 2 (as a user's click) and compare with the marks (goal: RMSE <= 1.5 px).
 * pendulum_film1_vga.mp4: a swinging globe-patterned bob, 1535 frames at 59.9 fps. The bob
   centre in frame 0 was read off a saved frame: (214.5, 112.5) px, radius ~29 px. Goals:
-  no lost frame; the swing period constant over the film.
+  no lost frame; the swing period constant over the film (periods between upward crossings
+  of the median horizontal position, interpolated linearly).
 """
 import zipfile
 
@@ -44,7 +45,11 @@ def _periods(t, u):
 
 @pytest.mark.skipif(not PENDULUM.is_file(), reason="../shared/real/pendulum_film1_vga.mp4 not present")
 def test_pendulum_no_lost_frames_and_steady_period():
-    track = track_video(PENDULUM, Marker(0, 214.5, 112.5, 29.0), TrackingParams())
+    # The bob is a ball whose printed globe turns in the image as it swings: an affine
+    # alignment (the default, for flat markers seen in changing perspective) absorbs part of
+    # that turn into a shift (measured: period std 18 ms); translation only: 6 ms.
+    track = track_video(PENDULUM, Marker(0, 214.5, 112.5, 29.0),
+                        TrackingParams(lk_model="translation"))
     assert len(track) == 1535
     assert int(track["lost"].sum()) == 0
     p = _periods(track["t_video_s"].to_numpy(), track["u_px"].to_numpy())

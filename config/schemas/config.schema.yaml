@@ -36,15 +36,17 @@ properties:
     properties:
       search_radius_px: {type: number, exclusiveMinimum: 0, default: 24}
       reacquire_radius_px: {type: number, exclusiveMinimum: 0, default: 96}
-      lost_score: {type: number, minimum: 0, maximum: 1, default: 0.6}
+      lost_score: {type: number, minimum: 0, maximum: 1, default: 0.6, description: "score (normalised correlation over the marker's circular window at the match) below which a frame is lost"}
+      reacquire_score: {type: number, minimum: 0, maximum: 1, default: 0.8, description: "after a lost frame, a match must score at least this to end the loss (a half-hidden marker or the floor must not be taken for it)"}
       template_update_low: {type: number, minimum: 0, maximum: 1, default: 0.8}
       template_update_high: {type: number, minimum: 0, maximum: 1, default: 0.95}
-      template_blend: {type: number, minimum: 0, maximum: 1, default: 0.5, description: "weight of the current patch in a template updated on a fair match; the rest is the key-frame template"}
+      lk_model: {type: string, enum: [affine, translation], default: affine, description: "warp of the sub-pixel Lucas-Kanade alignment of the key-frame template: affine (the marker may change size and perspective) or translation only"}
       template_scale: {type: number, minimum: 1, maximum: 4, default: 1.6, description: template half-size in marker radii}
       subpixel: {type: string, enum: [lk, quadratic, gaussian, centroid], default: lk, description: "sub-pixel refinement: Lucas-Kanade alignment of the key-frame template, quadratic or Gaussian peak fit on the score map, or the marker's contrast centroid"}
       lk_iterations: {type: integer, minimum: 1, maximum: 100, default: 12, description: maximum Lucas-Kanade iterations per frame}
       lk_max_shift_px: {type: number, exclusiveMinimum: 0, default: 1.5, description: the LK result is rejected when it lies further than this from the peak fit}
       progress_min_frames: {type: integer, minimum: 1, default: 300, description: videos with at least this many frames draw a progress bar on stderr}
+      snap_start: {type: boolean, default: false, description: "move the click (marker.center_px) to the marker's centre of point symmetry before tracking; false tracks exactly the clicked point, as Tracker does"}
   trajectory:
     type: object
     additionalProperties: false
