@@ -56,11 +56,19 @@ class Calibration:
     residual_px: float = 0.0
     residual_m: float = 0.0
 
+    centre_px: tuple[float, float] = (0.0, 0.0)
+
     @property
     def m_per_px(self) -> float:
-        """Mean scale near the image centre of the calibration, metres per pixel."""
-        A = self.H[:2, :2] / self.H[2, 2]
-        return float(np.sqrt(abs(np.linalg.det(A))))
+        """Local scale at the centre of the calibration points (ideal image), metres per pixel
+        (square root of the mapping's Jacobian determinant there)."""
+        u0, v0 = self.centre_px
+        h = 0.5
+        xu = np.array(_apply_h(self.H, np.array([u0 - h, u0 + h, u0, u0]),
+                               np.array([v0, v0, v0 - h, v0 + h])))
+        J = np.array([[xu[0, 1] - xu[0, 0], xu[0, 3] - xu[0, 2]],
+                      [xu[1, 1] - xu[1, 0], xu[1, 3] - xu[1, 2]]]) / (2 * h)
+        return float(np.sqrt(abs(np.linalg.det(J))))
 
     def undistort(self, u_px, v_px) -> tuple[np.ndarray, np.ndarray]:
         """Raw pixels -> ideal pixels (same camera matrix); identity without a lens model."""
@@ -220,7 +228,8 @@ def calibration_from_meta(meta: dict, *, drive: str | None = None, file=None) ->
     res_m = float(np.sqrt(np.mean((x - world[:, 0]) ** 2 + (y - world[:, 1]) ** 2)))
     uu, vv = c.world_to_image(world[:, 0], world[:, 1])
     res_px = float(np.sqrt(np.mean((uu - img[:, 0]) ** 2 + (vv - img[:, 1]) ** 2)))
-    c = Calibration(c.H, K, D, kind, residual_px=res_px, residual_m=res_m)
+    c = Calibration(c.H, K, D, kind, residual_px=res_px, residual_m=res_m,
+                    centre_px=(float(ideal[:, 0].mean()), float(ideal[:, 1].mean())))
     log.info("calibration: %s from %d points%s; residual %.3f px, %.2f mm (RMS); %.3f mm/px",
              kind, n, ", undistorted first" if K is not None else "", res_px, 1000 * res_m,
              1000 * c.m_per_px)

@@ -27,9 +27,9 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, fields
-from functools import lru_cache
 from typing import Iterable, Iterator, Sequence
 
+import numba
 import numpy as np
 import pandas as pd
 
@@ -498,111 +498,111 @@ def _search_score_map(gray: np.ndarray, tmpl: Template, u: float, v: float,
     return cv2.matchTemplate(region, tmpl.current, cv2.TM_CCOEFF_NORMED)
 
 
-@lru_cache(maxsize=None)
-def _lk_kernel():
-    """The Lucas-Kanade loop compiled with numba (numpy's per-call overhead on a few hundred
-    points dominated the per-frame cost; compiled, the alignment takes tens of microseconds)."""
-    import numba
+# The Lucas-Kanade loop compiled with numba: numpy's per-call overhead on a few hundred
+# points dominated the per-frame cost; compiled, one alignment takes tens of microseconds.
+# Module-level functions so that numba's on-disk cache is reused by every stage process.
+@numba.njit(cache=True)
+def _bilinear(img, x, y):
+    h, w = img.shape
+    x = min(max(x, 0.0), w - 1.000001)
+    y = min(max(y, 0.0), h - 1.000001)
+    x0 = int(x)
+    y0 = int(y)
+    fx = x - x0
+    fy = y - y0
+    return ((1 - fy) * ((1 - fx) * img[y0, x0] + fx * img[y0, x0 + 1])
+            + fy * ((1 - fx) * img[y0 + 1, x0] + fx * img[y0 + 1, x0 + 1]))
 
-    @numba.njit(cache=True)
-    def bilinear(img, x, y):
-        h, w = img.shape
-        x = min(max(x, 0.0), w - 1.000001)
-        y = min(max(y, 0.0), h - 1.000001)
-        x0 = int(x)
-        y0 = int(y)
-        fx = x - x0
-        fy = y - y0
-        return ((1 - fy) * ((1 - fx) * img[y0, x0] + fx * img[y0, x0 + 1])
-                + fy * ((1 - fx) * img[y0 + 1, x0] + fx * img[y0 + 1, x0 + 1]))
-
-    @numba.njit(cache=True)
-    def lk(img, mapx, mapy, use_map, px, py, key, gx, gy, u, v, A, iterations, tol, n_par):
-        """Inverse-compositional LK of W(x) = A x + (u, v); n_par = 2 (translation) or 6."""
-        n = px.shape[0]
-        vals = np.empty(n)
-        err = np.empty(n)
-        wts = np.ones(n)
-        J = np.empty((n, n_par))
+@numba.njit(cache=True)
+def _lk_loop(img, mapx, mapy, use_map, px, py, key, gx, gy, u, v, A, iterations, tol, n_par):
+    """Inverse-compositional LK of W(x) = A x + (u, v); n_par = 2 (translation) or 6."""
+    n = px.shape[0]
+    vals = np.empty(n)
+    err = np.empty(n)
+    wts = np.ones(n)
+    J = np.empty((n, n_par))
+    for k in range(n):
+        J[k, 0] = gx[k]
+        J[k, 1] = gy[k]
+        if n_par == 6:
+            J[k, 2] = gx[k] * px[k]
+            J[k, 3] = gx[k] * py[k]
+            J[k, 4] = gy[k] * px[k]
+            J[k, 5] = gy[k] * py[k]
+        elif n_par == 4:
+            J[k, 2] = gx[k] * px[k]
+            J[k, 3] = gy[k] * py[k]
+    a11, a12, a21, a22 = A[0, 0], A[0, 1], A[1, 0], A[1, 1]
+    converged = False
+    for it in range(iterations):
+        m = 0.0
+        for k in range(n):   # sample the warped template footprint, normalise
+            x = u + a11 * px[k] + a12 * py[k]
+            y = v + a21 * px[k] + a22 * py[k]
+            if use_map:
+                x, y = _bilinear(mapx, x, y), _bilinear(mapy, x, y)
+            vals[k] = _bilinear(img, x, y)
+            m += vals[k]
+        m /= n
+        var = 0.0
         for k in range(n):
-            J[k, 0] = gx[k]
-            J[k, 1] = gy[k]
-            if n_par == 6:
-                J[k, 2] = gx[k] * px[k]
-                J[k, 3] = gx[k] * py[k]
-                J[k, 4] = gy[k] * px[k]
-                J[k, 5] = gy[k] * py[k]
-            elif n_par == 4:
-                J[k, 2] = gx[k] * px[k]
-                J[k, 3] = gy[k] * py[k]
-        a11, a12, a21, a22 = A[0, 0], A[0, 1], A[1, 0], A[1, 1]
-        converged = False
-        for it in range(iterations):
-            m = 0.0
-            for k in range(n):   # sample the warped template footprint, normalise
-                x = u + a11 * px[k] + a12 * py[k]
-                y = v + a21 * px[k] + a22 * py[k]
-                if use_map:
-                    x, y = bilinear(mapx, x, y), bilinear(mapy, x, y)
-                vals[k] = bilinear(img, x, y)
-                m += vals[k]
-            m /= n
-            var = 0.0
+            var += (vals[k] - m) ** 2
+        sd = np.sqrt(var / n)
+        if sd <= 0:
+            break
+        for k in range(n):
+            err[k] = (vals[k] - m) / sd - key[k]
+        if it == 2 or it == 4:   # Tukey weights once roughly aligned
+            scale = 1.4826 * np.median(np.abs(err)) + 1e-3
+            c = 4.685 * scale
             for k in range(n):
-                var += (vals[k] - m) ** 2
-            sd = np.sqrt(var / n)
-            if sd <= 0:
-                break
-            for k in range(n):
-                err[k] = (vals[k] - m) / sd - key[k]
-            if it == 2 or it == 4:   # Tukey weights once roughly aligned
-                scale = 1.4826 * np.median(np.abs(err)) + 1e-3
-                c = 4.685 * scale
-                for k in range(n):
-                    r = 1.0 - (err[k] / c) ** 2
-                    wts[k] = r * r if r > 0 else 0.0
-            H = np.zeros((n_par, n_par))
-            b = np.zeros(n_par)
-            for k in range(n):
-                for i in range(n_par):
-                    wj = wts[k] * J[k, i]
-                    b[i] += wj * err[k]
-                    for j in range(i, n_par):
-                        H[i, j] += wj * J[k, j]
+                r = 1.0 - (err[k] / c) ** 2
+                wts[k] = r * r if r > 0 else 0.0
+        H = np.zeros((n_par, n_par))
+        b = np.zeros(n_par)
+        for k in range(n):
             for i in range(n_par):
-                for j in range(i):
-                    H[i, j] = H[j, i]
-            if np.linalg.cond(H) > 1e10:
-                break
-            d = np.linalg.solve(H, b)
-            if n_par == 6:
-                m11, m12, m21, m22 = 1 + d[2], d[3], d[4], 1 + d[5]
-            elif n_par == 4:
-                m11, m12, m21, m22 = 1 + d[2], 0.0, 0.0, 1 + d[3]
-            else:
-                m11, m12, m21, m22 = 1.0, 0.0, 0.0, 1.0
-            det = m11 * m22 - m12 * m21
-            if abs(det) < 1e-6:
-                break
-            i11, i12, i21, i22 = m22 / det, -m12 / det, -m21 / det, m11 / det
-            # W <- W o dW^-1: A <- A M^-1, p <- p - A M^-1 d
-            b11 = a11 * i11 + a12 * i21
-            b12 = a11 * i12 + a12 * i22
-            b21 = a21 * i11 + a22 * i21
-            b22 = a21 * i12 + a22 * i22
-            du = b11 * d[0] + b12 * d[1]
-            dv = b21 * d[0] + b22 * d[1]
-            a11, a12, a21, a22 = b11, b12, b21, b22
-            u -= du
-            v -= dv
-            if du * du + dv * dv < tol * tol and it >= 4:
-                converged = True
-                break
-        A2 = np.empty((2, 2))
-        A2[0, 0], A2[0, 1], A2[1, 0], A2[1, 1] = a11, a12, a21, a22
-        return u, v, A2, converged
+                wj = wts[k] * J[k, i]
+                b[i] += wj * err[k]
+                for j in range(i, n_par):
+                    H[i, j] += wj * J[k, j]
+        for i in range(n_par):
+            for j in range(i):
+                H[i, j] = H[j, i]
+        if np.linalg.cond(H) > 1e10:
+            break
+        d = np.linalg.solve(H, b)
+        if n_par == 6:
+            m11, m12, m21, m22 = 1 + d[2], d[3], d[4], 1 + d[5]
+        elif n_par == 4:
+            m11, m12, m21, m22 = 1 + d[2], 0.0, 0.0, 1 + d[3]
+        else:
+            m11, m12, m21, m22 = 1.0, 0.0, 0.0, 1.0
+        det = m11 * m22 - m12 * m21
+        if abs(det) < 1e-6:
+            break
+        i11, i12, i21, i22 = m22 / det, -m12 / det, -m21 / det, m11 / det
+        # W <- W o dW^-1: A <- A M^-1, p <- p - A M^-1 d
+        b11 = a11 * i11 + a12 * i21
+        b12 = a11 * i12 + a12 * i22
+        b21 = a21 * i11 + a22 * i21
+        b22 = a21 * i12 + a22 * i22
+        du = b11 * d[0] + b12 * d[1]
+        dv = b21 * d[0] + b22 * d[1]
+        a11, a12, a21, a22 = b11, b12, b21, b22
+        u -= du
+        v -= dv
+        if du * du + dv * dv < tol * tol and it >= 4:
+            converged = True
+            break
+    A2 = np.empty((2, 2))
+    A2[0, 0], A2[0, 1], A2[1, 0], A2[1, 1] = a11, a12, a21, a22
+    return u, v, A2, converged
 
-    return lk
+
+
+def _lk_kernel():
+    return _lk_loop
 
 
 _NO_MAP = np.zeros((2, 2), np.float32)

@@ -21,7 +21,6 @@ theta (counter-clockwise on screen) and scales sx, sy (px per unit),
 """
 from __future__ import annotations
 
-import io
 import logging
 import math
 import re
