@@ -42,6 +42,8 @@ PHASES = ("rest", "accelerate", "cruise", "brake")
 MAX_ROLLING_RESISTANCE = 0.5
 #: smallest/largest singular value ratio of the Jacobian accepted as non-singular
 MIN_SINGULAR_RATIO = 1e-9
+#: commanded speed below which the wheels drive backwards (m/s)
+REVERSE_SPEED_MPS = 0.02
 #: tracked course rate above which a knot gets its own left/right difference (rad/s)
 TURNING_RATE_RADS = 0.05
 #: relative/absolute finite-difference step of the Jacobian (torque in N m, f dimensionless)
@@ -286,6 +288,12 @@ def fit_torque(trajectory: pd.DataFrame, slip: pd.DataFrame, robot: Mapping, mod
     y0 = initial_state(t, x, y, v, settings.heading_distance_m)
     if segments[0][0] == "rest":      # at rest: the tracked speed is smoothing noise, start from 0
         y0[3:] = 0.0
+    # direction of travel from the wheels (slip.csv v_cmd_mps), +1 where unknown or at rest
+    direction = np.ones(t.size)
+    if "v_cmd_mps" in slip.columns:
+        vc = np.interp(t, st, np.nan_to_num(slip["v_cmd_mps"].to_numpy(float)))
+        direction = np.where(vc < -REVERSE_SPEED_MPS, -1.0, 1.0)
+    v_signed = direction * v
     omega_track = course_rate(t, x, y)
     yaw_mask = v > settings.yaw_min_speed_mps
     w_yaw = settings.yaw_rate_weight_m
@@ -328,8 +336,11 @@ def fit_torque(trajectory: pd.DataFrame, slip: pd.DataFrame, robot: Mapping, mod
         return params0.with_rolling_resistance(f).vector() if fit_f else params0.vector()
 
     def residuals_from(states: np.ndarray) -> np.ndarray:
-        v_sim = np.hypot(states[..., 3], states[..., 4])
-        r_v = v_sim - v
+        # speed signed by the body's forward direction, against the tracked speed signed by the
+        # wheels' direction: a simulated robot that stops and reverses cannot match |v| by accident
+        forward = np.cos(states[..., 2]) * states[..., 3] + np.sin(states[..., 2]) * states[..., 4]
+        v_sim = np.sign(forward) * np.hypot(states[..., 3], states[..., 4])
+        r_v = v_sim - v_signed
         r_w = w_yaw * (states[..., 5][..., yaw_mask] - omega_track[yaw_mask])
         return np.concatenate([r_v, r_w], axis=-1)
 
@@ -426,7 +437,7 @@ def fit_torque(trajectory: pd.DataFrame, slip: pd.DataFrame, robot: Mapping, mod
     mean_w, mean_drive, peak = _torque_means(profile, segments, free_idx, n_free, n_par)
     mean_torque = float(mean_w @ res.x) if mean_w is not None else float("nan")
     mean_se = float(np.sqrt(mean_w @ cov @ mean_w)) if mean_w is not None else float("nan")
-    speed_res = res.fun[:t.size]
+    speed_res = res.fun[:t.size]   # signed speeds: equal to |v| residuals while no reversal
     yaw_res = res.fun[t.size:] / w_yaw if yaw_mask.any() else None
     params = params0.with_rolling_resistance(f)
     return FitResult(
