@@ -158,12 +158,13 @@ class StepResult:
 
 
 def to_gray(bgr: np.ndarray) -> np.ndarray:
-    """BGR uint8 (H, W, 3) -> float32 grey (H, W)."""
+    """BGR uint8 (H, W, 3) -> uint8 grey (H, W); the tracker converts only the small windows
+    it reads to float32 (a whole-frame conversion per frame costs more than the search)."""
     import cv2
 
     if bgr.ndim == 2:
-        return bgr.astype(np.float32)
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY).astype(np.float32)
+        return bgr
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
 
 
 class Lens:
@@ -232,29 +233,26 @@ class Lens:
     def region(self, gray: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
         """The ideal image's pixels ``[y0:y1, x0:x1]`` (canvas coordinates), float32."""
         if not self.distorted:
-            return gray[y0:y1, x0:x1]
+            return gray[y0:y1, x0:x1].astype(np.float32)
         import cv2
 
-        return cv2.remap(gray, self.mapx[y0:y1, x0:x1], self.mapy[y0:y1, x0:x1],
-                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-
-    def sample(self, gray: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """Bilinear samples of the ideal image at canvas points (u, v), shape (n,)."""
-        import cv2
-
-        mu = u.reshape(1, -1).astype(np.float32)
-        mv = v.reshape(1, -1).astype(np.float32)
-        if self.distorted:  # ideal canvas -> raw pixel, by interpolating the look-up map
-            mu, mv = (cv2.remap(self.mapx, mu, mv, cv2.INTER_LINEAR),
-                      cv2.remap(self.mapy, mu, mv, cv2.INTER_LINEAR))
-        return cv2.remap(gray, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).ravel()
+        mx, my = self.mapx[y0:y1, x0:x1], self.mapy[y0:y1, x0:x1]
+        H, W = gray.shape
+        ax0 = min(max(int(math.floor(float(mx.min()))) - 1, 0), W - 2)
+        ay0 = min(max(int(math.floor(float(my.min()))) - 1, 0), H - 2)
+        ax1 = max(min(int(math.ceil(float(mx.max()))) + 2, W), ax0 + 2)
+        ay1 = max(min(int(math.ceil(float(my.max()))) + 2, H), ay0 + 2)
+        crop = gray[ay0:ay1, ax0:ax1].astype(np.float32)   # float, so remap keeps sub-levels
+        return cv2.remap(crop, mx - np.float32(ax0), my - np.float32(ay0), cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REPLICATE)
 
     def patch(self, gray: np.ndarray, size: int, u: float, v: float) -> np.ndarray:
         """Square ``size`` x ``size`` patch of the ideal image centred (sub-pixel) at (u, v)."""
         import cv2
 
         if not self.distorted:
-            return cv2.getRectSubPix(gray, (size, size), (float(u), float(v)))
+            return cv2.getRectSubPix(gray, (size, size), (float(u), float(v)),
+                                     patchType=cv2.CV_32F)
         x0, y0 = int(math.floor(u)) - size // 2 - 2, int(math.floor(v)) - size // 2 - 2
         W, H = self.ideal_size
         x0 = min(max(x0, 0), W - size - 5)
@@ -270,7 +268,7 @@ def _patch(gray: np.ndarray, size: int, u: float, v: float, lens: "Lens | None" 
 
     if lens is not None:
         return lens.patch(gray, size, u, v)
-    return cv2.getRectSubPix(gray, (size, size), (float(u), float(v)))
+    return cv2.getRectSubPix(gray, (size, size), (float(u), float(v)), patchType=cv2.CV_32F)
 
 
 class Template:
@@ -437,7 +435,8 @@ def _search(gray: np.ndarray, tmpl: Template, u: float, v: float, radius: float,
     y1 = min(int(round(v)) + r + half + 1, h)
     if x1 - x0 < tmpl.size or y1 - y0 < tmpl.size:
         return None
-    region = lens.region(gray, x0, y0, x1, y1) if lens is not None else gray[y0:y1, x0:x1]
+    region = lens.region(gray, x0, y0, x1, y1) if lens is not None else \
+        gray[y0:y1, x0:x1].astype(np.float32)
     score = cv2.matchTemplate(region, tmpl.current, cv2.TM_CCOEFF_NORMED)
     _, peak, _, (ix, iy) = cv2.minMaxLoc(score)
     if not np.isfinite(peak):
@@ -450,7 +449,8 @@ def _search(gray: np.ndarray, tmpl: Template, u: float, v: float, radius: float,
     bx0, by0 = cx - half - 2, cy - half - 2
     if bx0 >= 0 and by0 >= 0 and bx0 + tmpl.size + 4 <= w and by0 + tmpl.size + 4 <= h:
         near = lens.region(gray, bx0, by0, bx0 + tmpl.size + 4, by0 + tmpl.size + 4) \
-            if lens is not None else gray[by0:by0 + tmpl.size + 4, bx0:bx0 + tmpl.size + 4]
+            if lens is not None else \
+            gray[by0:by0 + tmpl.size + 4, bx0:bx0 + tmpl.size + 4].astype(np.float32)
         masked = cv2.matchTemplate(near, tmpl.current, cv2.TM_CCOEFF_NORMED, mask=tmpl.mask)
         masked[~np.isfinite(masked)] = 0.0
         _, peak, _, (jx, jy) = cv2.minMaxLoc(masked)
@@ -478,7 +478,8 @@ def _search_coarse(gray: np.ndarray, tmpl: Template, u: float, v: float, radius:
     if nx < n or ny < n:
         return None
     x1, y1 = x0 + nx * f, y0 + ny * f
-    region = lens.region(gray, x0, y0, x1, y1) if lens is not None else gray[y0:y1, x0:x1]
+    region = lens.region(gray, x0, y0, x1, y1) if lens is not None else \
+        gray[y0:y1, x0:x1].astype(np.float32)
     small = cv2.resize(region, (nx, ny), interpolation=cv2.INTER_AREA)
     score = cv2.matchTemplate(small, tmpl.current_small, cv2.TM_CCOEFF_NORMED)
     _, peak, _, (ix, iy) = cv2.minMaxLoc(score)
