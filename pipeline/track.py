@@ -5,18 +5,21 @@ The algorithm, per frame (see ``docs/tracking.md``):
 1. *predict* the marker centre from the recent motion (constant velocity over the last two
    found positions); with no motion known yet, or after a loss, search a widened window;
 2. *search* a window around the prediction with normalised cross-correlation
-   (``cv2.matchTemplate``, ``TM_CCOEFF_NORMED``) of the current template; the peak value,
-   clipped to [0, 1], is the frame's ``score``; below ``lost_score`` the frame is ``lost``
-   (no position is written, never an invented one);
+   (``cv2.matchTemplate``, ``TM_CCOEFF_NORMED``) of the search template; the correlation over
+   the template's circular window at the peak, clipped to [0, 1], is the frame's ``score``;
+   below ``lost_score`` (``reacquire_score`` right after a loss) the frame is ``lost`` (no
+   position is written, never an invented one);
 3. *refine* to sub-pixel: a 2-D quadratic fit of the 3x3 score neighbourhood of the peak
-   (skipped at the edge of the score map) gives the starting point of a Lucas-Kanade
-   alignment (translation, gain and bias; inverse compositional; robust weights) of the
-   **key-frame** template, which is what ``subpixel`` selects by default because it measured
-   most accurate (``docs/tracking.md``);
-4. *update* the template by the policy of :func:`update_template`.
+   (skipped at the edge of the score map) starts a Lucas-Kanade alignment (affine shape,
+   normalised gain and bias, inverse compositional, robust weights) of the **key-frame**
+   template, which ``subpixel`` selects by default because it measured most accurate;
+4. *update* the search template by the policy of :func:`update_template` (always the key
+   template, re-warped to the marker's current shape: no drift).
 
 The marker is identified once, as in Tracker: ``drive.yaml``'s ``marker`` (frame, centre,
-radius). Frames before ``marker.frame`` are tracked backwards from it.
+radius). Frames before ``marker.frame`` are tracked backwards from it. With a lens model
+(``calibration.camera_matrix``, ``dist_coeffs``) the marker is tracked in the undistorted
+image; ``track.csv`` is always in raw pixels.
 """
 from __future__ import annotations
 
