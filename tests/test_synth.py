@@ -14,7 +14,8 @@ from pipeline.synth.render import (Camera, MarkerSpec, RenderSpec, build_scene, 
                                    marker_centre_world, marker_circle_world, render_subframes)
 from pipeline.synth.scenarios import scenario
 from pipeline.synth.truth import CommandProfile, VehicleParams, simulate_truth
-from pipeline.synth.write import generate_drive
+from pipeline.synth.write import (frame_times, generate_drive, log_times, resolve_scenario,
+                                  shared_span_truth)
 
 ROBOTS = {"leo_rover": {}}
 
@@ -61,6 +62,62 @@ def test_low_friction_spins_up_and_slides():
     sol = simulate_truth(sc.vehicle, sc.profile, sc.duration_s, sc.pose)
     k = sol.quantities(np.linspace(0, sc.duration_s, 2001))["kappa"]
     assert k.max() > 0.3 and k.min() < -0.3
+
+
+def _preset_truth_figures(name: str) -> dict:
+    """SPEC section 4 truth figures of a full-length preset over the span video and log share."""
+    sc = scenario(name)
+    sol = simulate_truth(sc.vehicle, sc.profile, sc.duration_s, sc.pose)
+    t_frames = frame_times(sc)
+    t_log = log_times(sc, np.random.default_rng(sc.seed))
+    fig = shared_span_truth(sol, max(t_frames[0], t_log[0]), min(t_frames[-1], t_log[-1]),
+                            sc.marker.body_xy_m, sc.vehicle.nominal_wheel_radius_m)
+    fig["kappa"] = sol.quantities(fig["t"])["kappa"]
+    fig["scenario"] = sc
+    return fig
+
+
+def test_paper_straight_reproduces_the_papers_figures():
+    """Jaskot & Posiadala 2021: 6.58 % displacement difference, < 1 % velocity difference."""
+    fig = _preset_truth_figures("paper_straight")
+    sc = fig["scenario"]
+    m0, m1 = sc.profile.motion_span_s
+    assert m1 - m0 == pytest.approx(9.141, abs=1e-9)
+    assert fig["displacement_difference_pct"] == pytest.approx(6.5, abs=0.5)
+    assert 0.0 < fig["velocity_difference_pct"] < 1.0
+    assert 0.38 < fig["v_track"].max() < 0.42
+    # the loaded radius is only a little below nominal: the difference is slip, not geometry
+    assert 0.0636 <= sc.vehicle.rolling_radius_m < sc.vehicle.nominal_wheel_radius_m
+    t, k = fig["t"], fig["kappa"].mean(axis=0)
+    start, brake = (t > m0 + 0.1) & (t < m0 + 1.0), (t > sc.profile.t_s[-2]) & (t < m1)
+    assert k[start].min() > 0.1                       # the wheels spin up ahead of the body
+    assert k[brake].min() < -0.05                     # the body runs ahead while braking
+    gap = fig["s_cmd"] - fig["s_track"]
+    assert gap[t < sc.profile.t_s[-2]].max() > gap[-1] > 0    # braking gives a little back
+
+
+def test_time_scaled_drive_is_dynamically_similar():
+    """Compressed in time, a drive keeps its speeds and slip percentages; distances scale."""
+    full = _preset_truth_figures("paper_straight")
+    sc = scenario("paper_straight")
+    tiny = sc.scaled_to(3.0)
+    f = 3.0 / sc.duration_s
+    sol = simulate_truth(tiny.vehicle, tiny.profile, tiny.duration_s, tiny.pose)
+    t_full = np.linspace(1.5, 10.0, 9)
+    a, b = sol.state(t_full * f), simulate_truth(sc.vehicle, sc.profile, sc.duration_s, sc.pose).state(t_full)
+    assert np.allclose(a[3], b[3], atol=1e-5)                 # same body speeds
+    assert np.allclose(a[6:10], b[6:10], atol=1e-4)           # same wheel speeds
+    assert np.allclose(a[0] - a[0, 0], f * (b[0] - b[0, 0]), atol=1e-5)
+    t_frames = frame_times(tiny)
+    t_log = log_times(tiny, np.random.default_rng(tiny.seed))
+    fig = shared_span_truth(sol, max(t_frames[0], t_log[0]), min(t_frames[-1], t_log[-1]),
+                            tiny.marker.body_xy_m, tiny.vehicle.nominal_wheel_radius_m)
+    assert fig["displacement_difference_pct"] == pytest.approx(full["displacement_difference_pct"], abs=0.1)
+
+
+def test_low_friction_spin_up_dominates():
+    fig = _preset_truth_figures("low_friction")
+    assert fig["displacement_difference_pct"] > 10.0
 
 
 # ----------------------------------------------------------------------------- rendering
@@ -129,6 +186,18 @@ def test_written_drive_is_valid_and_complete(tiny_drives):
     assert 0.5 < truth["displacement_difference_pct"] < 15
 
 
+def test_cli_creates_a_missing_out_folder(tmp_path):
+    from pipeline.synth.__main__ import main
+
+    out = tmp_path / "not" / "yet" / "raw"
+    main(["--out", str(out), "--only", "low_friction", "--frames-dir", str(tmp_path / "frames"),
+          "--width", "160", "--height", "120", "--duration-s", "1.2", "--supersample", "1"])
+    assert {"video.mp4", "wheels.csv", "drive.yaml", "truth"} <= {p.name for p in (out / "low_friction").iterdir()}
+    with av.open(str(out / "low_friction" / "video.mp4")) as c:
+        assert c.streams.video[0].codec_context.width == 160
+    assert (tmp_path / "frames" / "low_friction.png").stat().st_size > 0
+
+
 def test_bag_reads_back_in_leo_wheel_order(tiny_drives):
     from rosbags.highlevel import AnyReader
 
@@ -147,10 +216,15 @@ def test_bag_reads_back_in_leo_wheel_order(tiny_drives):
             rows.append([stamp, *msg.position])
     got = np.array(rows)
     assert 30 <= len(got) <= 50                     # ~20 Hz over 2 s
-    # same seed and times as the CSV drive but 20 Hz: compare at the bag's stamps
+    # the same drive as the CSV one, but 20 Hz: compare with the CSV where the two logs meet,
+    # and with the exact truth angles at the bag's stamps (float32 in the message)
+    assert np.allclose(got[0, 1:], [csv[f"{w}_rad"].iloc[0] for w in WHEEL_STATES_ORDER], atol=1e-6)
+    sc = resolve_scenario("paper_straight", width=160, height=120, duration_s=2.0, log_kind="ros2")
+    sol = simulate_truth(sc.vehicle, sc.profile, sc.duration_s, sc.pose)
+    theta = sol.state(got[:, 0] - sc.log.t0_log_s + sc.log.start_s)[10:14]
+    truth_order = ("FL", "FR", "RL", "RR")
     for j, w in enumerate(WHEEL_STATES_ORDER):
-        expect = np.interp(got[:, 0], csv["t_s"], csv[f"{w}_rad"])
-        assert np.allclose(got[:, 1 + j], expect, atol=2e-3), w
+        assert np.allclose(got[:, 1 + j], theta[truth_order.index(w)], atol=1e-5), w
 
 
 def test_tick_counters_wrap_and_unwrap_to_the_angle(tiny_drives):

@@ -16,8 +16,8 @@ from pipeline.synth.write import generate_drive
 
 
 def _one(job) -> dict:
-    out, name, png = job
-    return generate_drive(out, name, still_png=png)
+    out, name, png, overrides = job
+    return generate_drive(out, name, still_png=png, **overrides)
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -28,10 +28,20 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--frames-dir", default="docs/frames",
                         help="where to save one PNG frame per drive ('' = none)")
     parser.add_argument("--jobs", type=int, default=1, help="drives generated in parallel")
+    parser.add_argument("--width", type=int, help="override the video width (px)")
+    parser.add_argument("--height", type=int, help="override the video height (px)")
+    parser.add_argument("--duration-s", type=float,
+                        help="compress the whole timeline to this many seconds (tiny test drives)")
+    parser.add_argument("--supersample", type=int, help="override the anti-aliasing factor")
     args = parser.parse_args(argv)
     names = args.only or list(SCENARIOS)
     t0 = time.perf_counter()
-    jobs = [(args.out, name, Path(args.frames_dir) / f"{name}.png" if args.frames_dir else None)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)          # --out may name a folder that does not exist yet
+    overrides = {k: v for k, v in (("width", args.width), ("height", args.height),
+                                   ("duration_s", args.duration_s),
+                                   ("supersample", args.supersample)) if v is not None}
+    jobs = [(out, name, Path(args.frames_dir) / f"{name}.png" if args.frames_dir else None, overrides)
             for name in names]
     if args.jobs > 1:
         from concurrent.futures import ProcessPoolExecutor

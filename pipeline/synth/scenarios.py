@@ -61,9 +61,21 @@ class Scenario:
     seed: int = 1
 
     def scaled_to(self, duration_s: float) -> "Scenario":
-        """The same drive compressed/stretched in time to ``duration_s`` of simulation."""
+        """The same drive compressed/stretched in time to ``duration_s`` of simulation.
+
+        A dynamically similar drive: times scale by ``f = duration_s / self.duration_s`` at the
+        same speeds, so every acceleration scales by ``1/f`` and with it every force and torque
+        (friction and rolling-resistance coefficients, torque limit, damping, PI gains: ``kp/f``,
+        ``ki/f^2``, anti-windup time ``f``), the mass and inertias unchanged. Slips, slip ratios and
+        the SPEC section 4 percentages are those of the full drive; distances scale by ``f``.
+        """
         f = duration_s / self.duration_s
-        return replace(self, profile=self.profile.scaled(f), duration_s=duration_s,
+        v = self.vehicle
+        vehicle = replace(v, mu=v.mu / f, rolling_resistance=v.rolling_resistance / f,
+                          torque_limit_Nm=v.torque_limit_Nm / f,
+                          bearing_damping_Nms=v.bearing_damping_Nms / f,
+                          kp_Nms=v.kp_Nms / f, ki_Nm=v.ki_Nm / f ** 2, antiwindup_s=v.antiwindup_s * f)
+        return replace(self, vehicle=vehicle, profile=self.profile.scaled(f), duration_s=duration_s,
                        video_start_s=self.video_start_s * f, video_end_s=self.video_end_s * f,
                        occlude_at_s=None if self.occlude_at_s is None else self.occlude_at_s * f,
                        log=replace(self.log, start_s=self.log.start_s * f,
@@ -74,13 +86,28 @@ PAPER_RUN_S = 9.141
 
 
 def _paper_straight() -> Scenario:
-    # Table 1: weight 61 N, nominal r_k 0.064 m, mu 0.7, torque 0.133 N m, run time 9.141 s.
-    veh = VehicleParams(mu=0.7, rolling_radius_m=0.0602, torque_limit_Nm=0.133)
-    t0 = 1.0
-    prof = CommandProfile.trapezoid(t0, 1.2, PAPER_RUN_S - 2.4, 1.2, 0.42)
+    # Table 1: weight 61 N, nominal r_k 0.064 m, torque 0.133 N m, run time 9.141 s; the paper's
+    # 6.58 % displacement difference with < 1 % velocity difference (docs/synth.md, "paper_straight").
+    # * loaded rolling radius only 0.3 % below nominal: the cruise speeds agree to < 1 %;
+    # * the rest is start-up slip: an abrupt speed command (0.1 s ramp) drives the PI controller
+    #   into its 0.133 N m limit, the wheels break loose and reach the commanded speed in ~0.25 s
+    #   while the body needs ~1.3 s. By kinematics, ~0.2 m of spin-up at 0.4 m/s needs a mean body
+    #   acceleration of only ~0.3 m/s^2 while the wheels spin, i.e. a traction coefficient of a
+    #   few hundredths: a slippery floor (peak mu 0.054, falling to ~0.035 when spinning); with the
+    #   0.133 N m limit a wheel can break loose at all only if mu < 0.133 / (0.0638 * 15.25) = 0.14;
+    # * a stiff tread (B 60, slip stiffness B C mu = 6.2 per unit slip) on a hard floor (rolling
+    #   resistance 0.008): small slip while cruising;
+    # * a brisk 0.64 s ramp-down, just beyond what the grip allows at its end: the body runs
+    #   ~2 cm ahead of the wheels while braking (paper Fig. 8).
+    veh = VehicleParams(mu=0.054, pacejka_B=60.0, rolling_radius_m=0.0638, rolling_resistance=0.008,
+                        torque_limit_Nm=0.133)
+    t0, ramp_up_s, ramp_down_s = 1.0, 0.1, 0.64
+    prof = CommandProfile.trapezoid(t0, ramp_up_s, PAPER_RUN_S - ramp_up_s - ramp_down_s, ramp_down_s,
+                                    0.395)
     return Scenario(drive_id="paper_straight",
-                    description="synthetic: the paper's straight run (Table 1 parameters, peak ~0.4 m/s, "
-                                "9.141 s of commanded motion) on a laminate floor",
+                    description="synthetic: the paper's straight run (Table 1 torque limit, peak ~0.4 m/s, "
+                                "9.141 s of commanded motion): abrupt start with wheel spin-up on a "
+                                "slippery floor, body ahead while braking",
                     vehicle=veh, profile=prof, duration_s=t0 + PAPER_RUN_S + 1.6,
                     video_start_s=0.43, video_end_s=t0 + PAPER_RUN_S + 1.45,
                     pose=InitialPose(0.15, 0.0, 0.0),
@@ -103,15 +130,18 @@ def _skid_turn() -> Scenario:
 
 
 def _low_friction() -> Scenario:
-    # a slippery floor (Pacejka "snow"-like curve): spin-up when starting, sliding when braking
-    veh = VehicleParams(mu=0.2, pacejka_B=5.0, pacejka_C=2.0, pacejka_E=1.0,
-                        rolling_radius_m=0.0625, rolling_resistance=0.02, torque_limit_Nm=0.5,
+    # wet-ice-like floor (mu 0.045, soft Pacejka "snow" curve) and a strong motor (0.5 N m):
+    # an abrupt launch to 0.5 m/s spins the wheels for ~1.5 s (the body gains only ~0.33 m/s^2);
+    # a gentler 0.8 s ramp-down still lets the body slide ahead at the end, but the spin-up
+    # clearly dominates (strong slip, > 10 % displacement difference)
+    veh = VehicleParams(mu=0.045, pacejka_B=5.0, pacejka_C=2.0, pacejka_E=1.0,
+                        rolling_radius_m=0.0625, rolling_resistance=0.01, torque_limit_Nm=0.5,
                         kp_Nms=0.25, ki_Nm=2.0)
-    t0 = 0.9
-    prof = CommandProfile.trapezoid(t0, 0.15, 4.5, 0.12, 0.5)
+    t0, ramp_up_s, ramp_down_s = 0.9, 0.1, 0.8
+    prof = CommandProfile.trapezoid(t0, ramp_up_s, 6.9 - t0 - ramp_up_s - ramp_down_s, ramp_down_s, 0.5)
     return Scenario(drive_id="low_friction",
-                    description="synthetic: low friction (mu 0.2), abrupt start and stop: wheel spin-up "
-                                "and sliding; wrapping 16-bit encoder counters",
+                    description="synthetic: very low friction (mu 0.045), abrupt start: strong wheel "
+                                "spin-up, then sliding at the stop; wrapping 16-bit encoder counters",
                     vehicle=veh, profile=prof, duration_s=8.2, video_start_s=0.35, video_end_s=8.1,
                     pose=InitialPose(0.0, 0.0, 0.0),
                     camera=CameraSpec(position_m=(1.9, -2.7, 1.8), target_m=(1.85, 0.3, 0.0)),

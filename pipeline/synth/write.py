@@ -267,6 +267,7 @@ def generate_drive(out_dir: str | Path, scenario: Scenario | str, *, width: int 
                           supersample=supersample, n_subframes=n_subframes, clean=clean,
                           log_kind=log_kind, drive_id=drive_id)
     out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
     final = out_dir / sc.drive_id
     tmp = out_dir / f".{sc.drive_id}.tmp"
     if tmp.exists():
