@@ -32,6 +32,7 @@ tracking:
   lk_iterations: 12           # Lucas-Kanade iterations per frame (at most)
   lk_max_shift_px: 1.5        # LK result rejected if further than this from the peak fit
   progress_min_frames: 300    # progress bar on stderr from this many frames on
+  min_template_contrast: 8.0  # grey-level spread the patch at the click must have, or there is no marker there
   snap_start: false           # move the click to the marker's centre of symmetry (measured: worse on oblique views)
 
 trajectory:

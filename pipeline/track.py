@@ -86,6 +86,10 @@ class TrackingParams:
         the peak fit.
     progress_min_frames : int
         Videos with at least this many frames draw a progress bar on stderr.
+    min_template_contrast : float
+        Standard deviation of grey levels (0-255) the key-frame patch around the click must
+        reach: below it there is no marker to track there (a click on bare floor, or a frame
+        where the marker is hidden), and following that patch would invent a track.
     snap_start : bool
         Move the click of ``marker.center_px`` to the marker's centre of point symmetry
         (:func:`snap_to_symmetry_centre`), so a click a fraction of a pixel off does not
@@ -104,6 +108,7 @@ class TrackingParams:
     lk_iterations: int = 12
     lk_max_shift_px: float = 1.5
     progress_min_frames: int = 300
+    min_template_contrast: float = 8.0
     snap_start: bool = False
 
     def __post_init__(self) -> None:
@@ -930,7 +935,15 @@ def track_frames(frames: Iterable[tuple[int, float, np.ndarray]], marker: Marker
                          "kept (no centre of symmetry found near it)")
                 u0, v0 = u1, v1
             size = _template_size(marker.radius_px, params)
-            tmpl = Template(_patch(gray, size, u0, v0, lens), marker.radius_px,
+            key_patch = _patch(gray, size, u0, v0, lens)
+            contrast = float(np.std(key_patch))
+            if contrast < params.min_template_contrast:
+                raise PipelineError(
+                    f"no marker at ({marker.u_px}, {marker.v_px}) in frame {marker.frame}: the "
+                    f"patch there is featureless (grey-level spread {contrast:.1f}, expected >= "
+                    f"{params.min_template_contrast:g}); check marker.center_px and marker.frame "
+                    f"against the video (python -m pipeline.frame)", key="marker.center_px")
+            tmpl = Template(key_patch, marker.radius_px,
                             _patch(gray, 2 * size + 1, u0, v0, lens))
             rows[i] = (t, u0, v0, 1.0, False)
             pred = _Predictor(i, u0, v0)

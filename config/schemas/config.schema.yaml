@@ -46,6 +46,7 @@ properties:
       lk_iterations: {type: integer, minimum: 1, maximum: 100, default: 12, description: maximum Lucas-Kanade iterations per frame}
       lk_max_shift_px: {type: number, exclusiveMinimum: 0, default: 1.5, description: the LK result is rejected when it lies further than this from the peak fit}
       progress_min_frames: {type: integer, minimum: 1, default: 300, description: videos with at least this many frames draw a progress bar on stderr}
+      min_template_contrast: {type: number, minimum: 0, default: 8.0, description: grey-level standard deviation (0-255) the key-frame patch around marker.center_px must reach; below it the click is refused as featureless}
       snap_start: {type: boolean, default: false, description: "move the click (marker.center_px) to the marker's centre of point symmetry before tracking; false tracks exactly the clicked point, as Tracker does"}
   trajectory:
     type: object
