@@ -26,6 +26,8 @@ batched, compiled simulation of all perturbed parameter sets. Standard errors:
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
@@ -499,8 +501,9 @@ def main(argv: Sequence[str] | None = None) -> None:
         raise exc.with_context(drive=args.drive, file=args.trajectory) from None
     out = result.to_json()
     out["robot"] = params.get("robot", {}).get("name")
-    out["inputs"] = {"trajectory": args.trajectory, "slip": args.slip_csv,
-                     "commanded": args.commanded, "commanded_used": False}
+    # File names only: results must not depend on where the results folder lives.
+    out["inputs"] = {"trajectory": Path(args.trajectory).name, "slip": Path(args.slip_csv).name,
+                     "commanded": Path(args.commanded).name, "commanded_used": False}
     write_json(args.out_fit, out)
 
 
