@@ -348,20 +348,25 @@ def fig_torque(d: DriveData, style: PlotStyle) -> Figure:
     course = torque_course(fit, t)
     mean = fit.get("mean_torque_Nm")
     note = f" — mean {mean:.3f} N·m" if isinstance(mean, (int, float)) else ""
-    fig, ax = _new_figure(style, f"{d.drive_id}: fitted effective drive torque{note}")
-    for side, colour in (("left", "#2ca02c"), ("right", "#9467bd")):
+    fig, ax = _new_figure(style, f"{d.drive_id}: fitted effective drive torque per wheel{note}")
+    same = np.allclose(course["torque_left_Nm"], course["torque_right_Nm"])
+    sides = (("left", "#9467bd", "both sides"),) if same else (
+        ("left", "#2ca02c", "left side"), ("right", "#9467bd", "right side"))
+    for side, colour, label in sides:
         val = course[f"torque_{side}_Nm"]
         err = course[f"torque_{side}_stderr_Nm"]
-        ax.fill_between(t, val - err, val + err, color=colour, alpha=0.2, lw=0,
-                        label=f"{side} ±1 std. error")
-        ax.plot(t, val, color=colour, lw=2, label=f"{side} side")
+        ax.fill_between(t, val - err, val + err, color=colour, alpha=0.25, lw=0,
+                        label=f"{label} ±1 std. error")
+        ax.plot(t, val, color=colour, lw=2, label=label)
         ax.plot(knots, np.asarray(fit[f"torque_{side}_Nm"], float), "o", color=colour, ms=4)
     paper = d.robot.get("effective_torque_Nm")
     if paper is not None:
-        ax.axhline(float(paper), color="k", ls="--", lw=1.2, label=f"paper {float(paper):.3f} N·m")
+        # Table 1's effective torque is the robot's total: a quarter of it acts at each wheel.
+        ax.axhline(float(paper) / 4, color="k", ls="--", lw=1.2,
+                   label=f"paper {float(paper):.3f} N·m / 4 wheels")
     ax.axhline(0.0, color="k", lw=0.6)
     ax.set_xlabel("log time t [s]")
-    ax.set_ylabel("effective torque M [N·m]")
+    ax.set_ylabel("effective torque per wheel M [N·m]")
     ax.legend(loc="best", ncols=2, fontsize=style.font_pt - 1)
     return fig
 
