@@ -32,7 +32,7 @@ UNIT_SUFFIXES = (("_pct", "%"), ("_Nm", "N·m"), ("_mps2", "m/s²"), ("_mps", "m
 HEADLINES = (
     ("slip", "displacement_difference_pct", "wheel vs tracked distance at the end", "paper: 6.58 %"),
     ("slip", "velocity_difference_pct", "wheel vs tracked speed, cruise", "paper: < 1 %"),
-    ("fit", "mean_torque_Nm", "mean fitted effective torque", "paper: 0.133 N·m"),
+    ("fit", "mean_torque_total_Nm", "mean fitted effective torque, all four wheels", "paper: 0.133 N·m"),
     ("comparison", "velocity_rel_diff_pct", "simulated vs tracked speed (RMS / max)", "paper: < 1 %"),
     ("comparison", "position_rmse_m", "simulated vs tracked position RMSE", None),
 )

@@ -32,6 +32,7 @@ HEADLINE_COLUMNS: dict[str, tuple[str, str]] = {
     "displacement_difference_pct": ("slip.json", "displacement_difference_pct"),
     "velocity_difference_pct": ("slip.json", "velocity_difference_pct"),
     "mean_torque_Nm": ("fit.json", "mean_torque_Nm"),
+    "mean_torque_total_Nm": ("fit.json", "mean_torque_total_Nm"),
     "residual_rms_mps": ("fit.json", "residual_rms_mps"),
     "fit_converged": ("fit.json", "converged"),
     "velocity_rel_diff_pct": ("comparison.json", "velocity_rel_diff_pct"),
@@ -41,7 +42,8 @@ HEADLINE_COLUMNS: dict[str, tuple[str, str]] = {
     "max_position_error_m": ("comparison.json", "max_position_error_m"),
 }
 VALIDATION_KEYS = ("track_rmse_px", "position_rmse_m", "sync_error_s", "displacement_difference_error_pct")
-PAPER = {"displacement_difference_pct": 6.58, "mean_torque_Nm": 0.133}
+# Table 1's effective torque is the robot's total over its four wheels.
+PAPER = {"displacement_difference_pct": 6.58, "mean_torque_total_Nm": 0.133}
 
 
 def _read(path: Path, *, drive: str, required: bool = True) -> dict | None:
@@ -111,13 +113,14 @@ def study_figure(summary: pd.DataFrame) -> bytes:
     ax1.set_ylim(vals.min() - 0.05 * span, vals.max() + 0.45 * span)  # room for the legend on top
     ax1.legend(fontsize=9, loc="upper left")
     ax1.grid(True, axis="y", alpha=0.3)
-    ax2.bar(x, summary["mean_torque_Nm"], 0.6, color="#2ca02c", label="fitted mean torque")
-    ax2.axhline(PAPER["mean_torque_Nm"], color="k", ls="--", lw=1, label="paper: 0.133 N·m")
+    ax2.bar(x, summary["mean_torque_total_Nm"], 0.6, color="#2ca02c",
+            label="fitted mean torque, four wheels")
+    ax2.axhline(PAPER["mean_torque_total_Nm"], color="k", ls="--", lw=1, label="paper: 0.133 N·m")
     ax2.set_xticks(x, ids, rotation=30 if n > 2 else 0, ha="right" if n > 2 else "center")
     ax2.set_ylabel("effective torque [N·m]")
     ax2.set_title("Fitted effective torque")
-    top = np.nanmax(np.r_[summary["mean_torque_Nm"].to_numpy(float), PAPER["mean_torque_Nm"]])
-    bottom = min(0.0, np.nanmin(np.r_[summary["mean_torque_Nm"].to_numpy(float), 0.0]))
+    top = np.nanmax(np.r_[summary["mean_torque_total_Nm"].to_numpy(float), PAPER["mean_torque_total_Nm"]])
+    bottom = min(0.0, np.nanmin(np.r_[summary["mean_torque_total_Nm"].to_numpy(float), 0.0]))
     ax2.set_ylim(bottom, top * 1.4)
     ax2.legend(fontsize=9, loc="upper left")
     ax2.grid(True, axis="y", alpha=0.3)
