@@ -74,3 +74,16 @@ def write_csv(path: str | Path, frame: pd.DataFrame, *, float_format: str = "%.9
 def read_json(path: str | Path) -> dict:
     with open(path, encoding="utf-8") as fh:
         return json.load(fh)
+
+
+def read_json_object(path: str | Path, *, drive: str | None = None) -> dict:
+    """Read a JSON file that must hold an object; a PipelineError naming the file otherwise."""
+    from pipeline.errors import PipelineError
+
+    try:
+        data = read_json(path)
+    except (OSError, json.JSONDecodeError) as exc:
+        raise PipelineError(f"cannot read JSON: {exc}", drive=drive, file=path) from None
+    if not isinstance(data, dict):
+        raise PipelineError("expected a JSON object", drive=drive, file=path)
+    return data

@@ -17,7 +17,7 @@ import yaml
 
 from pipeline.cli import run_stage, stage_parser
 from pipeline.errors import PipelineError
-from pipeline.io import atomic_path, read_json
+from pipeline.io import atomic_path, read_json_object
 from pipeline.plots import FIGURES
 
 PHASES = ("rest", "accelerate", "cruise", "brake")
@@ -321,13 +321,7 @@ def read_figures(plots_dir: str | Path, *, drive: str) -> dict[str, bytes]:
 
 
 def _read_json(path: str | Path, *, drive: str) -> dict:
-    try:
-        data = read_json(path)
-    except (OSError, json.JSONDecodeError) as exc:
-        raise PipelineError(f"cannot read JSON: {exc}", drive=drive, file=path) from None
-    if not isinstance(data, dict):
-        raise PipelineError("expected a JSON object", drive=drive, file=path)
-    return data
+    return read_json_object(path, drive=drive)
 
 
 def main(argv: Sequence[str] | None = None) -> None:

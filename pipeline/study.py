@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import html
 import io
-import json
 from pathlib import Path
 from typing import Sequence
 
@@ -24,7 +23,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from pipeline.cli import run_stage, stage_parser  # noqa: E402
 from pipeline.errors import PipelineError  # noqa: E402
-from pipeline.io import atomic_path, read_json, write_csv  # noqa: E402
+from pipeline.io import atomic_path, read_json_object, write_csv  # noqa: E402
 from pipeline.report import CSS, format_value, png_data_uri, unit_of  # noqa: E402
 
 # summary column -> (source file, key)
@@ -52,13 +51,7 @@ def _read(path: Path, *, drive: str, required: bool = True) -> dict | None:
             raise PipelineError("result missing (expected the drive's stages to have run)",
                                 drive=drive, file=path)
         return None
-    try:
-        data = read_json(path)
-    except (OSError, json.JSONDecodeError) as exc:
-        raise PipelineError(f"cannot read JSON: {exc}", drive=drive, file=path) from None
-    if not isinstance(data, dict):
-        raise PipelineError("expected a JSON object", drive=drive, file=path)
-    return data
+    return read_json_object(path, drive=drive)
 
 
 def summary_row(results_dir: str | Path, drive_id: str) -> dict:
