@@ -50,12 +50,14 @@ class SlipParams:
     cruise_accel_mps2: float = 0.08  # |d|v_cmd|/dt| below this while moving: cruise
     min_phase_s: float = 0.2         # shorter phase segments are merged into a neighbour
     accel_window_s: float = 0.2      # window of the local fit giving d|v_cmd|/dt
+    track_accel_window_s: float = 0.5  # window of the local fit giving dv_track/dt
 
     @staticmethod
     def from_config(params: Mapping) -> "SlipParams":
         section = dict(params.get("slip") or {})
         known = {k: section[k] for k in ("rest_speed_mps", "cruise_accel_mps2", "min_phase_s",
-                                         "accel_window_s") if k in section}
+                                         "accel_window_s", "track_accel_window_s")
+                 if k in section}
         return SlipParams(**known)
 
 
@@ -80,16 +82,22 @@ def _segment_duration(seg, t: np.ndarray) -> float:
 
 
 def classify_phases(t_s: np.ndarray, v_cmd_mps: np.ndarray, dv_cmd_mps2: np.ndarray,
-                    v_track_mps: np.ndarray, params: SlipParams = SlipParams()) -> np.ndarray:
+                    v_track_mps: np.ndarray, params: SlipParams = SlipParams(),
+                    dv_track_mps2: np.ndarray | None = None) -> np.ndarray:
     """Label each sample ``rest``, ``accelerate``, ``cruise`` or ``brake``.
 
-    The rule:
+    ``cruise`` is where *both* speeds are steady: the body has caught up with the wheels. The
+    rule:
 
     1. ``rest`` where ``|v_cmd|`` and ``v_track`` are both below ``rest_speed_mps``;
     2. otherwise, from the rate of the commanded speed magnitude ``d|v_cmd|/dt``:
        ``accelerate`` above ``+cruise_accel_mps2``, ``brake`` below ``-cruise_accel_mps2``,
        ``cruise`` in between;
-    3. against flicker, the shortest segment lasting less than ``min_phase_s`` is merged into
+    3. a sample still ``cruise`` whose tracked speed is changing, ``dv_track/dt`` above
+       ``+cruise_accel_mps2`` (below ``-cruise_accel_mps2``), becomes ``accelerate``
+       (``brake``): the body still catching up after a spin-up, or sliding on after the wheels
+       have stopped (without ``dv_track_mps2`` this step is skipped);
+    4. against flicker, the shortest segment lasting less than ``min_phase_s`` is merged into
        its neighbours (both, when they carry the same label, else the longer one), repeatedly,
        until every segment lasts at least ``min_phase_s`` (or one segment is left).
 
@@ -112,6 +120,11 @@ def classify_phases(t_s: np.ndarray, v_cmd_mps: np.ndarray, dv_cmd_mps2: np.ndar
     vt = np.asarray(v_track_mps, dtype=float)
     labels = np.where(dv > params.cruise_accel_mps2, "accelerate",
                       np.where(dv < -params.cruise_accel_mps2, "brake", "cruise")).astype(object)
+    if dv_track_mps2 is not None:
+        dvt = np.asarray(dv_track_mps2, dtype=float)
+        steady_cmd = labels == "cruise"
+        labels[steady_cmd & (dvt > params.cruise_accel_mps2)] = "accelerate"
+        labels[steady_cmd & (dvt < -params.cruise_accel_mps2)] = "brake"
     labels[(vc < params.rest_speed_mps) & ~(vt >= params.rest_speed_mps)] = "rest"
     segs = _segments(list(labels))
     while len(segs) > 1:
@@ -260,7 +273,9 @@ def slip_table(trajectory: pd.DataFrame, commanded: pd.DataFrame,
     # rate of the commanded speed magnitude, on the log grid, for the phase rule
     dv_log = rate_of(t_log, np.abs(v_log), window_s=params.accel_window_s)
     dv_cmd = np.interp(t, t_log, dv_log)
-    phase = classify_phases(t, v_cmd, dv_cmd, v_track, params)
+    # rate of the tracked speed (over a longer window: the tracked speed is the noisier one)
+    dv_track = rate_of(t, v_track, window_s=params.track_accel_window_s)
+    phase = classify_phases(t, v_cmd, dv_cmd, v_track, params, dv_track_mps2=dv_track)
     return pd.DataFrame({
         "t_s": t,
         "s_track_m": s_track - s_track[0],

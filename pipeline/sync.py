@@ -56,6 +56,9 @@ class SyncParams:
     min_correlation: float = 0.5        # weakest acceptable coarse correlation peak
     coarse_step_s: float = 0.01         # grid of the coarse cross-correlation
     refine_range_s: float = 0.1         # half-width of the fine scan around the coarse offset
+    onset_reach_wheels_m: float = 0.005  # start-of-motion fit window of the wheels (distance)
+    onset_reach_body_m: float = 0.04    # start-of-motion fit window of the marker (distance)
+    edge_tolerance_s: float = 0.04      # slip fit vs start-of-motion match: beyond, slip failed
     smooth_window_s: float | None = 0.25  # Savitzky-Golay window of the tracked speed
     smooth_polyorder: int = 3
 
@@ -64,7 +67,8 @@ class SyncParams:
         sync = dict(params.get("sync") or {})
         traj = dict(params.get("trajectory") or {})
         fields = {k: sync[k] for k in ("max_offset_s", "motion_threshold_mps", "min_correlation",
-                                       "coarse_step_s", "refine_range_s") if k in sync}
+                                       "coarse_step_s", "refine_range_s", "onset_reach_wheels_m",
+                                       "onset_reach_body_m", "edge_tolerance_s") if k in sync}
         if "savgol_window_s" in traj:
             fields["smooth_window_s"] = traj["savgol_window_s"]
         if "savgol_polyorder" in traj:
@@ -84,6 +88,11 @@ class SyncResult:
     speed_gain: float | None = None        # g of the fine model
     slip_accel_coef_s: float | None = None  # k of the fine model (s)
     n_samples: int | None = None
+    slip_fit_offset_s: float | None = None   # the slip-model least squares alone
+    slip_fit_uncertainty_s: float | None = None
+    onset_offset_s: float | None = None      # the start-of-motion match alone
+    onset_uncertainty_s: float | None = None
+    edge_spread_s: float | None = None       # |slip fit - start-of-motion match|
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -166,11 +175,112 @@ def _effective_fraction(residual: np.ndarray) -> float:
     return 1.0 / (1.0 + 2.0 * total)
 
 
+ONSET_PRE_S = 1.5   # rest before the start of motion that enters the onset fit (s)
+
+
+def motion_onset(t_s: np.ndarray, s_m: np.ndarray, *, reach_m: float, pre_s: float = ONSET_PRE_S,
+                 step_s: float = FINE_STEP_S) -> tuple[float, float] | None:
+    """Time at which a displacement signal at rest starts to move, by a hinge fit.
+
+    The samples from ``pre_s`` before until the first sample ``reach_m`` away from the rest
+    level are fitted by ``c + p (t - t0)_+^2``: at rest before ``t0``, then constant
+    acceleration (the leading term of an abrupt start and of a speed ramp alike). ``t0`` is
+    scanned in ``step_s`` steps, ``c``, ``p`` solved linearly; a parabola through the three
+    best costs refines it.
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (n,)
+        Increasing times (s).
+    s_m : ndarray, shape (n,)
+        Displacement along the direction of motion (m), at rest at the start.
+    reach_m : float
+        Distance from rest that ends the fitted window.
+
+    Returns
+    -------
+    (t0_s, stderr_s) or None
+        The onset and its standard error from the cost's curvature (None: never moves
+        ``reach_m``, or no rest before the motion).
+    """
+    t = np.asarray(t_s, dtype=float)
+    s = np.asarray(s_m, dtype=float)
+    rest = t < t[0] + 0.3
+    s_rest = float(np.median(s[rest])) if rest.sum() >= 3 else float(s[0])
+    far = np.nonzero(np.abs(s - s_rest) >= reach_m)[0]
+    if far.size == 0 or far[0] < 3 or t[far[0]] - t[0] < 0.3:
+        return None
+    if np.ptp(s[rest]) > 0.25 * reach_m:      # not at rest at the start
+        return None
+    i_end = int(far[0])
+    sel = (t >= t[i_end] - pre_s) & (t <= t[i_end])
+    ts, ss = t[sel], (s[sel] - s_rest) * np.sign(s[i_end] - s_rest)
+    grid = np.arange(ts[0], ts[-1], step_s)
+    if grid.size < 3:
+        return None
+    costs = np.empty(grid.size)
+    for j, t0 in enumerate(grid):
+        tau = np.clip(ts - t0, 0.0, None)
+        X = np.stack([np.ones_like(ts), tau ** 2], axis=1)
+        coef, *_ = np.linalg.lstsq(X, ss, rcond=None)
+        r = ss - X @ coef
+        costs[j] = float(np.dot(r, r))
+    i = int(np.argmin(costs))
+    t0 = float(grid[i])
+    stderr = float(pre_s)
+    if 0 < i < grid.size - 1:
+        c0, c1, c2 = costs[i - 1], costs[i], costs[i + 1]
+        denom = c0 - 2 * c1 + c2
+        if denom > 0:
+            t0 = float(grid[i] + 0.5 * step_s * (c0 - c2) / denom)
+            sigma2 = c1 / max(ts.size - 3, 1)
+            stderr = math.sqrt(2.0 * sigma2 / (denom / step_s ** 2)) if c1 > 0 else 0.0
+    return t0, stderr
+
+
+def along_track(x_m: np.ndarray, y_m: np.ndarray, reach_m: float) -> np.ndarray:
+    """Displacement of positions along the direction from the first position to the first one
+    ``reach_m`` away (linear in the positions, so noise keeps zero mean; m)."""
+    x = np.asarray(x_m, dtype=float)
+    y = np.asarray(y_m, dtype=float)
+    d = np.hypot(x - x[0], y - y[0])
+    far = np.nonzero(d >= reach_m)[0]
+    if far.size == 0:
+        return d
+    j = int(far[0])
+    ux, uy = (x[j] - x[0]) / d[j], (y[j] - y[0]) / d[j]
+    return (x - x[0]) * ux + (y - y[0]) * uy
+
+
+def onset_offset(t_video_s, x_m, y_m, t_log_s, s_cmd_m, *, reach_body_m: float = 0.04,
+                 reach_wheels_m: float = 0.005) -> tuple[float, float] | None:
+    """Offset matching the start of motion of the marker (video) with that of the wheels (log).
+
+    The body cannot move before the wheels turn, and once they drive it, it moves: the traction
+    force appears with the first wheel slip, whatever the size of the later spin-up. So the two
+    onsets (:func:`motion_onset`) are the same instant, ``offset = t0_log - t0_video``.
+
+    Returns
+    -------
+    (offset_s, stderr_s) or None
+        None when either recording does not start at rest or never moves far enough.
+    """
+    tv = np.asarray(t_video_s, dtype=float)
+    body = motion_onset(tv, along_track(x_m, y_m, reach_body_m), reach_m=reach_body_m)
+    wheels = motion_onset(np.asarray(t_log_s, dtype=float), np.abs(np.asarray(s_cmd_m, float)),
+                          reach_m=reach_wheels_m)
+    if body is None or wheels is None:
+        return None
+    return wheels[0] - body[0], math.hypot(wheels[1], body[1])
+
+
 def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
                     max_offset_s: float = 10.0, motion_threshold_mps: float = 0.03,
                     min_correlation: float = 0.5, coarse_step_s: float = 0.01,
                     refine_range_s: float = 0.1, smooth_window_s: float | None = 0.25,
-                    smooth_polyorder: int = 3, drive: str | None = None) -> SyncResult:
+                    smooth_polyorder: int = 3, x_m=None, y_m=None,
+                    onset_reach_wheels_m: float = 0.005, onset_reach_body_m: float = 0.04,
+                    edge_tolerance_s: float = 0.04, drive: str | None = None) -> SyncResult:
     """Estimate ``offset_s = t_log - t_video`` from the tracked and the commanded speed.
 
     Parameters
@@ -195,11 +305,18 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
     smooth_window_s, smooth_polyorder :
         Savitzky-Golay smoothing the tracked speed went through; applied to the commanded speed
         so that both have the same shape (``None``: no smoothing).
+    x_m, y_m : array_like, shape (n,), optional
+        Tracked positions (m) at ``t_video_s``; with them the start of motion is matched too
+        (:func:`onset_offset`), and it replaces the slip fit when the two differ by more than
+        ``edge_tolerance_s`` (a spin-up the slip model cannot explain).
+    onset_reach_wheels_m, onset_reach_body_m, edge_tolerance_s : float
+        See :func:`onset_offset` and above.
 
     Returns
     -------
     SyncResult
-        ``offset_s``, ``method='xcorr+slip-lsq'``, ``uncertainty_s`` and diagnostics.
+        ``offset_s``, ``method`` (``xcorr+slip-lsq``, or ``xcorr+onset`` when the start of
+        motion decided), ``uncertainty_s`` and diagnostics (both edge estimates, their spread).
 
     Raises
     ------
@@ -211,6 +328,10 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
     vt = np.asarray(v_track_mps, dtype=float)
     ok = np.isfinite(tv) & np.isfinite(vt)
     tv, vt = tv[ok], vt[ok]
+    have_xy = x_m is not None and y_m is not None
+    if have_xy:
+        xs = np.asarray(x_m, dtype=float)[ok]
+        ys = np.asarray(y_m, dtype=float)[ok]
     tl = np.asarray(t_log_s, dtype=float)
     vc = np.abs(np.asarray(v_cmd_mps, dtype=float))
     okl = np.isfinite(tl) & np.isfinite(vc)
@@ -303,9 +424,25 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
     else:
         # profile cost of n samples has curvature 2 * sum(J^2); var = sigma^2 / sum(J^2)
         uncertainty = math.sqrt(2.0 * sigma2 / curvature)
-    return SyncResult(offset_s=o_best, method="xcorr+slip-lsq", uncertainty_s=float(uncertainty),
-                      coarse_offset_s=o_coarse, correlation=corr, speed_gain=float(coef[0]),
-                      slip_accel_coef_s=float(coef[1]), n_samples=int(n))
+    result = dict(offset_s=o_best, method="xcorr+slip-lsq", uncertainty_s=float(uncertainty),
+                  coarse_offset_s=o_coarse, correlation=corr, speed_gain=float(coef[0]),
+                  slip_accel_coef_s=float(coef[1]), n_samples=int(n), slip_fit_offset_s=o_best,
+                  slip_fit_uncertainty_s=float(uncertainty))
+    # 3. the start of motion: a pure timing feature, whatever the slip
+    onset = (onset_offset(tv, xs, ys, tl, s_log, reach_body_m=onset_reach_body_m,
+                          reach_wheels_m=onset_reach_wheels_m) if have_xy else None)
+    if onset is not None and abs(onset[0] - o_coarse) <= max_offset_s:
+        o_on, se_on = onset
+        spread = abs(o_best - o_on)
+        result.update(onset_offset_s=float(o_on), onset_uncertainty_s=float(se_on),
+                      edge_spread_s=float(spread))
+        if spread > edge_tolerance_s:
+            log.warning("slip fit (%.4f s) and start of motion (%.4f s) disagree by %.3f s: "
+                        "the slip model cannot explain the start; using the start of motion",
+                        o_best, o_on, spread)
+            result.update(offset_s=float(o_on), method="xcorr+onset",
+                          uncertainty_s=float(max(se_on, edge_tolerance_s / 2)))
+    return SyncResult(**result)
 
 
 def sync_from_meta(meta: Mapping) -> SyncResult | None:
@@ -317,10 +454,11 @@ def sync_from_meta(meta: Mapping) -> SyncResult | None:
 
 
 def tracked_speed(meta: Mapping, track: pd.DataFrame, *, window_s: float, polyorder: int
-                  ) -> tuple[np.ndarray, np.ndarray]:
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Tracked speed on the video clock, as the trajectory stage computes it.
 
-    Returns ``(t_video_s, v_mps)``, visible frames only.
+    Returns ``(t_video_s, v_mps, x_m, y_m)``, visible frames only (positions unsmoothed, in
+    the calibration's world frame).
     """
     from pipeline.calibration import calibration_from_meta
     from pipeline.trajectory import smooth_trajectory, track_to_world
@@ -329,7 +467,8 @@ def tracked_speed(meta: Mapping, track: pd.DataFrame, *, window_s: float, polyor
     smooth = smooth_trajectory(world["t_video_s"].to_numpy(float), world["x_m"].to_numpy(float),
                                world["y_m"].to_numpy(float), window_s=window_s,
                                polyorder=polyorder)
-    return world["t_video_s"].to_numpy(float), smooth["v_mps"].to_numpy(float)
+    return (world["t_video_s"].to_numpy(float), smooth["v_mps"].to_numpy(float),
+            world["x_m"].to_numpy(float), world["y_m"].to_numpy(float))
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -352,7 +491,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             if col not in commanded.columns:
                 raise PipelineError("missing column", drive=args.drive, file=args.commanded,
                                     key=col)
-        t_video, v_track = tracked_speed(meta, track, window_s=p.smooth_window_s or 0.25,
+        t_video, v_track, x_m, y_m = tracked_speed(meta, track, window_s=p.smooth_window_s or 0.25,
                                          polyorder=p.smooth_polyorder)
         try:
             result = estimate_offset(
@@ -364,6 +503,8 @@ def main(argv: Sequence[str] | None = None) -> None:
                 motion_threshold_mps=p.motion_threshold_mps, min_correlation=p.min_correlation,
                 coarse_step_s=p.coarse_step_s, refine_range_s=p.refine_range_s,
                 smooth_window_s=p.smooth_window_s, smooth_polyorder=p.smooth_polyorder,
+                x_m=x_m, y_m=y_m, onset_reach_wheels_m=p.onset_reach_wheels_m,
+                onset_reach_body_m=p.onset_reach_body_m, edge_tolerance_s=p.edge_tolerance_s,
                 drive=args.drive)
         except PipelineError as exc:
             raise exc.with_context(drive=args.drive, file=args.meta) from None

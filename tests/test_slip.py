@@ -61,9 +61,11 @@ def test_trapezoid_phase_segmentation():
     intervals = phase_intervals(table)
     assert [p for p, _, _ in intervals] == ["rest", "accelerate", "cruise", "brake", "rest"]
     bounds = {p: (a, b) for p, a, b in intervals[1:4]}
-    # true phase changes at 1.0, 2.0, 5.0, 5.8 s; the edges are found within 0.1 s
+    # true phase changes at 1.0, 2.0, 5.0, 5.8 s; the edges are found within 0.1 s, except the
+    # start of cruise: this drive's body speed jumps by 10 % at 2.0 s (the accelerating slip
+    # ends at once), and cruise needs a steady tracked speed over the rate window (0.5 s)
     assert bounds["accelerate"][0] == pytest.approx(1.0, abs=0.1)
-    assert bounds["cruise"][0] == pytest.approx(2.0, abs=0.1)
+    assert 1.95 <= bounds["cruise"][0] <= 2.0 + SlipParams().track_accel_window_s / 2 + 0.05
     assert bounds["brake"][0] == pytest.approx(5.0, abs=0.1)
     assert bounds["brake"][1] == pytest.approx(5.8, abs=0.1)
     # the intervals tile the span
@@ -168,3 +170,48 @@ def test_jitter_at_rest_adds_no_length():
     assert naive > 0.005  # the plain path length gains millimetres from jitter
     summary = slip_summary(slip_table(noisy, com))
     assert summary["displacement_difference_pct"] == pytest.approx(truth_pct, abs=0.1)
+
+
+def spin_up_drive(catch_up_s=1.2, slide_s=0.15, t_end=9.0, gain=1.01):
+    """Wheels reach 0.4 m/s within 0.2 s of 1.0 s; the body, friction-limited, needs
+    ``catch_up_s`` to follow (constant acceleration), cruises at ``0.4 / gain``, and slides
+    on for ``slide_s`` after the wheels stop braking at 6.0 .. 6.6 s."""
+    t_fine = np.arange(0.0, t_end, 0.0005)
+    v_w = np.interp(t_fine, [0, 1.0, 1.2, 6.0, 6.6, 99], [0, 0, 0.4, 0.4, 0, 0])
+    v_c = 0.4 / gain
+    v_b = np.interp(t_fine, [0, 1.0, 1.0 + catch_up_s, 6.0, 6.6 + slide_s, 99],
+                    [0, 0, v_c, v_c, 0, 0])
+    s_w, s_b = integrate(t_fine, v_w), integrate(t_fine, v_b)
+    from pipeline.wheels import rate_of
+    t_log = np.arange(0.0, t_end - 0.01, 0.02)
+    s_cmd = np.interp(t_log, t_fine, s_w)
+    commanded = pd.DataFrame({"t_s": t_log, "s_cmd_m": s_cmd, "v_cmd_mps": rate_of(t_log, s_cmd)})
+    t_traj = np.arange(0.3, t_end - 0.3, 1 / 30)
+    trajectory = pd.DataFrame({"t_s": t_traj, "s_m": np.interp(t_traj, t_fine, s_b),
+                               "v_mps": np.interp(t_traj, t_fine, v_b)})
+    return trajectory, commanded
+
+
+def test_cruise_waits_for_the_body_to_catch_up():
+    """Spin-up: the commanded speed is steady from 1.2 s, the body only from 2.2 s; cruise
+    starts when the body has caught up, and the velocity difference over cruise is the
+    steady ratio (1 %), not inflated by the catch-up."""
+    traj, com = spin_up_drive(catch_up_s=1.2, gain=1.01)
+    table = slip_table(traj, com)
+    intervals = phase_intervals(table)
+    assert [p for p, _, _ in intervals] == ["rest", "accelerate", "cruise", "brake", "rest"]
+    bounds = {p: (a, b) for p, a, b in intervals[1:4]}
+    assert bounds["cruise"][0] == pytest.approx(2.2, abs=0.1)
+    # a kink is seen up to half a rate window early
+    assert 6.0 - SlipParams().track_accel_window_s / 2 <= bounds["cruise"][1] <= 6.05
+    # the body's slide after the wheels stopped (6.6 .. 6.75 s) is braking, not cruise or rest
+    assert bounds["brake"][1] == pytest.approx(6.75, abs=0.1)
+    summary = slip_summary(table)
+    assert summary["velocity_difference_pct"] == pytest.approx(1.0, abs=0.05)
+    # the commanded-only rule would put the catch-up into cruise
+    dv = np.gradient(np.abs(table["v_cmd_mps"].to_numpy()), table["t_s"].to_numpy())
+    old = classify_phases(table["t_s"].to_numpy(), table["v_cmd_mps"].to_numpy(), dv,
+                          table["v_track_mps"].to_numpy())
+    sel = old == "cruise"
+    vc, vt = table["v_cmd_mps"].to_numpy()[sel], table["v_track_mps"].to_numpy()[sel]
+    assert 100 * (vc.mean() - vt.mean()) / vt.mean() > 2.0

@@ -17,7 +17,7 @@ R_NOMINAL = 0.064
 
 
 def slipping_drive(*, ramp_s=0.8, cruise_s=3.0, brake_s=0.5, v_mps=0.35, t_end_s=7.0,
-                   seed=0):
+                   seed=0, mu=0.7, torque_limit_Nm=None):
     """A straight drive with realistic slip, independent of the sync model.
 
     The wheels follow a trapezoid speed command through a first-order motor lag (30 ms); the
@@ -26,7 +26,8 @@ def slipping_drive(*, ramp_s=0.8, cruise_s=3.0, brake_s=0.5, v_mps=0.35, t_end_s
     radius 5.5 % below the nominal one. Returns a dense solution: ``t, theta(t) (rad),
     x_body(t) (m)``.
     """
-    m, N, mu, B, f_rr, r_e = 6.2, 61.0, 0.7, 12.0, 0.03, 0.0605
+    m, N, B, f_rr, r_e = 6.2, 61.0, 12.0, 0.03, 0.0605
+    wheel_inertia = 4 * 0.003    # kg m^2, four wheels: only with a torque limit
     t0 = 1.0
     knots_t = [0, t0, t0 + ramp_s, t0 + ramp_s + cruise_s, t0 + ramp_s + cruise_s + brake_s, 99]
     knots_v = [0, 0, v_mps, v_mps, 0, 0]
@@ -35,8 +36,15 @@ def slipping_drive(*, ramp_s=0.8, cruise_s=3.0, brake_s=0.5, v_mps=0.35, t_end_s
         omega, theta, v, x = y
         cmd = np.interp(t, knots_t, knots_v) / R_NOMINAL
         kappa = (omega * r_e - v) / max(abs(v), 0.02)
-        force = mu * N * np.tanh(B * kappa) - f_rr * N * np.tanh(v / 0.005)
-        return [(cmd - omega) / 0.03, omega, force / m, v]
+        traction = mu * N * np.tanh(B * kappa)
+        force = traction - f_rr * N * np.tanh(v / 0.005)
+        if torque_limit_Nm is None:
+            domega = (cmd - omega) / 0.03
+        else:   # P controller, saturating motor torque, wheels loaded by the traction force
+            torque = np.clip(wheel_inertia * (cmd - omega) / 0.03, -torque_limit_Nm,
+                             torque_limit_Nm)
+            domega = (torque - traction * r_e) / wheel_inertia
+        return [domega, omega, force / m, v]
 
     sol = solve_ivp(rhs, (0, t_end_s), [0, 0, 0, 0], max_step=0.002, dense_output=True,
                     rtol=1e-9, atol=1e-11)
@@ -44,7 +52,7 @@ def slipping_drive(*, ramp_s=0.8, cruise_s=3.0, brake_s=0.5, v_mps=0.35, t_end_s
 
 
 def signals(sol, *, offset_s, noise_m, seed, log_t0=1_700_000_000.0, fps=30.0,
-            window_s=0.25, t_end_s=7.0):
+            window_s=0.25, t_end_s=7.0, return_xy=False):
     """Wheel log (20 Hz, jittered, float32 angles) and tracked speed (fps, noisy positions)."""
     rng = np.random.default_rng(seed)
     t_sim_log = np.arange(0.1, t_end_s - 0.1, 0.05)
@@ -62,6 +70,8 @@ def signals(sol, *, offset_s, noise_m, seed, log_t0=1_700_000_000.0, fps=30.0,
     n = int(round(window_s * fps)) | 1
     vx = savgol_filter(x, n, 3, deriv=1, delta=1 / fps)
     vy = savgol_filter(y, n, 3, deriv=1, delta=1 / fps)
+    if return_xy:
+        return t_video, np.hypot(vx, vy), com, x, y
     return t_video, np.hypot(vx, vy), com
 
 
@@ -153,7 +163,9 @@ def test_cli_given_offset(tmp_path):
           "--commanded", str(tmp_path / "none.csv"), "--out-sync", str(out)])
     assert json.loads(out.read_text()) == {
         "offset_s": -0.5, "method": "given", "uncertainty_s": 0.0, "coarse_offset_s": None,
-        "correlation": None, "speed_gain": None, "slip_accel_coef_s": None, "n_samples": None}
+        "correlation": None, "speed_gain": None, "slip_accel_coef_s": None, "n_samples": None,
+        "slip_fit_offset_s": None, "slip_fit_uncertainty_s": None, "onset_offset_s": None,
+        "onset_uncertainty_s": None, "edge_spread_s": None}
 
 
 def test_truth_simulator_drive():
@@ -218,3 +230,39 @@ def test_cli_estimates_offset_from_track_and_commanded(tmp_path):
     out = json.loads((tmp_path / "sync.json").read_text())
     assert out["method"] == "xcorr+slip-lsq"
     assert abs(out["offset_s"] - offset) < 0.005
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_strong_spin_up_uses_the_start_of_motion(seed):
+    """A slippery floor (mu 0.05) and an abrupt start: the wheels reach speed in ~0.2 s, the
+    body needs over a second. The slip model cannot absorb that (it is off by a tenth of a
+    second and more); the start of motion, matched in the positions, still gives the offset."""
+    rng = np.random.default_rng(300 + seed)
+    v = rng.uniform(0.3, 0.45)
+    sol = slipping_drive(ramp_s=0.1, cruise_s=4.0, brake_s=0.6, v_mps=v, t_end_s=8.0,
+                         mu=0.05, torque_limit_Nm=0.5)
+    offset = 1_700_000_000.0 + rng.uniform(-1.5, 1.5)
+    tv, vt, com, x, y = signals(sol, offset_s=offset, noise_m=0.0003, seed=seed, t_end_s=8.0,
+                                return_xy=True)
+    speed_only = estimate_offset(tv, vt, com["t_s"], com["v_cmd_mps"], s_cmd_m=com["s_cmd_m"])
+    assert abs(speed_only.offset_s - offset) > 0.05        # the failure this guards against
+    res = estimate_offset(tv, vt, com["t_s"], com["v_cmd_mps"], s_cmd_m=com["s_cmd_m"],
+                          x_m=x, y_m=y)
+    assert res.method == "xcorr+onset"
+    # measured over seeds 0..9 (video covering the start): +14 .. +29 ms, biased late by the
+    # motor lag that rounds the wheels' start but not the friction-limited body's
+    assert abs(res.offset_s - offset) < 0.03
+    assert res.edge_spread_s > 0.04
+    assert abs(res.offset_s - offset) < 2 * res.uncertainty_s
+
+
+def test_positions_do_not_change_a_slip_free_start():
+    """Without spin-up the slip fit and the start of motion agree; the slip fit stays."""
+    sol = slipping_drive()
+    offset = 1_700_000_000.0 + 0.4321
+    tv, vt, com, x, y = signals(sol, offset_s=offset, noise_m=0.0003, seed=4, return_xy=True)
+    res = estimate_offset(tv, vt, com["t_s"], com["v_cmd_mps"], s_cmd_m=com["s_cmd_m"],
+                          x_m=x, y_m=y)
+    assert res.method == "xcorr+slip-lsq"
+    assert abs(res.offset_s - offset) < 0.005
+    assert abs(res.onset_offset_s - offset) < 0.02
