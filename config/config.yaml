@@ -46,12 +46,16 @@ sync:
   min_correlation: 0.5        # weakest acceptable coarse cross-correlation of the speeds
   coarse_step_s: 0.01         # grid step of the coarse cross-correlation
   refine_range_s: 0.1         # half-width of the fine least-squares scan around the coarse offset
+  onset_reach_wheels_m: 0.005 # start-of-motion fit of the wheels: samples until they are this far from rest
+  onset_reach_body_m: 0.04    # start-of-motion fit of the tracked marker: samples until it is this far from rest
+  edge_tolerance_s: 0.04      # slip fit and start-of-motion match further apart than this: the slip model failed
 
 slip:
   rest_speed_mps: 0.02        # both speeds below this: `rest`, slip ratio 0
   cruise_accel_mps2: 0.08     # |dv/dt| below this while moving: `cruise`
   min_phase_s: 0.2            # shorter phase segments are merged into a neighbour (no flicker)
   accel_window_s: 0.2         # window of the local fit giving d|v_cmd|/dt for the phase rule
+  track_accel_window_s: 0.5   # window of the local fit giving dv_track/dt (cruise only where the body is steady too)
 
 fit:
   knots_per_phase: 4          # torque profile knots placed inside each accelerate/cruise/brake phase

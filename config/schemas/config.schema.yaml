@@ -64,6 +64,9 @@ properties:
       min_correlation: {type: number, minimum: 0, maximum: 1, default: 0.5, description: weakest coarse normalised cross-correlation accepted as a match}
       coarse_step_s: {type: number, exclusiveMinimum: 0, default: 0.01, description: grid step of the coarse cross-correlation}
       refine_range_s: {type: number, exclusiveMinimum: 0, default: 0.1, description: half-width of the fine least-squares scan around the coarse offset}
+      onset_reach_wheels_m: {type: number, exclusiveMinimum: 0, default: 0.005, description: "start-of-motion fit of the commanded displacement uses the samples until it is this far from rest, m"}
+      onset_reach_body_m: {type: number, exclusiveMinimum: 0, default: 0.04, description: "start-of-motion fit of the tracked marker uses the frames until it is this far from rest, m"}
+      edge_tolerance_s: {type: number, exclusiveMinimum: 0, default: 0.04, description: "slip-model fit and start-of-motion match further apart than this: the slip model cannot explain the start (spin-up) and the start-of-motion match is used"}
   slip:
     type: object
     additionalProperties: false
@@ -72,6 +75,7 @@ properties:
       cruise_accel_mps2: {type: number, exclusiveMinimum: 0, default: 0.08, description: "|d|v_cmd|/dt| below this while moving: cruise; above: accelerate / brake"}
       min_phase_s: {type: number, minimum: 0, default: 0.2, description: phase segments shorter than this are merged into a neighbour}
       accel_window_s: {type: number, exclusiveMinimum: 0, default: 0.2, description: window of the local quadratic fit giving d|v_cmd|/dt}
+      track_accel_window_s: {type: number, exclusiveMinimum: 0, default: 0.5, description: "window of the local quadratic fit giving dv_track/dt; cruise needs |dv_track/dt| below cruise_accel_mps2 too"}
   fit:
     type: object
     additionalProperties: false
