@@ -21,7 +21,14 @@ estimated from the data by aligning the commanded speed (log clock) with the tra
    ``g`` and ``k`` are solved linearly (variable projection); a parabola through the three best
    points of the cost gives the sub-millisecond minimum.
 
-The uncertainty is the profile-likelihood standard error from the cost's curvature,
+3. **Start of motion** (with the tracked positions): a strong spin-up (wheels at speed long
+   before the body) is beyond the slip model, whose cost is then smallest a fifth of a second
+   off. The start is pure timing whatever the slip: the body starts when the wheels start
+   turning. :func:`onset_offset` matches the two starts (hinge fits of the displacements);
+   when it and the slip fit differ by more than ``edge_tolerance_s`` it is used instead
+   (method ``xcorr+onset``). Both estimates and their spread go into ``sync.json``.
+
+The uncertainty of the slip fit is the profile-likelihood standard error from the cost's curvature,
 ``sqrt(2 sigma^2 / SSR'')``, with ``sigma^2`` the residual variance and the sample count
 reduced to the effective number of independent residuals (their autocorrelation; smoothing
 correlates neighbouring samples).
