@@ -14,7 +14,7 @@ from pipeline.errors import PipelineError
 DRIVE_ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
 VIDEO_NAMES = ("video.mp4", "video.avi", "video.mov", "video.mkv")
 WHEEL_LOG_NAMES = ("wheels.csv", "wheels.bag", "wheels.mcap", "wheels")
-TRACKER_NAMES = ("tracker.txt", "tracker.trk")
+TRACKER_NAMES = ("tracker.txt", "tracker.trk", "tracker.trz")
 # results_dir/study/ holds the study-level outputs, so no drive may be called that.
 STUDY_DIR = "study"
 

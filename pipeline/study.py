@@ -96,7 +96,7 @@ def study_figure(summary: pd.DataFrame) -> bytes:
     ax1.axhline(PAPER["displacement_difference_pct"], color="#d62728", ls="--", lw=1,
                 label="paper: 6.58 % distance difference")
     ax1.axhline(0, color="k", lw=0.6)
-    ax1.set_xticks(x, ids, rotation=30 if n > 4 else 0, ha="right" if n > 4 else "center")
+    ax1.set_xticks(x, ids, rotation=30 if n > 2 else 0, ha="right" if n > 2 else "center")
     ax1.set_ylabel("difference [%]")
     ax1.set_title("Slip and model error per drive")
     vals = np.r_[summary["displacement_difference_pct"].to_numpy(float),
