@@ -175,3 +175,14 @@ def test_study_is_a_reserved_name(tmp_path):
     write_drive_folder(tmp_path, "study")
     with pytest.raises(PipelineError, match="'study' is reserved"):
         discover_drives(tmp_path)
+
+
+def test_slurm_executor_plans_the_same_workflow(tmp_path):
+    """The SLURM executor plugin (from the lock) plans every job with its declared resources."""
+    raw = tmp_path / "raw"
+    write_drive_folder(raw, "alpha")
+    proc = run_snakemake(["--executor", "slurm", "--jobs", "8", "-n", "--default-resources",
+                          "slurm_account=lab", "slurm_partition=cpu"], raw, tmp_path / "results")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    text = proc.stdout + proc.stderr
+    assert "rule track:" in text and "mem_mb=2000" in text and "runtime=60" in text
