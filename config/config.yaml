@@ -26,7 +26,8 @@ tracking:
   reacquire_score: 0.8        # after a lost frame, the score a match needs to end the loss
   template_update_low: 0.80   # replace the template only on fair matches, between these two scores
   template_update_high: 0.95
-  lk_model: affine            # sub-pixel alignment warp: affine (size/perspective may change) | scale | translation
+  lk_model: affine            # sub-pixel alignment warp: affine (size/perspective may change) | similarity | scale | translation
+  lk_plane: true              # with a homography calibration, align in the calibration plane (exact perspective)
   template_scale: 1.6         # template half-size, in marker radii
   subpixel: lk                # lk (key-template alignment) | quadratic | gaussian | centroid
   lk_iterations: 12           # Lucas-Kanade iterations per frame (at most)

@@ -44,7 +44,7 @@ log = logging.getLogger("slipstudy.track")
 TRACK_COLUMNS = ["frame", "t_video_s", "u_px", "v_px", "score", "lost"]
 _LK_MAX_POINTS = 1500      # sample points of the sub-pixel alignment, at most
 _LK_STEP_TOL_PX = 0.003    # the alignment has converged when a step is shorter than this
-_LK_PARAMS = {"affine": 6, "scale": 4, "translation": 2}   # warp models of the alignment
+_LK_MODELS = {"affine": 3, "similarity": 2, "scale": 1, "translation": 0}   # alignment warps
 _MAX_SHAPE_CHANGE = 3.0    # an affine shape scaling by more than this is implausible: kept
 _COARSE_RADIUS_PX = 10.0   # markers larger than this are searched coarse-to-fine
 SUBPIXEL_METHODS = ("lk", "quadratic", "gaussian", "centroid")
@@ -90,6 +90,10 @@ class TrackingParams:
         Standard deviation of grey levels (0-255) the key-frame patch around the click must
         reach: below it there is no marker to track there (a click on bare floor, or a frame
         where the marker is hidden), and following that patch would invent a track.
+    lk_plane : bool
+        With a homography calibration, align the marker in the calibration's plane (the
+        marker lies flat, parallel to it): the view's perspective is then exact, where an
+        affine warp of the image leaves ~0.1 px of error on oblique views.
     snap_start : bool
         Move the click of ``marker.center_px`` to the marker's centre of point symmetry
         (:func:`snap_to_symmetry_centre`), so a click a fraction of a pixel off does not
@@ -110,13 +114,14 @@ class TrackingParams:
     progress_min_frames: int = 300
     min_template_contrast: float = 8.0
     snap_start: bool = False
+    lk_plane: bool = True
 
     def __post_init__(self) -> None:
         if self.subpixel not in SUBPIXEL_METHODS:
             raise PipelineError(f"expected one of {', '.join(SUBPIXEL_METHODS)}, got "
                                 f"{self.subpixel!r}", key="tracking.subpixel")
-        if self.lk_model not in _LK_PARAMS:
-            raise PipelineError(f"expected one of {', '.join(_LK_PARAMS)}, got {self.lk_model!r}",
+        if self.lk_model not in _LK_MODELS:
+            raise PipelineError(f"expected one of {', '.join(_LK_MODELS)}, got {self.lk_model!r}",
                                 key="tracking.lk_model")
         if not self.template_update_low <= self.template_update_high:
             raise PipelineError("expected template_update_low <= template_update_high",
@@ -289,15 +294,28 @@ class Template:
         The key-frame patch, centred at the marked point (n odd).
     radius_px : float
         Marker radius; the refinement weights pixels within ``1.6 * radius_px`` of the centre.
+    key_source : ndarray, shape (m, m), float32, optional
+        A wider key-frame patch around the same centre (for re-shaping the search template).
+    centre_px : (float, float), optional
+        The key patch's centre in the image (canvas) coordinates; needed with ``plane``.
+    plane : ndarray (3, 3), optional
+        Homography from the image (canvas) to the marker's plane (the calibration's, in any
+        unit): the alignment then runs in that plane, where a flat round marker is round and
+        its motion is a rigid motion, so the perspective of the view is modelled exactly
+        (an affine warp of the image is not: it leaves ~0.1 px of error on oblique views,
+        since the image of the marker's centre is not the centre of its image ellipse).
     """
 
     def __init__(self, key_patch: np.ndarray, radius_px: float,
-                 key_source: np.ndarray | None = None):
+                 key_source: np.ndarray | None = None, *,
+                 centre_px: tuple[float, float] = (0.0, 0.0), plane: np.ndarray | None = None):
         import cv2
 
         self.size = key_patch.shape[0]
         self.key_source = (key_patch if key_source is None else key_source).astype(np.float32)
         self.shape = np.eye(2)   # affine shape of the marker now, relative to the key frame
+        self.c0 = (float(centre_px[0]), float(centre_px[1]))
+        self.at = self.c0        # where the shape was last measured (image canvas, px)
         self.half = (self.size - 1) / 2.0
         self.key = key_patch.astype(np.float32)
         self.radius_px = radius_px
@@ -329,6 +347,54 @@ class Template:
         self.key_s = self._normalise_pts(self.key.ravel()[inside].astype(np.float64))
         self.gx_s = gx.ravel()[inside].astype(np.float64)
         self.gy_s = gy.ravel()[inside].astype(np.float64)
+        # The alignment's coordinates: the marker's plane, scaled to ~pixels at the key
+        # position and centred there; or the image itself (R = identity).
+        self.plane = plane is not None
+        self.Hn = np.eye(3)
+        if plane is not None:
+            P = np.asarray(plane, np.float64)
+            J = _homography_jacobian(P, *self.c0)
+            X0 = _apply_h3(P, *self.c0)
+            k = 1.0 / math.sqrt(abs(np.linalg.det(J)))
+            self.Hn = np.array([[k, 0, -k * X0[0]], [0, k, -k * X0[1]], [0, 0, 1.0]]) @ P
+            X, Y = _apply_h3(self.Hn, self.c0[0] + self.px, self.c0[1] + self.py)
+            self.px, self.py = X, Y   # the samples' plane coordinates (key centre at 0)
+            # template gradient in plane coordinates: (dx/dX)^T grad_x T at each sample
+            Rm = np.linalg.inv(self.Hn)
+            wz = Rm[2, 0] * X + Rm[2, 1] * Y + Rm[2, 2]
+            xs, ys = self.c0[0] + xx.ravel()[inside], self.c0[1] + yy.ravel()[inside]
+            dxdX = (Rm[0, 0] - xs * Rm[2, 0]) / wz
+            dxdY = (Rm[0, 1] - xs * Rm[2, 1]) / wz
+            dydX = (Rm[1, 0] - ys * Rm[2, 0]) / wz
+            dydY = (Rm[1, 1] - ys * Rm[2, 1]) / wz
+            self.gx_s, self.gy_s = (dxdX * self.gx_s + dydX * self.gy_s,
+                                    dxdY * self.gx_s + dydY * self.gy_s)
+        self.R = np.linalg.inv(self.Hn)
+
+    def to_plane(self, u: float, v: float) -> tuple[float, float]:
+        """Image canvas px -> the alignment's plane coordinates."""
+        if not self.plane:
+            return float(u), float(v)
+        X, Y = _apply_h3(self.Hn, u, v)
+        return float(X), float(Y)
+
+    def to_image(self, X: float, Y: float) -> tuple[float, float]:
+        """The alignment's plane coordinates -> image canvas px."""
+        if not self.plane:
+            return float(X), float(Y)
+        u, v = _apply_h3(self.R, X, Y)
+        return float(u), float(v)
+
+    def image_shape(self) -> np.ndarray:
+        """The current shape as seen in the image: the Jacobian (2, 2) at the key centre of the
+        map from key-frame image offsets to the current image (``shape`` itself without a
+        plane)."""
+        if not self.plane:
+            return self.shape
+        X, Y = self.to_plane(*self.at)
+        W = np.array([[self.shape[0, 0], self.shape[0, 1], X],
+                      [self.shape[1, 0], self.shape[1, 1], Y], [0, 0, 1.0]])
+        return _homography_jacobian(self.R @ W @ self.Hn, *self.c0)
 
     @staticmethod
     def _normalise_pts(values: np.ndarray) -> np.ndarray:
@@ -340,7 +406,7 @@ class Template:
         sampled from the key frame's wider neighbourhood (so shrinking adds no border)."""
         import cv2
 
-        Ainv = np.linalg.inv(self.shape)
+        Ainv = np.linalg.inv(self.image_shape())
         cs = (self.key_source.shape[0] - 1) / 2.0
         c = np.array([self.half, self.half])
         M = np.hstack([Ainv, (np.array([cs, cs]) - Ainv @ c)[:, None]])
@@ -364,6 +430,20 @@ class Template:
         d = patch - m
         s = math.sqrt(float((d * d * w).sum() / w.sum())) or 1.0
         return d / s
+
+
+def _apply_h3(H: np.ndarray, u, v):
+    """Apply a homography (3, 3) to points (scalars or arrays)."""
+    w = H[2, 0] * u + H[2, 1] * v + H[2, 2]
+    return (H[0, 0] * u + H[0, 1] * v + H[0, 2]) / w, (H[1, 0] * u + H[1, 1] * v + H[1, 2]) / w
+
+
+def _homography_jacobian(H: np.ndarray, u: float, v: float) -> np.ndarray:
+    """The Jacobian (2, 2) of the homography ``H`` at (u, v)."""
+    x, y = _apply_h3(H, u, v)
+    w = H[2, 0] * u + H[2, 1] * v + H[2, 2]
+    return np.array([[H[0, 0] - x * H[2, 0], H[0, 1] - x * H[2, 1]],
+                     [H[1, 0] - y * H[2, 0], H[1, 1] - y * H[2, 1]]]) / w
 
 
 # --------------------------------------------------------------------------------------
@@ -523,8 +603,14 @@ def _bilinear(img, x, y):
             + fy * ((1 - fx) * img[y0 + 1, x0] + fx * img[y0 + 1, x0 + 1]))
 
 @numba.njit(cache=True)
-def _lk_loop(img, mapx, mapy, use_map, px, py, key, gx, gy, u, v, A, iterations, tol, n_par):
-    """Inverse-compositional LK of W(x) = A x + (u, v); n_par = 2 (translation) or 6."""
+def _lk_loop(img, mapx, mapy, use_map, R, px, py, key, gx, gy, u, v, A, iterations, tol, model):
+    """Inverse-compositional LK of the warp ``W(X) = A X + (u, v)`` in the plane coordinates
+    ``X`` of the samples; a sample is read in the image at ``R W(X)`` (``R``, 3x3: plane ->
+    image canvas, a homography; the identity aligns in the image itself).
+
+    ``model``: 0 translation, 1 per-axis scale, 2 similarity, 3 affine.
+    """
+    n_par = (2, 4, 4, 6)[model]
     n = px.shape[0]
     vals = np.empty(n)
     err = np.empty(n)
@@ -533,12 +619,15 @@ def _lk_loop(img, mapx, mapy, use_map, px, py, key, gx, gy, u, v, A, iterations,
     for k in range(n):
         J[k, 0] = gx[k]
         J[k, 1] = gy[k]
-        if n_par == 6:
+        if model == 3:
             J[k, 2] = gx[k] * px[k]
             J[k, 3] = gx[k] * py[k]
             J[k, 4] = gy[k] * px[k]
             J[k, 5] = gy[k] * py[k]
-        elif n_par == 4:
+        elif model == 2:
+            J[k, 2] = gx[k] * px[k] + gy[k] * py[k]
+            J[k, 3] = -gx[k] * py[k] + gy[k] * px[k]
+        elif model == 1:
             J[k, 2] = gx[k] * px[k]
             J[k, 3] = gy[k] * py[k]
     a11, a12, a21, a22 = A[0, 0], A[0, 1], A[1, 0], A[1, 1]
@@ -546,8 +635,11 @@ def _lk_loop(img, mapx, mapy, use_map, px, py, key, gx, gy, u, v, A, iterations,
     for it in range(iterations):
         m = 0.0
         for k in range(n):   # sample the warped template footprint, normalise
-            x = u + a11 * px[k] + a12 * py[k]
-            y = v + a21 * px[k] + a22 * py[k]
+            X = u + a11 * px[k] + a12 * py[k]
+            Y = v + a21 * px[k] + a22 * py[k]
+            wz = R[2, 0] * X + R[2, 1] * Y + R[2, 2]
+            x = (R[0, 0] * X + R[0, 1] * Y + R[0, 2]) / wz
+            y = (R[1, 0] * X + R[1, 1] * Y + R[1, 2]) / wz
             if use_map:
                 x, y = _bilinear(mapx, x, y), _bilinear(mapy, x, y)
             vals[k] = _bilinear(img, x, y)
@@ -581,9 +673,11 @@ def _lk_loop(img, mapx, mapy, use_map, px, py, key, gx, gy, u, v, A, iterations,
         if np.linalg.cond(H) > 1e10:
             break
         d = np.linalg.solve(H, b)
-        if n_par == 6:
+        if model == 3:
             m11, m12, m21, m22 = 1 + d[2], d[3], d[4], 1 + d[5]
-        elif n_par == 4:
+        elif model == 2:
+            m11, m12, m21, m22 = 1 + d[2], -d[3], d[3], 1 + d[2]
+        elif model == 1:
             m11, m12, m21, m22 = 1 + d[2], 0.0, 0.0, 1 + d[3]
         else:
             m11, m12, m21, m22 = 1.0, 0.0, 0.0, 1.0
@@ -622,22 +716,28 @@ def refine_lk(gray: np.ndarray, tmpl: Template, u: float, v: float, *, iteration
               ) -> tuple[float, float, np.ndarray, bool]:
     """Align the key-frame template to the image near (u, v).
 
-    Inverse-compositional Lucas-Kanade of the warp ``x -> shape @ x + (u, v)`` (affine, 6
-    parameters, so the marker may shrink, grow and flatten in perspective; or translation
-    only) on mean/variance-normalised samples (gain and bias changes of the lighting do not
-    bias it), at the template's sample points, with Tukey weights on the residuals from the
-    third iteration on (pixels covered by an occluder stop counting). With a lens model the
-    samples are taken in the ideal image through the look-up map.
+    Inverse-compositional Lucas-Kanade of the warp ``X -> shape @ X + t`` (affine, 6
+    parameters, so the marker may shrink, grow and flatten; similarity, per-axis scale or
+    translation only) on mean/variance-normalised samples (gain and bias changes of the
+    lighting do not bias it), at the template's sample points, with Tukey weights on the
+    residuals from the third iteration on (pixels covered by an occluder stop counting).
+    ``X`` are the samples' coordinates in the marker's plane when the template has one
+    (:attr:`Template.plane`, from the calibration homography), so the perspective of the
+    view is exact; otherwise image pixels. With a lens model the samples are taken in the
+    ideal image through the look-up map.
 
     Parameters
     ----------
+    u, v : float
+        Starting centre, px (image canvas).
     shape : ndarray (2, 2), optional
         Starting shape of the warp (the last frame's); identity by default.
 
     Returns
     -------
     (u_px, v_px, shape, converged)
-        The key template's centre (the marked point) in this frame, and the warp's shape.
+        The key template's centre (the marked point) in this frame (image canvas, px), and
+        the warp's shape (in the plane coordinates).
     """
     lk = _lk_kernel()
     if lens.distorted:
@@ -645,10 +745,12 @@ def refine_lk(gray: np.ndarray, tmpl: Template, u: float, v: float, *, iteration
     else:
         mapx, mapy, use_map = _NO_MAP, _NO_MAP, False
     A = np.eye(2) if shape is None else np.asarray(shape, np.float64)
-    u1, v1, A1, ok = lk(gray, mapx, mapy, use_map, tmpl.px, tmpl.py, tmpl.key_s, tmpl.gx_s,
-                        tmpl.gy_s, float(u), float(v), A, int(iterations), _LK_STEP_TOL_PX,
-                        _LK_PARAMS[model])
-    return float(u1), float(v1), A1, bool(ok)
+    X, Y = tmpl.to_plane(u, v)
+    X1, Y1, A1, ok = lk(gray, mapx, mapy, use_map, tmpl.R, tmpl.px, tmpl.py, tmpl.key_s,
+                        tmpl.gx_s, tmpl.gy_s, X, Y, A, int(iterations), _LK_STEP_TOL_PX,
+                        _LK_MODELS[model])
+    u1, v1 = tmpl.to_image(X1, Y1)
+    return u1, v1, A1, bool(ok)
 
 
 def refine_centroid(gray: np.ndarray, tmpl: Template, u: float, v: float, *,
@@ -792,6 +894,7 @@ def track_step(gray: np.ndarray, tmpl: Template, u_pred: float, v_pred: float,
             plausible = sv[-1] > 1.0 / _MAX_SHAPE_CHANGE and sv[0] < _MAX_SHAPE_CHANGE
             if affine and plausible and score >= params.template_update_low:
                 tmpl.shape = A
+                tmpl.at = (u, v)
     elif params.subpixel == "gaussian":
         iu, iv = round(u), round(v)
         smap = _search_score_map(gray, tmpl, iu, iv, lens)
@@ -866,7 +969,7 @@ class _Progress:
 
 def track_frames(frames: Iterable[tuple[int, float, np.ndarray]], marker: Marker,
                  params: TrackingParams, *, n_frames: int | None = None,
-                 camera_matrix=None, dist_coeffs=None) -> pd.DataFrame:
+                 camera_matrix=None, dist_coeffs=None, plane_homography=None) -> pd.DataFrame:
     """Track the marker through a sequence of frames.
 
     Parameters
@@ -882,6 +985,10 @@ def track_frames(frames: Iterable[tuple[int, float, np.ndarray]], marker: Marker
     dist_coeffs : array (4..8,), optional
         The lens model of ``calibration``; when both are given the marker is tracked in the
         undistorted image (see :class:`Lens`); positions are always reported in raw pixels.
+    plane_homography : array (3, 3), optional
+        Ideal (undistorted) pixel -> the marker's plane (``Calibration.H`` of a homography
+        calibration). With ``params.lk_plane`` the sub-pixel alignment runs in that plane
+        (see :class:`Template`), which models the view's perspective exactly.
 
     Returns
     -------
@@ -943,8 +1050,14 @@ def track_frames(frames: Iterable[tuple[int, float, np.ndarray]], marker: Marker
                     f"patch there is featureless (grey-level spread {contrast:.1f}, expected >= "
                     f"{params.min_template_contrast:g}); check marker.center_px and marker.frame "
                     f"against the video (python -m pipeline.frame)", key="marker.center_px")
+            plane = None
+            if plane_homography is not None and params.lk_plane:
+                m = lens.m   # canvas -> ideal pixels -> plane
+                plane = np.asarray(plane_homography, float) @ np.array(
+                    [[1.0, 0, -m], [0, 1.0, -m], [0, 0, 1.0]])
             tmpl = Template(key_patch, marker.radius_px,
-                            _patch(gray, 2 * size + 1, u0, v0, lens))
+                            _patch(gray, 2 * size + 1, u0, v0, lens), centre_px=(u0, v0),
+                            plane=plane)
             rows[i] = (t, u0, v0, 1.0, False)
             pred = _Predictor(i, u0, v0)
             back = _Predictor(i, u0, v0)
@@ -1019,14 +1132,14 @@ def prefetch(iterator: Iterator, depth: int = 16) -> Iterator:
 
 def track_video(path, marker: Marker, params: TrackingParams, *,
                 fps_override: float | None = None, camera_matrix=None,
-                dist_coeffs=None) -> pd.DataFrame:
+                dist_coeffs=None, plane_homography=None) -> pd.DataFrame:
     """Decode ``path`` (in a background thread) and track the marker (:func:`track_frames`)."""
     from pipeline.video import iter_frames, probe_video
 
     info = probe_video(path, fps_override)
     return track_frames(prefetch(iter_frames(path, fps_override)), marker, params,
                         n_frames=info.n_frames, camera_matrix=camera_matrix,
-                        dist_coeffs=dist_coeffs)
+                        dist_coeffs=dist_coeffs, plane_homography=plane_homography)
 
 
 def to_tracker_text(track: pd.DataFrame, *, width: int, height: int,
@@ -1051,6 +1164,17 @@ def to_tracker_text(track: pd.DataFrame, *, width: int, height: int,
     return "\n".join(lines) + "\n"
 
 
+def _plane_of(meta: dict, drive: str | None, meta_path) -> np.ndarray | None:
+    """The calibration's homography (ideal px -> the marker's plane), or None for a scale
+    stick or no calibration (the alignment then runs in the image)."""
+    if not meta.get("calibration"):
+        return None
+    from pipeline.calibration import calibration_from_meta
+
+    cal = calibration_from_meta(meta, drive=drive, file=meta_path)
+    return cal.H if cal.kind == "homography" else None
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     from pipeline.config import read_yaml
     from pipeline.io import atomic_path, write_csv
@@ -1072,7 +1196,8 @@ def main(argv: Sequence[str] | None = None) -> None:
             cal = meta.get("calibration") or {}
             track = track_video(args.video, marker, params, fps_override=fps,
                                 camera_matrix=cal.get("camera_matrix"),
-                                dist_coeffs=cal.get("dist_coeffs"))
+                                dist_coeffs=cal.get("dist_coeffs"),
+                                plane_homography=_plane_of(meta, args.drive, args.meta))
         except PipelineError as exc:
             f = args.meta if exc.key and exc.key.startswith("marker") else args.video
             raise exc.with_context(drive=args.drive, file=f) from None

@@ -12,14 +12,13 @@ from pipeline.config import validate_config
 from pipeline.track import Marker, TrackingParams, track_video
 
 REPO = Path(__file__).resolve().parent.parent
-# goal of the issue: <= 0.10 px clean, <= 0.25 px with distortion and occlusion; the test
-# tolerances leave room for the drives being regenerated with other noise.
-DRIVES = {"paper_straight": 0.15, "skid_turn": 0.15, "low_friction": 0.15,
+# goal of the issue: <= 0.10 px clean, <= 0.25 px with distortion and occlusion (measured
+# 0.055-0.07 px with the alignment in the calibration plane).
+DRIVES = {"paper_straight": 0.10, "skid_turn": 0.10, "low_friction": 0.10,
           "occluded_distorted": 0.25}
 
 
-@pytest.mark.parametrize("drive", sorted(DRIVES))
-def test_example_drive_track_rmse(drive):
+def _track(drive, **overrides):
     folder = REPO / "raw" / drive
     if not (folder / "truth" / "marker.csv").is_file():
         pytest.skip(f"raw/{drive} not generated")
@@ -28,10 +27,40 @@ def test_example_drive_track_rmse(drive):
     cal = meta["calibration"]
     video = next(folder / n for n in ("video.mp4", "video.avi", "video.mov", "video.mkv")
                  if (folder / n).is_file())
+    c = calibration_from_meta(meta)
     track = track_video(video, Marker.from_meta(meta),
-                        TrackingParams.from_config(config["tracking"]),
+                        TrackingParams.from_config({**config["tracking"], **overrides}),
                         fps_override=(meta.get("video") or {}).get("fps"),
-                        camera_matrix=cal.get("camera_matrix"), dist_coeffs=cal.get("dist_coeffs"))
+                        camera_matrix=cal.get("camera_matrix"), dist_coeffs=cal.get("dist_coeffs"),
+                        plane_homography=c.H if c.kind == "homography" else None)
+    return meta, track
+
+
+def _rmse_px(track, truth):
+    m = track.merge(truth, on="frame", suffixes=("", "_true"))
+    ok = ~m["lost"]
+    return float(np.sqrt(np.mean((m.u_px[ok] - m.u_px_true[ok]) ** 2
+                                 + (m.v_px[ok] - m.v_px_true[ok]) ** 2)))
+
+
+def test_plane_alignment_removes_the_perspective_error_of_the_turn():
+    """skid_turn: the marker crosses the view and turns, so its image ellipse re-orients; an
+    affine warp of the image leaves a growing offset (the image of the marker's centre is not
+    the centre of its ellipse), the alignment in the calibration plane does not."""
+    truth = pd.read_csv(REPO / "raw" / "skid_turn" / "truth" / "marker.csv") \
+        if (REPO / "raw" / "skid_turn" / "truth" / "marker.csv").is_file() else None
+    _, plane = _track("skid_turn")
+    _, image = _track("skid_turn", lk_plane=False)
+    r_plane, r_image = _rmse_px(plane, truth), _rmse_px(image, truth)
+    print(f"skid_turn: RMSE {r_plane:.3f} px in the plane, {r_image:.3f} px in the image")
+    assert r_plane <= 0.10 < r_image
+    assert r_plane < 0.8 * r_image
+
+
+@pytest.mark.parametrize("drive", sorted(DRIVES))
+def test_example_drive_track_rmse(drive):
+    folder = REPO / "raw" / drive
+    meta, track = _track(drive)
     truth = pd.read_csv(folder / "truth" / "marker.csv")
     m = track.merge(truth, on="frame", suffixes=("", "_true"))
     assert len(m) == len(truth)

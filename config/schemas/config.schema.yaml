@@ -40,7 +40,8 @@ properties:
       reacquire_score: {type: number, minimum: 0, maximum: 1, default: 0.8, description: "after a lost frame, a match must score at least this to end the loss (a half-hidden marker or the floor must not be taken for it)"}
       template_update_low: {type: number, minimum: 0, maximum: 1, default: 0.8}
       template_update_high: {type: number, minimum: 0, maximum: 1, default: 0.95}
-      lk_model: {type: string, enum: [affine, scale, translation], default: affine, description: "warp of the sub-pixel Lucas-Kanade alignment of the key-frame template: affine (the marker may change size and perspective), scale (per-axis scale, no rotation) or translation only (e.g. a ball whose pattern turns)"}
+      lk_model: {type: string, enum: [affine, similarity, scale, translation], default: affine, description: "warp of the sub-pixel Lucas-Kanade alignment of the key-frame template: affine (the marker may change size and perspective), similarity (rotation and uniform scale), scale (per-axis scale, no rotation) or translation only (e.g. a ball whose pattern turns)"}
+      lk_plane: {type: boolean, default: true, description: "with a homography calibration, run the alignment in the calibration plane (a flat marker parallel to it), where the view's perspective is exact; false aligns in the image (an affine warp there leaves ~0.1 px on oblique views)"}
       template_scale: {type: number, minimum: 1, maximum: 4, default: 1.6, description: template half-size in marker radii}
       subpixel: {type: string, enum: [lk, quadratic, gaussian, centroid], default: lk, description: "sub-pixel refinement: Lucas-Kanade alignment of the key-frame template, quadratic or Gaussian peak fit on the score map, or the marker's contrast centroid"}
       lk_iterations: {type: integer, minimum: 1, maximum: 100, default: 12, description: maximum Lucas-Kanade iterations per frame}
