@@ -47,7 +47,8 @@ sync:
   min_correlation: 0.5        # weakest acceptable coarse cross-correlation of the speeds
   coarse_step_s: 0.01         # grid step of the coarse cross-correlation
   refine_range_s: 0.1         # half-width of the fine least-squares scan around the coarse offset
-  onset_reach_wheels_m: 0.005 # start-of-motion fit of the wheels: samples until they are this far from rest
+  onset_reach_wheels_m: 0.01  # start-of-motion fit of the wheels: samples until they are this far from rest
+  onset_max_rise_s: 0.08      # the wheels' start: their acceleration's rise time is fitted up to this
   onset_reach_body_m: 0.04    # start-of-motion fit of the tracked marker: samples until it is this far from rest
   edge_tolerance_s: 0.04      # slip fit and start-of-motion match further apart than this: the slip model failed
 

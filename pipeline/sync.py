@@ -44,6 +44,7 @@ from typing import Mapping, Sequence
 import numpy as np
 import pandas as pd
 from scipy.interpolate import CubicSpline
+from scipy.optimize import minimize
 from scipy.signal import correlate, correlation_lags, savgol_filter
 
 from pipeline.cli import run_stage, stage_parser
@@ -63,7 +64,8 @@ class SyncParams:
     min_correlation: float = 0.5        # weakest acceptable coarse correlation peak
     coarse_step_s: float = 0.01         # grid of the coarse cross-correlation
     refine_range_s: float = 0.1         # half-width of the fine scan around the coarse offset
-    onset_reach_wheels_m: float = 0.005  # start-of-motion fit window of the wheels (distance)
+    onset_reach_wheels_m: float = 0.01  # start-of-motion fit window of the wheels (distance)
+    onset_max_rise_s: float = 0.08      # longest acceleration rise of the wheels' start
     onset_reach_body_m: float = 0.04    # start-of-motion fit window of the marker (distance)
     edge_tolerance_s: float = 0.04      # slip fit vs start-of-motion match: beyond, slip failed
     smooth_window_s: float | None = 0.25  # Savitzky-Golay window of the tracked speed
@@ -75,7 +77,8 @@ class SyncParams:
         traj = dict(params.get("trajectory") or {})
         fields = {k: sync[k] for k in ("max_offset_s", "motion_threshold_mps", "min_correlation",
                                        "coarse_step_s", "refine_range_s", "onset_reach_wheels_m",
-                                       "onset_reach_body_m", "edge_tolerance_s") if k in sync}
+                                       "onset_max_rise_s", "onset_reach_body_m",
+                                       "edge_tolerance_s") if k in sync}
         if "savgol_window_s" in traj:
             fields["smooth_window_s"] = traj["savgol_window_s"]
         if "savgol_polyorder" in traj:
@@ -183,17 +186,77 @@ def _effective_fraction(residual: np.ndarray) -> float:
 
 
 ONSET_PRE_S = 1.5   # rest before the start of motion that enters the onset fit (s)
+RISE_STEP_S = 0.002  # grid step of the acceleration rise time scan (s)
 
 
-def motion_onset(t_s: np.ndarray, s_m: np.ndarray, *, reach_m: float, pre_s: float = ONSET_PRE_S,
-                 step_s: float = FINE_STEP_S) -> tuple[float, float] | None:
-    """Time at which a displacement signal at rest starts to move, by a hinge fit.
+@dataclass(frozen=True)
+class Onset:
+    """A start of motion found by :func:`motion_onset`.
+
+    ``t_s`` the onset (s, the signal's clock), ``stderr_s`` its standard error, ``rise_s`` the
+    time over which the acceleration builds up (0: abrupt), ``accel_mps2`` the acceleration
+    reached (m/s^2, along the direction of motion).
+    """
+
+    t_s: float
+    stderr_s: float
+    rise_s: float
+    accel_mps2: float
+
+
+def onset_shape(u_s: np.ndarray, rise_s: float) -> np.ndarray:
+    """Displacement per unit acceleration of a start whose acceleration rises linearly from 0
+    to its final value over ``rise_s`` (then stays), ``u_s = t - t0`` (0 before the onset).
+
+    ``u^3 / (6 rise)`` while the acceleration builds, then ``(u - rise/2)^2 / 2 + rise^2 / 24``
+    (continuous up to the second derivative); ``rise_s = 0`` is the abrupt start ``u^2 / 2``.
+    A speed-controlled motor starts so: its torque grows with the speed error until it
+    saturates (or the error stops growing), so its acceleration ramps up over a few tens of ms.
+
+    Parameters
+    ----------
+    u_s : ndarray
+        Time since the onset (s); negative values count as 0.
+    rise_s : float
+        Rise time of the acceleration (s, >= 0).
+
+    Returns
+    -------
+    ndarray, same shape as ``u_s`` (s^2: multiply by the acceleration to get metres)
+    """
+    u = np.clip(np.asarray(u_s, dtype=float), 0.0, None)
+    if rise_s <= 1e-9:
+        return 0.5 * u ** 2
+    return np.where(u < rise_s, u ** 3 / (6.0 * rise_s),
+                    0.5 * (u - 0.5 * rise_s) ** 2 + rise_s ** 2 / 24.0)
+
+
+def _onset_costs(ts: np.ndarray, ss: np.ndarray, grid: np.ndarray, rise_s: float):
+    """Least-squares cost (and acceleration) of ``c + a * onset_shape(t - t0, rise)`` for
+    every ``t0`` of ``grid``; ``c``, ``a`` solved in closed form."""
+    B = onset_shape(ts[None, :] - grid[:, None], rise_s)
+    Bm = B - B.mean(axis=1, keepdims=True)
+    sm = ss - ss.mean()
+    sbb = np.einsum("ij,ij->i", Bm, Bm)
+    sbs = Bm @ sm
+    ok = sbb > 0
+    safe = np.where(ok, sbb, 1.0)
+    cost = np.where(ok, float(sm @ sm) - sbs ** 2 / safe, float(sm @ sm))
+    return cost, np.where(ok, sbs / safe, 0.0)
+
+
+def motion_onset(t_s: np.ndarray, s_m: np.ndarray, *, reach_m: float, rise_s: float | None = 0.0,
+                 max_rise_s: float = 0.08, pre_s: float = ONSET_PRE_S,
+                 step_s: float = FINE_STEP_S) -> Onset | None:
+    """Time at which a displacement signal at rest starts to move, by a fit of the start.
 
     The samples from ``pre_s`` before until the first sample ``reach_m`` away from the rest
-    level are fitted by ``c + p (t - t0)_+^2``: at rest before ``t0``, then constant
-    acceleration (the leading term of an abrupt start and of a speed ramp alike). ``t0`` is
-    scanned in ``step_s`` steps, ``c``, ``p`` solved linearly; a parabola through the three
-    best costs refines it.
+    level are fitted by ``c + a * onset_shape(t - t0, rise)``: at rest before ``t0``, then an
+    acceleration ramping up over ``rise`` to ``a`` (:func:`onset_shape`). ``rise_s = 0`` is the
+    abrupt start (``c + a (t - t0)_+^2 / 2``); ``rise_s = None`` fits it too, within
+    ``[0, max_rise_s]``. ``t0`` (and the rise) are scanned in ``step_s`` (``RISE_STEP_S``)
+    steps with ``c``, ``a`` solved linearly, the best point refined (parabola in ``t0`` for a
+    fixed rise; a Nelder-Mead polish of both when the rise is fitted).
 
     Parameters
     ----------
@@ -203,12 +266,15 @@ def motion_onset(t_s: np.ndarray, s_m: np.ndarray, *, reach_m: float, pre_s: flo
         Displacement along the direction of motion (m), at rest at the start.
     reach_m : float
         Distance from rest that ends the fitted window.
+    rise_s, max_rise_s : float
+        Fixed rise time of the acceleration (s), or None to fit it up to ``max_rise_s``.
 
     Returns
     -------
-    (t0_s, stderr_s) or None
-        The onset and its standard error from the cost's curvature (None: never moves
-        ``reach_m``, or no rest before the motion).
+    Onset or None
+        The onset, its standard error from the curvature of the (profiled) cost in ``t0``, the
+        rise and the acceleration; None when the signal never moves ``reach_m`` or does not
+        rest before the motion.
     """
     t = np.asarray(t_s, dtype=float)
     s = np.asarray(s_m, dtype=float)
@@ -225,24 +291,46 @@ def motion_onset(t_s: np.ndarray, s_m: np.ndarray, *, reach_m: float, pre_s: flo
     grid = np.arange(ts[0], ts[-1], step_s)
     if grid.size < 3:
         return None
-    costs = np.empty(grid.size)
-    for j, t0 in enumerate(grid):
-        tau = np.clip(ts - t0, 0.0, None)
-        X = np.stack([np.ones_like(ts), tau ** 2], axis=1)
-        coef, *_ = np.linalg.lstsq(X, ss, rcond=None)
-        r = ss - X @ coef
-        costs[j] = float(np.dot(r, r))
-    i = int(np.argmin(costs))
+    rises = ([float(rise_s)] if rise_s is not None else
+             list(np.arange(0.0, max_rise_s + 0.5 * RISE_STEP_S, RISE_STEP_S)))
+    best = None
+    for rise in rises:
+        costs, _ = _onset_costs(ts, ss, grid, rise)
+        j = int(np.argmin(costs))
+        if best is None or costs[j] < best[0]:
+            best = (float(costs[j]), j, rise, costs)
+    c1, i, rise, costs = best
     t0 = float(grid[i])
-    stderr = float(pre_s)
-    if 0 < i < grid.size - 1:
-        c0, c1, c2 = costs[i - 1], costs[i], costs[i + 1]
-        denom = c0 - 2 * c1 + c2
-        if denom > 0:
-            t0 = float(grid[i] + 0.5 * step_s * (c0 - c2) / denom)
-            sigma2 = c1 / max(ts.size - 3, 1)
-            stderr = math.sqrt(2.0 * sigma2 / (denom / step_s ** 2)) if c1 > 0 else 0.0
-    return t0, stderr
+    if rise_s is None:      # polish (t0, rise) jointly
+        def cost_at(q):
+            r = min(max(float(q[1]), 0.0), max_rise_s)
+            return float(_onset_costs(ts, ss, np.array([q[0]]), r)[0][0])
+        res = minimize(cost_at, [t0, rise], method="Nelder-Mead",
+                       options=dict(xatol=1e-6, fatol=1e-16,
+                                    initial_simplex=[[t0, rise], [t0 + step_s, rise],
+                                                     [t0, rise + RISE_STEP_S]]))
+        if res.fun <= c1:
+            t0, rise, c1 = float(res.x[0]), min(max(float(res.x[1]), 0.0), max_rise_s), res.fun
+    else:
+        if 0 < i < grid.size - 1:
+            c0, c2 = costs[i - 1], costs[i + 1]
+            denom = c0 - 2 * costs[i] + c2
+            if denom > 0:
+                t0 = float(grid[i] + 0.5 * step_s * (c0 - c2) / denom)
+    # standard error from the curvature in t0 of the cost profiled over c, a (and the rise)
+    def profile(tq: float) -> float:
+        if rise_s is not None:
+            return float(_onset_costs(ts, ss, np.array([tq]), rise)[0][0])
+        return min(float(_onset_costs(ts, ss, np.array([tq]), r)[0][0])
+                   for r in np.linspace(max(rise - 4 * RISE_STEP_S, 0.0),
+                                        min(rise + 4 * RISE_STEP_S, max_rise_s), 33))
+    cm, cc, cp = profile(t0 - step_s), profile(t0), profile(t0 + step_s)
+    curv = (cm - 2 * cc + cp) / step_s ** 2
+    n_par = 3 if rise_s is not None else 4
+    sigma2 = max(cc, 0.0) / max(ts.size - n_par, 1)
+    stderr = math.sqrt(2.0 * sigma2 / curv) if curv > 0 else float(pre_s)
+    accel = float(_onset_costs(ts, ss, np.array([t0]), rise)[1][0])
+    return Onset(t_s=t0, stderr_s=stderr, rise_s=float(rise), accel_mps2=accel)
 
 
 def along_track(x_m: np.ndarray, y_m: np.ndarray, reach_m: float) -> np.ndarray:
@@ -260,12 +348,22 @@ def along_track(x_m: np.ndarray, y_m: np.ndarray, reach_m: float) -> np.ndarray:
 
 
 def onset_offset(t_video_s, x_m, y_m, t_log_s, s_cmd_m, *, reach_body_m: float = 0.04,
-                 reach_wheels_m: float = 0.005) -> tuple[float, float] | None:
+                 reach_wheels_m: float = 0.01, max_rise_s: float = 0.08
+                 ) -> tuple[float, float] | None:
     """Offset matching the start of motion of the marker (video) with that of the wheels (log).
 
     The body cannot move before the wheels turn, and once they drive it, it moves: the traction
     force appears with the first wheel slip, whatever the size of the later spin-up. So the two
     onsets (:func:`motion_onset`) are the same instant, ``offset = t0_log - t0_video``.
+
+    The wheels' acceleration builds up over a few tens of ms (the motor's speed controller
+    raises its torque with the growing speed error until the limit): their onset is fitted
+    with that rise time free (an abrupt-start fit lands about half of it late). The body's
+    acceleration follows the wheels' until it reaches what the grip allows: it rises at the
+    wheels' rate to its own level ``a_body``, i.e. over ``rise_wheels * min(1, a_body /
+    a_wheels)``: a friction-limited body (spin-up) starts almost abruptly, a body that grips
+    starts with the wheels' rise. That rise is fixed from the wheels' fit (the noisy positions
+    could not resolve it), ``a_body`` from an abrupt fit, updated once.
 
     Returns
     -------
@@ -273,12 +371,21 @@ def onset_offset(t_video_s, x_m, y_m, t_log_s, s_cmd_m, *, reach_body_m: float =
         None when either recording does not start at rest or never moves far enough.
     """
     tv = np.asarray(t_video_s, dtype=float)
-    body = motion_onset(tv, along_track(x_m, y_m, reach_body_m), reach_m=reach_body_m)
     wheels = motion_onset(np.asarray(t_log_s, dtype=float), np.abs(np.asarray(s_cmd_m, float)),
-                          reach_m=reach_wheels_m)
-    if body is None or wheels is None:
+                          reach_m=reach_wheels_m, rise_s=None, max_rise_s=max_rise_s)
+    if wheels is None:
         return None
-    return wheels[0] - body[0], math.hypot(wheels[1], body[1])
+    s_body = along_track(x_m, y_m, reach_body_m)
+    body = motion_onset(tv, s_body, reach_m=reach_body_m, rise_s=0.0)
+    for _ in range(2):
+        if body is None:
+            return None
+        ratio = body.accel_mps2 / wheels.accel_mps2 if wheels.accel_mps2 > 0 else 1.0
+        body = motion_onset(tv, s_body, reach_m=reach_body_m,
+                            rise_s=wheels.rise_s * float(np.clip(ratio, 0.0, 1.0)))
+    if body is None:
+        return None
+    return wheels.t_s - body.t_s, math.hypot(wheels.stderr_s, body.stderr_s)
 
 
 def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
@@ -286,7 +393,8 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
                     min_correlation: float = 0.5, coarse_step_s: float = 0.01,
                     refine_range_s: float = 0.1, smooth_window_s: float | None = 0.25,
                     smooth_polyorder: int = 3, x_m=None, y_m=None,
-                    onset_reach_wheels_m: float = 0.005, onset_reach_body_m: float = 0.04,
+                    onset_reach_wheels_m: float = 0.01, onset_max_rise_s: float = 0.08,
+                    onset_reach_body_m: float = 0.04,
                     edge_tolerance_s: float = 0.04, drive: str | None = None) -> SyncResult:
     """Estimate ``offset_s = t_log - t_video`` from the tracked and the commanded speed.
 
@@ -316,7 +424,7 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
         Tracked positions (m) at ``t_video_s``; with them the start of motion is matched too
         (:func:`onset_offset`), and it replaces the slip fit when the two differ by more than
         ``edge_tolerance_s`` (a spin-up the slip model cannot explain).
-    onset_reach_wheels_m, onset_reach_body_m, edge_tolerance_s : float
+    onset_reach_wheels_m, onset_max_rise_s, onset_reach_body_m, edge_tolerance_s : float
         See :func:`onset_offset` and above.
 
     Returns
@@ -437,7 +545,8 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
                   slip_fit_uncertainty_s=float(uncertainty))
     # 3. the start of motion: a pure timing feature, whatever the slip
     onset = (onset_offset(tv, xs, ys, tl, s_log, reach_body_m=onset_reach_body_m,
-                          reach_wheels_m=onset_reach_wheels_m) if have_xy else None)
+                          reach_wheels_m=onset_reach_wheels_m, max_rise_s=onset_max_rise_s)
+             if have_xy else None)
     if onset is not None and abs(onset[0] - o_coarse) <= max_offset_s:
         o_on, se_on = onset
         spread = abs(o_best - o_on)
@@ -511,6 +620,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                 coarse_step_s=p.coarse_step_s, refine_range_s=p.refine_range_s,
                 smooth_window_s=p.smooth_window_s, smooth_polyorder=p.smooth_polyorder,
                 x_m=x_m, y_m=y_m, onset_reach_wheels_m=p.onset_reach_wheels_m,
+                onset_max_rise_s=p.onset_max_rise_s,
                 onset_reach_body_m=p.onset_reach_body_m, edge_tolerance_s=p.edge_tolerance_s,
                 drive=args.drive)
         except PipelineError as exc:

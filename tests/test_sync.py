@@ -10,7 +10,8 @@ from scipy.integrate import solve_ivp
 from scipy.signal import savgol_filter
 
 from pipeline.errors import PipelineError
-from pipeline.sync import coarse_offset, estimate_offset, sync_from_meta
+from pipeline.sync import (coarse_offset, estimate_offset, motion_onset, onset_shape,
+                           sync_from_meta)
 from pipeline.wheels import WHEELS, commanded_from_angles
 
 R_NOMINAL = 0.064
@@ -249,9 +250,10 @@ def test_strong_spin_up_uses_the_start_of_motion(seed):
     res = estimate_offset(tv, vt, com["t_s"], com["v_cmd_mps"], s_cmd_m=com["s_cmd_m"],
                           x_m=x, y_m=y)
     assert res.method == "xcorr+onset"
-    # measured over seeds 0..9 (video covering the start): +14 .. +29 ms, biased late by the
-    # motor lag that rounds the wheels' start but not the friction-limited body's
-    assert abs(res.offset_s - offset) < 0.03
+    # measured over seeds 0..9 (video covering the start): +2.6 .. +15.8 ms with the wheels'
+    # acceleration rise fitted (+14 .. +29 ms with an abrupt-start fit of the wheels); the rest
+    # is the body's start, fitted some 6 ms early (its rolling resistance builds up with speed)
+    assert abs(res.offset_s - offset) < 0.02
     assert res.edge_spread_s > 0.04
     assert abs(res.offset_s - offset) < 2 * res.uncertainty_s
 
@@ -266,3 +268,34 @@ def test_positions_do_not_change_a_slip_free_start():
     assert res.method == "xcorr+slip-lsq"
     assert abs(res.offset_s - offset) < 0.005
     assert abs(res.onset_offset_s - offset) < 0.02
+
+
+def test_onset_shape_is_smooth_and_abrupt_without_rise():
+    u = np.linspace(-0.1, 0.5, 601)
+    assert np.array_equal(onset_shape(u, 0.0), 0.5 * np.clip(u, 0, None) ** 2)
+    rise = 0.03
+    s = onset_shape(u, rise)
+    # position, speed and acceleration continuous at the end of the rise; acceleration 1 after
+    for k in (1, 2):
+        d = np.diff(s, k) / (u[1] - u[0]) ** k
+        assert np.max(np.abs(np.diff(d))) < 0.05 * max(1.0, np.max(np.abs(d)))
+    late = u > 0.1
+    assert np.allclose(np.gradient(np.gradient(s[late], u[late]), u[late])[2:-2], 1.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_wheel_onset_fits_the_motor_lag(seed):
+    """Torque-limited P-controlled wheels: their acceleration builds over ~30 ms. With the rise
+    fitted, the onset is the command's start; an abrupt-start fit lands half the rise late."""
+    rng = np.random.default_rng(300 + seed)
+    sol = slipping_drive(ramp_s=0.1, cruise_s=4.0, brake_s=0.6, v_mps=rng.uniform(0.3, 0.45),
+                         t_end_s=8.0, mu=0.05, torque_limit_Nm=0.5)
+    tv, vt, com = signals(sol, offset_s=0.0, noise_m=0.0, seed=seed, log_t0=0.0, t_end_s=8.0)
+    t, s = com["t_s"].to_numpy(), com["s_cmd_m"].to_numpy()
+    fitted = motion_onset(t, s, reach_m=0.01, rise_s=None)
+    abrupt = motion_onset(t, s, reach_m=0.005, rise_s=0.0)
+    # the command starts at 1.0 s; measured (seeds 0..9): rise fitted +0.8 .. +1.5 ms
+    # (rise 24-34 ms), abrupt start +12 .. +16.5 ms
+    assert abs(fitted.t_s - 1.0) < 0.004
+    assert 0.015 < fitted.rise_s < 0.05
+    assert abrupt.t_s - 1.0 > 0.008

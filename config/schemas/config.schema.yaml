@@ -65,7 +65,8 @@ properties:
       min_correlation: {type: number, minimum: 0, maximum: 1, default: 0.5, description: weakest coarse normalised cross-correlation accepted as a match}
       coarse_step_s: {type: number, exclusiveMinimum: 0, default: 0.01, description: grid step of the coarse cross-correlation}
       refine_range_s: {type: number, exclusiveMinimum: 0, default: 0.1, description: half-width of the fine least-squares scan around the coarse offset}
-      onset_reach_wheels_m: {type: number, exclusiveMinimum: 0, default: 0.005, description: "start-of-motion fit of the commanded displacement uses the samples until it is this far from rest, m"}
+      onset_reach_wheels_m: {type: number, exclusiveMinimum: 0, default: 0.01, description: "start-of-motion fit of the commanded displacement uses the samples until it is this far from rest, m"}
+      onset_max_rise_s: {type: number, minimum: 0, default: 0.08, description: "start-of-motion fit of the wheels: the time over which their acceleration builds up (motor speed controller) is fitted within [0, this], s"}
       onset_reach_body_m: {type: number, exclusiveMinimum: 0, default: 0.04, description: "start-of-motion fit of the tracked marker uses the frames until it is this far from rest, m"}
       edge_tolerance_s: {type: number, exclusiveMinimum: 0, default: 0.04, description: "slip-model fit and start-of-motion match further apart than this: the slip model cannot explain the start (spin-up) and the start-of-motion match is used"}
   slip:
