@@ -29,7 +29,9 @@ from dataclasses import dataclass
 from typing import Callable, Mapping
 
 import numpy as np
-from numba import njit
+from llvmlite import ir as llvm_ir
+from numba import njit, types
+from numba.extending import intrinsic
 
 from pipeline.errors import PipelineError
 
@@ -60,11 +62,29 @@ _P_A, _P_B, _P_N = 7, 11, 15
 _P_INV_EPS, _P_INV_R, _P_INV_M, _P_INV_IZ = 19, 20, 21, 22
 _P_LIM_W, _P_LIM_O, _P_LIM_P, _P_SPLIT = 23, 27, 31, 35
 _P_MCAP = 39
-N_PARAMS = 40
+_P_KO, _P_KP = 40, 44   # f N / eps and mu_p N / eps: slopes of the friction inside the band
+N_PARAMS = 48
 N_STATE = 6
 
-#: numba options of every kernel (on-disk cache; numpy error model: no ZeroDivision checks)
-_JIT = dict(cache=True, error_model="numpy", inline="always")
+#: numba options of every kernel: on-disk cache; numpy error model (no ZeroDivision checks); no
+#: bounds checks. No fastmath: IEEE semantics, so NaN/inf propagate (the fit relies on a non-finite
+#: residual being seen) and exact cancellations stay exact (rest stays rest bit for bit). Fused
+#: multiply-adds are placed by hand (:func:`_fma`) on the dependency chain of the RK4 stages.
+_JIT = dict(cache=True, error_model="numpy", inline="always", boundscheck=False)
+
+
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """``a * b + c`` with one rounding (LLVM ``llvm.fma.f64``; a single instruction with FMA3)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        dbl = llvm_ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [dbl], llvm_ir.FunctionType(dbl, [dbl] * 3))
+        return builder.call(fn, [context.cast(builder, v, t, types.float64)
+                                 for v, t in zip(args, signature.args)])
+
+    return sig, codegen
 
 
 # ---------------------------------------------------------------------------------------------
@@ -218,6 +238,8 @@ def pack_params(mass_kg, yaw_inertia_kgm2, wheel_radius_m, mu_w, mu_p, f, eps, w
     # the largest yaw moment the static transverse share can hold (its split saturates first at the
     # wheel with the smallest mu_p N / |split|)
     p[_P_MCAP] = float(np.min(mu_p * n / np.abs(split)))
+    p[_P_KO:_P_KO + 4] = p[_P_LIM_O:_P_LIM_O + 4] / eps
+    p[_P_KP:_P_KP + 4] = p[_P_LIM_P:_P_LIM_P + 4] / eps
     return p
 
 
@@ -346,6 +368,25 @@ N_DRIVE = 12
 
 
 @njit(**_JIT)
+def _drive_s(tau_l, tau_r, p):
+    """The torque-only part of the wheel forces, 12 scalars (N), see :func:`_drive`."""
+    fc0 = _clip(tau_l * p[_P_INV_R], p[_P_LIM_W])
+    fc1 = _clip(tau_r * p[_P_INV_R], p[_P_LIM_W + 1])
+    fc2 = _clip(tau_l * p[_P_INV_R], p[_P_LIM_W + 2])
+    fc3 = _clip(tau_r * p[_P_INV_R], p[_P_LIM_W + 3])
+    st0 = _clip(-fc0, p[_P_LIM_O])
+    st1 = _clip(-fc1, p[_P_LIM_O + 1])
+    st2 = _clip(-fc2, p[_P_LIM_O + 2])
+    st3 = _clip(-fc3, p[_P_LIM_O + 3])
+    m_applied = -((p[_P_B] * (fc0 + st0) + p[_P_B + 1] * (fc1 + st1)) +
+                  (p[_P_B + 2] * (fc2 + st2) + p[_P_B + 3] * (fc3 + st3)))
+    # -m_applied, limited to the moment the transverse friction can hold
+    scale = -_clip(m_applied, p[_P_MCAP])
+    return (fc0, fc1, fc2, fc3, st0, st1, st2, st3, scale * p[_P_SPLIT], scale * p[_P_SPLIT + 1],
+            scale * p[_P_SPLIT + 2], scale * p[_P_SPLIT + 3])
+
+
+@njit(**_JIT)
 def _drive(tau_l, tau_r, p, d):
     """The torque-only part of the wheel forces into ``d`` (shape (12,), N).
 
@@ -355,63 +396,68 @@ def _drive(tau_l, tau_r, p, d):
     with zero net lateral force, scaled as a whole into ``mu_p N``). ``tau_l, tau_r``: per-wheel torque
     of the left (FL, RL) and right (FR, RR) wheels, N m.
     """
-    m_applied = 0.0
-    for i in range(4):
-        tau = tau_l if (i == 0 or i == 2) else tau_r
-        fc = _clip(tau * p[_P_INV_R], p[_P_LIM_W + i])
-        static = _clip(-fc, p[_P_LIM_O + i])
-        d[i] = fc
-        d[4 + i] = static
-        m_applied -= p[_P_B + i] * (fc + static)
-    # -m_applied, limited to the moment the transverse friction can hold
-    scale = -_clip(m_applied, p[_P_MCAP])
-    for i in range(4):
-        d[8 + i] = scale * p[_P_SPLIT + i]
+    r = _drive_s(tau_l, tau_r, p)
+    for i in range(N_DRIVE):
+        d[i] = r[i]
 
 
 @njit(**_JIT)
-def _wheel_force(i, d, u, v, w, p):
+def _wheel_force_s(i, fc, st, sty, u, v, w, p):
     """Ground force (F_x, F_y) of wheel ``i`` in body axes, N, for the body-frame velocity (u, v) of C
-    (m/s), the yaw rate w (rad/s) and the torque-only part ``d`` from :func:`_drive`."""
+    (m/s), the yaw rate w (rad/s) and the wheel's torque-only parts (active force ``fc``, static
+    shares ``st``, ``sty``) from :func:`_drive_s`."""
     inv_eps = p[_P_INV_EPS]
-    # longitudinal: active force (eq. 4) + resistance (eq. 6), stick-slip regularised sign
+    # longitudinal: active force (eq. 4) + resistance (eq. 6), stick-slip regularised sign;
+    # fc + clip(x, lim) written as clip(x + fc, fc - lim, fc + lim) (one add fewer on the chain)
+    vw = _fma(-w, p[_P_B + i], u)
+    band = max(_fma(-abs(vw), inv_eps, 1.0), 0.0)
     lim = p[_P_LIM_O + i]
-    vw = u - w * p[_P_B + i]
-    band = max(1.0 - abs(vw) * inv_eps, 0.0)
-    fx = d[i] + _clip(d[4 + i] * band - lim * vw * inv_eps, lim)
+    fx = min(max(_fma(st, band, fc - p[_P_KO + i] * vw), fc - lim), fc + lim)
     # transverse friction (eq. 5), stick-slip regularised sign
-    lim = p[_P_LIM_P + i]
-    vp = v + w * p[_P_A + i]
-    band = max(1.0 - abs(vp) * inv_eps, 0.0)
-    fy = _clip(d[8 + i] * band - lim * vp * inv_eps, lim)
+    vp = _fma(w, p[_P_A + i], v)
+    band = max(_fma(-abs(vp), inv_eps, 1.0), 0.0)
+    fy = _clip(_fma(sty, band, -(p[_P_KP + i] * vp)), p[_P_LIM_P + i])
     return fx, fy
 
 
 @njit(**_JIT)
-def _accel(d, c, s, vx, vy, w, p):
+def _wheel_force(i, d, u, v, w, p):
+    """:func:`_wheel_force_s` with the torque-only parts in an array ``d`` from :func:`_drive`."""
+    return _wheel_force_s(i, d[i], d[4 + i], d[8 + i], u, v, w, p)
+
+
+@njit(**_JIT)
+def _body_forces(dr, u, v, w, p):
+    """Sum of the wheel forces (F_x, F_y, N, body axes) and their moment about C (N m), eqs. (7)-(9).
+
+    ``dr``: the 12 torque-only parts (tuple from :func:`_drive_s` or array from :func:`_drive`);
+    ``u, v``: body-frame velocity of C, m/s; ``w``: yaw rate, rad/s. Pairwise sums (short chain).
+    """
+    fx0, fy0 = _wheel_force_s(0, dr[0], dr[4], dr[8], u, v, w, p)
+    fx1, fy1 = _wheel_force_s(1, dr[1], dr[5], dr[9], u, v, w, p)
+    fx2, fy2 = _wheel_force_s(2, dr[2], dr[6], dr[10], u, v, w, p)
+    fx3, fy3 = _wheel_force_s(3, dr[3], dr[7], dr[11], u, v, w, p)
+    sx = (fx0 + fx1) + (fx2 + fx3)
+    sy = (fy0 + fy1) + (fy2 + fy3)
+    mz = ((p[_P_A] * fy0 - p[_P_B] * fx0) + (p[_P_A + 1] * fy1 - p[_P_B + 1] * fx1)) + \
+         ((p[_P_A + 2] * fy2 - p[_P_B + 2] * fx2) + (p[_P_A + 3] * fy3 - p[_P_B + 3] * fx3))
+    return sx, sy, mz
+
+
+@njit(**_JIT)
+def _accel(dr, c, s, vx, vy, w, p):
     """Accelerations (d vX/dt, d vY/dt, d omega/dt) of eqs. (7)-(9).
 
     ``c, s``: cos, sin of beta; ``vx, vy``: world velocity, m/s; ``w``: yaw rate, rad/s.
     """
-    u = c * vx + s * vy          # body-frame velocity of C
-    v = -s * vx + c * vy
-    sx = 0.0
-    sy = 0.0
-    mz = 0.0
-    for i in range(4):
-        fx, fy = _wheel_force(i, d, u, v, w, p)
-        sx += fx
-        sy += fy
-        mz += p[_P_A + i] * fy - p[_P_B + i] * fx
+    sx, sy, mz = _body_forces(dr, _fma(c, vx, s * vy), _fma(c, vy, -(s * vx)), w, p)
     return (c * sx - s * sy) * p[_P_INV_M], (s * sx + c * sy) * p[_P_INV_M], mz * p[_P_INV_IZ]
 
 
 @njit(**_JIT)
 def _rhs(tau_l, tau_r, y, p, dy):
     """dy/dt of the state (eqs. 7-9) into ``dy`` (shape (6,)) for the given side torques."""
-    d = np.empty(N_DRIVE)
-    _drive(tau_l, tau_r, p, d)
-    ax, ay, aw = _accel(d, np.cos(y[2]), np.sin(y[2]), y[3], y[4], y[5], p)
+    ax, ay, aw = _accel(_drive_s(tau_l, tau_r, p), np.cos(y[2]), np.sin(y[2]), y[3], y[4], y[5], p)
     dy[0] = y[3]
     dy[1] = y[4]
     dy[2] = y[5]
@@ -457,58 +503,71 @@ assert RK4_C[0] == 0.0 and RK4_C[1] == RK4_C[2] and RK4_C[3] == 1.0
 _A10, _A21, _A32 = float(RK4_A[1, 0]), float(RK4_A[2, 1]), float(RK4_A[3, 2])
 _B0, _B1, _B2, _B3 = (float(b) for b in RK4_B)
 _C1 = float(RK4_C[1])
+#: the heading's cos/sin are carried by angle addition and recomputed from the heading (libm) at the
+#: first output time after this many steps (the carried values drift by ~1e-16 a step)
+_RESYNC_STEPS = 1000
 
 
 @njit(**_JIT)
 def _integrate(t_out, y0, h_max, p, kt, tl, tr, out):
     """Fixed-step RK4 of the model onto ``t_out``; ``out`` has shape (n_out, 6).
 
-    Scalar state, the heading's cos/sin once per step (stages by a series, :func:`_cos_sin_near`),
-    the side torques once per distinct stage time.
+    Scalars only inside the loop (no arrays, no allocation). The heading's cos/sin from libm once per
+    output interval, carried from step to step (and to the stages) by angle addition
+    (:func:`_cos_sin_near`); the torque-only force parts once per distinct stage time (the end of a
+    step is the start of the next).
     """
-    d0 = np.empty(N_DRIVE)
-    dm = np.empty(N_DRIVE)
-    d1 = np.empty(N_DRIVE)
     X, Y, B, VX, VY, W = y0[0], y0[1], y0[2], y0[3], y0[4], y0[5]
     out[0, 0], out[0, 1], out[0, 2], out[0, 3], out[0, 4], out[0, 5] = X, Y, B, VX, VY, W
-    lo = 0
+    tl0, tr0, lo = _interp_sides(t_out[0], kt, tl, tr, 0)
+    d0 = _drive_s(tl0, tr0, p)
+    c0 = np.cos(B)
+    s0 = np.sin(B)
+    since_sync = 0
     for j in range(t_out.size - 1):
         dt = t_out[j + 1] - t_out[j]
         n = int(np.ceil(dt / h_max - 1e-9))
         if n < 1:
             n = 1
         h = dt / n
-        for m in range(n):
-            t = t_out[j] + m * h
+        h2 = h * _A10
+        h3 = h * _A21
+        h4 = h * _A32
+        if since_sync >= _RESYNC_STEPS:
             c0 = np.cos(B)
             s0 = np.sin(B)
-            tl0, tr0, lo = _interp_sides(t, kt, tl, tr, lo)
-            _drive(tl0, tr0, p, d0)
+            since_sync = 0
+        since_sync += n
+        for m in range(n):
+            t = t_out[j] + m * h
             tl0, tr0, lo = _interp_sides(t + _C1 * h, kt, tl, tr, lo)
-            _drive(tl0, tr0, p, dm)
+            dm = _drive_s(tl0, tr0, p)
             tl0, tr0, lo = _interp_sides(t + h, kt, tl, tr, lo)
-            _drive(tl0, tr0, p, d1)
+            d1 = _drive_s(tl0, tr0, p)
             # stage 1
             a1x, a1y, a1w = _accel(d0, c0, s0, VX, VY, W, p)
             # stage 2
-            vx2, vy2, w2 = VX + h * _A10 * a1x, VY + h * _A10 * a1y, W + h * _A10 * a1w
-            c, s = _cos_sin_near(c0, s0, h * _A10 * W)
+            vx2, vy2, w2 = VX + h2 * a1x, VY + h2 * a1y, W + h2 * a1w
+            c, s = _cos_sin_near(c0, s0, h2 * W)
             a2x, a2y, a2w = _accel(dm, c, s, vx2, vy2, w2, p)
             # stage 3
-            vx3, vy3, w3 = VX + h * _A21 * a2x, VY + h * _A21 * a2y, W + h * _A21 * a2w
-            c, s = _cos_sin_near(c0, s0, h * _A21 * w2)
+            vx3, vy3, w3 = VX + h3 * a2x, VY + h3 * a2y, W + h3 * a2w
+            c, s = _cos_sin_near(c0, s0, h3 * w2)
             a3x, a3y, a3w = _accel(dm, c, s, vx3, vy3, w3, p)
             # stage 4
-            vx4, vy4, w4 = VX + h * _A32 * a3x, VY + h * _A32 * a3y, W + h * _A32 * a3w
-            c, s = _cos_sin_near(c0, s0, h * _A32 * w3)
+            vx4, vy4, w4 = VX + h4 * a3x, VY + h4 * a3y, W + h4 * a3w
+            c, s = _cos_sin_near(c0, s0, h4 * w3)
             a4x, a4y, a4w = _accel(d1, c, s, vx4, vy4, w4, p)
             # combine
             X += h * (_B0 * VX + _B1 * vx2 + _B2 * vx3 + _B3 * vx4)
             Y += h * (_B0 * VY + _B1 * vy2 + _B2 * vy3 + _B3 * vy4)
-            B += h * (_B0 * W + _B1 * w2 + _B2 * w3 + _B3 * w4)
+            dB = h * (_B0 * W + _B1 * w2 + _B2 * w3 + _B3 * w4)
+            B += dB
+            c0, s0 = _cos_sin_near(c0, s0, dB)
             VX += h * (_B0 * a1x + _B1 * a2x + _B2 * a3x + _B3 * a4x)
             VY += h * (_B0 * a1y + _B1 * a2y + _B2 * a3y + _B3 * a4y)
             W += h * (_B0 * a1w + _B1 * a2w + _B2 * a3w + _B3 * a4w)
+            d0 = d1
         out[j + 1, 0], out[j + 1, 1], out[j + 1, 2] = X, Y, B
         out[j + 1, 3], out[j + 1, 4], out[j + 1, 5] = VX, VY, W
 
