@@ -196,7 +196,7 @@ def run(repeats: int = 3) -> list[dict]:
     """
     import logging
 
-    from pipeline.track import Marker, TrackingParams, track_video
+    from pipeline.track import Marker, TrackingParams, _plane_of, track_video
     from pipeline.video import iter_frames, probe_video
     from pipeline.config import validate_config
 
@@ -211,6 +211,7 @@ def run(repeats: int = 3) -> list[dict]:
         fps = (meta.get("video") or {}).get("fps")
         cal = meta.get("calibration") or {}
         marker = Marker.from_meta(meta)
+        plane = _plane_of(meta, label, video)   # as the track stage runs
         n = probe_video(video, fps).n_frames
         decode, track = [], []
         for _ in range(repeats):
@@ -221,7 +222,7 @@ def run(repeats: int = 3) -> list[dict]:
             t0 = time.perf_counter()
             tr = track_video(video, marker, params, fps_override=fps,
                              camera_matrix=cal.get("camera_matrix"),
-                             dist_coeffs=cal.get("dist_coeffs"))
+                             dist_coeffs=cal.get("dist_coeffs"), plane_homography=plane)
             track.append(len(tr) / (time.perf_counter() - t0))
     d, t = max(decode), max(track)
     return [

@@ -12,7 +12,9 @@ The algorithm, per frame (see ``docs/tracking.md``):
 3. *refine* to sub-pixel: a 2-D quadratic fit of the 3x3 score neighbourhood of the peak
    (skipped at the edge of the score map) starts a Lucas-Kanade alignment (affine shape,
    normalised gain and bias, inverse compositional, robust weights) of the **key-frame**
-   template, which ``subpixel`` selects by default because it measured most accurate;
+   template, which ``subpixel`` selects by default because it measured most accurate; with a
+   homography calibration the warp acts in the calibration plane, where the perspective of
+   the view is exact (``lk_plane``);
 4. *update* the search template by the policy of :func:`update_template` (always the key
    template, re-warped to the marker's current shape: no drift).
 
