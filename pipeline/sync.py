@@ -24,7 +24,9 @@ estimated from the data by aligning the commanded speed (log clock) with the tra
 3. **Start of motion** (with the tracked positions): a strong spin-up (wheels at speed long
    before the body) is beyond the slip model, whose cost is then smallest a fifth of a second
    off. The start is pure timing whatever the slip: the body starts when the wheels start
-   turning. :func:`onset_offset` matches the two starts (hinge fits of the displacements);
+   turning. :func:`onset_offset` matches the two starts (fits of the displacements' start with
+   the acceleration rising linearly over a rise time: fitted for the wheels, whose motor
+   controller builds its torque over tens of ms; the wheels' scaled by the grip for the body);
    when it and the slip fit differ by more than ``edge_tolerance_s`` it is used instead
    (method ``xcorr+onset``). Both estimates and their spread go into ``sync.json``.
 
