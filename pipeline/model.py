@@ -496,6 +496,22 @@ def _interp_sides(t, kt, tl, tr, lo):
     return tl[lo] + w * (tl[lo + 1] - tl[lo]), tr[lo] + w * (tr[lo + 1] - tr[lo]), lo
 
 
+@njit(**_JIT)
+def _interp_sides_sl(t, kt, tl, tr, gl, gr, lo):
+    """:func:`_interp_sides` with the slopes ``gl, gr`` (N m/s, one per knot interval) precomputed."""
+    n = kt.size
+    if t <= kt[0]:
+        return tl[0], tr[0], 0
+    if t >= kt[n - 1]:
+        return tl[n - 1], tr[n - 1], lo
+    if kt[lo] > t:
+        lo = 0
+    while kt[lo + 1] <= t:
+        lo += 1
+    dt = t - kt[lo]
+    return _fma(dt, gl[lo], tl[lo]), _fma(dt, gr[lo], tr[lo]), lo
+
+
 # The compiled step below is the tableau above written out stage by stage; it relies on the tableau
 # being explicit with one non-zero entry per row of A, and on C[1] == C[2] (checked at import).
 assert np.count_nonzero(np.tril(RK4_A, -2)) == 0 and np.count_nonzero(np.triu(RK4_A)) == 0
@@ -519,7 +535,13 @@ def _integrate(t_out, y0, h_max, p, kt, tl, tr, out):
     """
     X, Y, B, VX, VY, W = y0[0], y0[1], y0[2], y0[3], y0[4], y0[5]
     out[0, 0], out[0, 1], out[0, 2], out[0, 3], out[0, 4], out[0, 5] = X, Y, B, VX, VY, W
-    tl0, tr0, lo = _interp_sides(t_out[0], kt, tl, tr, 0)
+    k = kt.size
+    gl = np.empty(max(k - 1, 1))
+    gr = np.empty(max(k - 1, 1))
+    for i in range(k - 1):
+        gl[i] = (tl[i + 1] - tl[i]) / (kt[i + 1] - kt[i])
+        gr[i] = (tr[i + 1] - tr[i]) / (kt[i + 1] - kt[i])
+    tl0, tr0, lo = _interp_sides_sl(t_out[0], kt, tl, tr, gl, gr, 0)
     d0 = _drive_s(tl0, tr0, p)
     c0 = np.cos(B)
     s0 = np.sin(B)
@@ -540,9 +562,9 @@ def _integrate(t_out, y0, h_max, p, kt, tl, tr, out):
         since_sync += n
         for m in range(n):
             t = t_out[j] + m * h
-            tl0, tr0, lo = _interp_sides(t + _C1 * h, kt, tl, tr, lo)
+            tl0, tr0, lo = _interp_sides_sl(t + _C1 * h, kt, tl, tr, gl, gr, lo)
             dm = _drive_s(tl0, tr0, p)
-            tl0, tr0, lo = _interp_sides(t + h, kt, tl, tr, lo)
+            tl0, tr0, lo = _interp_sides_sl(t + h, kt, tl, tr, gl, gr, lo)
             d1 = _drive_s(tl0, tr0, p)
             # stage 1
             a1x, a1y, a1w = _accel(d0, c0, s0, VX, VY, W, p)
