@@ -546,52 +546,76 @@ def _integrate(t_out, y0, h_max, p, kt, tl, tr, out):
     c0 = np.cos(B)
     s0 = np.sin(B)
     since_sync = 0
-    for j in range(t_out.size - 1):
+    # the step schedule: n_sub[j] equal steps of h_sub[j] in output interval j
+    n_int = t_out.size - 1
+    if n_int < 1:
+        return
+    n_sub = np.empty(n_int, np.int64)
+    h_sub = np.empty(n_int)
+    total = 0
+    for j in range(n_int):
         dt = t_out[j + 1] - t_out[j]
         n = int(np.ceil(dt / h_max - 1e-9))
         if n < 1:
             n = 1
-        h = dt / n
-        h2 = h * _A10
-        h3 = h * _A21
-        h4 = h * _A32
+        n_sub[j] = n
+        h_sub[j] = dt / n
+        total += n
+    # one flat loop over all steps; the state is stored after every step into the current output
+    # row (the last step of an interval leaves its value there) and the interval/sub-step counters
+    # advance without a branch, so the loop has no exit per output interval to mispredict
+    j = 0
+    m = 0
+    n_j = n_sub[0]
+    h = h_sub[0]
+    for _ in range(total):
         if since_sync >= _RESYNC_STEPS:
             c0 = np.cos(B)
             s0 = np.sin(B)
             since_sync = 0
-        since_sync += n
-        for m in range(n):
-            t = t_out[j] + m * h
-            tl0, tr0, lo = _interp_sides_sl(t + _C1 * h, kt, tl, tr, gl, gr, lo)
-            dm = _drive_s(tl0, tr0, p)
-            tl0, tr0, lo = _interp_sides_sl(t + h, kt, tl, tr, gl, gr, lo)
-            d1 = _drive_s(tl0, tr0, p)
-            # stage 1
-            a1x, a1y, a1w = _accel(d0, c0, s0, VX, VY, W, p)
-            # stage 2
-            vx2, vy2, w2 = VX + h2 * a1x, VY + h2 * a1y, W + h2 * a1w
-            c, s = _cos_sin_near(c0, s0, h2 * W)
-            a2x, a2y, a2w = _accel(dm, c, s, vx2, vy2, w2, p)
-            # stage 3
-            vx3, vy3, w3 = VX + h3 * a2x, VY + h3 * a2y, W + h3 * a2w
-            c, s = _cos_sin_near(c0, s0, h3 * w2)
-            a3x, a3y, a3w = _accel(dm, c, s, vx3, vy3, w3, p)
-            # stage 4
-            vx4, vy4, w4 = VX + h4 * a3x, VY + h4 * a3y, W + h4 * a3w
-            c, s = _cos_sin_near(c0, s0, h4 * w3)
-            a4x, a4y, a4w = _accel(d1, c, s, vx4, vy4, w4, p)
-            # combine
-            X += h * (_B0 * VX + _B1 * vx2 + _B2 * vx3 + _B3 * vx4)
-            Y += h * (_B0 * VY + _B1 * vy2 + _B2 * vy3 + _B3 * vy4)
-            dB = h * (_B0 * W + _B1 * w2 + _B2 * w3 + _B3 * w4)
-            B += dB
-            c0, s0 = _cos_sin_near(c0, s0, dB)
-            VX += h * (_B0 * a1x + _B1 * a2x + _B2 * a3x + _B3 * a4x)
-            VY += h * (_B0 * a1y + _B1 * a2y + _B2 * a3y + _B3 * a4y)
-            W += h * (_B0 * a1w + _B1 * a2w + _B2 * a3w + _B3 * a4w)
-            d0 = d1
+        since_sync += 1
+        h2 = h * _A10
+        h3 = h * _A21
+        h4 = h * _A32
+        t = t_out[j] + m * h
+        # the torque-only parts depend on the two side torques only: reused while they do not change
+        tl_m, tr_m, lo = _interp_sides_sl(t + _C1 * h, kt, tl, tr, gl, gr, lo)
+        dm = d0 if (tl_m == tl0 and tr_m == tr0) else _drive_s(tl_m, tr_m, p)
+        tl0, tr0, lo = _interp_sides_sl(t + h, kt, tl, tr, gl, gr, lo)
+        d1 = dm if (tl0 == tl_m and tr0 == tr_m) else _drive_s(tl0, tr0, p)
+        # stage 1
+        a1x, a1y, a1w = _accel(d0, c0, s0, VX, VY, W, p)
+        # stage 2
+        vx2, vy2, w2 = VX + h2 * a1x, VY + h2 * a1y, W + h2 * a1w
+        c, s = _cos_sin_near(c0, s0, h2 * W)
+        a2x, a2y, a2w = _accel(dm, c, s, vx2, vy2, w2, p)
+        # stage 3
+        vx3, vy3, w3 = VX + h3 * a2x, VY + h3 * a2y, W + h3 * a2w
+        c, s = _cos_sin_near(c0, s0, h3 * w2)
+        a3x, a3y, a3w = _accel(dm, c, s, vx3, vy3, w3, p)
+        # stage 4
+        vx4, vy4, w4 = VX + h4 * a3x, VY + h4 * a3y, W + h4 * a3w
+        c, s = _cos_sin_near(c0, s0, h4 * w3)
+        a4x, a4y, a4w = _accel(d1, c, s, vx4, vy4, w4, p)
+        # combine
+        X += h * (_B0 * VX + _B1 * vx2 + _B2 * vx3 + _B3 * vx4)
+        Y += h * (_B0 * VY + _B1 * vy2 + _B2 * vy3 + _B3 * vy4)
+        dB = h * (_B0 * W + _B1 * w2 + _B2 * w3 + _B3 * w4)
+        B += dB
+        c0, s0 = _cos_sin_near(c0, s0, dB)
+        VX += h * (_B0 * a1x + _B1 * a2x + _B2 * a3x + _B3 * a4x)
+        VY += h * (_B0 * a1y + _B1 * a2y + _B2 * a3y + _B3 * a4y)
+        W += h * (_B0 * a1w + _B1 * a2w + _B2 * a3w + _B3 * a4w)
+        d0 = d1
         out[j + 1, 0], out[j + 1, 1], out[j + 1, 2] = X, Y, B
         out[j + 1, 3], out[j + 1, 4], out[j + 1, 5] = VX, VY, W
+        m += 1
+        wrap = np.int64(m == n_j)
+        j += wrap
+        m -= wrap * n_j
+        jj = min(j, n_int - 1)
+        n_j = n_sub[jj]
+        h = h_sub[jj]
 
 
 @njit(**_JIT)
