@@ -191,6 +191,12 @@ class RobotParams:
     wheel_y_m: tuple[float, float, float, float]
     normal_N: tuple[float, float, float, float]
 
+    def __post_init__(self):
+        a, b = self.wheel_x_m, self.wheel_y_m
+        if not (a[0] == a[1] and a[2] == a[3] and b[0] == b[2] and b[1] == b[3]):
+            raise PipelineError("the wheels must sit on a rectangle: FL/FR share x, RL/RR share x, "
+                                "FL/RL share y, FR/RR share y", key="robot.wheelbase_m")
+
     @property
     def weight_N(self) -> float:
         return float(sum(self.normal_N))
@@ -410,14 +416,10 @@ def _wheel_force_s(i, fc, st, sty, u, v, w, p):
     # longitudinal: active force (eq. 4) + resistance (eq. 6), stick-slip regularised sign;
     # fc + clip(x, lim) written as clip(x + fc, fc - lim, fc + lim) (one add fewer on the chain)
     vw = _fma(-w, p[_P_B + i], u)
-    band = max(_fma(-abs(vw), inv_eps, 1.0), 0.0)
-    lim = p[_P_LIM_O + i]
-    fx = min(max(_fma(st, band, fc - p[_P_KO + i] * vw), fc - lim), fc + lim)
     # transverse friction (eq. 5), stick-slip regularised sign
     vp = _fma(w, p[_P_A + i], v)
-    band = max(_fma(-abs(vp), inv_eps, 1.0), 0.0)
-    fy = _clip(_fma(sty, band, -(p[_P_KP + i] * vp)), p[_P_LIM_P + i])
-    return fx, fy
+    return _wheel_xy_s(i, fc, st, sty, vw, max(_fma(-abs(vw), inv_eps, 1.0), 0.0),
+                       vp, max(_fma(-abs(vp), inv_eps, 1.0), 0.0), p)
 
 
 @njit(**_JIT)
@@ -427,16 +429,37 @@ def _wheel_force(i, d, u, v, w, p):
 
 
 @njit(**_JIT)
+def _wheel_xy_s(i, fc, st, sty, vw, bw, vp, bp, p):
+    """:func:`_wheel_force_s` from the contact velocities ``vw, vp`` and their bands ``bw, bp``."""
+    lim = p[_P_LIM_O + i]
+    fx = min(max(_fma(st, bw, fc - p[_P_KO + i] * vw), fc - lim), fc + lim)
+    fy = _clip(_fma(sty, bp, -(p[_P_KP + i] * vp)), p[_P_LIM_P + i])
+    return fx, fy
+
+
+@njit(**_JIT)
 def _body_forces(dr, u, v, w, p):
     """Sum of the wheel forces (F_x, F_y, N, body axes) and their moment about C (N m), eqs. (7)-(9).
 
     ``dr``: the 12 torque-only parts (tuple from :func:`_drive_s` or array from :func:`_drive`);
-    ``u, v``: body-frame velocity of C, m/s; ``w``: yaw rate, rad/s. Pairwise sums (short chain).
+    ``u, v``: body-frame velocity of C, m/s; ``w``: yaw rate, rad/s. The wheels sit on a rectangle
+    (checked by :class:`RobotParams`): the left (FL, RL) and right (FR, RR) wheels share ``b``, the
+    front (FL, FR) and rear (RL, RR) wheels share ``a``, hence share their contact velocities and
+    bands. Pairwise sums (short chain). Same values as :func:`_wheel_force_s` per wheel.
     """
-    fx0, fy0 = _wheel_force_s(0, dr[0], dr[4], dr[8], u, v, w, p)
-    fx1, fy1 = _wheel_force_s(1, dr[1], dr[5], dr[9], u, v, w, p)
-    fx2, fy2 = _wheel_force_s(2, dr[2], dr[6], dr[10], u, v, w, p)
-    fx3, fy3 = _wheel_force_s(3, dr[3], dr[7], dr[11], u, v, w, p)
+    inv_eps = p[_P_INV_EPS]
+    vw_l = _fma(-w, p[_P_B], u)
+    vw_r = _fma(-w, p[_P_B + 1], u)
+    vp_f = _fma(w, p[_P_A], v)
+    vp_r = _fma(w, p[_P_A + 2], v)
+    bw_l = max(_fma(-abs(vw_l), inv_eps, 1.0), 0.0)
+    bw_r = max(_fma(-abs(vw_r), inv_eps, 1.0), 0.0)
+    bp_f = max(_fma(-abs(vp_f), inv_eps, 1.0), 0.0)
+    bp_r = max(_fma(-abs(vp_r), inv_eps, 1.0), 0.0)
+    fx0, fy0 = _wheel_xy_s(0, dr[0], dr[4], dr[8], vw_l, bw_l, vp_f, bp_f, p)
+    fx1, fy1 = _wheel_xy_s(1, dr[1], dr[5], dr[9], vw_r, bw_r, vp_f, bp_f, p)
+    fx2, fy2 = _wheel_xy_s(2, dr[2], dr[6], dr[10], vw_l, bw_l, vp_r, bp_r, p)
+    fx3, fy3 = _wheel_xy_s(3, dr[3], dr[7], dr[11], vw_r, bw_r, vp_r, bp_r, p)
     sx = (fx0 + fx1) + (fx2 + fx3)
     sy = (fy0 + fy1) + (fy2 + fy3)
     mz = ((p[_P_A] * fy0 - p[_P_B] * fx0) + (p[_P_A + 1] * fy1 - p[_P_B + 1] * fx1)) + \
