@@ -460,11 +460,13 @@ def _body_forces(dr, u, v, w, p):
     fx1, fy1 = _wheel_xy_s(1, dr[1], dr[5], dr[9], vw_r, bw_r, vp_f, bp_f, p)
     fx2, fy2 = _wheel_xy_s(2, dr[2], dr[6], dr[10], vw_l, bw_l, vp_r, bp_r, p)
     fx3, fy3 = _wheel_xy_s(3, dr[3], dr[7], dr[11], vw_r, bw_r, vp_r, bp_r, p)
-    sx = (fx0 + fx1) + (fx2 + fx3)
-    sy = (fy0 + fy1) + (fy2 + fy3)
-    mz = ((p[_P_A] * fy0 - p[_P_B] * fx0) + (p[_P_A + 1] * fy1 - p[_P_B + 1] * fx1)) + \
-         ((p[_P_A + 2] * fy2 - p[_P_B + 2] * fx2) + (p[_P_A + 3] * fy3 - p[_P_B + 3] * fx3))
-    return sx, sy, mz
+    fx_l = fx0 + fx2
+    fx_r = fx1 + fx3
+    fy_f = fy0 + fy1
+    fy_r = fy2 + fy3
+    # moment: sum a_i F_y,i - b_i F_x,i with the shared a (front, rear) and b (left, right)
+    mz = (p[_P_A] * fy_f + p[_P_A + 2] * fy_r) - (p[_P_B] * fx_l + p[_P_B + 1] * fx_r)
+    return fx_l + fx_r, fy_f + fy_r, mz
 
 
 @njit(**_JIT)
