@@ -495,10 +495,15 @@ def _rhs(tau_l, tau_r, y, p, dy):
 def _cos_sin_near(c0, s0, d):
     """cos and sin of (beta0 + d) from c0 = cos(beta0), s0 = sin(beta0): angle addition with Taylor
     series of cos d, sin d for |d| <= 0.02 (truncation < 1e-18); libm otherwise."""
+    d2 = d * d
+    if abs(d) <= 0.002:
+        # |d| <= 2 mrad (a yaw rate up to 4 rad/s at 1 ms): truncation < 1e-19
+        cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0))
+        sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0)))
+        return c0 * cd - s0 * sd, s0 * cd + c0 * sd
     if abs(d) > 0.02:
         b = np.arctan2(s0, c0) + d
         return np.cos(b), np.sin(b)
-    d2 = d * d
     cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0)))
     sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))))
     return c0 * cd - s0 * sd, s0 * cd + c0 * sd
