@@ -70,5 +70,5 @@ fit:
   turn_min_rad: 0.1           # auto: 5-95 % range of the tracked course angle above which the drive turns
 
 model:
-  rk4_step_s: 0.002           # fixed RK4 step; vs 0.125 ms it changes the paper run by < 3e-6 m/s (docs/model.md)
+  rk4_step_s: 0.001           # fixed RK4 step; vs 0.125 ms it changes the paper run by < 5e-7 m/s (docs/model.md)
   sign_smoothing_mps: 0.001   # velocity scale of the regularised sign() in Coulomb friction

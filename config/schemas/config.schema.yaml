@@ -94,5 +94,5 @@ properties:
     type: object
     additionalProperties: false
     properties:
-      rk4_step_s: {type: number, exclusiveMinimum: 0, maximum: 0.1, default: 0.002, description: fixed step of the classical Runge-Kutta 4 integrator, s}
+      rk4_step_s: {type: number, exclusiveMinimum: 0, maximum: 0.1, default: 0.001, description: fixed step of the classical Runge-Kutta 4 integrator, s}
       sign_smoothing_mps: {type: number, exclusiveMinimum: 0, default: 0.001}
