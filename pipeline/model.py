@@ -558,10 +558,11 @@ _RESYNC_STEPS = 1000
 def _integrate(t_out, y0, h_max, p, kt, tl, tr, out):
     """Fixed-step RK4 of the model onto ``t_out``; ``out`` has shape (n_out, 6).
 
-    Scalars only inside the loop (no arrays, no allocation). The heading's cos/sin from libm once per
-    output interval, carried from step to step (and to the stages) by angle addition
+    Scalars only inside the loop (no arrays, no allocation). The heading's cos/sin from libm every
+    :data:`_RESYNC_STEPS` steps, carried from step to step (and to the stages) by angle addition
     (:func:`_cos_sin_near`); the torque-only force parts once per distinct stage time (the end of a
-    step is the start of the next).
+    step is the start of the next) and only when the side torques change; torque slopes per knot
+    interval precomputed; one flat loop over all steps (see the comment below).
     """
     X, Y, B, VX, VY, W = y0[0], y0[1], y0[2], y0[3], y0[4], y0[5]
     out[0, 0], out[0, 1], out[0, 2], out[0, 3], out[0, 4], out[0, 5] = X, Y, B, VX, VY, W
