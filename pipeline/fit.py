@@ -202,6 +202,43 @@ def place_knots(segments: Sequence[tuple[str, float, float]], knots_per_phase: i
     return np.array(keep_t), np.array(keep_f, dtype=bool)
 
 
+#: A fitted knot needs at least this many tracked samples under its hat function (between its
+#: neighbouring knots); a knot over a gap in the track (an occlusion) is not identifiable.
+MIN_SAMPLES_PER_KNOT = 4
+
+
+def drop_unsupported_knots(knots_t_s: np.ndarray, fitted: np.ndarray, t_samples_s: np.ndarray,
+                           *, min_samples: int = MIN_SAMPLES_PER_KNOT) -> tuple[np.ndarray, np.ndarray]:
+    """Remove fitted knots with fewer than ``min_samples`` samples between their neighbours.
+
+    Parameters
+    ----------
+    knots_t_s : ndarray, shape (K,)
+        Knot times (s), increasing.
+    fitted : ndarray of bool, shape (K,)
+        Which knots are free parameters (fixed rest knots are always kept).
+    t_samples_s : ndarray, shape (N,)
+        Times of the tracked samples the fit uses (s).
+
+    Returns
+    -------
+    knots_t_s, fitted : ndarray
+        The knots that the data can determine, removing the least supported first.
+    """
+    knots, free = np.asarray(knots_t_s, float), np.asarray(fitted, bool)
+    t = np.sort(np.asarray(t_samples_s, float))
+    while knots.size > 2:
+        lo = np.r_[-np.inf, knots[:-1]]
+        hi = np.r_[knots[1:], np.inf]
+        support = np.searchsorted(t, hi, "left") - np.searchsorted(t, lo, "right")
+        weak = np.flatnonzero(free & (support < min_samples))
+        if weak.size == 0:
+            break
+        worst = weak[np.argmin(support[weak])]
+        knots, free = np.delete(knots, worst), np.delete(free, worst)
+    return knots, free
+
+
 def initial_state(t_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, v_mps: np.ndarray,
                   heading_distance_m: float) -> np.ndarray:
     """``[X, Y, beta, vX, vY, omega]`` at the first tracked sample (omega = 0).
@@ -284,6 +321,7 @@ def fit_torque(trajectory: pd.DataFrame, slip: pd.DataFrame, robot: Mapping, mod
     segments = phase_segments(st[inside], slip["phase"].astype(str).to_numpy()[inside])
     dt = float(np.median(np.diff(t)))
     knots, fitted = place_knots(segments, settings.knots_per_phase, dt)
+    knots, fitted = drop_unsupported_knots(knots, fitted, t)
     n_free = int(fitted.sum())
     if n_free == 0:
         raise PipelineError("no accelerate/cruise/brake phase in slip.csv: nothing to fit", key="phase")

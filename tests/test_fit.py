@@ -148,3 +148,18 @@ def test_cli_writes_fit_json(tmp_path):
             "--out-fit", str(tmp_path / "fit.json")])
     out = json.loads((tmp_path / "fit.json").read_text())
     assert out["converged"] is True and len(out["knots_t_s"]) == len(out["torque_left_Nm"])
+
+
+def test_knots_over_a_gap_in_the_track_are_dropped():
+    from pipeline.fit import drop_unsupported_knots
+
+    t = np.r_[np.arange(0.0, 2.0, 0.033), np.arange(2.8, 4.0, 0.033)]   # 0.8 s occlusion
+    knots = np.array([0.0, 0.5, 1.0, 1.5, 2.2, 2.4, 2.6, 3.0, 3.5, 4.0])
+    fitted = np.ones(knots.size, bool)
+    kept, free = drop_unsupported_knots(knots, fitted, t)
+    assert 2.4 not in kept.tolist()                 # its hat (2.2 .. 2.6) holds no sample at all
+    lo, hi = np.r_[-np.inf, kept[:-1]], np.r_[kept[1:], np.inf]
+    under_hat = np.searchsorted(t, hi) - np.searchsorted(t, lo, "right")
+    assert (under_hat >= 4).all()
+    assert {0.0, 0.5, 1.0, 1.5, 3.0, 3.5, 4.0} <= set(kept.tolist())
+    assert free.all()
