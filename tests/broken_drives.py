@@ -128,7 +128,7 @@ DATA_CASES = {
     "nan_in_log": (nan_in_log, "commanded", "wheels.csv", "key/column 'FL_"),
     "marker_outside_image": (marker_outside_image, "track", "drive.yaml", "marker.center_px"),
     "marker_never_visible": (marker_never_visible, "track", "drive.yaml", "marker.center_px"),
-    "collinear_calibration": (collinear_calibration, "sync", "drive.yaml", "calibration.image_points"),
+    "collinear_calibration": (collinear_calibration, "track", "drive.yaml", "calibration.image_points"),
     "no_motion_in_log": (no_motion_in_log, "sync", "drive.yaml", "sync.offset_s"),
 }
 GOOD_CASES = {"wrapping_ticks": wrapping_ticks}
