@@ -510,25 +510,10 @@ def _cos_sin_near(c0, s0, d):
 
 
 @njit(**_JIT)
-def _interp_sides(t, kt, tl, tr, lo):
-    """Both side torques at ``t`` with a search that starts at knot ``lo`` (times increase along a
-    run, so the index only moves forward); returns (tau_l, tau_r, lo)."""
-    n = kt.size
-    if t <= kt[0]:
-        return tl[0], tr[0], 0
-    if t >= kt[n - 1]:
-        return tl[n - 1], tr[n - 1], lo
-    if kt[lo] > t:
-        lo = 0
-    while kt[lo + 1] <= t:
-        lo += 1
-    w = (t - kt[lo]) / (kt[lo + 1] - kt[lo])
-    return tl[lo] + w * (tl[lo + 1] - tl[lo]), tr[lo] + w * (tr[lo + 1] - tr[lo]), lo
-
-
-@njit(**_JIT)
 def _interp_sides_sl(t, kt, tl, tr, gl, gr, lo):
-    """:func:`_interp_sides` with the slopes ``gl, gr`` (N m/s, one per knot interval) precomputed."""
+    """Both side torques at ``t``, piecewise linear with the slopes ``gl, gr`` (N m/s, one per knot
+    interval) precomputed; the search starts at knot ``lo`` (times increase along a run, so the
+    index only moves forward). Returns (tau_l, tau_r, lo)."""
     n = kt.size
     if t <= kt[0]:
         return tl[0], tr[0], 0
