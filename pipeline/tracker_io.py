@@ -334,9 +334,10 @@ def tracker_marks_from_text(df: pd.DataFrame, track: pd.DataFrame) -> tuple[pd.D
     elif "t" in df.columns:
         t_ours = track["t_video_s"].to_numpy(float)
         dt = float(np.median(np.diff(t_ours))) if len(t_ours) > 1 else 1.0
-        idx = np.clip(np.searchsorted(t_ours, df["t"].to_numpy(float)), 0, len(t_ours) - 1)
+        # Tracker's t counts from the clip's first frame; ours from the container's first timestamp.
+        tt = df["t"].to_numpy(float) + (t_ours[0] if len(t_ours) else 0.0)
+        idx = np.clip(np.searchsorted(t_ours, tt), 0, len(t_ours) - 1)
         idx_prev = np.clip(idx - 1, 0, len(t_ours) - 1)
-        tt = df["t"].to_numpy(float)
         pick = np.where(np.abs(t_ours[idx_prev] - tt) < np.abs(t_ours[idx] - tt), idx_prev, idx)
         frames = np.where(np.abs(t_ours[pick] - tt) <= dt / 2,
                           track["frame"].to_numpy()[pick], np.nan)

@@ -11,13 +11,20 @@ import time
 from pathlib import Path
 from typing import Sequence
 
+from pipeline.synth import tracker_marks
 from pipeline.synth.scenarios import SCENARIOS
 from pipeline.synth.write import generate_drive
+
+# Drives shipped with simulated Tracker hand marks (tracker.txt), so the study compares with them.
+WITH_TRACKER_MARKS = ("paper_straight",)
 
 
 def _one(job) -> dict:
     out, name, png, overrides = job
-    return generate_drive(out, name, still_png=png, **overrides)
+    summary = generate_drive(out, name, still_png=png, **overrides)
+    if name in WITH_TRACKER_MARKS:
+        tracker_marks.main([summary["folder"]])
+    return summary
 
 
 def main(argv: Sequence[str] | None = None) -> None:
