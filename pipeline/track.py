@@ -1057,14 +1057,22 @@ def track_frames(frames: Iterable[tuple[int, float, np.ndarray]], marker: Marker
                 m = lens.m   # canvas -> ideal pixels -> plane
                 plane = np.asarray(plane_homography, float) @ np.array(
                     [[1.0, 0, -m], [0, 1.0, -m], [0, 0, 1.0]])
-            tmpl = Template(key_patch, marker.radius_px,
-                            _patch(gray, 2 * size + 1, u0, v0, lens), centre_px=(u0, v0),
-                            plane=plane)
+            source = _patch(gray, 2 * size + 1, u0, v0, lens)
+
+            def key_template() -> Template:
+                return Template(key_patch, marker.radius_px, source, centre_px=(u0, v0),
+                                plane=plane)
+
+            tmpl = key_template()
             rows[i] = (t, u0, v0, 1.0, False)
             pred = _Predictor(i, u0, v0)
             back = _Predictor(i, u0, v0)
-            for j, tj, gj in reversed(before):   # frames before the key frame: backwards
-                run(j, tj, gj, back)
+            if before:
+                for j, tj, gj in reversed(before):   # frames before the key frame: backwards
+                    run(j, tj, gj, back)
+                # The backward pass reshaped the template towards the first frame; the forward
+                # pass starts again from the key frame's own template.
+                tmpl = key_template()
             before.clear()
         else:
             run(i, t, gray, pred)

@@ -105,6 +105,17 @@ def test_frames_before_the_key_frame_are_tracked_backwards(videos):
     assert rmse <= 0.10, rmse
 
 
+def test_backward_pass_does_not_change_the_forward_track(videos):
+    """The forward pass from the key frame starts from the key template, whatever the frames
+    before it did to the template (the same rows as a clip that starts at the key frame)."""
+    path, truth = videos["clean"]
+    full = track_frames(iter_frames(path), _marker(truth, frame=30), TrackingParams())
+    clip = track_frames(((i, t, f) for i, t, f in iter_frames(path) if i >= 30),
+                        _marker(truth, frame=30), TrackingParams())
+    forward = full[full.frame >= 30].reset_index(drop=True)
+    pd.testing.assert_frame_equal(forward, clip.reset_index(drop=True))
+
+
 def test_marker_outside_image_raises(videos):
     path, truth = videos["clean"]
     with pytest.raises(PipelineError) as exc:
