@@ -87,6 +87,16 @@ def _odd_window(n: int, polyorder: int, n_avail: int) -> int:
     return n
 
 
+def _interp_linear_ends(t_new: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Linear interpolation that continues the end slopes (a grid point just past the last
+    sample must not flatten the path there)."""
+    out = np.interp(t_new, t, x)
+    if len(t) >= 2:
+        after = t_new > t[-1]
+        out[after] = x[-1] + (t_new[after] - t[-1]) * (x[-1] - x[-2]) / (t[-1] - t[-2])
+    return out
+
+
 def _smooth_segment(t: np.ndarray, x: np.ndarray, y: np.ndarray, window_s: float,
                     polyorder: int) -> tuple[np.ndarray, ...]:
     """Smooth one segment; returns x, y, vx, vy, ax, ay at the segment's samples."""
@@ -99,10 +109,10 @@ def _smooth_segment(t: np.ndarray, x: np.ndarray, y: np.ndarray, window_s: float
     dts = np.diff(t)
     dt = float(np.median(dts))
     # Uniform grid through the segment (bridges short gaps for the filter only).
-    k = np.rint((t - t[0]) / dt).astype(int)
-    grid_t = t[0] + np.arange(k[-1] + 1) * dt
-    gx = np.interp(grid_t, t, x)
-    gy = np.interp(grid_t, t, y)
+    n_grid = int(np.ceil((t[-1] - t[0]) / dt - 1e-9)) + 1    # the grid covers every sample
+    grid_t = t[0] + np.arange(n_grid) * dt
+    gx = _interp_linear_ends(grid_t, t, x)
+    gy = _interp_linear_ends(grid_t, t, y)
     m = len(grid_t)
     win = _odd_window(int(round(window_s / dt)) | 1, polyorder, m)
     order = min(polyorder, win - 1)
@@ -116,9 +126,9 @@ def _smooth_segment(t: np.ndarray, x: np.ndarray, y: np.ndarray, window_s: float
                savgol_filter(gx, deriv=1, **kw), savgol_filter(gy, deriv=1, **kw),
                savgol_filter(gx, deriv=2, **kw) if order >= 2 else np.zeros(m),
                savgol_filter(gy, deriv=2, **kw) if order >= 2 else np.zeros(m))
-    # back to the visible samples (grid points nearest to them)
-    k = np.clip(k, 0, m - 1)
-    return tuple(r[k] for r in res)
+    # back to the visible samples' own times (jittered or variable-rate timestamps fall
+    # between grid points)
+    return tuple(np.interp(t, grid_t, r) for r in res)
 
 
 def smooth_trajectory(t_s, x_m, y_m, *, window_s: float, polyorder: int,
@@ -179,8 +189,7 @@ def smooth_trajectory(t_s, x_m, y_m, *, window_s: float, polyorder: int,
 
 def main(argv: Sequence[str] | None = None) -> None:
     from pipeline.calibration import calibration_from_meta
-    from pipeline.config import read_yaml
-    from pipeline.io import read_json, write_csv
+    from pipeline.io import read_csv_table, read_json_object, read_yaml_object, write_csv
 
     parser = stage_parser(__doc__)
     parser.add_argument("--meta", required=True)
@@ -189,18 +198,15 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--out-trajectory", required=True)
     args = parser.parse_args(argv)
     params = TrajectoryParams.from_config(args.params.get("trajectory"))
-    meta = read_yaml(args.meta)
+    meta = read_yaml_object(args.meta, drive=args.drive)
     calibration = calibration_from_meta(meta, drive=args.drive, file=args.meta)
+    track = read_csv_table(args.track, columns=("t_video_s", "u_px", "v_px", "lost"), drive=args.drive)
     try:
-        track = pd.read_csv(args.track)
         world = track_to_world(track, calibration)
     except PipelineError as exc:
         raise exc.with_context(drive=args.drive, file=args.track) from None
-    sync = read_json(args.sync)
-    offset = sync.get("offset_s")
-    if offset is None or not np.isfinite(float(offset)):
-        raise PipelineError("expected a number offset_s (t_log - t_video)", drive=args.drive,
-                            file=args.sync, key="offset_s")
+    # offset_s = t_log - t_video
+    offset = read_json_object(args.sync, drive=args.drive, numbers=("offset_s",))["offset_s"]
     if len(world) < 2:
         raise PipelineError(f"only {len(world)} visible frames: the marker was lost in "
                             f"(nearly) all of the video", drive=args.drive, file=args.track,

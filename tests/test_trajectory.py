@@ -80,3 +80,16 @@ def test_cli_applies_sync_offset(tmp_path):
     assert list(tr.columns) == ["t_s", "x_m", "y_m", "s_m", "v_mps", "a_mps2"]
     np.testing.assert_allclose(tr.t_s, t + 2.5)
     np.testing.assert_allclose(tr.v_mps, 0.3, atol=1e-6)
+
+
+def test_jittered_timestamps_get_values_at_their_own_times():
+    """Container timestamps jitter; the smoothed value belongs to the sample's time, not the grid's."""
+    from pipeline.trajectory import smooth_trajectory
+
+    rng = np.random.default_rng(2)
+    t = np.arange(90) / 30.0 + rng.uniform(-0.012, 0.012, 90)   # +-12 ms on a 33 ms frame period
+    t[0] = 0.0
+    x = 0.4 * t                                                   # straight line at 0.4 m/s
+    out = smooth_trajectory(t, x, np.zeros_like(t), window_s=0.25, polyorder=3)
+    assert np.abs(out["x_m"].to_numpy() - x).max() < 2e-3      # grid-snapped values: up to 4.8 mm
+    assert np.abs(out["v_mps"].to_numpy()[5:-5] - 0.4).max() < 0.05
