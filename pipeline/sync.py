@@ -72,6 +72,7 @@ class SyncParams:
     edge_tolerance_s: float = 0.04      # slip fit vs start-of-motion match: beyond, slip failed
     smooth_window_s: float | None = 0.25  # Savitzky-Golay window of the tracked speed
     smooth_polyorder: int = 3
+    smooth_max_gap_s: float | None = 0.2  # lost-frame gaps longer than this split the smoothing
 
     @staticmethod
     def from_config(params: Mapping) -> "SyncParams":
@@ -85,6 +86,8 @@ class SyncParams:
             fields["smooth_window_s"] = traj["savgol_window_s"]
         if "savgol_polyorder" in traj:
             fields["smooth_polyorder"] = traj["savgol_polyorder"]
+        if "max_gap_s" in traj:
+            fields["smooth_max_gap_s"] = traj["max_gap_s"]
         return SyncParams(**fields)
 
 
@@ -105,6 +108,8 @@ class SyncResult:
     onset_offset_s: float | None = None      # the start-of-motion match alone
     onset_uncertainty_s: float | None = None
     edge_spread_s: float | None = None       # |slip fit - start-of-motion match|
+    catch_up_s: float | None = None          # wheels' start until the body is at their speed
+    warning: str | None = None               # why an estimate was not used, if one was not
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -351,7 +356,7 @@ def along_track(x_m: np.ndarray, y_m: np.ndarray, reach_m: float) -> np.ndarray:
 
 def onset_offset(t_video_s, x_m, y_m, t_log_s, s_cmd_m, *, reach_body_m: float = 0.04,
                  reach_wheels_m: float = 0.01, max_rise_s: float = 0.08
-                 ) -> tuple[float, float] | None:
+                 ) -> tuple[float, float, float] | None:
     """Offset matching the start of motion of the marker (video) with that of the wheels (log).
 
     The body cannot move before the wheels turn, and once they drive it, it moves: the traction
@@ -369,8 +374,9 @@ def onset_offset(t_video_s, x_m, y_m, t_log_s, s_cmd_m, *, reach_body_m: float =
 
     Returns
     -------
-    (offset_s, stderr_s) or None
-        None when either recording does not start at rest or never moves far enough.
+    (offset_s, stderr_s, t_wheels_s) or None
+        The offset, its standard error and the wheels' onset (s, log clock); None when either
+        recording does not start at rest or never moves far enough.
     """
     tv = np.asarray(t_video_s, dtype=float)
     wheels = motion_onset(np.asarray(t_log_s, dtype=float), np.abs(np.asarray(s_cmd_m, float)),
@@ -387,7 +393,43 @@ def onset_offset(t_video_s, x_m, y_m, t_log_s, s_cmd_m, *, reach_body_m: float =
                             rise_s=wheels.rise_s * float(np.clip(ratio, 0.0, 1.0)))
     if body is None:
         return None
-    return wheels.t_s - body.t_s, math.hypot(wheels.stderr_s, body.stderr_s)
+    return wheels.t_s - body.t_s, math.hypot(wheels.stderr_s, body.stderr_s), wheels.t_s
+
+
+CATCH_UP_FRACTION = 0.9   # the body is "at the wheels' speed" at this share of g |v_cmd|
+
+
+def catch_up_time(t_video_s: np.ndarray, v_track_mps: np.ndarray, t_log_s: np.ndarray,
+                  v_cmd_mps: np.ndarray, *, offset_s: float, t_wheels_onset_s: float,
+                  speed_gain: float = 1.0, fraction: float = CATCH_UP_FRACTION) -> float | None:
+    """Time from the wheels' start until the body runs at the wheels' speed (s).
+
+    On the clock of ``offset_s`` (``t_log = t_video + offset_s``), the first tracked sample at
+    or after ``t_wheels_onset_s`` (log clock) whose speed reaches ``fraction * g * |v_cmd|``
+    while ``|v_cmd|`` is at least half its peak (``g = speed_gain``, the constant speed ratio
+    of the slip fit, clipped to [0.5, 1.5]). A start-up spin can delay the body's speed curve
+    behind the wheels' by at most this long, so it bounds how far the start of motion may lie
+    from the slip fit. Measured on the slip fit's clock, which a spin-up puts early by the
+    very delay in question, it comes out that much short (a conservative bound).
+
+    Returns
+    -------
+    float or None
+        The time (s, >= 0), or None when the body never catches up inside the overlap.
+    """
+    tv = np.asarray(t_video_s, dtype=float)
+    vt = np.asarray(v_track_mps, dtype=float)
+    tl = np.asarray(t_log_s, dtype=float)
+    vc = np.abs(np.asarray(v_cmd_mps, dtype=float))
+    t_log = tv + offset_s
+    v_at = np.interp(t_log, tl, vc, left=np.nan, right=np.nan)
+    g = float(np.clip(speed_gain, 0.5, 1.5)) if np.isfinite(speed_gain) else 1.0
+    with np.errstate(invalid="ignore"):
+        hit = ((t_log >= t_wheels_onset_s) & (v_at >= 0.5 * float(np.nanmax(vc)))
+               & (vt >= fraction * g * v_at))
+    if not hit.any():
+        return None
+    return float(t_log[np.argmax(hit)] - t_wheels_onset_s)
 
 
 def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
@@ -549,17 +591,36 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
     onset = (onset_offset(tv, xs, ys, tl, s_log, reach_body_m=onset_reach_body_m,
                           reach_wheels_m=onset_reach_wheels_m, max_rise_s=onset_max_rise_s)
              if have_xy else None)
-    if onset is not None and abs(onset[0] - o_coarse) <= max_offset_s:
-        o_on, se_on = onset
-        spread = abs(o_best - o_on)
+    if onset is not None:
+        o_on, se_on, t_wheels = onset
+        shift = o_on - o_best
+        spread = abs(shift)
+        catch_up = catch_up_time(tv, vt, tl, vc, offset_s=o_best, t_wheels_onset_s=t_wheels,
+                                 speed_gain=float(coef[0]))
         result.update(onset_offset_s=float(o_on), onset_uncertainty_s=float(se_on),
-                      edge_spread_s=float(spread))
-        if spread > edge_tolerance_s:
+                      edge_spread_s=float(spread), catch_up_s=catch_up)
+        # a spin-up delays the body's speed curve behind the wheels' (the slip fit then lands
+        # early, the start of motion later), by at most the time the body needs to catch up
+        upper = (catch_up if catch_up is not None else 0.0) + edge_tolerance_s
+        if spread <= edge_tolerance_s:
+            pass
+        elif -edge_tolerance_s <= shift <= upper:
             log.warning("slip fit (%.4f s) and start of motion (%.4f s) disagree by %.3f s: "
                         "the slip model cannot explain the start; using the start of motion",
                         o_best, o_on, spread)
             result.update(offset_s=float(o_on), method="xcorr+onset",
-                          uncertainty_s=float(max(se_on, edge_tolerance_s / 2)))
+                          uncertainty_s=float(max(se_on, spread)))
+        else:
+            why = (f"start of motion ({o_on:.4f} s) is {shift:+.3f} s from the slip fit "
+                   f"({o_best:.4f} s), outside the physically possible "
+                   f"[{-edge_tolerance_s:.3f}, {upper:+.3f}] s (the body starts with the wheels "
+                   f"and catches up with them within "
+                   + (f"{catch_up:.3f} s" if catch_up is not None else "the edge tolerance")
+                   + "): a spurious start (robot moved by hand? wheels turned before the "
+                   "drive?) is not used; the slip fit is kept. If it is wrong, set "
+                   "sync.offset_s in drive.yaml")
+            log.warning(why)
+            result.update(warning=why)
     return SyncResult(**result)
 
 
@@ -571,9 +632,11 @@ def sync_from_meta(meta: Mapping) -> SyncResult | None:
     return SyncResult(offset_s=float(given), method="given", uncertainty_s=0.0)
 
 
-def tracked_speed(meta: Mapping, track: pd.DataFrame, *, window_s: float, polyorder: int
+def tracked_speed(meta: Mapping, track: pd.DataFrame, *, window_s: float, polyorder: int,
+                  max_gap_s: float | None = None
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Tracked speed on the video clock, as the trajectory stage computes it.
+    """Tracked speed on the video clock, as the trajectory stage computes it (the
+    ``trajectory:`` section's ``savgol_window_s``, ``savgol_polyorder`` and ``max_gap_s``).
 
     Returns ``(t_video_s, v_mps, x_m, y_m)``, visible frames only (positions unsmoothed, in
     the calibration's world frame).
@@ -584,7 +647,7 @@ def tracked_speed(meta: Mapping, track: pd.DataFrame, *, window_s: float, polyor
     world = track_to_world(track, calibration_from_meta(meta))
     smooth = smooth_trajectory(world["t_video_s"].to_numpy(float), world["x_m"].to_numpy(float),
                                world["y_m"].to_numpy(float), window_s=window_s,
-                               polyorder=polyorder)
+                               polyorder=polyorder, max_gap_s=max_gap_s)
     return (world["t_video_s"].to_numpy(float), smooth["v_mps"].to_numpy(float),
             world["x_m"].to_numpy(float), world["y_m"].to_numpy(float))
 
@@ -609,8 +672,10 @@ def main(argv: Sequence[str] | None = None) -> None:
             if col not in commanded.columns:
                 raise PipelineError("missing column", drive=args.drive, file=args.commanded,
                                     key=col)
-        t_video, v_track, x_m, y_m = tracked_speed(meta, track, window_s=p.smooth_window_s or 0.25,
-                                         polyorder=p.smooth_polyorder)
+        t_video, v_track, x_m, y_m = tracked_speed(meta, track,
+                                                   window_s=p.smooth_window_s or 0.25,
+                                                   polyorder=p.smooth_polyorder,
+                                                   max_gap_s=p.smooth_max_gap_s)
         try:
             result = estimate_offset(
                 t_video, v_track, commanded["t_s"].to_numpy(float),

@@ -10,8 +10,8 @@ from scipy.integrate import solve_ivp
 from scipy.signal import savgol_filter
 
 from pipeline.errors import PipelineError
-from pipeline.sync import (coarse_offset, estimate_offset, motion_onset, onset_shape,
-                           sync_from_meta)
+from pipeline.sync import (SyncParams, coarse_offset, estimate_offset, motion_onset,
+                           onset_shape, sync_from_meta, tracked_speed)
 from pipeline.wheels import WHEELS, commanded_from_angles
 
 R_NOMINAL = 0.064
@@ -166,7 +166,8 @@ def test_cli_given_offset(tmp_path):
         "offset_s": -0.5, "method": "given", "uncertainty_s": 0.0, "coarse_offset_s": None,
         "correlation": None, "speed_gain": None, "slip_accel_coef_s": None, "n_samples": None,
         "slip_fit_offset_s": None, "slip_fit_uncertainty_s": None, "onset_offset_s": None,
-        "onset_uncertainty_s": None, "edge_spread_s": None}
+        "onset_uncertainty_s": None, "edge_spread_s": None, "catch_up_s": None,
+        "warning": None}
 
 
 def test_truth_simulator_drive():
@@ -256,6 +257,9 @@ def test_strong_spin_up_uses_the_start_of_motion(seed):
     assert abs(res.offset_s - offset) < 0.02
     assert res.edge_spread_s > 0.04
     assert abs(res.offset_s - offset) < 2 * res.uncertainty_s
+    # the two estimates' spread is part of the uncertainty; the shift is a plausible delay
+    assert res.uncertainty_s >= res.edge_spread_s
+    assert res.warning is None and res.catch_up_s > res.edge_spread_s
 
 
 def test_positions_do_not_change_a_slip_free_start():
@@ -299,3 +303,100 @@ def test_wheel_onset_fits_the_motor_lag(seed):
     assert abs(fitted.t_s - 1.0) < 0.004
     assert 0.015 < fitted.rise_s < 0.05
     assert abrupt.t_s - 1.0 > 0.008
+
+
+def _bump(t, t0_s, duration_s):
+    """0 before ``t0_s``, a half-cosine rise to 1 over ``duration_s``, 1 after."""
+    u = np.clip((np.asarray(t, float) - t0_s) / duration_s, 0.0, 1.0)
+    return 0.5 * (1.0 - np.cos(np.pi * u))
+
+
+def nudged_signals(sol, *, offset_s, seed, nudge_in, t_end_s, noise_m=0.0003, fps=30.0,
+                   log_t0=1_700_000_000.0, window_s=0.25):
+    """Like :func:`signals`, both recordings from 3 s before the drive's own start (t = 1 s),
+    with a spurious short start 2 s before it at t = -2 s: in the log (the wheels turned
+    0.25 rad, 16 mm, while the body stayed: robot lifted), or in the video (the robot moved
+    50 mm by hand, the wheels still)."""
+    rng = np.random.default_rng(seed)
+    t_sim_log = np.arange(-3.0, t_end_s - 0.1, 0.05)
+    t_sim_log = np.sort(t_sim_log + rng.uniform(-0.004, 0.004, t_sim_log.size))
+    theta = np.where(t_sim_log >= 0, sol.sol(np.clip(t_sim_log, 0, None))[1], 0.0)
+    if nudge_in == "log":
+        theta = theta + 0.25 * _bump(t_sim_log, -2.0, 0.3)
+    theta = theta.astype(np.float32).astype(float)
+    log = pd.DataFrame({"t_s": log_t0 + t_sim_log} | {f"{w}_rad": theta for w in WHEELS})
+    com = commanded_from_angles(log, R_NOMINAL)
+    t_sim = np.arange(-3.0, t_end_s, 1.0 / fps)
+    t_video = t_sim + log_t0 - offset_s
+    x = np.where(t_sim >= 0, sol.sol(np.clip(t_sim, 0, None))[3], 0.0)
+    if nudge_in == "video":
+        x = x - 0.05 + 0.05 * _bump(t_sim, -2.0, 0.3)
+    x = x + rng.normal(0, noise_m, t_sim.size)
+    y = 0.3 + rng.normal(0, noise_m, t_sim.size)
+    n = int(round(window_s * fps)) | 1
+    vt = np.hypot(savgol_filter(x, n, 3, deriv=1, delta=1 / fps),
+                  savgol_filter(y, n, 3, deriv=1, delta=1 / fps))
+    return t_video, vt, com, x, y
+
+
+@pytest.mark.parametrize("floor", ["grip", "spin-up"])
+@pytest.mark.parametrize("nudge_in", ["log", "video"])
+def test_spurious_start_does_not_move_the_offset_by_seconds(floor, nudge_in):
+    """A short nudge 3 s before the real start is a start of motion in one recording only: the
+    onset match lands 3 s off. It lies outside what a spin-up can explain (the body starts with
+    the wheels and is at their speed within the catch-up time), so the slip fit is kept, with
+    a warning in sync.json."""
+    if floor == "grip":
+        sol, t_end = slipping_drive(), 7.0
+    else:
+        sol, t_end = slipping_drive(ramp_s=0.1, cruise_s=4.0, brake_s=0.6, v_mps=0.4,
+                                    t_end_s=8.0, mu=0.05, torque_limit_Nm=0.5), 8.0
+    offset = 1_700_000_000.0 + 0.4321
+    tv, vt, com, x, y = nudged_signals(sol, offset_s=offset, seed=11, nudge_in=nudge_in,
+                                       t_end_s=t_end)
+    res = estimate_offset(tv, vt, com["t_s"], com["v_cmd_mps"], s_cmd_m=com["s_cmd_m"],
+                          x_m=x, y_m=y)
+    # the onset match did see the nudge (else this test would test nothing)
+    assert abs(abs(res.onset_offset_s - offset) - 3.0) < 0.1
+    assert res.method == "xcorr+slip-lsq"
+    assert res.offset_s == res.slip_fit_offset_s
+    assert res.warning is not None and "spurious" in res.warning
+    # the slip fit: within 5 ms with grip, a spin-up's ~0.2 s early, never seconds
+    assert abs(res.offset_s - offset) < (0.005 if floor == "grip" else 0.3)
+
+
+def test_sync_params_carry_the_trajectory_gap_rule():
+    p = SyncParams.from_config({"sync": {}, "trajectory": {"savgol_window_s": 0.25,
+                                                           "savgol_polyorder": 3,
+                                                           "max_gap_s": 0.2}})
+    assert p.smooth_max_gap_s == 0.2
+
+
+def test_tracked_speed_splits_at_the_trajectory_gap():
+    """A 0.233 s loss (6 frames at 30 fps): longer than trajectory.max_gap_s (0.2 s), shorter
+    than the window (0.25 s). The trajectory stage splits the smoothing there; the speed the
+    sync stage matches must be that same speed."""
+    pytest.importorskip("pipeline.calibration")
+    from pipeline.calibration import calibration_from_meta
+    from pipeline.trajectory import smooth_trajectory, track_to_world
+
+    sol = slipping_drive()
+    fps = 30.0
+    t = np.arange(0, 7.0, 1 / fps)
+    u = 100 + sol.sol(t)[3] / 0.002
+    lost = np.zeros(t.size, bool)
+    lost[60:66] = True     # 1.0 s after the start: accelerating, the split changes the speed
+    track = pd.DataFrame({"frame": np.arange(t.size), "t_video_s": t,
+                          "u_px": np.where(lost, np.nan, u),
+                          "v_px": np.where(lost, np.nan, 300.0), "score": 0.9, "lost": lost})
+    meta = {"calibration": {"image_points": [[0, 0], [500, 0]],
+                            "world_points": [[0, 0], [1.0, 0]]}}
+    tv, v, _, _ = tracked_speed(meta, track, window_s=0.25, polyorder=3, max_gap_s=0.2)
+    world = track_to_world(track, calibration_from_meta(meta))
+    stage = smooth_trajectory(world["t_video_s"], world["x_m"], world["y_m"], window_s=0.25,
+                              polyorder=3, max_gap_s=0.2)
+    bridged = smooth_trajectory(world["t_video_s"], world["x_m"], world["y_m"], window_s=0.25,
+                                polyorder=3)
+    assert np.array_equal(tv, stage["t_s"].to_numpy())
+    assert np.array_equal(v, stage["v_mps"].to_numpy())
+    assert not np.allclose(v, bridged["v_mps"].to_numpy(), atol=1e-4)   # the rule matters
