@@ -66,14 +66,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--trajectory", required=True)
     parser.add_argument("--out-comparison", required=True)
     args = parser.parse_args(argv)
-    from pipeline.io import write_json
+    from pipeline.io import read_csv_table, write_json
 
-    frames = []
-    for path in (args.simulation, args.trajectory):
-        try:
-            frames.append(pd.read_csv(path))
-        except (OSError, ValueError) as exc:
-            raise PipelineError(f"cannot read CSV: {exc}", drive=args.drive, file=path) from None
+    columns = ("t_s", "x_m", "y_m", "s_m", "v_mps")
+    frames = [read_csv_table(path, columns=columns, drive=args.drive)
+              for path in (args.simulation, args.trajectory)]
     try:
         result = compare(*frames)
     except PipelineError as exc:

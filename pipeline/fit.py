@@ -527,29 +527,23 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--slip-csv", required=True)
     parser.add_argument("--out-fit", required=True)
     args = parser.parse_args(argv)
-    from pipeline.io import write_json
+    from pipeline.io import read_csv_table, write_json
 
     params = args.params
     settings = FitSettings.from_params(params.get("fit", {}), params.get("model", {}))
-    trajectory = _read_csv(args.trajectory, args.drive)
-    slip = _read_csv(args.slip_csv, args.drive)
+    trajectory = read_csv_table(args.trajectory, columns=("t_s", "x_m", "y_m", "v_mps"), drive=args.drive)
+    slip = read_csv_table(args.slip_csv, columns=("t_s", "phase"), drive=args.drive)
     try:
         result = fit_torque(trajectory, slip, params.get("robot", {}), params.get("model", {}), settings)
     except PipelineError as exc:
-        raise exc.with_context(drive=args.drive, file=args.trajectory) from None
+        f = args.slip_csv if exc.key == "phase" else args.trajectory
+        raise exc.with_context(drive=args.drive, file=f) from None
     out = result.to_json()
     out["robot"] = params.get("robot", {}).get("name")
     # File names only: results must not depend on where the results folder lives.
     out["inputs"] = {"trajectory": Path(args.trajectory).name, "slip": Path(args.slip_csv).name,
                      "commanded": Path(args.commanded).name, "commanded_used": False}
     write_json(args.out_fit, out)
-
-
-def _read_csv(path: str, drive: str) -> pd.DataFrame:
-    try:
-        return pd.read_csv(path)
-    except (OSError, ValueError) as exc:
-        raise PipelineError(f"cannot read CSV: {exc}", drive=drive, file=path) from None
 
 
 if __name__ == "__main__":

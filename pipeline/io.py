@@ -7,7 +7,8 @@ import os
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator
+import warnings
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 import pandas as pd
@@ -76,14 +77,154 @@ def read_json(path: str | Path) -> dict:
         return json.load(fh)
 
 
-def read_json_object(path: str | Path, *, drive: str | None = None) -> dict:
-    """Read a JSON file that must hold an object; a PipelineError naming the file otherwise."""
+def read_json_object(path: str | Path, *, drive: str | None = None, keys: Sequence[str] = (),
+                     numbers: Sequence[str] = (), numbers_or_null: Sequence[str] = ()) -> dict:
+    """Read a JSON file that must hold an object.
+
+    Parameters
+    ----------
+    path : str or Path
+        The JSON file.
+    drive : str, optional
+        The drive id, named in the error.
+    keys : sequence of str
+        Keys the object must have (any value, ``null`` included).
+    numbers : sequence of str
+        Keys whose values must be finite numbers (not booleans, not ``null``).
+    numbers_or_null : sequence of str
+        Keys whose values, where the key is present, must be numbers or ``null``.
+
+    Returns
+    -------
+    dict
+        The object.
+
+    Raises
+    ------
+    PipelineError
+        Naming the file (and the key): the file is missing, unreadable, empty, not JSON, not an
+        object, lacks one of ``keys`` or ``numbers``, or a value of ``numbers`` /
+        ``numbers_or_null`` has the wrong type.
+    """
     from pipeline.errors import PipelineError
 
     try:
         data = read_json(path)
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        if isinstance(exc, json.JSONDecodeError) and not exc.doc.strip():
+            raise PipelineError("the file is empty (expected a JSON object)", drive=drive,
+                                file=path) from None
         raise PipelineError(f"cannot read JSON: {exc}", drive=drive, file=path) from None
     if not isinstance(data, dict):
-        raise PipelineError("expected a JSON object", drive=drive, file=path)
+        raise PipelineError(f"expected a JSON object, got {type(data).__name__}", drive=drive,
+                            file=path)
+    for key in (*keys, *numbers):
+        if key not in data:
+            raise PipelineError("key missing", drive=drive, file=path, key=key)
+    for key in numbers:
+        value = data[key]
+        if (isinstance(value, bool) or not isinstance(value, (int, float))
+                or not math.isfinite(value)):
+            raise PipelineError(f"expected a finite number, got {value!r}", drive=drive, file=path,
+                                key=key)
+    for key in numbers_or_null:
+        value = data.get(key)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
+            raise PipelineError(f"expected a number or null, got {value!r}", drive=drive, file=path,
+                                key=key)
+    return data
+
+
+# SPEC section 3: every column of the pipeline's tables is a number, except track.csv `lost`
+# (a boolean) and slip.csv `phase` (a phase name).
+TEXT_COLUMNS = ("lost", "phase")
+
+
+def read_csv_table(path: str | Path, *, columns: Sequence[str] = (), drive: str | None = None,
+                   text_columns: Sequence[str] = TEXT_COLUMNS) -> pd.DataFrame:
+    """Read a comma-separated table with a header row, checking its required columns.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file.
+    columns : sequence of str
+        Columns the table must have. Those not in ``text_columns`` must hold numbers (empty cells,
+        read as NaN, are allowed: a lost frame has no position).
+    drive : str, optional
+        The drive id, named in the error.
+    text_columns : sequence of str
+        Required columns that are not numeric (by default ``lost`` and ``phase``).
+
+    Returns
+    -------
+    DataFrame
+        The table as pandas reads it (no index column), at least one row.
+
+    Raises
+    ------
+    PipelineError
+        Naming the file (and the column): the file is missing, unreadable, empty, not CSV text,
+        has a row with more fields than the header, has no data rows, lacks a column of
+        ``columns``, or a numeric column holds something that is not a number.
+    """
+    from pipeline.errors import PipelineError
+
+    expected = f" (expected columns {', '.join(columns)})" if columns else ""
+    try:
+        with warnings.catch_warnings():
+            # A row longer than the header: pandas would drop fields (or take some as an index).
+            warnings.simplefilter("error", pd.errors.ParserWarning)
+            frame = pd.read_csv(path, index_col=False)
+    except pd.errors.EmptyDataError:
+        raise PipelineError(f"the file is empty{expected}", drive=drive, file=path) from None
+    except UnicodeDecodeError:
+        raise PipelineError(f"not a CSV table: the file is not UTF-8 text{expected}", drive=drive,
+                            file=path) from None
+    except (OSError, ValueError, pd.errors.ParserWarning) as exc:  # ParserError is a ValueError
+        problem = " ".join(str(exc).split())
+        raise PipelineError(f"cannot read CSV: {problem}", drive=drive, file=path) from None
+    for col in columns:
+        if col not in frame.columns:
+            raise PipelineError(f"column missing{expected}", drive=drive, file=path, key=col)
+    if len(frame) == 0:
+        raise PipelineError(f"the table has a header but no rows{expected}", drive=drive,
+                            file=path)
+    for col in columns:
+        if col in text_columns:
+            continue
+        values = frame[col]
+        if pd.api.types.is_numeric_dtype(values) and not pd.api.types.is_bool_dtype(values):
+            continue
+        numeric = pd.to_numeric(values, errors="coerce")
+        bad = numeric.isna() & values.notna()
+        if bool(pd.api.types.is_bool_dtype(values)) or bad.any():
+            row = int(np.flatnonzero(bad.to_numpy())[0]) if bad.any() else 0
+            raise PipelineError(f"expected numbers, got {str(values.iloc[row])!r} in data row {row + 1}",
+                                drive=drive, file=path, key=col)
+        frame[col] = numeric
+    return frame
+
+
+def read_yaml_object(path: str | Path, *, drive: str | None = None) -> dict:
+    """Read a YAML file (a drive's ``drive.yaml``) that must hold a mapping.
+
+    Raises
+    ------
+    PipelineError
+        Naming the file: it is missing, unreadable, not valid YAML (with the line), empty or not a
+        mapping.
+    """
+    from pipeline.config import read_yaml
+    from pipeline.errors import PipelineError
+
+    try:
+        data = read_yaml(Path(path))
+    except OSError as exc:
+        raise PipelineError(f"cannot read YAML: {exc}", drive=drive, file=path) from None
+    except PipelineError as exc:
+        raise exc.with_context(drive=drive, file=path) from None
+    if not isinstance(data, dict):
+        what = "the file is empty" if data is None else f"got {type(data).__name__}"
+        raise PipelineError(f"expected a YAML mapping ({what})", drive=drive, file=path)
     return data

@@ -25,7 +25,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from pipeline.cli import run_stage, stage_parser  # noqa: E402
 from pipeline.errors import PipelineError  # noqa: E402
-from pipeline.io import read_json  # noqa: E402
+from pipeline.io import read_csv_table, read_json_object  # noqa: E402
 
 WHEELS = ("FL", "FR", "RL", "RR")
 PHASES = ("rest", "accelerate", "cruise", "brake")
@@ -489,14 +489,7 @@ def save_figures(figures: dict[str, Figure], out_dir: str | Path, *, dpi: int) -
 
 def read_table(path: str | Path, kind: str, *, drive: str) -> pd.DataFrame:
     """Read a CSV and check the columns the figures need (PipelineError naming the missing one)."""
-    try:
-        frame = pd.read_csv(path)
-    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
-        raise PipelineError(f"cannot read the {kind} table: {exc}", drive=drive, file=path) from None
-    for col in REQUIRED_COLUMNS.get(kind, ()):
-        if col not in frame.columns:
-            raise PipelineError(f"column missing (expected columns {', '.join(REQUIRED_COLUMNS[kind])})",
-                                drive=drive, file=path, key=col)
+    frame = read_csv_table(path, columns=REQUIRED_COLUMNS.get(kind, ()), drive=drive)
     if len(frame) < 2:
         raise PipelineError(f"the {kind} table has {len(frame)} rows; at least 2 are needed to draw it",
                             drive=drive, file=path)
@@ -504,10 +497,19 @@ def read_table(path: str | Path, kind: str, *, drive: str) -> pd.DataFrame:
 
 
 def check_fit(fit: dict, *, drive: str, path: str | Path) -> None:
-    """The torque keys of fit.json, equally long lists (PipelineError naming the key)."""
+    """The torque keys of fit.json, equally long lists of numbers (``null`` = unknown), and the
+    optional ``t_start_s`` / ``t_end_s`` numbers (PipelineError naming the key)."""
+    def number(v) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
     for key in REQUIRED_FIT_KEYS:
         if not isinstance(fit.get(key), list) or not fit[key]:
             raise PipelineError("expected a non-empty list", drive=drive, file=path, key=key)
+        if not all(v is None or number(v) for v in fit[key]):
+            raise PipelineError("expected a list of numbers", drive=drive, file=path, key=key)
+    for key in ("t_start_s", "t_end_s"):
+        if key in fit and not number(fit[key]):
+            raise PipelineError(f"expected a number, got {fit[key]!r}", drive=drive, file=path, key=key)
     n = len(fit["knots_t_s"])
     for key in REQUIRED_FIT_KEYS[1:]:
         if len(fit[key]) != n:
@@ -519,13 +521,13 @@ def load_drive_data(*, drive: str, trajectory: str | Path, commanded: str | Path
                     slip_json: str | Path, fit: str | Path, simulation: str | Path,
                     robot: dict) -> DriveData:
     """Read and check the inputs of the figures of one drive."""
-    fit_data = read_json(fit)
+    fit_data = read_json_object(fit, drive=drive)
     check_fit(fit_data, drive=drive, path=fit)
     return DriveData(drive_id=drive,
                      trajectory=read_table(trajectory, "trajectory", drive=drive),
                      commanded=read_table(commanded, "commanded", drive=drive),
                      slip=read_table(slip_csv, "slip", drive=drive),
-                     slip_summary=read_json(slip_json), fit=fit_data,
+                     slip_summary=read_json_object(slip_json, drive=drive), fit=fit_data,
                      simulation=read_table(simulation, "simulation", drive=drive),
                      robot=dict(robot))
 

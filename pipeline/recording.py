@@ -37,11 +37,10 @@ import numpy as np
 import pandas as pd
 import rerun as rr
 import rerun.blueprint as rrb
-import yaml
 
 from pipeline.cli import run_stage, stage_parser
 from pipeline.errors import PipelineError
-from pipeline.io import atomic_path, read_json
+from pipeline.io import atomic_path, read_csv_table, read_json_object, read_yaml_object
 from pipeline.plots import (WHEELS, check_fit, dead_reckoning, initial_heading_rad,
                             read_table, torque_course, wheel_tracks)
 
@@ -288,14 +287,7 @@ def write_recording(path: str | Path, data: DriveRecordingData,
 
 def read_track(path: str | Path, *, drive: str) -> pd.DataFrame:
     """track.csv with ``lost`` as booleans (PipelineError naming a missing column)."""
-    try:
-        track = pd.read_csv(path)
-    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
-        raise PipelineError(f"cannot read the track: {exc}", drive=drive, file=path) from None
-    for col in TRACK_COLUMNS:
-        if col not in track.columns:
-            raise PipelineError(f"column missing (expected {', '.join(TRACK_COLUMNS)})",
-                                drive=drive, file=path, key=col)
+    track = read_csv_table(path, columns=TRACK_COLUMNS, drive=drive)
     lost = track["lost"]
     if lost.dtype != bool:
         lost = lost.astype(str).str.strip().str.lower().isin(("true", "1", "yes"))
@@ -317,12 +309,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--out-recording", required=True)
     args = parser.parse_args(argv)
     d = args.drive
-    meta = yaml.safe_load(Path(args.meta).read_text(encoding="utf-8")) or {}
-    sync = read_json(args.sync)
-    if not isinstance(sync.get("offset_s"), (int, float)):
-        raise PipelineError("expected a number (t_log - t_video in s)", drive=d, file=args.sync,
-                            key="offset_s")
-    fit = read_json(args.fit)
+    meta = read_yaml_object(args.meta, drive=d)
+    sync = read_json_object(args.sync, drive=d, numbers=("offset_s",))  # t_log - t_video in s
+    fit = read_json_object(args.fit, drive=d)
     check_fit(fit, drive=d, path=args.fit)
     data = DriveRecordingData(
         drive_id=d, video=Path(args.video), fps_override=(meta.get("video") or {}).get("fps"),

@@ -74,24 +74,28 @@ def simulate_drive(fit: Mapping, t_s: np.ndarray, robot: Mapping, model: Mapping
     return frame
 
 
+# fit.json keys the simulation needs: numbers, and lists of numbers (one per knot)
+FIT_NUMBERS = ("t_start_s", "t_end_s", "x0_m", "y0_m", "beta0_rad", "vx0_mps", "vy0_mps", "omega0_rads")
+FIT_LISTS = ("knots_t_s", "torque_left_Nm", "torque_right_Nm")
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = stage_parser(__doc__)
     parser.add_argument("--fit", required=True)
     parser.add_argument("--trajectory", required=True)
     parser.add_argument("--out-simulation", required=True)
     args = parser.parse_args(argv)
-    from pipeline.io import read_json, write_csv
+    from pipeline.io import read_csv_table, read_json_object, write_csv
 
-    try:
-        fit = read_json(args.fit)
-    except (OSError, ValueError) as exc:
-        raise PipelineError(f"cannot read JSON: {exc}", drive=args.drive, file=args.fit) from None
-    try:
-        trajectory = pd.read_csv(args.trajectory)
-    except (OSError, ValueError) as exc:
-        raise PipelineError(f"cannot read CSV: {exc}", drive=args.drive, file=args.trajectory) from None
-    if "t_s" not in trajectory.columns:
-        raise PipelineError("column missing", drive=args.drive, file=args.trajectory, key="t_s")
+    fit = read_json_object(args.fit, drive=args.drive, keys=("converged",), numbers=FIT_NUMBERS,
+                           numbers_or_null=("rolling_resistance",))
+    for key in FIT_LISTS:
+        values = fit.get(key)
+        if (not isinstance(values, list) or not values
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)):
+            raise PipelineError("expected a non-empty list of numbers", drive=args.drive,
+                                file=args.fit, key=key)
+    trajectory = read_csv_table(args.trajectory, columns=("t_s",), drive=args.drive)
     try:
         frame = simulate_drive(fit, trajectory["t_s"].to_numpy(float), args.params.get("robot", {}),
                                args.params.get("model", {}))

@@ -434,8 +434,7 @@ def compare_tracker_file(track: pd.DataFrame, tracker_path: str | Path,
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    from pipeline.config import read_yaml
-    from pipeline.io import write_json
+    from pipeline.io import read_csv_table, read_yaml_object, write_json
 
     parser = stage_parser(__doc__)
     parser.add_argument("--meta", required=True)
@@ -443,8 +442,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--tracker", required=True)
     parser.add_argument("--out-comparison", required=True)
     args = parser.parse_args(argv)
-    meta = read_yaml(args.meta)
-    track = pd.read_csv(args.track)
+    meta = read_yaml_object(args.meta, drive=args.drive)
+    track = read_csv_table(args.track, columns=("frame", "t_video_s", "u_px", "v_px", "lost"),
+                           drive=args.drive)
     track["lost"] = track["lost"].astype(str).str.lower().isin(["true", "1"])
     try:
         result = compare_tracker_file(track, args.tracker, meta.get("marker"))

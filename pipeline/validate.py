@@ -30,7 +30,7 @@ import pandas as pd
 
 from pipeline.cli import run_stage, stage_parser
 from pipeline.errors import PipelineError
-from pipeline.io import read_json, write_json
+from pipeline.io import read_csv_table, read_json_object, write_json
 
 TRACK_COLUMNS = ("frame", "u_px", "v_px", "lost")
 MARKER_COLUMNS = ("frame", "t_video_s", "u_px", "v_px", "x_m", "y_m")
@@ -43,13 +43,6 @@ class ValidationParams:
 
     visible_min_fraction: float = 0.999   # truth marker counts as visible from this fraction on
     frame_match_tol_frac: float = 0.25    # frame matching tolerance, in frame periods
-
-
-def _require(frame: pd.DataFrame, columns: Sequence[str], *, file, drive) -> None:
-    for col in columns:
-        if col not in frame.columns:
-            raise PipelineError(f"missing column (expected columns {', '.join(columns)})",
-                                drive=drive, file=file, key=col)
 
 
 def _as_bool(series: pd.Series) -> np.ndarray:
@@ -173,26 +166,6 @@ def validate(track: pd.DataFrame, trajectory: pd.DataFrame, sync: dict, slip: di
     return {**{k: out[k] for k in order}, **{k: v for k, v in out.items() if k not in order}}
 
 
-def _read_csv(path: Path, columns, drive) -> pd.DataFrame:
-    try:
-        frame = pd.read_csv(path)
-    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
-        raise PipelineError(f"cannot read CSV: {exc}", drive=drive, file=path) from None
-    _require(frame, columns, file=path, drive=drive)
-    return frame
-
-
-def _read_json(path: Path, keys, drive) -> dict:
-    try:
-        data = read_json(path)
-    except (OSError, ValueError) as exc:
-        raise PipelineError(f"cannot read JSON: {exc}", drive=drive, file=path) from None
-    for key in keys:
-        if key not in data:
-            raise PipelineError("missing key", drive=drive, file=path, key=key)
-    return data
-
-
 def main(argv: Sequence[str] | None = None) -> None:
     parser = stage_parser(__doc__)
     parser.add_argument("--meta", required=True)
@@ -207,12 +180,15 @@ def main(argv: Sequence[str] | None = None) -> None:
     truth_dir = Path(args.truth)
     p = args.params.get("validate", {}) if isinstance(args.params, dict) else {}
     params = ValidationParams(**{k: v for k, v in p.items() if k in ValidationParams.__dataclass_fields__})
-    marker = _read_csv(truth_dir / "marker.csv", MARKER_COLUMNS, d)
-    truth = _read_json(truth_dir / "truth.json", ("offset_s", "displacement_difference_pct"), d)
-    track = _read_csv(Path(args.track), TRACK_COLUMNS, d)
-    trajectory = _read_csv(Path(args.trajectory), TRAJECTORY_COLUMNS, d)
-    sync = _read_json(Path(args.sync), ("offset_s",), d)
-    slip = _read_json(Path(args.slip_json), ("displacement_difference_pct",), d)
+    marker = read_csv_table(truth_dir / "marker.csv", columns=MARKER_COLUMNS, drive=d)
+    differences = ("displacement_difference_pct", "velocity_difference_pct")
+    truth = read_json_object(truth_dir / "truth.json", keys=("displacement_difference_pct",),
+                             numbers=("offset_s",), numbers_or_null=differences, drive=d)
+    track = read_csv_table(args.track, columns=TRACK_COLUMNS, drive=d)
+    trajectory = read_csv_table(args.trajectory, columns=TRAJECTORY_COLUMNS, drive=d)
+    sync = read_json_object(args.sync, keys=("offset_s",), numbers_or_null=("offset_s",), drive=d)
+    slip = read_json_object(args.slip_json, keys=("displacement_difference_pct",),
+                            numbers_or_null=differences, drive=d)
     write_json(args.out_validation, validate(track, trajectory, sync, slip, marker, truth, params))
 
 
