@@ -34,6 +34,9 @@ tracking:
   lk_max_shift_px: 1.5        # LK result rejected if further than this from the peak fit
   progress_min_frames: 300    # progress bar on stderr from this many frames on
   min_template_contrast: 8.0  # grey-level spread the patch at the click must have, or there is no marker there
+  jump_gate_radii: 1.5        # a match further than this (marker radii) from the prediction is not the marker...
+  jump_gate_growth_radii: 0.5 # ...plus this per frame missed...
+  far_match_score: 0.95       # ...unless it scores at least this
   snap_start: false           # move the click to the marker's centre of symmetry (measured: worse on oblique views)
 
 trajectory:

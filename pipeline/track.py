@@ -88,6 +88,14 @@ class TrackingParams:
         the peak fit.
     progress_min_frames : int
         Videos with at least this many frames draw a progress bar on stderr.
+    jump_gate_radii, jump_gate_growth_radii : float
+        Motion gate, in marker radii: once the motion is known, a match further than
+        ``jump_gate_radii + jump_gate_growth_radii * (frames since the last found one - 1)``
+        radii from the prediction is not the marker unless it scores ``far_match_score``. A
+        marker going behind an occluder otherwise hands the track to whatever patch of floor
+        correlates best nearby (measured: 8-40 px jumps at scores 0.6-0.8 on a small marker).
+    far_match_score : float
+        Score a match beyond the motion gate needs to be accepted (a real sudden jump).
     min_template_contrast : float
         Standard deviation of grey levels (0-255) the key-frame patch around the click must
         reach: below it there is no marker to track there (a click on bare floor, or a frame
@@ -115,6 +123,9 @@ class TrackingParams:
     lk_max_shift_px: float = 1.5
     progress_min_frames: int = 300
     min_template_contrast: float = 8.0
+    jump_gate_radii: float = 1.5
+    jump_gate_growth_radii: float = 0.5
+    far_match_score: float = 0.95
     snap_start: bool = False
     lk_plane: bool = True
 
@@ -849,7 +860,7 @@ def update_template(tmpl: Template, score: float, params: TrackingParams) -> Non
 
 def track_step(gray: np.ndarray, tmpl: Template, u_pred: float, v_pred: float,
                radius_px: float, params: TrackingParams, lens: Lens | None = None, *,
-               after_loss: bool = False) -> StepResult:
+               after_loss: bool = False, gate_px: float = math.inf) -> StepResult:
     """Find the marker in one frame.
 
     Parameters
@@ -864,6 +875,9 @@ def track_step(gray: np.ndarray, tmpl: Template, u_pred: float, v_pred: float,
         Search half-size around the prediction, px.
     after_loss : bool
         The previous frame was lost: the match must reach ``reacquire_score``.
+    gate_px : float
+        Motion gate: a match further than this from the prediction is lost unless it reaches
+        ``far_match_score``.
 
     Returns
     -------
@@ -881,6 +895,8 @@ def track_step(gray: np.ndarray, tmpl: Template, u_pred: float, v_pred: float,
         return StepResult(math.nan, math.nan, 0.0, False)
     u, v, score = found
     if score < (params.reacquire_score if after_loss else params.lost_score):
+        return StepResult(math.nan, math.nan, score, False)
+    if math.hypot(u - u_pred, v - v_pred) > gate_px and score < params.far_match_score:
         return StepResult(math.nan, math.nan, score, False)
     if params.subpixel == "lk":
         # On a poor match (part of the marker hidden) the shape is not re-estimated: the
@@ -924,6 +940,13 @@ class _Predictor:
 
     def lost(self) -> None:
         self.lost_since_found = True
+
+    def gate_px(self, frame: int, marker_radius_px: float, params: TrackingParams) -> float:
+        """Largest plausible distance (px) of the marker from the prediction at ``frame``."""
+        if len(self.hist) < 2:
+            return math.inf          # no motion known yet: the widened search decides
+        n_missed = max(abs(frame - self.hist[-1][0]) - 1, 0)
+        return marker_radius_px * (params.jump_gate_radii + params.jump_gate_growth_radii * n_missed)
 
     def predict(self, frame: int, params: TrackingParams) -> tuple[float, float, float]:
         """(u, v, search radius) for ``frame``."""
@@ -1014,7 +1037,8 @@ def track_frames(frames: Iterable[tuple[int, float, np.ndarray]], marker: Marker
 
     def run(i: int, t: float, gray: np.ndarray, p: _Predictor) -> None:
         u, v, radius = p.predict(i, params)
-        res = track_step(gray, tmpl, u, v, radius, params, lens, after_loss=p.lost_since_found)
+        res = track_step(gray, tmpl, u, v, radius, params, lens, after_loss=p.lost_since_found,
+                         gate_px=p.gate_px(i, tmpl.radius_px, params))
         if res.ok:
             p.found(i, res.u_px, res.v_px)
             update_template(tmpl, res.score, params)

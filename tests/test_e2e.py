@@ -14,6 +14,7 @@ import subprocess
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -83,12 +84,36 @@ def test_every_spec_output_exists_with_its_columns(full_run):
     assert f"../{DRIVE}/report.html" in (full_run / "study" / "report.html").read_text()
 
 
-def test_lost_frames_have_no_invented_positions(full_run):
-    track = pd.read_csv(full_run / DRIVE / "track.csv")
+def test_lost_frames_have_no_invented_positions(full_run, tmp_path):
+    """On a tiny drive where a pole hides the marker, the hidden frames are `lost` with empty
+    positions, the visible ones are tracked, and the track re-acquires after the pole."""
+    from pipeline.synth.write import generate_drive
+
+    summary = generate_drive(tmp_path / "raw", "occluded_distorted", width=320, height=240,
+                             duration_s=3.0, drive_id="tiny_occluded")
+    assert summary["frames_occluded"] > 5
+    drive = tmp_path / "raw" / "tiny_occluded"
+    out = tmp_path / "track.csv"
+    proc = subprocess.run(
+        [str(Path(SNAKEMAKE).parent / "python"), "-m", "pipeline.track", "--drive", "tiny_occluded",
+         "--params", "{}", "--meta", str(drive / "drive.yaml"), "--video", str(drive / "video.mp4"),
+         "--out-track", str(out), "--out-tracker-text", str(tmp_path / "track.txt")],
+        cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    track = pd.read_csv(out)
+    truth = pd.read_csv(drive / "truth" / "marker.csv")
     lost = track["lost"].astype(str).str.lower() == "true"
+    hidden = truth["visible_fraction"].to_numpy() < 0.5
+    assert lost.any() and lost[hidden].all(), "a mostly hidden marker was reported as found"
     assert track.loc[lost, ["u_px", "v_px"]].isna().all().all()
     assert track.loc[~lost, ["u_px", "v_px"]].notna().all().all()
     assert track["score"].between(0, 1).all()
+    fully_visible = truth["visible_fraction"].to_numpy() >= 0.98
+    assert not lost[fully_visible].any(), "a fully visible marker was lost (not re-acquired)"
+    err = np.hypot(track["u_px"] - truth["u_px"], track["v_px"] - truth["v_px"])[~lost]
+    assert err.max() < 1.0, "a position far from the marker was reported as found"
+    # the pipeline's own tiny run has no occluder: nothing lost there
+    assert not (pd.read_csv(full_run / DRIVE / "track.csv")["lost"].astype(str).str.lower() == "true").any()
 
 
 def test_accuracy_against_truth(full_run):

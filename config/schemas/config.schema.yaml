@@ -48,6 +48,9 @@ properties:
       lk_max_shift_px: {type: number, exclusiveMinimum: 0, default: 1.5, description: the LK result is rejected when it lies further than this from the peak fit}
       progress_min_frames: {type: integer, minimum: 1, default: 300, description: videos with at least this many frames draw a progress bar on stderr}
       min_template_contrast: {type: number, minimum: 0, default: 8.0, description: grey-level standard deviation (0-255) the key-frame patch around marker.center_px must reach; below it the click is refused as featureless}
+      jump_gate_radii: {type: number, exclusiveMinimum: 0, default: 1.5, description: "motion gate: a match further than this many marker radii from the prediction is lost unless it reaches far_match_score"}
+      jump_gate_growth_radii: {type: number, minimum: 0, default: 0.5, description: the motion gate grows by this many marker radii per frame since the marker was last found}
+      far_match_score: {type: number, minimum: 0, maximum: 1, default: 0.95, description: score a match beyond the motion gate needs to be accepted}
       snap_start: {type: boolean, default: false, description: "move the click (marker.center_px) to the marker's centre of point symmetry before tracking; false tracks exactly the clicked point, as Tracker does"}
   trajectory:
     type: object
