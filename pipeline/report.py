@@ -13,11 +13,10 @@ import math
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
-import yaml
 
 from pipeline.cli import run_stage, stage_parser
 from pipeline.errors import PipelineError
-from pipeline.io import atomic_path, read_json_object
+from pipeline.io import atomic_path, read_json_object, read_yaml_object
 from pipeline.plots import FIGURES
 
 PHASES = ("rest", "accelerate", "cruise", "brake")
@@ -337,10 +336,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--tracker-comparison")
     args = parser.parse_args(argv)
     d = args.drive
-    try:
-        meta = yaml.safe_load(Path(args.meta).read_text(encoding="utf-8")) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise PipelineError(f"cannot read the drive metadata: {exc}", drive=d, file=args.meta) from None
+    meta = read_yaml_object(args.meta, drive=d)
     page = build_report_html(
         drive_id=d, meta=meta, sync=_read_json(args.sync, drive=d),
         slip=_read_json(args.slip_json, drive=d), fit=_read_json(args.fit, drive=d),
