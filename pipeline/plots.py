@@ -162,12 +162,15 @@ def wheel_speeds_mps(commanded: pd.DataFrame, *, window_s: float) -> pd.DataFram
     return out
 
 
-def initial_heading_rad(trajectory: pd.DataFrame) -> float:
+def initial_heading_rad(trajectory: pd.DataFrame, fit: dict | None = None) -> float:
     """Direction of travel at the start of the tracked path (rad, from +x towards +y).
 
-    Taken from the start to the first point at least 10 % of the largest distance from the start
-    away, so that jitter at rest does not decide it.
+    The fit's initial heading (``fit.json`` ``beta0_rad``) when given, so that the wheels'
+    dead reckoning starts where the simulation starts; otherwise from the start to the first point
+    at least 10 % of the largest distance from the start away (jitter at rest does not decide it).
     """
+    if fit is not None and isinstance(fit.get("beta0_rad"), (int, float)):
+        return float(fit["beta0_rad"])
     x = trajectory["x_m"].to_numpy(float)
     y = trajectory["y_m"].to_numpy(float)
     d = np.hypot(x - x[0], y - y[0])
@@ -321,7 +324,7 @@ def fig_trajectory(d: DriveData, style: PlotStyle) -> Figure:
                 ls="-" if w.startswith("F") else "--", label=f"wheel {w} (simulated)")
     dr = dead_reckoning(d.commanded, track_m=float(d.robot.get("track_m", 0.358)),
                         x0_m=float(d.trajectory["x_m"].iloc[0]), y0_m=float(d.trajectory["y_m"].iloc[0]),
-                        heading0_rad=initial_heading_rad(d.trajectory),
+                        heading0_rad=initial_heading_rad(d.trajectory, d.fit),
                         t_ref_s=float(d.trajectory["t_s"].iloc[0]))
     t_lo, t_hi = d.trajectory["t_s"].iloc[0], d.trajectory["t_s"].iloc[-1]
     dr = dr[(dr["t_s"] >= t_lo) & (dr["t_s"] <= t_hi)]

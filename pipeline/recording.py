@@ -161,7 +161,7 @@ def plane_paths(data: DriveRecordingData) -> dict[str, pd.DataFrame]:
     traj = data.trajectory
     dr = dead_reckoning(data.commanded, track_m=float(data.robot.get("track_m", 0.358)),
                         x0_m=float(traj["x_m"].iloc[0]), y0_m=float(traj["y_m"].iloc[0]),
-                        heading0_rad=initial_heading_rad(traj), t_ref_s=float(traj["t_s"].iloc[0]))
+                        heading0_rad=initial_heading_rad(traj, data.fit), t_ref_s=float(traj["t_s"].iloc[0]))
     dr = dr[(dr["t_s"] >= traj["t_s"].iloc[0]) & (dr["t_s"] <= traj["t_s"].iloc[-1])]
     return {"tracked": traj[["t_s", "x_m", "y_m"]],
             "commanded": dr[["t_s", "x_m", "y_m"]],
