@@ -74,4 +74,4 @@ fit:
 
 model:
   rk4_step_s: 0.001           # fixed RK4 step; vs 0.125 ms it changes the paper run by < 5e-7 m/s (docs/model.md)
-  sign_smoothing_mps: 0.001   # velocity scale of the regularised sign() in Coulomb friction
+  sign_smoothing_mps: 0.001   # lower bound of the stick-slip band of sign(); raised with the step (fit.json: sign_smoothing_effective_mps)

@@ -98,4 +98,4 @@ properties:
     additionalProperties: false
     properties:
       rk4_step_s: {type: number, exclusiveMinimum: 0, maximum: 0.1, default: 0.001, description: fixed step of the classical Runge-Kutta 4 integrator, s}
-      sign_smoothing_mps: {type: number, exclusiveMinimum: 0, default: 0.001}
+      sign_smoothing_mps: {type: number, exclusiveMinimum: 0, default: 0.001, description: "lower bound of the velocity band of the stick-slip sign() in Coulomb friction; raised automatically so that friction cannot reverse a velocity within one RK4 step (fit.json reports the value used as sign_smoothing_effective_mps)"}
