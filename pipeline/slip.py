@@ -3,10 +3,9 @@
 Everything is evaluated on the trajectory's time samples (log clock) inside the span the video
 and the log share, ``[t_start, T]``:
 
-* ``s_track_m``: the tracked path length from ``t_start``, on the trajectory's smoothed
-  positions, counting only steps made while the tracked speed is above the jitter level
-  (:func:`moving_path_length`, :func:`jitter_gate_mps`; jitter at rest adds no length). Without ``x_m, y_m`` columns,
-  the trajectory's ``s_m`` is used;
+* ``s_track_m``: the tracked path length from ``t_start``: the trajectory's ``s_m`` (SPEC
+  section 4: the path length on the smoothed positions, the one definition compare.py and the
+  distance plot use too) minus its value at the first shared sample;
 * ``s_cmd_m``: the commanded displacement (``commanded.csv``, cubic-spline interpolated) minus its
   value at ``t_start``;
 * ``v_track_mps``: the tracked speed; ``v_cmd_mps``: the commanded speed (linear interpolation of
@@ -177,54 +176,6 @@ def slip_ratio(v_cmd_mps: np.ndarray, v_track_mps: np.ndarray, rest_speed_mps: f
     return np.where(moving, (vc - vt) / np.where(moving, den, 1.0), 0.0)
 
 
-JITTER_GATE_FACTOR = 2.5   # times the median tracked speed at rest
-JITTER_GATE_FLOOR_MPS = 1e-3
-
-
-def jitter_gate_mps(v_track_mps: np.ndarray, v_cmd_mps: np.ndarray, rest_speed_mps: float
-                    ) -> float:
-    """Speed below which a tracked step is jitter, estimated from the drive itself.
-
-    Where the wheels are at rest (``|v_cmd| < rest_speed_mps``) and the tracked speed is below
-    ``rest_speed_mps`` too, the tracked speed is tracking noise (Rayleigh-distributed for
-    isotropic jitter); the gate is ``2.5 x`` its median (about 2.9 sigma of the per-axis
-    speed noise), at least 1 mm/s and at most ``rest_speed_mps``. A fixed gate at
-    ``rest_speed_mps`` would drop the real creeping of the body at the ends of a drive.
-    """
-    vt = np.asarray(v_track_mps, dtype=float)
-    at_rest = (np.abs(np.asarray(v_cmd_mps, dtype=float)) < rest_speed_mps) & (vt < rest_speed_mps)
-    if at_rest.sum() < 5:
-        return float(JITTER_GATE_FLOOR_MPS)
-    gate = JITTER_GATE_FACTOR * float(np.median(vt[at_rest]))
-    return float(min(max(gate, JITTER_GATE_FLOOR_MPS), rest_speed_mps))
-
-
-def moving_path_length(x_m: np.ndarray, y_m: np.ndarray, v_mps: np.ndarray,
-                       rest_speed_mps: float) -> np.ndarray:
-    """Path length of the (smoothed) positions, counting only steps made while moving.
-
-    ``rest_speed_mps`` here is the gate (see :func:`jitter_gate_mps`).
-
-    Tracking jitter that survives the smoothing still adds length at every step; at rest, over
-    seconds, that is measurable (0.5 mm of position noise adds about 1 % to a 2 m drive). A
-    step counts when the tracked speed at either of its ends reaches ``rest_speed_mps``.
-
-    Parameters
-    ----------
-    x_m, y_m, v_mps : ndarray, shape (n,)
-        Smoothed positions (m) and speed (m/s) of the trajectory samples.
-    rest_speed_mps : float
-
-    Returns
-    -------
-    ndarray, shape (n,)
-        Cumulative path length (m), 0 at the first sample.
-    """
-    steps = np.hypot(np.diff(x_m), np.diff(y_m))
-    moving = (v_mps[1:] >= rest_speed_mps) | (v_mps[:-1] >= rest_speed_mps)
-    return np.concatenate([[0.0], np.cumsum(np.where(moving, steps, 0.0))])
-
-
 def slip_table(trajectory: pd.DataFrame, commanded: pd.DataFrame,
                params: SlipParams = SlipParams(), *, drive: str | None = None) -> pd.DataFrame:
     """Tracked and commanded motion side by side on the trajectory's samples (slip.csv).
@@ -232,7 +183,7 @@ def slip_table(trajectory: pd.DataFrame, commanded: pd.DataFrame,
     Parameters
     ----------
     trajectory : DataFrame
-        ``trajectory.csv``: ``t_s`` (log clock), ``x_m``, ``y_m``, ``s_m``, ``v_mps``.
+        ``trajectory.csv``: ``t_s`` (log clock), ``s_m``, ``v_mps`` (other columns unused).
     commanded : DataFrame
         ``commanded.csv``: ``t_s``, ``s_cmd_m``, ``v_cmd_mps``.
     params : SlipParams
@@ -263,12 +214,7 @@ def slip_table(trajectory: pd.DataFrame, commanded: pd.DataFrame,
     s_spline = CubicSpline(t_log, commanded["s_cmd_m"].to_numpy(dtype=float))
     v_log = commanded["v_cmd_mps"].to_numpy(dtype=float)
     v_cmd = np.interp(t, t_log, v_log)
-    if {"x_m", "y_m"} <= set(tr.columns):
-        s_track = moving_path_length(tr["x_m"].to_numpy(dtype=float),
-                                     tr["y_m"].to_numpy(dtype=float), v_track,
-                                     jitter_gate_mps(v_track, v_cmd, params.rest_speed_mps))
-    else:
-        s_track = tr["s_m"].to_numpy(dtype=float)
+    s_track = tr["s_m"].to_numpy(dtype=float)
     s_cmd = s_spline(t)
     # rate of the commanded speed magnitude, on the log grid, for the phase rule
     dv_log = rate_of(t_log, np.abs(v_log), window_s=params.accel_window_s)

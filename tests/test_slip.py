@@ -153,23 +153,36 @@ def test_cli_missing_column(tmp_path):
     assert not (tmp_path / "slip.csv").exists()
 
 
-def test_jitter_at_rest_adds_no_length():
-    from scipy.signal import savgol_filter
+def test_s_track_is_the_trajectory_path_length():
+    """SPEC section 4: s is the path length on the smoothed positions, i.e. trajectory.csv's
+    ``s_m`` (compare.py and Fig. 12 use it too): one definition, whatever the x/y columns.
 
-    traj, com, truth_pct = drive(radius_gain=1.05)
-    rng = np.random.default_rng(0)
-    t = traj["t_s"].to_numpy()
-    x_true = traj["s_m"].to_numpy()
-    xn = x_true + rng.normal(0, 0.0005, t.size)
-    yn = 0.2 + rng.normal(0, 0.0005, t.size)
-    x, y = savgol_filter(xn, 9, 3), savgol_filter(yn, 9, 3)
-    v = np.hypot(savgol_filter(xn, 9, 3, deriv=1, delta=1 / 30),
-                 savgol_filter(yn, 9, 3, deriv=1, delta=1 / 30))
-    noisy = traj.assign(x_m=x, y_m=y, v_mps=v)
-    naive = np.sum(np.hypot(np.diff(x), np.diff(y))) - (x_true[-1] - x_true[0])
-    assert naive > 0.005  # the plain path length gains millimetres from jitter
-    summary = slip_summary(slip_table(noisy, com))
-    assert summary["displacement_difference_pct"] == pytest.approx(truth_pct, abs=0.1)
+    Here the body creeps on at 6 mm/s for 2 s after the wheels stop, on footage with 0.3 mm
+    of position noise: a jitter gate (2.5 x the median tracked speed at rest, 8-9 mm/s here)
+    would drop most of that real creep (12 mm)."""
+    from pipeline.trajectory import smooth_trajectory
+
+    fps, t_end = 30.0, 12.0
+    t_fine = np.arange(0.0, t_end, 0.0005)
+    v_w = trapezoid(t_fine)                                      # wheels stop at 5.8 s
+    v_b = v_w + np.where((t_fine >= 5.8) & (t_fine < 7.8), 0.006, 0.0)   # creep 5.8 .. 7.8 s
+    s_w, s_b = integrate(t_fine, v_w), integrate(t_fine, v_b)
+    from pipeline.wheels import rate_of
+    t_log = np.arange(0.0, t_end - 0.01, 0.05)
+    s_cmd = np.interp(t_log, t_fine, s_w)
+    com = pd.DataFrame({"t_s": t_log, "s_cmd_m": s_cmd, "v_cmd_mps": rate_of(t_log, s_cmd)})
+    rng = np.random.default_rng(3)
+    t = np.arange(0.3, t_end - 0.3, 1 / fps)
+    x = np.interp(t, t_fine, s_b) + rng.normal(0, 0.0003, t.size)
+    y = 0.2 + rng.normal(0, 0.0003, t.size)
+    traj = smooth_trajectory(t, x, y, window_s=0.25, polyorder=3, max_gap_s=0.2)
+    table = slip_table(traj, com)
+    s_m = traj["s_m"].to_numpy()
+    assert np.array_equal(table["s_track_m"].to_numpy(), s_m - s_m[0])
+    # the creep is counted: the path gained over 5.8 .. 7.8 s is at least the real 12 mm
+    i0, i1 = np.searchsorted(table["t_s"], [5.8, 7.8])
+    gained = table["s_track_m"].iloc[i1] - table["s_track_m"].iloc[i0]
+    assert gained > 0.011
 
 
 def spin_up_drive(catch_up_s=1.2, slide_s=0.15, t_end=9.0, gain=1.01):
