@@ -28,7 +28,11 @@ estimated from the data by aligning the commanded speed (log clock) with the tra
    the acceleration rising linearly over a rise time: fitted for the wheels, whose motor
    controller builds its torque over tens of ms; the wheels' scaled by the grip for the body);
    when it and the slip fit differ by more than ``edge_tolerance_s`` it is used instead
-   (method ``xcorr+onset``). Both estimates and their spread go into ``sync.json``.
+   (method ``xcorr+onset``, the spread in ``uncertainty_s``), but only if the shift is one a
+   spin-up can cause: the start of motion later than the slip fit by at most the body's
+   catch-up time (:func:`catch_up_time`) plus ``edge_tolerance_s``. Otherwise it is a spurious
+   start (a nudge in one recording) and the slip fit stays, with a ``warning``. Both estimates,
+   their spread and the catch-up time go into ``sync.json``.
 
 The uncertainty of the slip fit is the profile-likelihood standard error from the cost's curvature,
 ``sqrt(2 sigma^2 / SSR'')``, with ``sigma^2`` the residual variance and the sample count
@@ -467,7 +471,9 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
     x_m, y_m : array_like, shape (n,), optional
         Tracked positions (m) at ``t_video_s``; with them the start of motion is matched too
         (:func:`onset_offset`), and it replaces the slip fit when the two differ by more than
-        ``edge_tolerance_s`` (a spin-up the slip model cannot explain).
+        ``edge_tolerance_s`` (a spin-up the slip model cannot explain) and by no more than a
+        spin-up can: ``-edge_tolerance_s <= onset - slip fit <= catch_up_s +
+        edge_tolerance_s``; outside that the slip fit stays and ``warning`` says why.
     onset_reach_wheels_m, onset_max_rise_s, onset_reach_body_m, edge_tolerance_s : float
         See :func:`onset_offset` and above.
 
