@@ -29,7 +29,6 @@ import numpy as np
 import pandas as pd
 
 from pipeline.cli import run_stage, stage_parser
-from pipeline.errors import PipelineError
 from pipeline.io import read_csv_table, read_json_object, write_json
 
 TRACK_COLUMNS = ("frame", "u_px", "v_px", "lost")
