@@ -283,17 +283,21 @@ def robot_params_from_config(robot: Mapping, model: Mapping, *,
         weight = float(robot["weight_N"])
         L, T = float(robot["wheelbase_m"]), float(robot["track_m"])
         mu_w, mu_p = float(robot["mu_longitudinal"]), float(robot["mu_transverse"])
+        body_l, body_w = float(robot["body_length_m"]), float(robot["body_width_m"])
+    except KeyError as exc:
+        raise PipelineError(f"missing robot parameter {exc.args[0]!r} for the model",
+                            key=f"robot.{exc.args[0]}") from None
+    try:
         h = float(model["rk4_step_s"])
         eps_req = float(model["sign_smoothing_mps"])
     except KeyError as exc:
-        raise PipelineError(f"missing parameter {exc.args[0]!r} for the model", key=str(exc.args[0])) from None
+        raise PipelineError(f"missing model parameter {exc.args[0]!r}", key=f"model.{exc.args[0]}") from None
     f = float(robot.get("rolling_resistance", 0.0) if rolling_resistance is None else rolling_resistance)
     xc, yc = float(robot.get("com_x_m", 0.0)), float(robot.get("com_y_m", 0.0))
     if abs(xc) >= L / 2 or abs(yc) >= T / 2:
         raise PipelineError("the centre of mass must lie inside the wheel rectangle", key="robot.com_x_m")
     m = weight / G_ACCEL_MPS2
-    iz = float(robot.get("yaw_inertia_kgm2") or
-               m * (float(robot["body_length_m"]) ** 2 + float(robot["body_width_m"]) ** 2) / 12.0)
+    iz = float(robot.get("yaw_inertia_kgm2") or m * (body_l ** 2 + body_w ** 2) / 12.0)
     sx = np.array([1.0, 1.0, -1.0, -1.0])   # front +, rear -
     sy = np.array([1.0, -1.0, 1.0, -1.0])   # left +, right -
     a = sx * L / 2 - xc
