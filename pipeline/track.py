@@ -508,6 +508,28 @@ def gaussian_peak(score: np.ndarray, iy: int, ix: int) -> tuple[float, float]:
 # The tracker
 
 
+def _image_size(gray: np.ndarray, lens: "Lens | None") -> tuple[int, int]:
+    """(width, height) of the image the search runs in (the undistorted canvas with a lens)."""
+    return lens.ideal_size if lens is not None else (gray.shape[1], gray.shape[0])
+
+
+def _search_window(u: float, v: float, radius: float, half: int, w: int,
+                   h: int) -> tuple[int, int, int, int]:
+    """Pixel box ``(x0, y0, x1, y1)`` holding every template placement (half-size ``half``)
+    within ``radius`` of ``(u, v)``, clipped to a ``w`` x ``h`` image."""
+    r = int(math.ceil(radius))
+    return (max(int(round(u)) - r - half, 0), max(int(round(v)) - r - half, 0),
+            min(int(round(u)) + r + half + 1, w), min(int(round(v)) + r + half + 1, h))
+
+
+def _region(gray: np.ndarray, lens: "Lens | None", x0: int, y0: int, x1: int,
+            y1: int) -> np.ndarray:
+    """The box ``[y0:y1, x0:x1]`` of the (undistorted, with a lens) image as float32."""
+    if lens is not None:
+        return lens.region(gray, x0, y0, x1, y1)
+    return gray[y0:y1, x0:x1].astype(np.float32)
+
+
 def _search(gray: np.ndarray, tmpl: Template, u: float, v: float, radius: float,
             lens: Lens | None = None) -> tuple[float, float, float] | None:
     """NCC search of ``tmpl.current`` within ``radius`` of (u, v).
@@ -527,17 +549,12 @@ def _search(gray: np.ndarray, tmpl: Template, u: float, v: float, radius: float,
         u, v = coarse
         radius = f + 1
 
-    w, h = lens.ideal_size if lens is not None else (gray.shape[1], gray.shape[0])
+    w, h = _image_size(gray, lens)
     half = int(tmpl.half)
-    r = int(math.ceil(radius))
-    x0 = max(int(round(u)) - r - half, 0)
-    y0 = max(int(round(v)) - r - half, 0)
-    x1 = min(int(round(u)) + r + half + 1, w)
-    y1 = min(int(round(v)) + r + half + 1, h)
+    x0, y0, x1, y1 = _search_window(u, v, radius, half, w, h)
     if x1 - x0 < tmpl.size or y1 - y0 < tmpl.size:
         return None
-    region = lens.region(gray, x0, y0, x1, y1) if lens is not None else \
-        gray[y0:y1, x0:x1].astype(np.float32)
+    region = _region(gray, lens, x0, y0, x1, y1)
     score = cv2.matchTemplate(region, tmpl.current, cv2.TM_CCOEFF_NORMED)
     _, peak, _, (ix, iy) = cv2.minMaxLoc(score)
     if not np.isfinite(peak):
@@ -549,9 +566,7 @@ def _search(gray: np.ndarray, tmpl: Template, u: float, v: float, radius: float,
     cx, cy = x0 + ix + half, y0 + iy + half
     bx0, by0 = cx - half - 2, cy - half - 2
     if bx0 >= 0 and by0 >= 0 and bx0 + tmpl.size + 4 <= w and by0 + tmpl.size + 4 <= h:
-        near = lens.region(gray, bx0, by0, bx0 + tmpl.size + 4, by0 + tmpl.size + 4) \
-            if lens is not None else \
-            gray[by0:by0 + tmpl.size + 4, bx0:bx0 + tmpl.size + 4].astype(np.float32)
+        near = _region(gray, lens, bx0, by0, bx0 + tmpl.size + 4, by0 + tmpl.size + 4)
         masked = cv2.matchTemplate(near, tmpl.current, cv2.TM_CCOEFF_NORMED, mask=tmpl.mask)
         masked[~np.isfinite(masked)] = 0.0
         _, peak, _, (jx, jy) = cv2.minMaxLoc(masked)
@@ -567,20 +582,15 @@ def _search_coarse(gray: np.ndarray, tmpl: Template, u: float, v: float, radius:
     import cv2
 
     f = 2 ** tmpl.level
-    w, h = lens.ideal_size if lens is not None else (gray.shape[1], gray.shape[0])
+    w, h = _image_size(gray, lens)
     half = int(tmpl.half)
-    r = int(math.ceil(radius))
-    x0 = max(int(round(u)) - r - half, 0)
-    y0 = max(int(round(v)) - r - half, 0)
-    x1 = min(int(round(u)) + r + half + 1, w)
-    y1 = min(int(round(v)) + r + half + 1, h)
+    x0, y0, x1, y1 = _search_window(u, v, radius, half, w, h)
     nx, ny = (x1 - x0) // f, (y1 - y0) // f
     n = tmpl.current_small.shape[0]
     if nx < n or ny < n:
         return None
     x1, y1 = x0 + nx * f, y0 + ny * f
-    region = lens.region(gray, x0, y0, x1, y1) if lens is not None else \
-        gray[y0:y1, x0:x1].astype(np.float32)
+    region = _region(gray, lens, x0, y0, x1, y1)
     small = cv2.resize(region, (nx, ny), interpolation=cv2.INTER_AREA)
     score = cv2.matchTemplate(small, tmpl.current_small, cv2.TM_CCOEFF_NORMED)
     _, peak, _, (ix, iy) = cv2.minMaxLoc(score)
