@@ -31,21 +31,32 @@ def read_frame(video: Path, index: int) -> np.ndarray:
 
 
 def marker_candidates(bgr: np.ndarray, *, min_area_px: float = 12.0) -> list[tuple[float, float, float]]:
-    """Centres ``(u_px, v_px, radius_px)`` of round, saturated blobs, most circular first."""
+    """Centres ``(u_px, v_px, radius_px)`` of saturated, elliptical blobs, best marker-like first.
+
+    An oblique camera sees a round marker as an ellipse, so blobs are compared with the ellipse of
+    their bounding box. A blob ranks higher the better it fills that ellipse and the whiter and less
+    saturated the ring just outside it is (the recommended marker is a coloured disc with a white
+    ring). ``radius_px`` is the semi-major axis.
+    """
     hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
+    sat, val = hsv[..., 1].astype(float), hsv[..., 2].astype(float)
     mask = ((hsv[..., 1] > 120) & (hsv[..., 2] > 60)).astype(np.uint8)
     n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask)
+    yy, xx = np.mgrid[0:bgr.shape[0], 0:bgr.shape[1]]
     found = []
     for i in range(1, n):
         area = stats[i, cv2.CC_STAT_AREA]
         w, h = stats[i, cv2.CC_STAT_WIDTH], stats[i, cv2.CC_STAT_HEIGHT]
-        if area < min_area_px:
+        if area < min_area_px or min(w, h) / max(w, h) < 0.25:
             continue
-        fill = area / (np.pi * (max(w, h) / 2) ** 2)
-        roundness = min(w, h) / max(w, h)
-        if fill > 0.6 and roundness > 0.6:
-            found.append((float(centroids[i][0]), float(centroids[i][1]), float(max(w, h) / 2),
-                          fill * roundness))
+        fill = area / (np.pi * w * h / 4)
+        if fill < 0.6:
+            continue
+        u, v = centroids[i]
+        d = np.hypot((xx - u) / (w / 2), (yy - v) / (h / 2))   # 1 on the blob's ellipse
+        ring = (d > 1.15) & (d < 1.7)
+        whiteness = (val[ring].mean() - sat[ring].mean()) / 255.0 if ring.any() else 0.0
+        found.append((float(u), float(v), float(max(w, h) / 2), min(fill, 1.0) * max(whiteness, 0.0)))
     found.sort(key=lambda c: -c[3])
     return [c[:3] for c in found]
 
