@@ -134,6 +134,29 @@ def validate_drive_metadata(meta: Any, *, path: Path, drive: str,
     return problems
 
 
+def params_from_section(cls, section, **extra):
+    """Build the frozen tunables dataclass ``cls`` from a validated config section.
+
+    Keys of ``section`` that are fields of ``cls`` are taken (others ignored: the schema has
+    already refused unknown keys), numbers coerced to the type of the field's default (an
+    integer ``0.5``-style YAML value stays a float, ``4`` becomes ``4.0`` where a float is
+    expected); ``extra`` fields (e.g. renamed keys from another section) are added as given.
+    """
+    from dataclasses import fields
+
+    kwargs = {}
+    for f in fields(cls):
+        if f.name not in (section or {}):
+            continue
+        value, default = section[f.name], getattr(cls, f.name, None)
+        if isinstance(default, (int, float)) and not isinstance(default, bool) \
+                and isinstance(value, (int, float)) and not isinstance(value, bool):
+            value = type(default)(value)
+        kwargs[f.name] = value
+    kwargs.update(extra)
+    return cls(**kwargs)
+
+
 def load_drive_metadata(path: Path, *, drive: str, robots: dict | None = None) -> dict:
     """Read and validate one ``drive.yaml``; return it with defaults filled.
 

@@ -37,6 +37,7 @@ from scipy.optimize import least_squares
 
 from pipeline import model as mdl
 from pipeline.cli import run_stage, stage_parser
+from pipeline.config import params_from_section
 from pipeline.errors import PipelineError
 
 PHASES = ("rest", "accelerate", "cruise", "brake")
@@ -69,11 +70,8 @@ class FitSettings:
 
     @classmethod
     def from_params(cls, fit: Mapping, model: Mapping) -> "FitSettings":
-        keys = {k: fit[k] for k in ("knots_per_phase", "fit_rolling_resistance", "max_nfev",
-                                    "yaw_rate_weight_m", "yaw_min_speed_mps", "heading_distance_m", "sides",
-                                    "turn_min_rad")
-                if k in fit}
-        return cls(**keys, rk4_step_s=float(model.get("rk4_step_s", cls.rk4_step_s)))
+        return params_from_section(cls, {k: v for k, v in fit.items() if k != "rk4_step_s"},
+                                   rk4_step_s=float(model.get("rk4_step_s", cls.rk4_step_s)))
 
 
 @dataclass(frozen=True)

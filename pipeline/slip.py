@@ -32,6 +32,7 @@ import pandas as pd
 from scipy.interpolate import CubicSpline
 
 from pipeline.cli import run_stage, stage_parser
+from pipeline.config import params_from_section
 from pipeline.errors import PipelineError
 from pipeline.wheels import rate_of
 
@@ -53,11 +54,7 @@ class SlipParams:
 
     @staticmethod
     def from_config(params: Mapping) -> "SlipParams":
-        section = dict(params.get("slip") or {})
-        known = {k: section[k] for k in ("rest_speed_mps", "cruise_accel_mps2", "min_phase_s",
-                                         "accel_window_s", "track_accel_window_s")
-                 if k in section}
-        return SlipParams(**known)
+        return params_from_section(SlipParams, params.get("slip"))
 
 
 # --------------------------------------------------------------------------------------------

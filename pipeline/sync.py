@@ -54,6 +54,7 @@ from scipy.optimize import minimize
 from scipy.signal import correlate, correlation_lags, savgol_filter
 
 from pipeline.cli import run_stage, stage_parser
+from pipeline.config import params_from_section
 from pipeline.errors import PipelineError
 
 log = logging.getLogger("slipstudy")
@@ -80,19 +81,13 @@ class SyncParams:
 
     @staticmethod
     def from_config(params: Mapping) -> "SyncParams":
-        sync = dict(params.get("sync") or {})
+        # the tracked speed is smoothed as the trajectory stage smooths it
         traj = dict(params.get("trajectory") or {})
-        fields = {k: sync[k] for k in ("max_offset_s", "motion_threshold_mps", "min_correlation",
-                                       "coarse_step_s", "refine_range_s", "onset_reach_wheels_m",
-                                       "onset_max_rise_s", "onset_reach_body_m",
-                                       "edge_tolerance_s") if k in sync}
-        if "savgol_window_s" in traj:
-            fields["smooth_window_s"] = traj["savgol_window_s"]
-        if "savgol_polyorder" in traj:
-            fields["smooth_polyorder"] = traj["savgol_polyorder"]
-        if "max_gap_s" in traj:
-            fields["smooth_max_gap_s"] = traj["max_gap_s"]
-        return SyncParams(**fields)
+        renamed = {ours: traj[theirs] for ours, theirs in (("smooth_window_s", "savgol_window_s"),
+                                                           ("smooth_polyorder", "savgol_polyorder"),
+                                                           ("smooth_max_gap_s", "max_gap_s"))
+                   if theirs in traj}
+        return params_from_section(SyncParams, params.get("sync"), **renamed)
 
 
 @dataclass(frozen=True)

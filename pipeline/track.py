@@ -31,7 +31,7 @@ import queue
 import sys
 import threading
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Iterable, Iterator, Sequence
 
 import numba
@@ -39,6 +39,7 @@ import numpy as np
 import pandas as pd
 
 from pipeline.cli import run_stage, stage_parser
+from pipeline.config import params_from_section
 from pipeline.errors import PipelineError
 
 log = logging.getLogger("slipstudy.track")
@@ -143,14 +144,7 @@ class TrackingParams:
     @classmethod
     def from_config(cls, section: dict | None) -> "TrackingParams":
         """Build from the validated ``tracking:`` config section (unknown keys are ignored)."""
-        section = section or {}
-        known = {f.name: f.type for f in fields(cls)}
-        kwargs = {}
-        for k, v in section.items():
-            if k in known:
-                default = getattr(cls, k)
-                kwargs[k] = v if isinstance(default, bool) else type(default)(v)
-        return cls(**kwargs)
+        return params_from_section(cls, section)
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ import numpy as np
 import pandas as pd
 
 from pipeline.cli import run_stage, stage_parser
+from pipeline.config import params_from_section
 from pipeline.errors import PipelineError
 
 log = logging.getLogger("slipstudy.trajectory")
@@ -46,9 +47,7 @@ class TrajectoryParams:
 
     @classmethod
     def from_config(cls, section: dict | None) -> "TrajectoryParams":
-        section = section or {}
-        return cls(**{k: type(getattr(cls, k))(v) for k, v in section.items()
-                      if k in cls.__dataclass_fields__})
+        return params_from_section(cls, section)
 
 
 def track_to_world(track: pd.DataFrame, calibration) -> pd.DataFrame:

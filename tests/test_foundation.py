@@ -186,3 +186,22 @@ def test_slurm_executor_plans_the_same_workflow(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     text = proc.stdout + proc.stderr
     assert "rule track:" in text and "mem_mb=2000" in text and "runtime=60" in text
+
+
+def test_params_from_section_takes_known_fields_and_coerces_numbers():
+    from dataclasses import dataclass
+
+    from pipeline.config import params_from_section
+
+    @dataclass(frozen=True)
+    class Tunables:
+        window_s: float = 0.25
+        order: int = 3
+        enabled: bool = False
+        mode: str = "a"
+
+    got = params_from_section(Tunables, {"window_s": 1, "order": 4, "enabled": True, "other": 9},
+                              mode="b")
+    assert got == Tunables(window_s=1.0, order=4, enabled=True, mode="b")
+    assert isinstance(got.window_s, float)
+    assert params_from_section(Tunables, None) == Tunables()
