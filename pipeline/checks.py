@@ -1,0 +1,199 @@
+"""Named checks: what a stage saw that makes its numbers doubtful, and how to fix it.
+
+On a real drive there is no ground truth; a user has only our numbers and our warnings. A
+:class:`Check` is one such warning: a stable ``name`` (snake_case, listed in :data:`CATALOGUE`
+and in ``docs/formats.md``), a ``severity`` (``info`` < ``warning`` < ``error``), a ``message``
+with the figures that triggered it and a ``hint`` saying what to fix. Each stage writes the checks
+it can see into its JSON output as ``checks: [...]`` (see :func:`checks_json`); the drive report
+shows them on top, the study counts them per drive.
+
+A check is not an exception: the stage still writes its result (a broken *input* raises
+:class:`pipeline.errors.PipelineError` instead). A stage that fails can name the upstream checks
+that explain the failure (:func:`explain`).
+
+Usage in a stage::
+
+    from pipeline.checks import Check, checks_json
+    found = []
+    if lost_run_s > limit_s:
+        found.append(Check("marker_lost_run", "warning", f"marker lost for {lost_run_s:.2f} s ...",
+                           "re-click marker.center_px ...", stage="track",
+                           figures={"lost_run_s": lost_run_s}))
+    out["checks"] = checks_json(found)
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+from pipeline.errors import PipelineError
+
+SEVERITIES = ("info", "warning", "error")
+_RANK = {s: i for i, s in enumerate(SEVERITIES)}
+
+# Every check a stage may emit: name -> (stage, what it means). A name is stable once published
+# (users grep for it, tests assert on it); docs/formats.md lists the same names. Keep one block
+# per stage so that helpers adding checks to different stages do not touch the same lines.
+CATALOGUE: dict[str, tuple[str, str]] = {
+    # track (track.json): the calibration, first seen by the track stage
+    "calibration_residual": ("track", "the calibration points do not fit one plane mapping"),
+    "calibration_point_order": ("track", "image and world points are not in the same order"),
+    "calibration_scale_implausible": ("track", "metres per pixel do not fit the robot's size "
+                                      "in the image"),
+
+    # track (track.json): the marker's track
+    "marker_lost_run": ("track", "the marker was lost for a long run of frames"),
+    "marker_lost_fraction": ("track", "the marker was lost in a large part of the video"),
+    "marker_jump": ("track", "the tracked point jumps further than the robot can move in a frame"),
+    "marker_static": ("track", "the tracked point hardly moves while the video is long: the click "
+                      "may be on the floor, not the marker"),
+
+    # sync (sync.json)
+    "sync_uncertain": ("sync", "the clock offset is uncertain"),
+    "sync_candidates_disagree": ("sync", "the offset estimates disagree"),
+
+    # trajectory (trajectory.json)
+    "speed_beyond_limit": ("trajectory", "tracked speed above the robot's limit"),
+    "acceleration_beyond_limit": ("trajectory", "tracked acceleration above the robot's limit"),
+
+    # slip (slip.json)
+    "cruise_slip_constant": ("slip", "constant cruise slip with speed gain far from 1: a scale or "
+                             "wheel radius error, not slip"),
+
+    # fit (fit.json)
+    "fit_not_converged": ("fit", "the torque fit did not converge"),
+}
+
+
+@dataclass(frozen=True)
+class Check:
+    """One named finding of a stage.
+
+    Parameters
+    ----------
+    name : str
+        Stable identifier, a key of :data:`CATALOGUE`.
+    severity : str
+        ``info``, ``warning`` or ``error`` (``error``: the stage's numbers are wrong, not just
+        doubtful).
+    message : str
+        What was seen, with its figures (``marker lost for 0.97 s (29 frames) from 1.20 s``).
+    hint : str
+        The likely fix (``re-click marker.center_px on the marker's centre in frame 0``).
+    stage : str, optional
+        The stage that emitted it; defaults to the catalogue's stage.
+    figures : dict, optional
+        The check's numbers, machine-readable (units in the key names).
+    """
+
+    name: str
+    severity: str
+    message: str
+    hint: str
+    stage: str | None = None
+    figures: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.name not in CATALOGUE:
+            raise ValueError(f"unknown check name {self.name!r}: add it to pipeline.checks.CATALOGUE "
+                             f"and docs/formats.md")
+        if self.severity not in _RANK:
+            raise ValueError(f"check {self.name}: severity must be one of {SEVERITIES}, "
+                             f"got {self.severity!r}")
+        if not self.message or not self.hint:
+            raise ValueError(f"check {self.name}: a message and a hint are required")
+        if self.stage is None:
+            object.__setattr__(self, "stage", CATALOGUE[self.name][0])
+
+    def to_json(self) -> dict:
+        out = {"name": self.name, "severity": self.severity, "stage": self.stage,
+               "message": self.message, "hint": self.hint}
+        if self.figures:
+            out["figures"] = dict(self.figures)
+        return out
+
+    def line(self) -> str:
+        """One line for logs and error messages: ``warning marker_lost_run (track): ... Fix: ...``."""
+        return f"{self.severity} {self.name} ({self.stage}): {self.message}. Fix: {self.hint}"
+
+    @staticmethod
+    def from_json(data: Mapping, *, file: str | Path | None = None, drive: str | None = None) -> "Check":
+        """A check read back from a stage JSON (names unknown to this version are kept)."""
+        try:
+            name, severity = str(data["name"]), str(data["severity"])
+            message, hint = str(data["message"]), str(data.get("hint", ""))
+        except (KeyError, TypeError):
+            raise PipelineError("expected each entry of 'checks' to be an object with name, "
+                                "severity, message and hint", drive=drive, file=file,
+                                key="checks") from None
+        if severity not in _RANK:
+            raise PipelineError(f"check {name}: severity {severity!r} is not one of {SEVERITIES}",
+                                drive=drive, file=file, key="checks")
+        check = object.__new__(Check)
+        for k, v in (("name", name), ("severity", severity), ("message", message),
+                     ("hint", hint or "—"), ("stage", data.get("stage")),
+                     ("figures", dict(data.get("figures") or {}))):
+            object.__setattr__(check, k, v)
+        return check
+
+
+def sort_checks(checks: Iterable[Check]) -> list[Check]:
+    """Worst first, then by stage order of the catalogue, then by name."""
+    order = {s: i for i, s in enumerate(dict.fromkeys(st for st, _ in CATALOGUE.values()))}
+    return sorted(checks, key=lambda c: (-_RANK[c.severity], order.get(c.stage, len(order)), c.name))
+
+
+def checks_json(checks: Iterable[Check]) -> list[dict]:
+    """The ``checks`` list of a stage JSON, worst first."""
+    return [c.to_json() for c in sort_checks(checks)]
+
+
+def read_checks(data: Mapping, *, file: str | Path | None = None,
+                drive: str | None = None) -> list[Check]:
+    """The checks of a stage JSON already read (an absent ``checks`` key is no checks)."""
+    raw = data.get("checks", [])
+    if raw is None:
+        return []
+    if not isinstance(raw, list):
+        raise PipelineError("expected 'checks' to be a list", drive=drive, file=file, key="checks")
+    return [Check.from_json(item, file=file, drive=drive) for item in raw]
+
+
+def read_checks_file(path: str | Path, *, drive: str | None = None) -> list[Check]:
+    """The checks of a stage JSON file (see :func:`read_checks`)."""
+    from pipeline.io import read_json_object
+
+    return read_checks(read_json_object(path, drive=drive), file=path, drive=drive)
+
+
+def worst(checks: Iterable[Check]) -> str | None:
+    """The highest severity among ``checks``, or None."""
+    ranks = [_RANK[c.severity] for c in checks]
+    return SEVERITIES[max(ranks)] if ranks else None
+
+
+def count_by_severity(checks: Iterable[Check]) -> dict[str, int]:
+    """``{"error": n, "warning": n, "info": n}``."""
+    counts = {s: 0 for s in reversed(SEVERITIES)}
+    for c in checks:
+        counts[c.severity] += 1
+    return counts
+
+
+def explain(problem: str, upstream: Sequence[Check], *, at_least: str = "warning") -> str:
+    """``problem`` followed by the upstream checks (of ``at_least`` that severity) that may explain it.
+
+    A stage that fails (a fit that does not converge) uses this so that its message names the
+    cause a user can fix (``marker_lost_run`` in the track stage), not only the symptom.
+    """
+    relevant = [c for c in sort_checks(upstream) if _RANK[c.severity] >= _RANK[at_least]]
+    if not relevant:
+        return problem
+    return problem + "; upstream checks that may explain it: " + "; ".join(c.line() for c in relevant)
+
+
+def log_checks(logger, checks: Iterable[Check]) -> None:
+    """Log each check at its severity (info/warning/error) on the stage's log."""
+    for c in sort_checks(checks):
+        getattr(logger, c.severity)("check %s", c.line())
