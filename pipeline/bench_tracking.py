@@ -196,7 +196,7 @@ def run(repeats: int = 3) -> list[dict]:
     """
     import logging
 
-    from pipeline.track import Marker, TrackingParams, _plane_of, track_video
+    from pipeline.tracking import Marker, TrackingParams, plane_of, track_video
     from pipeline.video import iter_frames, probe_video
     from pipeline.config import validate_config
 
@@ -211,7 +211,7 @@ def run(repeats: int = 3) -> list[dict]:
         fps = (meta.get("video") or {}).get("fps")
         cal = meta.get("calibration") or {}
         marker = Marker.from_meta(meta)
-        plane = _plane_of(meta, label, video)   # as the track stage runs
+        plane = plane_of(meta, label, video)   # as the track stage runs
         n = probe_video(video, fps).n_frames
         decode, track = [], []
         for _ in range(repeats):

@@ -14,8 +14,9 @@ import yaml
 
 from pipeline.bench_tracking import Occluder, render_marker_video
 from pipeline.errors import PipelineError
-from pipeline.track import (Marker, Template, TrackingParams, quadratic_peak, to_tracker_text,
-                            track_frames, track_video, update_template, main as track_main)
+from pipeline.track import main as track_main
+from pipeline.tracking import (Marker, Template, TrackingParams, quadratic_peak, to_tracker_text,
+                               track_frames, track_video, update_template)
 from pipeline.tracker_io import read_tracker_text, tracker_marks_from_text, compare_with_marks
 from pipeline.video import iter_frames
 

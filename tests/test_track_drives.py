@@ -9,7 +9,7 @@ import yaml
 
 from pipeline.calibration import calibration_from_meta
 from pipeline.config import validate_config
-from pipeline.track import Marker, TrackingParams, track_video
+from pipeline.tracking import Marker, TrackingParams, track_video
 
 REPO = Path(__file__).resolve().parent.parent
 # goal of the issue: <= 0.10 px clean, <= 0.25 px with distortion and occlusion (measured

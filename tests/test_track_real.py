@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from conftest import SHARED_REAL
-from pipeline.track import Marker, TrackingParams, track_video
+from pipeline.tracking import Marker, TrackingParams, track_video
 from pipeline.tracker_io import compare_with_marks, read_tracker_project
 
 BALLTOSS = SHARED_REAL / "BallToss.trz"

@@ -1,0 +1,48 @@
+"""The marker tracker: follows the marked body point through a video (``track.csv``).
+
+The algorithm, per frame (see ``docs/tracking.md``):
+
+1. *predict* the marker centre from the recent motion (constant velocity over the last two
+   found positions); with no motion known yet, or after a loss, search a widened window;
+2. *search* a window around the prediction with normalised cross-correlation
+   (``cv2.matchTemplate``, ``TM_CCOEFF_NORMED``) of the search template; the correlation over
+   the template's circular window at the peak, clipped to [0, 1], is the frame's ``score``;
+   below ``lost_score`` (``reacquire_score`` right after a loss) the frame is ``lost`` (no
+   position is written, never an invented one);
+3. *refine* to sub-pixel: a 2-D quadratic fit of the 3x3 score neighbourhood of the peak
+   (skipped at the edge of the score map) starts a Lucas-Kanade alignment (affine shape,
+   normalised gain and bias, inverse compositional, robust weights) of the **key-frame**
+   template, which ``subpixel`` selects by default because it measured most accurate; with a
+   homography calibration the warp acts in the calibration plane, where the perspective of
+   the view is exact (``lk_plane``);
+4. *update* the search template by the policy of :func:`update_template` (always the key
+   template, re-warped to the marker's current shape: no drift).
+
+The marker is identified once, as in Tracker: ``drive.yaml``'s ``marker`` (frame, centre,
+radius). Frames before ``marker.frame`` are tracked backwards from it. With a lens model
+(``calibration.camera_matrix``, ``dist_coeffs``) the marker is tracked in the undistorted
+image; ``track.csv`` is always in raw pixels.
+
+Modules: :mod:`~pipeline.tracking.params` (tunables, marker), :mod:`~pipeline.tracking.lens`
+(grey frames, undistortion), :mod:`~pipeline.tracking.plane` (calibration plane),
+:mod:`~pipeline.tracking.template` (appearance model), :mod:`~pipeline.tracking.search` (NCC
+search), :mod:`~pipeline.tracking.peaks` and :mod:`~pipeline.tracking.subpixel` (sub-pixel
+refinement), :mod:`~pipeline.tracking.step` (one frame: policy, prediction, motion gate),
+:mod:`~pipeline.tracking.run` (a whole video), :mod:`~pipeline.tracking.tracker_text`
+(Tracker's data-track text). The stage's CLI is ``python -m pipeline.track``.
+"""
+from pipeline.tracking.lens import Lens, to_gray
+from pipeline.tracking.params import (SUBPIXEL_METHODS, TRACK_COLUMNS, Marker, StepResult,
+                                      TrackingParams)
+from pipeline.tracking.peaks import gaussian_peak, quadratic_peak
+from pipeline.tracking.plane import plane_of
+from pipeline.tracking.run import prefetch, track_frames, track_video
+from pipeline.tracking.step import track_step, update_template
+from pipeline.tracking.subpixel import refine_centroid, refine_lk, snap_to_symmetry_centre
+from pipeline.tracking.template import Template
+from pipeline.tracking.tracker_text import to_tracker_text
+
+__all__ = ["Lens", "Marker", "StepResult", "SUBPIXEL_METHODS", "Template", "TRACK_COLUMNS",
+           "TrackingParams", "gaussian_peak", "plane_of", "prefetch", "quadratic_peak",
+           "refine_centroid", "refine_lk", "snap_to_symmetry_centre", "to_gray", "to_tracker_text",
+           "track_frames", "track_step", "track_video", "update_template"]
