@@ -107,6 +107,37 @@ def validate_config(config: dict, *, source: str = "config/config.yaml") -> dict
     return _fill_defaults(config, schema)
 
 
+def check_directories(raw_dir: str | Path, results_dir: str | Path) -> None:
+    """Refuse folder settings that would write into ``raw_dir`` or break the rule patterns.
+
+    Both paths are compared after resolving symbolic links (relative paths are taken from the
+    working directory, as Snakemake does).
+
+    Raises
+    ------
+    PipelineError
+        If ``results_dir`` is ``raw_dir``, lies inside it, or contains it; or if either path holds
+        ``{`` or ``}`` (Snakemake would read them as wildcards).
+    """
+    for key, value in (("raw_dir", raw_dir), ("results_dir", results_dir)):
+        if not str(value):
+            raise PipelineError("the folder is empty; give a path", key=key)
+        if "{" in str(value) or "}" in str(value):
+            raise PipelineError(f"'{value}' contains '{{' or '}}', which Snakemake reads as a "
+                                f"wildcard; rename the folder or choose another", key=key)
+    raw, res = Path(raw_dir).resolve(), Path(results_dir).resolve()
+    if raw == res:
+        raise PipelineError(f"results_dir and raw_dir are the same folder ({raw}); the outputs would "
+                            f"be written among the drives. Set results_dir to another folder, "
+                            f"e.g. --config results_dir=results", key="results_dir")
+    if raw in res.parents:
+        raise PipelineError(f"results_dir {res} is inside raw_dir {raw}; raw_dir is never written "
+                            f"to. Set results_dir to a folder outside it", key="results_dir")
+    if res in raw.parents:
+        raise PipelineError(f"raw_dir {raw} is inside results_dir {res}; outputs and drives must "
+                            f"not mix. Move the drives or set results_dir elsewhere", key="raw_dir")
+
+
 def validate_drive_metadata(meta: Any, *, path: Path, drive: str,
                             robots: dict | None = None) -> list[str]:
     """Check one ``drive.yaml`` document; return the list of problems (empty if fine).

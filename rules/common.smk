@@ -1,6 +1,7 @@
 # Helpers shared by the rules: validated config, drive discovery, parameters for the stage CLIs.
 import json
 import os
+import shlex
 import sys
 from pathlib import Path
 
@@ -11,7 +12,7 @@ os.environ["PYTHONPATH"] = os.pathsep.join(
     p for p in (workflow.basedir, os.environ.get("PYTHONPATH", "")) if p
 )
 
-from pipeline.config import validate_config
+from pipeline.config import check_directories, validate_config
 from pipeline.drives import DRIVE_ID_PATTERN, STUDY_DIR, discover_drives
 from pipeline.errors import PipelineError
 
@@ -20,6 +21,7 @@ os.environ["PATH"] = os.pathsep.join((os.path.dirname(sys.executable), os.enviro
 
 try:
     config = validate_config(config)
+    check_directories(config["raw_dir"], config["results_dir"])
     DRIVES = discover_drives(Path(config["raw_dir"]), robots=config["robots"])
 except PipelineError as exc:
     raise WorkflowError(exc.describe()) from None
@@ -137,8 +139,9 @@ def optional_inputs(wildcards):
 
 
 def optional_args(wildcards, input):
+    """Shell arguments for the optional inputs, every path quoted (it goes into a shell command)."""
     return " ".join(
-        f"--{k.replace('_', '-')} {input[k]}"
+        f"--{k.replace('_', '-')} {shlex.quote(str(input[k]))}"
         for k in ("validation", "tracker_comparison")
         if k in input.keys()
     )

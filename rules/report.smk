@@ -147,7 +147,7 @@ rule study:
         ),
         report=f"{RES}/study/report.html",
     params:
-        drives=" ".join(DRIVE_IDS),
+        drives=DRIVE_IDS,
         results_dir=lambda wc, output: os.path.dirname(os.path.dirname(output.summary)),
     log:
         f"{RES}/study/logs/study.log",
@@ -159,5 +159,5 @@ rule study:
         runtime=10,
     shell:
         "python -m pipeline.study --drive study --results-dir {params.results_dir:q} "
-        "--drives {params.drives} --out-summary {output.summary:q} "
+        "--drives {params.drives:q} --out-summary {output.summary:q} "
         "--out-report {output.report:q} 2> {log:q}"
