@@ -267,7 +267,36 @@ def _bag_kind(path: Path) -> int:
                         file=path)
 
 
-def read_wheel_bag(path: str | Path, *, drive: str | None = None) -> pd.DataFrame:
+def joint_indices(names: Sequence[str], joints: Mapping[str, str] | None) -> dict[str, int]:
+    """Index of each wheel's joint in a JointState ``name`` list.
+
+    Parameters
+    ----------
+    names : sequence of str
+        The message's joint names.
+    joints : mapping wheel -> joint name, optional
+        ``drive.yaml`` ``wheels.joints`` (``{FL: front_left, ...}``): exact names. Without it,
+        the names are recognised by pattern (``wheel_FL_joint``, ``front_left_wheel``, ...).
+
+    Returns
+    -------
+    dict
+        ``wheel -> index`` for the wheels found (a wheel missing from the message is absent).
+    """
+    if joints:
+        where = {name: j for j, name in enumerate(names)}
+        return {w: where[joints[w]] for w in WHEELS if joints.get(w) in where}
+    idx = {}
+    for j, name in enumerate(names):
+        wheel = joint_wheel(name)
+        if wheel is not None:
+            idx[wheel] = j
+    return idx
+
+
+def read_wheel_bag(path: str | Path, *, drive: str | None = None,
+                   wheels: Mapping | None = None,
+                   encoder: Mapping | None = None) -> pd.DataFrame:
     """Read the wheel states from a ROS bag.
 
     Reads ``leo_msgs/msg/WheelStates`` (preferably on ``/firmware/wheel_states``; arrays in the
@@ -275,6 +304,22 @@ def read_wheel_bag(path: str | Path, *, drive: str | None = None) -> pd.DataFram
     (preferably on ``/joint_states``; joints mapped to wheels by name). ``t_s`` is the
     message's own stamp (``stamp`` / ``header.stamp``); if every stamp is zero (never set) the
     bag's receive time is used instead, with a warning.
+
+    Parameters
+    ----------
+    path : str or Path
+        The bag.
+    drive : str, optional
+        Drive id for error messages.
+    wheels : mapping, optional
+        ``drive.yaml`` ``wheels:``: ``topic`` (read that topic, whatever its type among the
+        two), ``joints`` (``{FL: <joint name>, FR: ..., RL: ..., RR: ...}``, exact JointState
+        names) and ``position`` (``rad``, the default, or ``ticks``: cumulative encoder counts,
+        converted with ``encoder.ticks_per_rev`` and unwrapped at ``encoder.counter_bits``).
+        With ``position: ticks`` the messages' ``velocity`` and ``effort`` are not read (a
+        publisher that puts counts into ``position`` does not keep the message's units).
+    encoder : mapping, optional
+        ``drive.yaml`` ``encoder:``; needed for ``position: ticks``.
 
     Returns
     -------
@@ -289,6 +334,13 @@ def read_wheel_bag(path: str | Path, *, drive: str | None = None) -> pd.DataFram
                                    WHEEL_STATES_TYPE, typestore_with_leo_msgs)
 
     path = Path(path)
+    wheels = dict(wheels or {})
+    encoder = dict(encoder or {})
+    joints = wheels.get("joints")
+    in_ticks = wheels.get("position", "rad") == "ticks"
+    if in_ticks and encoder.get("ticks_per_rev") is None:
+        raise PipelineError("wheels.position: ticks needs encoder.ticks_per_rev in drive.yaml",
+                            drive=drive, file=path, key="encoder.ticks_per_rev")
     version = _bag_kind(path)
     store = typestore_with_leo_msgs(version)
     joint_type = "sensor_msgs/msg/JointState"
@@ -305,11 +357,23 @@ def read_wheel_bag(path: str | Path, *, drive: str | None = None) -> pd.DataFram
             on_topic = [c for c in of_type if c.topic == topic]
             return on_topic or of_type
 
-        chosen = pick(WHEEL_STATES_TYPE, WHEEL_STATES_TOPIC)
-        kind = "wheel_states"
-        if not chosen:
-            chosen = pick(joint_type, JOINT_STATES_TOPIC)
-            kind = "joint_states"
+        wanted = wheels.get("topic")
+        if wanted:
+            chosen = [c for c in conns if c.topic == wanted
+                      and c.msgtype in (WHEEL_STATES_TYPE, joint_type)]
+            if not chosen:
+                found = ", ".join(sorted({f"{c.topic} ({c.msgtype})" for c in conns})) or "none"
+                raise PipelineError(
+                    f"no {WHEEL_STATES_TYPE} or {joint_type} messages on topic {wanted} "
+                    f"(drive.yaml wheels.topic); topics found: {found}",
+                    drive=drive, file=path, key="wheels.topic")
+            kind = "wheel_states" if chosen[0].msgtype == WHEEL_STATES_TYPE else "joint_states"
+        else:
+            chosen = pick(WHEEL_STATES_TYPE, WHEEL_STATES_TOPIC)
+            kind = "wheel_states"
+            if not chosen:
+                chosen = pick(joint_type, JOINT_STATES_TOPIC)
+                kind = "joint_states"
         if not chosen:
             found = ", ".join(sorted({f"{c.topic} ({c.msgtype})" for c in conns})) or "none"
             raise PipelineError(
@@ -345,23 +409,30 @@ def read_wheel_bag(path: str | Path, *, drive: str | None = None) -> pd.DataFram
                 trq.append([float(q[order[w]]) for w in WHEELS] if len(q) == 4 else None)
             else:
                 rows_t.append(_stamp_s(msg.header.stamp))
-                idx = {}
-                for j, name in enumerate(msg.name):
-                    wheel = joint_wheel(name)
-                    if wheel is not None:
-                        idx[wheel] = j
+                idx = joint_indices(list(msg.name), joints)
                 missing = [w for w in WHEELS if w not in idx]
                 if missing:
+                    expected = (", ".join(f"{w}: {joints[w]}" for w in missing) + " (drive.yaml "
+                                "wheels.joints)" if joints else "names like wheel_FL_joint, or "
+                                "set wheels.joints in drive.yaml")
                     raise PipelineError(
                         f"message {index + 1} on {topic} has no joint for wheel(s) "
                         f"{', '.join(missing)} (joint names: {', '.join(msg.name) or 'none'}; "
-                        f"expected names like wheel_FL_joint)",
-                        drive=drive, file=path, key=topic)
+                        f"expected {expected})",
+                        drive=drive, file=path, key="wheels.joints" if joints else topic)
                 p = np.asarray(msg.position, dtype=float)
+                n = len(msg.name)
+                if len(p) != n:
+                    raise PipelineError(
+                        f"message {index + 1} on {topic} has {len(p)} positions for {n} joints",
+                        drive=drive, file=path, key=topic)
+                pos.append([float(p[idx[w]]) for w in WHEELS])
+                if in_ticks:
+                    vel.append(None)
+                    trq.append(None)
+                    continue
                 v = np.asarray(msg.velocity, dtype=float)
                 e = np.asarray(msg.effort, dtype=float)
-                n = len(msg.name)
-                pos.append([float(p[idx[w]]) for w in WHEELS])
                 vel.append([float(v[idx[w]]) for w in WHEELS] if len(v) == n else None)
                 trq.append([float(e[idx[w]]) for w in WHEELS] if len(e) == n else None)
     finally:
@@ -377,6 +448,17 @@ def read_wheel_bag(path: str | Path, *, drive: str | None = None) -> pd.DataFram
     _check_time(t_s, path=path, drive=drive, what=f"message on {topic} number")
     out = {"t_s": t_s}
     pos = np.asarray(pos, dtype=float)
+    if in_ticks:
+        if not np.all(pos == np.round(pos)):
+            i, k = np.argwhere(pos != np.round(pos))[0]
+            raise PipelineError(f"message {i + 1} on {topic}: position {pos[i, k]!r} of wheel "
+                                f"{WHEELS[k]} is not an integer encoder count (wheels.position: "
+                                f"ticks; use position: rad for angles)",
+                                drive=drive, file=path, key="wheels.position")
+        scale = 2.0 * math.pi / float(encoder["ticks_per_rev"])
+        for k in range(4):
+            counts = unwrap_ticks([int(c) for c in pos[:, k]], encoder.get("counter_bits"))
+            pos[:, k] = counts.astype(float) * scale
     for k, w in enumerate(WHEELS):
         out[f"{w}_rad"] = pos[:, k]
     for name, rows in (("vel_rads", vel), ("torque_Nm", trq)):
@@ -421,8 +503,10 @@ def read_wheel_log(path: str | Path, meta: Mapping | None = None, *,
     path = Path(path)
     if not path.exists():
         raise PipelineError("the wheel log does not exist", drive=drive, file=path)
+    meta = meta or {}
     if path.is_dir() or path.suffix in (".bag", ".mcap", ".db3"):
-        return read_wheel_bag(path, drive=drive)
+        return read_wheel_bag(path, drive=drive, wheels=meta.get("wheels"),
+                              encoder=meta.get("encoder"))
     try:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError:

@@ -13,9 +13,15 @@ properties:
     additionalProperties:
       type: object
       additionalProperties: false
-      required: [wheel_radius_m, weight_N, effective_torque_Nm, mu_longitudinal, mu_transverse,
-                 wheelbase_m, track_m, body_length_m, body_width_m]
+      # a skid-steer robot needs everything the paper's model uses; a mecanum robot its geometry
+      if: {properties: {kinematics: {const: mecanum}}, required: [kinematics]}
+      then: {required: [wheel_radius_m, wheelbase_m, track_m]}
+      else:
+        required: [wheel_radius_m, weight_N, effective_torque_Nm, mu_longitudinal, mu_transverse,
+                   wheelbase_m, track_m, body_length_m, body_width_m]
       properties:
+        kinematics: {type: string, enum: [skid_steer, mecanum], default: skid_steer, description: "skid_steer (the paper's model: wheels drive straight ahead) or mecanum (rollers at 45 degrees in an X: the body also moves sideways; the skid-steer dynamic models do not apply)"}
+        ticks_per_rev: {type: number, exclusiveMinimum: 0, description: "nominal encoder counts per wheel revolution (documentation; drive.yaml encoder.ticks_per_rev is what is used)"}
         wheel_radius_m: {type: number, exclusiveMinimum: 0, description: nominal drive wheel radius r_k}
         weight_N: {type: number, exclusiveMinimum: 0, description: weight G of the robot}
         effective_torque_Nm: {type: number, minimum: 0, description: effective drive torque M_ne of Table 1 (start value of the fit)}

@@ -35,6 +35,23 @@ properties:
       frame: {type: integer, minimum: 0, description: frame index where the marker is identified}
       center_px: {$ref: "#/$defs/point2", description: "marker centre [u, v] in that frame"}
       radius_px: {type: number, exclusiveMinimum: 0, description: approximate marker radius}
+  wheels:
+    type: object
+    additionalProperties: false
+    description: which messages of a ROS bag are the wheel states; default the LEO Rover firmware's /firmware/wheel_states
+    properties:
+      topic: {type: string, minLength: 1, description: "topic of leo_msgs/msg/WheelStates or sensor_msgs/msg/JointState messages"}
+      joints:
+        type: object
+        additionalProperties: false
+        required: [FL, FR, RL, RR]
+        description: JointState joint name of each wheel; default recognised by name (wheel_FL_joint, front_left, ...)
+        properties:
+          FL: {type: string, minLength: 1}
+          FR: {type: string, minLength: 1}
+          RL: {type: string, minLength: 1}
+          RR: {type: string, minLength: 1}
+      position: {type: string, enum: [rad, ticks], default: rad, description: "JointState position unit: rad, or cumulative encoder ticks (needs encoder.ticks_per_rev)"}
   encoder:
     type: object
     additionalProperties: false
