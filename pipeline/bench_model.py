@@ -9,7 +9,7 @@ course of the paper's Fig. 10 shape (step up to 0.133 N m, cruise, braking, rest
 * ``scipy_rk45_realtime_factor``: ``scipy.integrate.solve_ivp(method="RK45")`` (rtol 1e-6, atol 1e-9,
   ``max_step`` half the shortest torque-knot interval so that it cannot step over the torque input;
   with the defaults it skips the torque step and ends 0.7 m/s off) on
-  :func:`pipeline.model.rhs_numpy`, the same model as a pure numpy RHS (the fair peer: what one would
+  :func:`pipeline.models.paper.rhs_numpy`, the same model as a pure numpy RHS (the fair peer: what one would
   hand to solve_ivp without a compiler), same run.
 * their ratio, scipy's RK45 on the compiled RHS (numba called per evaluation), the batched RK4
   throughput used by the fit's Jacobian, and the largest speed difference between the RK4 and the
@@ -24,7 +24,7 @@ import numpy as np
 import yaml
 from scipy.integrate import solve_ivp
 
-from pipeline import model as mdl
+from pipeline.models import paper as mdl
 
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "config.yaml"
 RUN_TIME_S = 9.141

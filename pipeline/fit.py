@@ -35,7 +35,7 @@ import numpy as np
 import pandas as pd
 from scipy.optimize import least_squares
 
-from pipeline import model as mdl
+from pipeline.models import paper as mdl
 from pipeline.cli import run_stage, stage_parser
 from pipeline.config import params_from_section
 from pipeline.errors import PipelineError

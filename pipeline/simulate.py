@@ -4,7 +4,7 @@ The run starts at ``t_start_s`` of ``fit.json`` from its initial state (``x0_m, 
 vx0_mps, vy0_mps, omega0_rads``: the tracked point taken as the model's reference point C) and is
 written on the trajectory's time grid (``trajectory.csv`` ``t_s`` within ``[t_start_s, t_end_s]``);
 the RK4 step is at most ``model.rk4_step_s`` and hits every output time (see
-:func:`pipeline.model.integrate_rk4`). ``s_m`` is the path length of C, ``v_mps`` its speed,
+:func:`pipeline.models.rk4.integrate_rk4`). ``s_m`` is the path length of C, ``v_mps`` its speed,
 ``Fx_*_N`` / ``Fy_*_N`` the longitudinal / transverse ground force of each wheel on the body (body
 axes, N).
 """
@@ -15,7 +15,7 @@ from typing import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from pipeline import model as mdl
+from pipeline.models import paper as mdl
 from pipeline.cli import run_stage, stage_parser
 from pipeline.errors import PipelineError
 

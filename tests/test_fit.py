@@ -7,7 +7,7 @@ import pytest
 from scipy.signal import savgol_filter
 
 from pipeline import fit as F
-from pipeline import model as mdl
+from pipeline.models import paper as mdl
 from pipeline.errors import PipelineError
 from tests.test_model import MODEL, ROBOT
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from pipeline import model as mdl
+from pipeline.models import paper as mdl
 from pipeline.errors import PipelineError
 
 ROBOT = dict(wheel_radius_m=0.064, weight_N=61.0, effective_torque_Nm=0.133, mu_longitudinal=0.7,

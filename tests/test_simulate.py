@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from pipeline import fit as F
-from pipeline import model as mdl
+from pipeline.models import paper as mdl
 from pipeline import simulate as S
 from pipeline.errors import PipelineError
 from tests.test_fit import noisy_run

@@ -1,6 +1,6 @@
 """Truth simulator of the synthetic drives: a LEO Rover richer than the paper's model.
 
-Independent of :mod:`pipeline.model` (the model under test) by construction: it shares no code
+Independent of :mod:`pipeline.models` (the model under test) by construction: it shares no code
 and makes different modelling choices.
 
 * Planar rigid body (x, y, yaw, body-frame vx, vy, yaw rate) on four wheels with their own spin

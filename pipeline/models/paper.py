@@ -1,4 +1,4 @@
-"""The paper's planar rigid-body model of a four-wheeled skid-steer platform, and its RK4 integrator.
+"""The paper's planar rigid-body model of a four-wheeled skid-steer platform, on the shared RK4 integrator.
 
 Jaskot & Posiadała (2021), eqs. (1)-(9). State ``y = [X, Y, beta, vX, vY, omega]`` (world frame:
 position of the reference point C in m, heading in rad, velocity in m/s, yaw rate in rad/s).
@@ -29,11 +29,12 @@ from dataclasses import dataclass
 from typing import Callable, Mapping
 
 import numpy as np
-from llvmlite import ir as llvm_ir
-from numba import njit, types
-from numba.extending import intrinsic
+from numba import njit
 
 from pipeline.errors import PipelineError
+from pipeline.models.rk4 import (_A10, _A21, _A32, _B0, _B1, _B2, _B3, _C1, _JIT, _RESYNC_STEPS,
+                                 RK4_A, RK4_B, RK4_C, RK4_N_STAGES, STABILITY_HK, _cos_sin_near, _fma,
+                                 _substeps, integrate_rk4, rk4_step)
 
 #: standard gravity, m/s^2 (weight G in N -> mass G / g)
 G_ACCEL_MPS2 = 9.80665
@@ -41,19 +42,6 @@ G_ACCEL_MPS2 = 9.80665
 WHEELS = ("FL", "FR", "RL", "RR")
 #: True for the wheels driven by the left-side torque
 LEFT_SIDE = (True, False, True, False)
-#: largest ``h * k`` allowed for the linear part of the regularised friction (stiffness ``k``, 1/s);
-#: RK4 is stable on the negative real axis up to 2.78 and its amplification factor stays positive,
-#: so with ``h k <= 2`` a friction force never reverses a velocity within a step.
-STABILITY_HK = 2.0
-
-#: classical Runge-Kutta 4 Butcher tableau (A: stage weights, B: output weights, C: stage times)
-RK4_A = np.array([[0.0, 0.0, 0.0, 0.0],
-                  [0.5, 0.0, 0.0, 0.0],
-                  [0.0, 0.5, 0.0, 0.0],
-                  [0.0, 0.0, 1.0, 0.0]])
-RK4_B = np.array([1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0])
-RK4_C = np.array([0.0, 0.5, 0.5, 1.0])
-RK4_N_STAGES = 4
 
 # layout of the packed parameter vector used by the compiled kernels: the base parameters, then
 # derived constants (reciprocals, per-wheel friction limits, the lateral split weights)
@@ -65,95 +53,6 @@ _P_MCAP = 39
 _P_KO, _P_KP = 40, 44   # f N / eps and mu_p N / eps: slopes of the friction inside the band
 N_PARAMS = 48
 N_STATE = 6
-
-#: numba options of every kernel: on-disk cache; numpy error model (no ZeroDivision checks); no
-#: bounds checks. No fastmath: IEEE semantics, so NaN/inf propagate (the fit relies on a non-finite
-#: residual being seen) and exact cancellations stay exact (rest stays rest bit for bit). Fused
-#: multiply-adds are placed by hand (:func:`_fma`) on the dependency chain of the RK4 stages.
-_JIT = dict(cache=True, error_model="numpy", inline="always", boundscheck=False)
-
-
-@intrinsic
-def _fma(typingctx, a, b, c):
-    """``a * b + c`` with one rounding (LLVM ``llvm.fma.f64``; a single instruction with FMA3)."""
-    sig = types.float64(types.float64, types.float64, types.float64)
-
-    def codegen(context, builder, signature, args):
-        dbl = llvm_ir.DoubleType()
-        fn = builder.module.declare_intrinsic("llvm.fma", [dbl], llvm_ir.FunctionType(dbl, [dbl] * 3))
-        return builder.call(fn, [context.cast(builder, v, t, types.float64)
-                                 for v, t in zip(args, signature.args)])
-
-    return sig, codegen
-
-
-# ---------------------------------------------------------------------------------------------
-# Generic RK4 (any rhs)
-# ---------------------------------------------------------------------------------------------
-
-def rk4_step(rhs: Callable[[float, np.ndarray], np.ndarray], t: float, y: np.ndarray,
-             h: float) -> np.ndarray:
-    """One classical Runge-Kutta 4 step from the Butcher tableau :data:`RK4_A`, :data:`RK4_B`, :data:`RK4_C`.
-
-    Parameters
-    ----------
-    rhs : callable ``rhs(t, y) -> dy/dt``
-        Pure right-hand side; ``y`` and the result have shape ``(n,)``.
-    t : float
-        Time at the start of the step.
-    y : ndarray, shape (n,)
-        State at ``t``.
-    h : float
-        Step size.
-
-    Returns
-    -------
-    ndarray, shape (n,)
-        State at ``t + h``.
-    """
-    y = np.asarray(y, dtype=float)
-    k = np.empty((RK4_N_STAGES, y.size))
-    for s in range(RK4_N_STAGES):
-        dy = RK4_A[s, :s] @ k[:s] if s else 0.0
-        k[s] = rhs(t + RK4_C[s] * h, y + h * dy)
-    return y + h * (RK4_B @ k)
-
-
-def _substeps(dt: float, h_max: float) -> int:
-    return max(1, int(np.ceil(dt / h_max - 1e-9)))
-
-
-def integrate_rk4(rhs: Callable[[float, np.ndarray], np.ndarray], t_out: np.ndarray,
-                  y0: np.ndarray, h_max: float) -> np.ndarray:
-    """Integrate ``rhs`` with fixed-step RK4 and return the states at the times ``t_out``.
-
-    Each output interval ``[t_out[j], t_out[j+1]]`` is split into ``ceil(dt / h_max)`` equal steps, so
-    the step never exceeds ``h_max`` and every output time is hit exactly (uniform ``t_out`` gives a
-    uniform step).
-
-    Parameters
-    ----------
-    t_out : ndarray, shape (n_out,)
-        Increasing output times; the integration starts at ``t_out[0]`` with state ``y0``.
-    y0 : ndarray, shape (n,)
-    h_max : float
-        Largest step.
-
-    Returns
-    -------
-    ndarray, shape (n_out, n)
-    """
-    t_out = np.asarray(t_out, dtype=float)
-    y = np.asarray(y0, dtype=float).copy()
-    out = np.empty((t_out.size, y.size))
-    out[0] = y
-    for j in range(t_out.size - 1):
-        n = _substeps(t_out[j + 1] - t_out[j], h_max)
-        h = (t_out[j + 1] - t_out[j]) / n
-        for m in range(n):
-            y = rk4_step(rhs, t_out[j] + m * h, y, h)
-        out[j + 1] = y
-    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -496,24 +395,6 @@ def _rhs(tau_l, tau_r, y, p, dy):
 
 
 @njit(**_JIT)
-def _cos_sin_near(c0, s0, d):
-    """cos and sin of (beta0 + d) from c0 = cos(beta0), s0 = sin(beta0): angle addition with Taylor
-    series of cos d, sin d for |d| <= 0.02 (truncation < 1e-18); libm otherwise."""
-    d2 = d * d
-    if abs(d) <= 0.002:
-        # |d| <= 2 mrad (a yaw rate up to 4 rad/s at 1 ms): truncation < 1e-19
-        cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0))
-        sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0)))
-        return c0 * cd - s0 * sd, s0 * cd + c0 * sd
-    if abs(d) > 0.02:
-        b = np.arctan2(s0, c0) + d
-        return np.cos(b), np.sin(b)
-    cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0)))
-    sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))))
-    return c0 * cd - s0 * sd, s0 * cd + c0 * sd
-
-
-@njit(**_JIT)
 def _interp_sides_sl(t, kt, tl, tr, gl, gr, lo):
     """Both side torques at ``t``, piecewise linear with the slopes ``gl, gr`` (N m/s, one per knot
     interval) precomputed; the search starts at knot ``lo`` (times increase along a run, so the
@@ -531,16 +412,6 @@ def _interp_sides_sl(t, kt, tl, tr, gl, gr, lo):
     return _fma(dt, gl[lo], tl[lo]), _fma(dt, gr[lo], tr[lo]), lo
 
 
-# The compiled step below is the tableau above written out stage by stage; it relies on the tableau
-# being explicit with one non-zero entry per row of A, and on C[1] == C[2] (checked at import).
-assert np.count_nonzero(np.tril(RK4_A, -2)) == 0 and np.count_nonzero(np.triu(RK4_A)) == 0
-assert RK4_C[0] == 0.0 and RK4_C[1] == RK4_C[2] and RK4_C[3] == 1.0
-_A10, _A21, _A32 = float(RK4_A[1, 0]), float(RK4_A[2, 1]), float(RK4_A[3, 2])
-_B0, _B1, _B2, _B3 = (float(b) for b in RK4_B)
-_C1 = float(RK4_C[1])
-#: the heading's cos/sin are carried by angle addition and recomputed from the heading (libm) at the
-#: first output time after this many steps (the carried values drift by ~1e-16 a step)
-_RESYNC_STEPS = 1000
 
 
 @njit(**_JIT)
@@ -809,3 +680,4 @@ def kinetic_energy_J(params: RobotParams, states: np.ndarray) -> np.ndarray:
     states = np.atleast_2d(states)
     return 0.5 * params.mass_kg * (states[:, 3] ** 2 + states[:, 4] ** 2) + \
         0.5 * params.yaw_inertia_kgm2 * states[:, 5] ** 2
+

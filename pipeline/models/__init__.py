@@ -1,0 +1,8 @@
+"""The models of the robot's motion, one module each, sharing one RK4 integrator (:mod:`.rk4`).
+
+* :mod:`.paper` -- the paper's rigid-body model with an effective torque input, fitted per drive
+  (the reproduction; stages ``fit`` -> ``simulate`` -> ``compare``);
+* models fitted across the drives of one robot/surface and used to predict drives they were not
+  fitted to, registered in :data:`MODELS` (name -> model object with ``fit(drives) -> params`` and
+  ``simulate(params, wheels, pose0) -> path``), see :mod:`.base`.
+"""

@@ -1,0 +1,281 @@
+"""The shared fixed-step classical Runge-Kutta 4 integrator of every model in :mod:`pipeline.models`.
+
+* :func:`rk4_step`, :func:`integrate_rk4`: the method from its Butcher tableau for any pure Python
+  ``rhs(t, y)`` (reference implementation, tests, the numpy peer of the benchmark);
+* :func:`integrate_inputs`, :func:`integrate_inputs_batch`: the compiled (numba) loop for models driven by
+  sampled inputs (wheel speeds): ``rhs(t, y, u, p, dy)`` is a compiled function of the time, the state,
+  the inputs linearly interpolated at ``t``, the packed parameters and the output buffer;
+* the compiled building blocks of hand-fused kernels (the paper model's :func:`pipeline.models.paper._integrate`):
+  the tableau as scalars (``_A10 ... _C1``), fused multiply-add :func:`_fma`, the carried heading
+  :func:`_cos_sin_near`, the numba options :data:`_JIT`.
+
+Every output interval ``[t_out[j], t_out[j+1]]`` is split into ``ceil(dt / h_max)`` equal steps: the
+step never exceeds ``h_max`` and every output time is hit exactly.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+from llvmlite import ir as llvm_ir
+from numba import njit, types
+from numba.extending import intrinsic
+
+#: largest ``h * k`` allowed for the linear part of the regularised friction (stiffness ``k``, 1/s);
+#: RK4 is stable on the negative real axis up to 2.78 and its amplification factor stays positive,
+#: so with ``h k <= 2`` a friction force never reverses a velocity within a step.
+STABILITY_HK = 2.0
+
+#: classical Runge-Kutta 4 Butcher tableau (A: stage weights, B: output weights, C: stage times)
+RK4_A = np.array([[0.0, 0.0, 0.0, 0.0],
+                  [0.5, 0.0, 0.0, 0.0],
+                  [0.0, 0.5, 0.0, 0.0],
+                  [0.0, 0.0, 1.0, 0.0]])
+RK4_B = np.array([1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0])
+RK4_C = np.array([0.0, 0.5, 0.5, 1.0])
+RK4_N_STAGES = 4
+
+#: numba options of every kernel: on-disk cache; numpy error model (no ZeroDivision checks); no
+#: bounds checks. No fastmath: IEEE semantics, so NaN/inf propagate (the fit relies on a non-finite
+#: residual being seen) and exact cancellations stay exact (rest stays rest bit for bit). Fused
+#: multiply-adds are placed by hand (:func:`_fma`) on the dependency chain of the RK4 stages.
+_JIT = dict(cache=True, error_model="numpy", inline="always", boundscheck=False)
+
+
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """``a * b + c`` with one rounding (LLVM ``llvm.fma.f64``; a single instruction with FMA3)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        dbl = llvm_ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [dbl], llvm_ir.FunctionType(dbl, [dbl] * 3))
+        return builder.call(fn, [context.cast(builder, v, t, types.float64)
+                                 for v, t in zip(args, signature.args)])
+
+    return sig, codegen
+
+
+# ---------------------------------------------------------------------------------------------
+# Generic RK4 (any rhs)
+# ---------------------------------------------------------------------------------------------
+
+def rk4_step(rhs: Callable[[float, np.ndarray], np.ndarray], t: float, y: np.ndarray,
+             h: float) -> np.ndarray:
+    """One classical Runge-Kutta 4 step from the Butcher tableau :data:`RK4_A`, :data:`RK4_B`, :data:`RK4_C`.
+
+    Parameters
+    ----------
+    rhs : callable ``rhs(t, y) -> dy/dt``
+        Pure right-hand side; ``y`` and the result have shape ``(n,)``.
+    t : float
+        Time at the start of the step.
+    y : ndarray, shape (n,)
+        State at ``t``.
+    h : float
+        Step size.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        State at ``t + h``.
+    """
+    y = np.asarray(y, dtype=float)
+    k = np.empty((RK4_N_STAGES, y.size))
+    for s in range(RK4_N_STAGES):
+        dy = RK4_A[s, :s] @ k[:s] if s else 0.0
+        k[s] = rhs(t + RK4_C[s] * h, y + h * dy)
+    return y + h * (RK4_B @ k)
+
+
+def _substeps(dt: float, h_max: float) -> int:
+    return max(1, int(np.ceil(dt / h_max - 1e-9)))
+
+
+def integrate_rk4(rhs: Callable[[float, np.ndarray], np.ndarray], t_out: np.ndarray,
+                  y0: np.ndarray, h_max: float) -> np.ndarray:
+    """Integrate ``rhs`` with fixed-step RK4 and return the states at the times ``t_out``.
+
+    Each output interval ``[t_out[j], t_out[j+1]]`` is split into ``ceil(dt / h_max)`` equal steps, so
+    the step never exceeds ``h_max`` and every output time is hit exactly (uniform ``t_out`` gives a
+    uniform step).
+
+    Parameters
+    ----------
+    t_out : ndarray, shape (n_out,)
+        Increasing output times; the integration starts at ``t_out[0]`` with state ``y0``.
+    y0 : ndarray, shape (n,)
+    h_max : float
+        Largest step.
+
+    Returns
+    -------
+    ndarray, shape (n_out, n)
+    """
+    t_out = np.asarray(t_out, dtype=float)
+    y = np.asarray(y0, dtype=float).copy()
+    out = np.empty((t_out.size, y.size))
+    out[0] = y
+    for j in range(t_out.size - 1):
+        n = _substeps(t_out[j + 1] - t_out[j], h_max)
+        h = (t_out[j + 1] - t_out[j]) / n
+        for m in range(n):
+            y = rk4_step(rhs, t_out[j] + m * h, y, h)
+        out[j + 1] = y
+    return out
+
+
+
+
+@njit(**_JIT)
+def _cos_sin_near(c0, s0, d):
+    """cos and sin of (beta0 + d) from c0 = cos(beta0), s0 = sin(beta0): angle addition with Taylor
+    series of cos d, sin d for |d| <= 0.02 (truncation < 1e-18); libm otherwise."""
+    d2 = d * d
+    if abs(d) <= 0.002:
+        # |d| <= 2 mrad (a yaw rate up to 4 rad/s at 1 ms): truncation < 1e-19
+        cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0))
+        sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0)))
+        return c0 * cd - s0 * sd, s0 * cd + c0 * sd
+    if abs(d) > 0.02:
+        b = np.arctan2(s0, c0) + d
+        return np.cos(b), np.sin(b)
+    cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0)))
+    sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))))
+    return c0 * cd - s0 * sd, s0 * cd + c0 * sd
+
+
+# Hand-fused kernels write the tableau out stage by stage; they rely on it being explicit with one
+# non-zero entry per row of A, and on C[1] == C[2] (checked at import).
+assert np.count_nonzero(np.tril(RK4_A, -2)) == 0 and np.count_nonzero(np.triu(RK4_A)) == 0
+assert RK4_C[0] == 0.0 and RK4_C[1] == RK4_C[2] and RK4_C[3] == 1.0
+_A10, _A21, _A32 = float(RK4_A[1, 0]), float(RK4_A[2, 1]), float(RK4_A[3, 2])
+_B0, _B1, _B2, _B3 = (float(b) for b in RK4_B)
+_C1 = float(RK4_C[1])
+#: the heading's cos/sin are carried by angle addition and recomputed from the heading (libm) at the
+#: first output time after this many steps (the carried values drift by ~1e-16 a step)
+_RESYNC_STEPS = 1000
+
+
+
+# ---------------------------------------------------------------------------------------------
+# Compiled RK4 of input-driven models
+# ---------------------------------------------------------------------------------------------
+
+@njit(**_JIT)
+def _inputs_at(t, t_u, U, lo, u):
+    """Linear interpolation of the input samples ``U`` (n_u, m) at ``t`` into ``u`` (m,), constant
+    outside ``t_u``; the search starts at ``lo`` (times increase along a run). Returns the new ``lo``."""
+    n = t_u.size
+    m = U.shape[1]
+    if t <= t_u[0]:
+        for i in range(m):
+            u[i] = U[0, i]
+        return 0
+    if t >= t_u[n - 1]:
+        for i in range(m):
+            u[i] = U[n - 1, i]
+        return lo
+    if t_u[lo] > t:
+        lo = 0
+    while t_u[lo + 1] <= t:
+        lo += 1
+    w = (t - t_u[lo]) / (t_u[lo + 1] - t_u[lo])
+    for i in range(m):
+        u[i] = U[lo, i] + w * (U[lo + 1, i] - U[lo, i])
+    return lo
+
+
+@njit(**_JIT)
+def integrate_inputs(rhs, t_out, y0, h_max, p, t_u, U, out):
+    """Fixed-step RK4 of ``dy/dt = rhs(t, y, u(t), p)`` onto ``t_out``, compiled.
+
+    Parameters
+    ----------
+    rhs : numba-compiled function ``rhs(t, y, u, p, dy)``
+        Writes dy/dt (shape (n,)) into ``dy`` for the state ``y`` (n,), the inputs ``u`` (m,) at ``t``
+        and the packed parameters ``p``.
+    t_out : ndarray, shape (n_out,)
+        Increasing output times; the run starts at ``t_out[0]`` from ``y0`` (n,).
+    h_max : float
+        Largest step.
+    p : ndarray, shape (n_p,)
+    t_u, U : ndarray, shapes (n_u,) and (n_u, m)
+        Input samples, linearly interpolated (constant outside ``t_u``).
+    out : ndarray, shape (n_out, n)
+        Filled with the states at ``t_out``. A state that turns non-finite stops the run; the rows
+        after it are NaN.
+    """
+    n = y0.size
+    m = U.shape[1]
+    y = y0.copy()
+    yt = np.empty(n)
+    k1 = np.empty(n)
+    k2 = np.empty(n)
+    k3 = np.empty(n)
+    k4 = np.empty(n)
+    u = np.empty(m)
+    for i in range(n):
+        out[0, i] = y[i]
+    lo = 0
+    for j in range(t_out.size - 1):
+        dt = t_out[j + 1] - t_out[j]
+        ns = int(np.ceil(dt / h_max - 1e-9))
+        if ns < 1:
+            ns = 1
+        h = dt / ns
+        for s in range(ns):
+            t = t_out[j] + s * h
+            lo = _inputs_at(t, t_u, U, lo, u)
+            rhs(t, y, u, p, k1)
+            for i in range(n):
+                yt[i] = y[i] + h * _A10 * k1[i]
+            lo = _inputs_at(t + _C1 * h, t_u, U, lo, u)
+            rhs(t + _C1 * h, yt, u, p, k2)
+            for i in range(n):
+                yt[i] = y[i] + h * _A21 * k2[i]
+            rhs(t + _C1 * h, yt, u, p, k3)
+            for i in range(n):
+                yt[i] = y[i] + h * _A32 * k3[i]
+            lo = _inputs_at(t + h, t_u, U, lo, u)
+            rhs(t + h, yt, u, p, k4)
+            for i in range(n):
+                y[i] += h * (_B0 * k1[i] + _B1 * k2[i] + _B2 * k3[i] + _B3 * k4[i])
+        finite = True
+        for i in range(n):
+            out[j + 1, i] = y[i]
+            finite = finite and np.isfinite(y[i])
+        if not finite:
+            for jj in range(j + 2, t_out.size):
+                for i in range(n):
+                    out[jj, i] = np.nan
+            return
+
+
+@njit(**_JIT)
+def integrate_inputs_batch(rhs, t_out, y0, h_max, P, t_u, U, out):
+    """:func:`integrate_inputs` for a batch of parameter vectors: P (nb, n_p), out (nb, n_out, n)."""
+    for b in range(P.shape[0]):
+        integrate_inputs(rhs, t_out, y0, h_max, P[b], t_u, U, out[b])
+
+
+def check_grid(t_out: np.ndarray, y0: np.ndarray, h_max: float, n_state: int) -> tuple[np.ndarray, np.ndarray]:
+    """Contiguous float copies of the output times and the initial state, checked.
+
+    Raises
+    ------
+    PipelineError
+        Times not finite and strictly increasing, a state of the wrong size or not finite, a step
+        that is not a positive number.
+    """
+    from pipeline.errors import PipelineError
+
+    t_out = np.ascontiguousarray(t_out, dtype=float)
+    y0 = np.ascontiguousarray(y0, dtype=float)
+    if t_out.ndim != 1 or t_out.size < 1 or not np.all(np.isfinite(t_out)) or np.any(np.diff(t_out) <= 0):
+        raise PipelineError("simulation times must be a finite, strictly increasing 1-D array")
+    if y0.shape != (n_state,) or not np.all(np.isfinite(y0)):
+        raise PipelineError(f"initial state must be {n_state} finite numbers")
+    if not (h_max > 0 and np.isfinite(h_max)):
+        raise PipelineError("the RK4 step must be a positive number", key="model.rk4_step_s")
+    return t_out, y0
