@@ -13,6 +13,7 @@ from pipeline.errors import PipelineError
 
 DRIVE_ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
 VIDEO_NAMES = ("video.mp4", "video.avi", "video.mov", "video.mkv")
+VIDEO_FOLDER = "video"   # an image sequence: numbered .jpg/.png/.tif frames, needs video.fps
 WHEEL_LOG_NAMES = ("wheels.csv", "wheels.bag", "wheels.mcap", "wheels")
 TRACKER_NAMES = ("tracker.txt", "tracker.trk", "tracker.trz")
 # results_dir/study/ holds the study-level outputs, so no drive may be called that.
@@ -26,7 +27,7 @@ class Drive:
     drive_id: str
     folder: Path
     meta_path: Path
-    video: Path
+    video: Path          # a movie file, a ``video/`` folder of images, or the Tracker project
     wheel_log: Path
     tracker_file: Path | None
     truth_dir: Path | None
@@ -50,6 +51,41 @@ def _wheel_logs(folder: Path) -> list[Path]:
     return found
 
 
+def _project_images(trackers: list[Path]) -> Path | None:
+    """The Tracker project (``tracker.trz``) whose video is an image sequence inside it."""
+    from pipeline.tracker_io import read_tracker_project
+
+    for p in trackers:
+        if p.suffix == ".trz":
+            try:
+                if read_tracker_project(p).video_class == "ImageVideo":
+                    return p
+            except PipelineError:
+                return None   # the tracker comparison reports a broken project
+    return None
+
+
+def _videos(folder: Path, meta: dict | None, trackers: list[Path]) -> tuple[list[Path], str | None]:
+    """The drive's video (a movie, a ``video/`` folder of images, or a Tracker project holding
+    an image sequence) and the metadata problem, if any."""
+    videos = [folder / n for n in VIDEO_NAMES if (folder / n).is_file()]
+    if (folder / VIDEO_FOLDER).is_dir():
+        videos.append(folder / VIDEO_FOLDER)
+    names = " / ".join(VIDEO_NAMES + (f"{VIDEO_FOLDER}/ (numbered images)",))
+    if not videos:
+        project = _project_images(trackers)
+        if project is not None:
+            return [project], None
+    if len(videos) != 1:
+        got = ", ".join(v.name + ("/" if v.is_dir() else "") for v in videos) or "none"
+        return videos, f"{folder}: expected exactly one video ({names}), got {got}"
+    if videos[0].is_dir() and meta is not None and not (meta.get("video") or {}).get("fps"):
+        return videos, (f"{folder / 'drive.yaml'}: key 'video.fps': required with an image-sequence "
+                        f"video ({videos[0]}/): still images carry no time; set the camera's "
+                        f"frame rate, e.g. video: {{fps: 240}}")
+    return videos, None
+
+
 def inspect_drive(folder: Path, robots: dict | None) -> tuple[Drive | None, list[str]]:
     """Check one drive folder; return the drive (or None) and its metadata problems."""
     meta_path = folder / "drive.yaml"
@@ -60,21 +96,21 @@ def inspect_drive(folder: Path, robots: dict | None) -> tuple[Drive | None, list
     elif folder.name == STUDY_DIR:
         problems.append(f"{folder}: '{STUDY_DIR}' is reserved for the study-level results; "
                         f"rename the folder")
+    meta = None
     try:
         meta = read_yaml(meta_path)
         problems += validate_drive_metadata(meta, path=meta_path, drive=folder.name, robots=robots)
     except PipelineError as exc:
         problems.append(exc.describe())
-    videos = [folder / n for n in VIDEO_NAMES if (folder / n).is_file()]
-    if len(videos) != 1:
-        got = ", ".join(v.name for v in videos) or "none"
-        problems.append(f"{folder}: expected exactly one video ({' / '.join(VIDEO_NAMES)}), got {got}")
+    trackers = [folder / n for n in TRACKER_NAMES if (folder / n).is_file()]
+    videos, video_problem = _videos(folder, meta if isinstance(meta, dict) else None, trackers)
+    if video_problem:
+        problems.append(video_problem)
     logs = _wheel_logs(folder)
     if len(logs) != 1:
         got = ", ".join(p.name for p in logs) or "none"
         problems.append(f"{folder}: expected exactly one wheel log (wheels.csv, wheels.bag, "
                         f"wheels.mcap or a ROS 2 bag folder wheels/), got {got}")
-    trackers = [folder / n for n in TRACKER_NAMES if (folder / n).is_file()]
     truth = folder / "truth"
     if problems:
         return None, problems

@@ -17,17 +17,20 @@ import numpy as np
 
 
 def read_frame(video: Path, index: int) -> np.ndarray:
-    """Decode frame ``index`` (0-based) of ``video`` as a BGR array of shape (H, W, 3)."""
-    cap = cv2.VideoCapture(str(video))
-    if not cap.isOpened():
-        raise SystemExit(f"{video}: cannot be opened as a video")
-    frame = None
-    for _ in range(index + 1):
-        ok, frame = cap.read()
-        if not ok:
-            raise SystemExit(f"{video}: has no frame {index}")
-    cap.release()
-    return frame
+    """Decode frame ``index`` (0-based) of ``video`` as a BGR array of shape (H, W, 3).
+
+    ``video`` is a movie, a ``video/`` folder of numbered images or a Tracker project holding
+    an image sequence (:func:`pipeline.video.iter_frames`).
+    """
+    from pipeline.errors import PipelineError
+    from pipeline.video import iter_frames
+
+    try:   # the frame rate does not matter here (an image sequence has none of its own)
+        for _, _, frame in iter_frames(video, fps_override=1.0, start=index, stop=index + 1):
+            return frame
+    except PipelineError as exc:
+        raise SystemExit(exc.describe()) from None
+    raise SystemExit(f"{video}: has no frame {index}")
 
 
 def marker_candidates(bgr: np.ndarray, *, min_area_px: float = 12.0) -> list[tuple[float, float, float]]:

@@ -91,6 +91,15 @@ class TrackerProject:
     frame_interval_s : float or None
         Tracker's time step between frames (``delta_t``), seconds.
     video_path : str or None
+        The video's path inside the project (an ``ImageVideo``: its first image).
+    video_class : str or None
+        The class of Tracker's video object, without its package: ``ImageVideo`` for an
+        image sequence, ``XuggleVideo``/``FFMPegVideo``/... for a movie.
+    video_paths : tuple of str
+        An ``ImageVideo``'s explicit list of frame images, when the project saves one (else
+        the frames are the numbered series starting at ``video_path``).
+    video_delta_t_s : float or None
+        An ``ImageVideo``'s frame interval (its ``delta_t``), seconds.
     length_unit : str
     """
 
@@ -101,6 +110,9 @@ class TrackerProject:
     step_size: int = 1
     frame_interval_s: float | None = None
     video_path: str | None = None
+    video_class: str | None = None
+    video_paths: tuple = ()
+    video_delta_t_s: float | None = None
     length_unit: str = "m"
 
 
@@ -168,7 +180,7 @@ def parse_trk(text: str | bytes, *, source: str | Path = "tracker.trk") -> Track
                 x0_px=float(d.get("xorigin", 0.0)), y0_px=float(d.get("yorigin", 0.0)),
                 angle_rad=math.radians(float(d.get("angle", 0.0))),
                 xscale=float(d.get("xscale", 1.0)), yscale=float(d.get("yscale", 1.0)))
-    start, step, video = 0, 1, None
+    start, step, video, video_class, video_paths, video_dt = 0, 1, None, None, (), None
     clip = _value(top.get("videoclip"))
     if clip is not None:
         cp = _props(clip)
@@ -176,7 +188,15 @@ def parse_trk(text: str | bytes, *, source: str | Path = "tracker.trk") -> Track
         step = int(_value(cp.get("stepsize")) or 1)
         vobj = _value(cp.get("video"))
         if vobj is not None:
-            video = _value(_props(vobj).get("path"))
+            vp = _props(vobj)
+            video = _value(vp.get("path"))
+            video_class = (vobj.get("class") or "").rsplit(".", 1)[-1] or None
+            paths = vp.get("paths")
+            if paths is not None:
+                video_paths = tuple((q.text or "").strip() for q in paths.findall("property")
+                                    if (q.text or "").strip())
+            d_ms = _value(vp.get("delta_t"))
+            video_dt = None if d_ms is None else float(d_ms) / 1000.0
     dt = None
     cc = _value(top.get("clipcontrol"))
     if cc is not None:
@@ -211,7 +231,8 @@ def parse_trk(text: str | bytes, *, source: str | Path = "tracker.trk") -> Track
     unit = _value(top.get("length_unit")) or "m"
     return TrackerProject(coords=coords, tracks=tracks, tape=tape, start_frame=start,
                           step_size=step, frame_interval_s=dt, video_path=video,
-                          length_unit=unit)
+                          video_class=video_class, video_paths=video_paths,
+                          video_delta_t_s=video_dt, length_unit=unit)
 
 
 def read_tracker_project(path: str | Path) -> TrackerProject:

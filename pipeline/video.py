@@ -8,6 +8,10 @@ measured from the first frame's timestamp, so the first frame is at 0 s as in Tr
 
 A file that is not a video, cannot be opened, or holds fewer frames than its header
 announces (a recording cut short) raises :class:`~pipeline.errors.PipelineError` naming it.
+
+An image sequence (a folder of numbered images, or a Tracker project ``.trz`` holding one; see
+:mod:`pipeline.image_sequence`) is read through the same three functions; its frame times are
+``frame_index / fps`` with ``fps`` from ``video.fps`` or the project's ``delta_t``.
 """
 from __future__ import annotations
 
@@ -19,6 +23,7 @@ from typing import Iterator
 
 import numpy as np
 
+from pipeline import image_sequence as images
 from pipeline.errors import PipelineError
 
 #: A video whose header gives no frame count is considered cut short when it decodes to
@@ -161,6 +166,11 @@ def probe_video(path: str | Path, fps_override: float | None = None) -> VideoInf
     PipelineError
         If the file is missing, not a video, or shorter than its header says.
     """
+    if images.is_image_sequence(path):
+        seq = images.image_sequence(path)
+        fps = images.require_fps(seq, fps_override)
+        width, height = images.checked_size(path)
+        return VideoInfo(n_frames=len(seq.names), fps=fps, width=width, height=height)
     index = _stream_index(path)
     problem = _cut_problem(index, len(index.t_video_s))
     if problem:
@@ -172,6 +182,9 @@ def probe_video(path: str | Path, fps_override: float | None = None) -> VideoInf
 
 def frame_times(path: str | Path, fps_override: float | None = None) -> np.ndarray:
     """Times of all frames, shape (n_frames,), seconds from the first frame."""
+    if images.is_image_sequence(path):
+        seq = images.image_sequence(path)
+        return np.arange(len(seq.names)) / images.require_fps(seq, fps_override)
     index = _stream_index(path)
     if fps_override:
         return np.arange(len(index.t_video_s)) / float(fps_override)
@@ -209,6 +222,9 @@ def iter_frames(path: str | Path, fps_override: float | None = None, start: int 
     import cv2
 
     path = Path(path)
+    if images.is_image_sequence(path):
+        yield from _iter_sequence(path, fps_override, start, stop)
+        return
     index = _stream_index(path)
     problem = _cut_problem(index, len(index.t_video_s))
     if problem:   # known from the demuxed packets already: fail before any work is done
@@ -239,3 +255,16 @@ def iter_frames(path: str | Path, fps_override: float | None = None, start: int 
     if n_read < stop:
         raise PipelineError(f"the recording is cut or corrupt: frame {n_read} of {n_total} "
                             f"cannot be decoded", file=path)
+
+
+def _iter_sequence(path: Path, fps_override: float | None, start: int,
+                   stop: int | None) -> Iterator[tuple[int, float, np.ndarray]]:
+    """:func:`iter_frames` of an image sequence (every frame's size checked first)."""
+    info = probe_video(path, fps_override)
+    seq = images.image_sequence(path)
+    stop = info.n_frames if stop is None else min(int(stop), info.n_frames)
+    for k, bgr in images.iter_images(seq, start, stop):
+        if bgr.shape[:2] != (info.height, info.width):   # a header that lied
+            raise PipelineError(f"frame {k} decodes to {bgr.shape[1]} x {bgr.shape[0]} px, "
+                                f"expected {info.width} x {info.height}", file=seq.where(k))
+        yield k, k / info.fps, bgr

@@ -10,7 +10,9 @@ import pytest
 import yaml
 
 REPO = Path(__file__).resolve().parent.parent
-SHARED_REAL = (REPO.parent / "shared" / "real").resolve()
+# The real footage: beside the repo (../shared/real), or at /work/shared/real (git worktrees).
+SHARED_REAL = next((p.resolve() for p in (REPO.parent / "shared" / "real", Path("/work/shared/real"))
+                    if p.is_dir()), (REPO.parent / "shared" / "real").resolve())
 VENV_BIN = Path(sys.executable).parent
 SNAKEMAKE = str(VENV_BIN / "snakemake")
 

@@ -12,7 +12,7 @@ properties:
     type: object
     additionalProperties: false
     properties:
-      fps: {type: number, exclusiveMinimum: 0, description: frame rate overriding the container timestamps}
+      fps: {type: number, exclusiveMinimum: 0, description: "frame rate overriding the container timestamps; required with a video/ image sequence"}
   calibration:
     type: object
     additionalProperties: false
