@@ -37,7 +37,8 @@ tracking:
   jump_gate_radii: 1.5        # a match further than this (marker radii) from the prediction is not the marker...
   jump_gate_growth_radii: 0.5 # ...plus this per frame missed...
   far_match_score: 0.95       # ...unless it scores at least this
-  snap_start: false           # move the click to the marker's centre of symmetry (measured: worse on oblique views)
+  centre: mark                # follow the centre of the round mark (the click only seeds the search) | click (exactly the clicked point)
+  snap_start: false           # with centre: click, move the click to the marker's centre of point symmetry
 
 trajectory:
   savgol_window_s: 0.25       # Savitzky-Golay window for positions, speed and acceleration

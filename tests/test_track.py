@@ -101,9 +101,28 @@ def test_frames_before_the_key_frame_are_tracked_backwards(videos):
     path, truth = videos["clean"]
     track = track_frames(iter_frames(path), _marker(truth, frame=30), TrackingParams())
     assert len(track) == len(truth)
-    assert track.loc[track.frame == 30, "u_px"].item() == pytest.approx(truth.u_px[30])
+    # the key frame's row is the centre of the mark found from the click, not the click
+    assert track.loc[track.frame == 30, "u_px"].item() == pytest.approx(truth.u_px[30], abs=0.1)
     rmse, _ = _rmse(track, truth)
     assert rmse <= 0.10, rmse
+
+
+@pytest.mark.parametrize("plane", [None, np.eye(3)], ids=["image", "plane"])
+@pytest.mark.parametrize("name, bound_px", [("clean", 0.10), ("hard", 0.16)])
+def test_a_click_2_px_off_still_tracks_the_centre_of_the_mark(videos, name, plane, bound_px):
+    """The click only seeds the search: 2 px off, the track is the mark's centre (measured
+    0.041-0.044 px clean, 0.072-0.081 px with distortion and occlusion; bounds twice that).
+    The synthetic view is fronto-parallel, so the identity is its plane homography (the
+    radial model); without one the click snaps to the centre of point symmetry."""
+    path, truth = videos[name]
+    lens = dict(camera_matrix=K, dist_coeffs=D) if name == "hard" else {}
+    click = Marker(0, float(truth.u_px[0]) + 1.2, float(truth.v_px[0]) - 1.6, RADIUS)
+    track = track_frames(iter_frames(path), click, TrackingParams(), plane_homography=plane,
+                         **lens)
+    assert _rmse(track, truth)[0] <= bound_px
+    clicked = track_frames(iter_frames(path), click, TrackingParams(centre="click"),
+                           plane_homography=plane, **lens)
+    assert _rmse(clicked, truth)[0] > 1.5     # centre: click follows the clicked point
 
 
 def test_backward_pass_does_not_change_the_forward_track(videos):

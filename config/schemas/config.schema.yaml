@@ -57,7 +57,8 @@ properties:
       jump_gate_radii: {type: number, exclusiveMinimum: 0, default: 1.5, description: "motion gate: a match further than this many marker radii from the prediction is lost unless it reaches far_match_score"}
       jump_gate_growth_radii: {type: number, minimum: 0, default: 0.5, description: the motion gate grows by this many marker radii per frame since the marker was last found}
       far_match_score: {type: number, minimum: 0, maximum: 1, default: 0.95, description: score a match beyond the motion gate needs to be accepted}
-      snap_start: {type: boolean, default: false, description: "move the click (marker.center_px) to the marker's centre of point symmetry before tracking; false tracks exactly the clicked point, as Tracker does"}
+      snap_start: {type: boolean, default: false, description: "with centre: click, move the click (marker.center_px) to the marker's centre of point symmetry before tracking"}
+      centre: {type: string, enum: [mark, click], default: mark, description: "what the track follows: mark = the centre of the round mark, found from the click in the key frame and in every frame (the click only seeds the search); click = exactly the clicked point, as Tracker does"}
   trajectory:
     type: object
     additionalProperties: false

@@ -10,6 +10,7 @@ from pipeline.errors import PipelineError
 TRACK_COLUMNS = ["frame", "t_video_s", "u_px", "v_px", "score", "lost"]
 LK_MODELS = {"affine": 3, "similarity": 2, "scale": 1, "translation": 0}   # alignment warps
 SUBPIXEL_METHODS = ("lk", "quadratic", "gaussian", "centroid")
+CENTRE_METHODS = ("mark", "click")
 
 
 @dataclass(frozen=True)
@@ -68,6 +69,13 @@ class TrackingParams:
         Move the click of ``marker.center_px`` to the marker's centre of point symmetry
         (:func:`snap_to_symmetry_centre`), so a click a fraction of a pixel off does not
         offset the whole track; False tracks exactly the clicked point.
+    centre : str
+        What the track follows. ``mark`` (default): the centre of the round mark, found in
+        the key frame from the click (:func:`~pipeline.tracking.centre.locate_mark_centre`)
+        and in every frame by aligning the mark's radial model in the calibration plane
+        (needs a homography calibration; otherwise the click is moved to the mark's centre
+        of point symmetry in the image), so a click a few pixels off changes nothing.
+        ``click``: the clicked point itself, as Tracker does.
     """
 
     search_radius_px: float = 24.0
@@ -88,11 +96,15 @@ class TrackingParams:
     far_match_score: float = 0.95
     snap_start: bool = False
     lk_plane: bool = True
+    centre: str = "mark"
 
     def __post_init__(self) -> None:
         if self.subpixel not in SUBPIXEL_METHODS:
             raise PipelineError(f"expected one of {', '.join(SUBPIXEL_METHODS)}, got "
                                 f"{self.subpixel!r}", key="tracking.subpixel")
+        if self.centre not in CENTRE_METHODS:
+            raise PipelineError(f"expected one of {', '.join(CENTRE_METHODS)}, got "
+                                f"{self.centre!r}", key="tracking.centre")
         if self.lk_model not in LK_MODELS:
             raise PipelineError(f"expected one of {', '.join(LK_MODELS)}, got {self.lk_model!r}",
                                 key="tracking.lk_model")

@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 
 from pipeline.errors import PipelineError
+from pipeline.tracking.centre import locate_mark_centre
 from pipeline.tracking.lens import Lens, read_patch, to_gray
 from pipeline.tracking.params import Marker, TrackingParams
 from pipeline.tracking.step import Predictor, track_step, update_template
@@ -122,17 +123,8 @@ def track_frames(frames: Iterable[tuple[int, float, np.ndarray]], marker: Marker
                                     f"0 <= v <= {h - 1}", key="marker.center_px")
             lens = Lens((w, h), camera_matrix, dist_coeffs)
             u0, v0 = lens.to_ideal(marker.u_px, marker.v_px)
-            if params.snap_start:
-                u1, v1, snapped = snap_to_symmetry_centre(gray, u0, v0, marker.radius_px,
-                                                          lens=lens)
-                log.info("marker click (%.2f, %.2f) %s", marker.u_px, marker.v_px,
-                         f"snapped to the marker's centre of symmetry, moved "
-                         f"{math.hypot(u1 - u0, v1 - v0):.3f} px" if snapped else
-                         "kept (no centre of symmetry found near it)")
-                u0, v0 = u1, v1
             size = template_size(marker.radius_px, params)
-            key_patch = read_patch(gray, size, u0, v0, lens)
-            contrast = float(np.std(key_patch))
+            contrast = float(np.std(read_patch(gray, size, u0, v0, lens)))
             if contrast < params.min_template_contrast:
                 raise PipelineError(
                     f"no marker at ({marker.u_px}, {marker.v_px}) in frame {marker.frame}: the "
@@ -144,11 +136,32 @@ def track_frames(frames: Iterable[tuple[int, float, np.ndarray]], marker: Marker
                 m = lens.m   # canvas -> ideal pixels -> plane
                 plane = np.asarray(plane_homography, float) @ np.array(
                     [[1.0, 0, -m], [0, 1.0, -m], [0, 0, 1.0]])
+            radial = params.centre == "mark" and plane is not None
+            if radial:
+                u1, v1, found = locate_mark_centre(gray, lens, u0, v0, marker.radius_px, size,
+                                                   plane)
+                what = "the centre of the round mark"
+            elif params.centre == "mark" or params.snap_start:
+                u1, v1, found = snap_to_symmetry_centre(gray, u0, v0, marker.radius_px,
+                                                        lens=lens)
+                what = "the marker's centre of point symmetry"
+            else:
+                u1, v1, found = u0, v0, None
+            if found:
+                log.info("marker click (%.2f, %.2f): %s is %.3f px from it", marker.u_px,
+                         marker.v_px, what, math.hypot(u1 - u0, v1 - v0))
+            elif found is not None:
+                log.warning("marker click (%.2f, %.2f): no %s found near it; tracking the "
+                            "clicked point", marker.u_px, marker.v_px,
+                            "round mark" if radial else "point-symmetric marker")
+                radial = False
+            u0, v0 = u1, v1
+            key_patch = read_patch(gray, size, u0, v0, lens)
             source = read_patch(gray, 2 * size + 1, u0, v0, lens)
 
             def key_template() -> Template:
                 return Template(key_patch, marker.radius_px, source, centre_px=(u0, v0),
-                                plane=plane)
+                                plane=plane, radial=radial)
 
             tmpl = key_template()
             rows[i] = (t, u0, v0, 1.0, False)
@@ -173,7 +186,7 @@ def track_frames(frames: Iterable[tuple[int, float, np.ndarray]], marker: Marker
     data = np.array([rows[i] for i in idx], dtype=float)
     u_raw, v_raw = lens.to_raw(data[:, 1], data[:, 2])
     key = idx.index(marker.frame)
-    if not params.snap_start:
+    if params.centre == "click" and not params.snap_start:
         u_raw[key], v_raw[key] = marker.u_px, marker.v_px   # the user's click, exactly
     track = pd.DataFrame({
         "frame": np.asarray(idx, dtype=int),

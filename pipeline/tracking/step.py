@@ -81,8 +81,11 @@ def track_step(gray: np.ndarray, tmpl: Template, u_pred: float, v_pred: float,
     if params.subpixel == "lk":
         # On a poor match (part of the marker hidden) the shape is not re-estimated: the
         # occluder would pull it; only the position is aligned, with the last good shape.
+        # The radial model of a round mark is aligned by translation in the plane (its size
+        # there is fixed; its rotation is not observable): the warp's shape stays the key
+        # frame's, and the search template follows the view's perspective through ``at``.
         poor = score < params.template_update_low
-        model = "translation" if poor else params.lk_model
+        model = "translation" if poor or tmpl.radial else params.lk_model
         affine = model != "translation"
         u1, v1, A, _ = refine_lk(gray, tmpl, u, v, iterations=params.lk_iterations, lens=lens,
                                  shape=tmpl.shape, model=model)
@@ -92,6 +95,8 @@ def track_step(gray: np.ndarray, tmpl: Template, u_pred: float, v_pred: float,
             plausible = sv[-1] > 1.0 / _MAX_SHAPE_CHANGE and sv[0] < _MAX_SHAPE_CHANGE
             if affine and plausible and score >= params.template_update_low:
                 tmpl.shape = A
+                tmpl.at = (u, v)
+            elif tmpl.radial and not poor:
                 tmpl.at = (u, v)
     elif params.subpixel == "gaussian":
         iu, iv = round(u), round(v)

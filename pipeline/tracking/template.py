@@ -9,6 +9,8 @@ from pipeline.tracking.plane import apply_h3, homography_jacobian
 
 _LK_MAX_POINTS = 1500      # sample points of the sub-pixel alignment, at most
 _COARSE_RADIUS_PX = 10.0   # markers larger than this are searched coarse-to-fine
+_EDGE_SLOPE_FRAC = 0.25    # the radial model's outer edge: its last slope this steep (of the max)
+_EDGE_MARGIN = 2.5         # ... and the samples within this much beyond it (plane units ~ px)
 
 
 class Template:
@@ -31,11 +33,17 @@ class Template:
         its motion is a rigid motion, so the perspective of the view is modelled exactly
         (an affine warp of the image is not: it leaves ~0.1 px of error on oblique views,
         since the image of the marker's centre is not the centre of its image ellipse).
+    radial : bool
+        With ``plane``: the alignment's model is the key-frame marker averaged over angle
+        about ``centre_px`` in the plane (:meth:`_use_radial_model`), a round mark whose
+        centre is ``centre_px`` by construction; aligned by translation in the plane, it
+        finds the centre of the mark in every frame, whatever the mark's rotation.
     """
 
     def __init__(self, key_patch: np.ndarray, radius_px: float,
                  key_source: np.ndarray | None = None, *,
-                 centre_px: tuple[float, float] = (0.0, 0.0), plane: np.ndarray | None = None):
+                 centre_px: tuple[float, float] = (0.0, 0.0), plane: np.ndarray | None = None,
+                 radial: bool = False):
         import cv2
 
         self.size = key_patch.shape[0]
@@ -97,6 +105,48 @@ class Template:
             self.gx_s, self.gy_s = (dxdX * self.gx_s + dydX * self.gy_s,
                                     dxdY * self.gx_s + dydY * self.gy_s)
         self.R = np.linalg.inv(self.Hn)
+        self.radial = bool(radial and self.plane)
+        if self.radial:
+            self._use_radial_model()
+
+    def _use_radial_model(self, step: float = 0.25, n_angles: int = 128) -> None:
+        """Replace the alignment's samples by those of the radial profile of the key frame.
+
+        The key frame's (ideal) image is sampled on circles about the key centre in the
+        plane coordinates (radius steps of ``step``, ``n_angles`` per circle) and averaged
+        over angle: the profile ``p(r)`` of the mark (disc, ring and the deck around it),
+        with the sensor noise averaged out. The samples keep their plane positions ``X``;
+        their values become ``p(|X|)``, their gradients ``p'(|X|) X / |X|``.
+        """
+        import cv2
+
+        X, Y = self.px, self.py
+        r = np.hypot(X, Y)
+        rs = np.arange(0.0, float(r.max()) + 2.0 + step, step)
+        ang = np.linspace(0.0, 2.0 * math.pi, n_angles, endpoint=False)
+        u, v = apply_h3(self.R, rs[:, None] * np.cos(ang), rs[:, None] * np.sin(ang))
+        cs = (self.key_source.shape[0] - 1) / 2.0
+        rings = cv2.remap(self.key_source, (u - self.c0[0] + cs).astype(np.float32),
+                          (v - self.c0[1] + cs).astype(np.float32), cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_REPLICATE)
+        profile = rings.astype(np.float64).mean(axis=1)
+        # Only the mark itself: samples beyond its outer edge (the last strong step of the
+        # profile, plus the edge's blur) see the robot and the floor around it, which are
+        # not round about the mark (a deck edge, the floor beside the robot) and would pull.
+        slope = np.abs(np.gradient(profile, step))
+        edge = float(rs[np.flatnonzero(slope >= _EDGE_SLOPE_FRAC * slope.max())[-1]])
+        keep = r <= edge + _EDGE_MARGIN
+        if keep.sum() >= 16:
+            X, Y, r = X[keep], Y[keep], r[keep]
+            self.px, self.py, self.pts = X, Y, self.pts[keep]
+        values = np.interp(r, rs, profile)
+        sd = float(values.std()) or 1.0
+        self.key_s = (values - values.mean()) / sd
+        g = np.interp(r, rs, np.gradient(profile, step)) / sd
+        safe = np.where(r > 1e-9, r, 1.0)
+        self.gx_s = np.where(r > 1e-9, g * X / safe, 0.0)
+        self.gy_s = np.where(r > 1e-9, g * Y / safe, 0.0)
+        self.profile = (rs, profile)
 
     def to_plane(self, u: float, v: float) -> tuple[float, float]:
         """Image canvas px -> the alignment's plane coordinates."""
