@@ -6,6 +6,7 @@ reported with the file, the key path and what was expected; all of them at once.
 from __future__ import annotations
 
 import copy
+import math
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -14,6 +15,7 @@ import jsonschema
 import yaml
 
 from pipeline.errors import PipelineError
+from pipeline.yaml_safe import read_yaml_file
 
 SCHEMA_DIR = Path(__file__).resolve().parent.parent / "config" / "schemas"
 CONFIG_SCHEMA = SCHEMA_DIR / "config.schema.yaml"
@@ -59,25 +61,57 @@ def describe_violation(error: jsonschema.ValidationError) -> tuple[str, str]:
     return key, error.message
 
 
+def non_finite_numbers(document: Any, key: str = "(top level)") -> list[tuple[str, str]]:
+    """Every NaN or infinite number in ``document`` as ``(key path, expectation)``.
+
+    JSON Schema cannot say "finite": NaN passes every comparison's negation (``exclusiveMinimum``
+    does not refuse it) and infinity passes every lower bound, so they are found here.
+    """
+    found: list[tuple[str, str]] = []
+    if isinstance(document, float) and not math.isfinite(document):
+        found.append((key, f"expected a finite number, got {document!r} (YAML's .nan / .inf "
+                           f"are not measurements)"))
+    elif isinstance(document, dict):
+        for k, v in document.items():
+            found += non_finite_numbers(v, _join(key, str(k)))
+    elif isinstance(document, list):
+        for i, v in enumerate(document):
+            found += non_finite_numbers(v, _join(key, str(i)))
+    return found
+
+
 def schema_violations(document: Any, schema: dict) -> list[tuple[str, str]]:
-    """All violations of ``schema`` by ``document`` as ``(key path, expectation)``, sorted by key."""
+    """All violations of ``schema`` by ``document`` as ``(key path, expectation)``, sorted by key.
+
+    Non-finite numbers are reported as such (and their other, derived violations dropped).
+    """
+    bad_numbers = non_finite_numbers(document)
+    bad_keys = {k for k, _ in bad_numbers}
     validator = jsonschema.Draft202012Validator(schema)
     found = [describe_violation(e) for e in validator.iter_errors(document)]
+    found = [f for f in found if f[0] not in bad_keys] + bad_numbers
     return sorted(set(found))
 
 
 def read_yaml(path: Path) -> Any:
-    """Read a YAML file, turning syntax errors into a :class:`PipelineError` with the line."""
-    try:
-        with open(path, encoding="utf-8") as fh:
-            return yaml.safe_load(fh)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc)
-        raise PipelineError(f"not valid YAML{where}: {problem}", file=path) from None
-    except UnicodeDecodeError:
-        raise PipelineError("not valid YAML: the file is not UTF-8 text", file=path) from None
+    """Read a YAML file with the limits of :mod:`pipeline.yaml_safe` (size, aliases, duplicate keys).
+
+    A file is parsed once per process while it is unchanged (planning asks for each drive.yaml
+    several times); every call gets its own copy.
+
+    Raises
+    ------
+    PipelineError
+        Naming the file, with the line where the parser knows it.
+    """
+    stat = Path(path).stat()
+    key = (str(path), stat.st_ino, stat.st_mtime_ns, stat.st_size)
+    return copy.deepcopy(_read_yaml_once(key))
+
+
+@lru_cache(maxsize=256)
+def _read_yaml_once(key: tuple) -> Any:
+    return read_yaml_file(key[0])
 
 
 def _fill_defaults(document: dict, schema: dict) -> dict:
@@ -91,6 +125,42 @@ def _fill_defaults(document: dict, schema: dict) -> dict:
     return out
 
 
+# The coarse cross-correlation of the sync stage holds 2 max_offset_s / coarse_step_s lags (and the
+# speeds on a grid as fine); 2e6 of them are ~16 MB per array, the defaults use 2000.
+MAX_SYNC_GRID_POINTS = 2_000_000
+
+
+def config_relations(config: dict) -> list[tuple[str, str]]:
+    """Violations no single key's bound can express (a filled, schema-valid configuration)."""
+    problems = []
+    sync = config.get("sync") or {}
+    if "max_offset_s" in sync and "coarse_step_s" in sync:
+        n = 2.0 * sync["max_offset_s"] / sync["coarse_step_s"]
+        if n > MAX_SYNC_GRID_POINTS:
+            problems.append((
+                "sync.coarse_step_s",
+                f"2 max_offset_s / coarse_step_s = {n:.3g} grid points, more than "
+                f"{MAX_SYNC_GRID_POINTS:,}; raise coarse_step_s to at least "
+                f"{2.0 * sync['max_offset_s'] / MAX_SYNC_GRID_POINTS:.3g} s or lower max_offset_s"))
+    return problems
+
+
+def camera_matrix_problems(K: Any) -> list[tuple[str, str]]:
+    """A pinhole matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0, or what is wrong."""
+    try:
+        fx, fy, last = float(K[0][0]), float(K[1][1]), [float(v) for v in K[2]]
+    except (TypeError, ValueError, IndexError):
+        return []           # the schema reports the shape
+    found = []
+    if not (fx > 0 and fy > 0):
+        found.append(("calibration.camera_matrix", f"expected focal lengths fx = [0][0] and "
+                      f"fy = [1][1] > 0 px, got {fx!r} and {fy!r} (a pinhole matrix is "
+                      f"[[fx, 0, cx], [0, fy, cy], [0, 0, 1]])"))
+    if last != [0.0, 0.0, 1.0]:
+        found.append(("calibration.camera_matrix", f"expected the last row [0, 0, 1], got {last}"))
+    return found
+
+
 def validate_config(config: dict, *, source: str = "config/config.yaml") -> dict:
     """Validate the workflow configuration and return it with defaults filled.
 
@@ -101,6 +171,8 @@ def validate_config(config: dict, *, source: str = "config/config.yaml") -> dict
     """
     schema = load_schema(CONFIG_SCHEMA)
     problems = schema_violations(config, schema)
+    if not problems:
+        problems = config_relations(_fill_defaults(config, schema))
     if problems:
         lines = "\n".join(f"  - key '{k}': {msg}" for k, msg in problems)
         raise PipelineError(f"invalid configuration:\n{lines}", file=source)
@@ -153,6 +225,8 @@ def validate_drive_metadata(meta: Any, *, path: Path, drive: str,
         problems.append(f"{path}: key 'robot': unknown robot '{meta['robot']}' "
                         f"(robots in the config: {', '.join(sorted(robots))})")
     cal = meta.get("calibration")
+    if isinstance(cal, dict) and cal.get("camera_matrix") is not None and not problems:
+        problems += [f"{path}: key '{k}': {msg}" for k, msg in camera_matrix_problems(cal["camera_matrix"])]
     if isinstance(cal, dict) and isinstance(cal.get("image_points"), list) \
             and isinstance(cal.get("world_points"), list):
         n_img, n_world = len(cal["image_points"]), len(cal["world_points"])

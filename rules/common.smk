@@ -12,7 +12,7 @@ os.environ["PYTHONPATH"] = os.pathsep.join(
     p for p in (workflow.basedir, os.environ.get("PYTHONPATH", "")) if p
 )
 
-from pipeline.config import check_directories, validate_config
+from pipeline.config import check_directories, read_yaml, validate_config
 from pipeline.drives import DRIVE_ID_PATTERN, STUDY_DIR, discover_drives
 from pipeline.errors import PipelineError
 
@@ -20,6 +20,8 @@ from pipeline.errors import PipelineError
 os.environ["PATH"] = os.pathsep.join((os.path.dirname(sys.executable), os.environ.get("PATH", "")))
 
 try:
+    for configfile in workflow.configfiles:  # Snakemake read them; refuse duplicate keys, alias bombs
+        read_yaml(Path(configfile))
     config = validate_config(config)
     check_directories(config["raw_dir"], config["results_dir"])
     DRIVES = discover_drives(Path(config["raw_dir"]), robots=config["robots"])
@@ -84,10 +86,7 @@ def params_of(*sections, robot=False):
     def build(wildcards):
         payload = {s: config[s] for s in sections}
         if robot:
-            import yaml
-
-            with open(meta_of(wildcards), encoding="utf-8") as fh:
-                name = yaml.safe_load(fh)["robot"]
+            name = read_yaml(meta_of(wildcards))["robot"]  # parsed once (cached), checked by discovery
             payload["robot"] = dict(config["robots"][name], name=name)
         return json.dumps(payload, sort_keys=True)
 

@@ -21,27 +21,27 @@ properties:
                    wheelbase_m, track_m, body_length_m, body_width_m]
       properties:
         kinematics: {type: string, enum: [skid_steer, mecanum], default: skid_steer, description: "skid_steer (the paper's model: wheels drive straight ahead) or mecanum (rollers at 45 degrees in an X: the body also moves sideways; the skid-steer dynamic models do not apply)"}
-        ticks_per_rev: {type: number, exclusiveMinimum: 0, description: "nominal encoder counts per wheel revolution (documentation; drive.yaml encoder.ticks_per_rev is what is used)"}
-        wheel_radius_m: {type: number, exclusiveMinimum: 0, description: nominal drive wheel radius r_k}
-        weight_N: {type: number, exclusiveMinimum: 0, description: weight G of the robot}
-        effective_torque_Nm: {type: number, minimum: 0, description: effective drive torque M_ne of Table 1 (start value of the fit)}
-        mu_longitudinal: {type: number, minimum: 0, description: longitudinal Coulomb friction coefficient mu_w}
-        mu_transverse: {type: number, minimum: 0, description: transverse Coulomb friction coefficient mu_p}
-        rolling_resistance: {type: number, minimum: 0, default: 0.0, description: motion resistance coefficient f of eq. (6)}
-        reference_run_time_s: {type: number, exclusiveMinimum: 0, description: run time of the paper's reference drive}
-        wheelbase_m: {type: number, exclusiveMinimum: 0, description: distance between front and rear axles}
-        track_m: {type: number, exclusiveMinimum: 0, description: distance between left and right wheel centres}
-        body_length_m: {type: number, exclusiveMinimum: 0, description: body length, used for the yaw inertia}
-        body_width_m: {type: number, exclusiveMinimum: 0, description: body width, used for the yaw inertia}
-        yaw_inertia_kgm2: {type: number, exclusiveMinimum: 0, description: yaw moment of inertia I_z; default from a uniform box}
-        com_x_m: {type: number, default: 0.0, description: centre-of-mass offset forward of the geometric centre (static normal loads)}
-        com_y_m: {type: number, default: 0.0, description: centre-of-mass offset left of the geometric centre (static normal loads)}
+        ticks_per_rev: {type: number, exclusiveMinimum: 0, maximum: 1000000000, description: "nominal encoder counts per wheel revolution (documentation; drive.yaml encoder.ticks_per_rev is what is used)"}
+        wheel_radius_m: {type: number, exclusiveMinimum: 0, maximum: 10, description: nominal drive wheel radius r_k}
+        weight_N: {type: number, exclusiveMinimum: 0, maximum: 10000000, description: weight G of the robot}
+        effective_torque_Nm: {type: number, minimum: 0, maximum: 100000, description: effective drive torque M_ne of Table 1 (start value of the fit)}
+        mu_longitudinal: {type: number, minimum: 0, maximum: 10, description: longitudinal Coulomb friction coefficient mu_w}
+        mu_transverse: {type: number, minimum: 0, maximum: 10, description: transverse Coulomb friction coefficient mu_p}
+        rolling_resistance: {type: number, minimum: 0, maximum: 1, default: 0.0, description: motion resistance coefficient f of eq. (6)}
+        reference_run_time_s: {type: number, exclusiveMinimum: 0, maximum: 86400, description: run time of the paper's reference drive}
+        wheelbase_m: {type: number, exclusiveMinimum: 0, maximum: 100, description: distance between front and rear axles}
+        track_m: {type: number, exclusiveMinimum: 0, maximum: 100, description: distance between left and right wheel centres}
+        body_length_m: {type: number, exclusiveMinimum: 0, maximum: 100, description: body length, used for the yaw inertia}
+        body_width_m: {type: number, exclusiveMinimum: 0, maximum: 100, description: body width, used for the yaw inertia}
+        yaw_inertia_kgm2: {type: number, exclusiveMinimum: 0, maximum: 10000000, description: yaw moment of inertia I_z; default from a uniform box}
+        com_x_m: {type: number, minimum: -100, maximum: 100, default: 0.0, description: centre-of-mass offset forward of the geometric centre (static normal loads)}
+        com_y_m: {type: number, minimum: -100, maximum: 100, default: 0.0, description: centre-of-mass offset left of the geometric centre (static normal loads)}
   tracking:
     type: object
     additionalProperties: false
     properties:
-      search_radius_px: {type: number, exclusiveMinimum: 0, default: 24}
-      reacquire_radius_px: {type: number, exclusiveMinimum: 0, default: 96}
+      search_radius_px: {type: number, exclusiveMinimum: 0, maximum: 5000, default: 24}
+      reacquire_radius_px: {type: number, exclusiveMinimum: 0, maximum: 10000, default: 96}
       lost_score: {type: number, minimum: 0, maximum: 1, default: 0.6, description: "score (normalised correlation over the marker's circular window at the match) below which a frame is lost"}
       reacquire_score: {type: number, minimum: 0, maximum: 1, default: 0.8, description: "after a lost frame, a match must score at least this to end the loss (a half-hidden marker or the floor must not be taken for it)"}
       template_update_low: {type: number, minimum: 0, maximum: 1, default: 0.8}
@@ -51,11 +51,11 @@ properties:
       template_scale: {type: number, minimum: 1, maximum: 4, default: 1.6, description: template half-size in marker radii}
       subpixel: {type: string, enum: [lk, quadratic, gaussian, centroid], default: lk, description: "sub-pixel refinement: Lucas-Kanade alignment of the key-frame template, quadratic or Gaussian peak fit on the score map, or the marker's contrast centroid"}
       lk_iterations: {type: integer, minimum: 1, maximum: 100, default: 12, description: maximum Lucas-Kanade iterations per frame}
-      lk_max_shift_px: {type: number, exclusiveMinimum: 0, default: 1.5, description: the LK result is rejected when it lies further than this from the peak fit}
-      progress_min_frames: {type: integer, minimum: 1, default: 300, description: videos with at least this many frames draw a progress bar on stderr}
-      min_template_contrast: {type: number, minimum: 0, default: 8.0, description: grey-level standard deviation (0-255) the key-frame patch around marker.center_px must reach; below it the click is refused as featureless}
-      jump_gate_radii: {type: number, exclusiveMinimum: 0, default: 1.5, description: "motion gate: a match further than this many marker radii from the prediction is lost unless it reaches far_match_score"}
-      jump_gate_growth_radii: {type: number, minimum: 0, default: 0.5, description: the motion gate grows by this many marker radii per frame since the marker was last found}
+      lk_max_shift_px: {type: number, exclusiveMinimum: 0, maximum: 100, default: 1.5, description: the LK result is rejected when it lies further than this from the peak fit}
+      progress_min_frames: {type: integer, minimum: 1, maximum: 1000000000, default: 300, description: videos with at least this many frames draw a progress bar on stderr}
+      min_template_contrast: {type: number, minimum: 0, maximum: 255, default: 8.0, description: grey-level standard deviation (0-255) the key-frame patch around marker.center_px must reach; below it the click is refused as featureless}
+      jump_gate_radii: {type: number, exclusiveMinimum: 0, maximum: 1000, default: 1.5, description: "motion gate: a match further than this many marker radii from the prediction is lost unless it reaches far_match_score"}
+      jump_gate_growth_radii: {type: number, minimum: 0, maximum: 1000, default: 0.5, description: the motion gate grows by this many marker radii per frame since the marker was last found}
       far_match_score: {type: number, minimum: 0, maximum: 1, default: 0.95, description: score a match beyond the motion gate needs to be accepted}
       snap_start: {type: boolean, default: false, description: "with centre: click, move the click (marker.center_px) to the marker's centre of point symmetry before tracking"}
       centre: {type: string, enum: [mark, click], default: mark, description: "what the track follows: mark = the centre of the round mark, found from the click in the key frame and in every frame (the click only seeds the search); click = exactly the clicked point, as Tracker does"}
@@ -63,46 +63,46 @@ properties:
     type: object
     additionalProperties: false
     properties:
-      savgol_window_s: {type: number, exclusiveMinimum: 0, default: 0.25}
+      savgol_window_s: {type: number, exclusiveMinimum: 0, maximum: 60, default: 0.25}
       savgol_polyorder: {type: integer, minimum: 1, maximum: 5, default: 3}
-      max_gap_s: {type: number, exclusiveMinimum: 0, default: 0.2, description: "gaps of lost frames longer than this split the trajectory into separately smoothed segments (shorter ones are bridged for the filter only)"}
+      max_gap_s: {type: number, exclusiveMinimum: 0, maximum: 3600, default: 0.2, description: "gaps of lost frames longer than this split the trajectory into separately smoothed segments (shorter ones are bridged for the filter only)"}
   sync:
     type: object
     additionalProperties: false
     properties:
-      max_offset_s: {type: number, exclusiveMinimum: 0, default: 10.0, description: "the offset is searched within +- this of the offset aligning the starts of video and log"}
-      motion_threshold_mps: {type: number, exclusiveMinimum: 0, default: 0.03, description: speeds below this count as rest; both signals must exceed it}
+      max_offset_s: {type: number, exclusiveMinimum: 0, maximum: 86400, default: 10.0, description: "the offset is searched within +- this of the offset aligning the starts of video and log"}
+      motion_threshold_mps: {type: number, exclusiveMinimum: 0, maximum: 10, default: 0.03, description: speeds below this count as rest; both signals must exceed it}
       min_correlation: {type: number, minimum: 0, maximum: 1, default: 0.5, description: weakest coarse normalised cross-correlation accepted as a match}
-      coarse_step_s: {type: number, exclusiveMinimum: 0, default: 0.01, description: grid step of the coarse cross-correlation}
-      refine_range_s: {type: number, exclusiveMinimum: 0, default: 0.1, description: half-width of the fine least-squares scan around the coarse offset}
-      onset_reach_wheels_m: {type: number, exclusiveMinimum: 0, default: 0.01, description: "start-of-motion fit of the commanded displacement uses the samples until it is this far from rest, m"}
-      onset_max_rise_s: {type: number, minimum: 0, default: 0.08, description: "start-of-motion fit of the wheels: the time over which their acceleration builds up (motor speed controller) is fitted within [0, this], s"}
-      onset_reach_body_m: {type: number, exclusiveMinimum: 0, default: 0.04, description: "start-of-motion fit of the tracked marker uses the frames until it is this far from rest, m"}
-      edge_tolerance_s: {type: number, exclusiveMinimum: 0, default: 0.04, description: "slip-model fit and start-of-motion match further apart than this: the slip model cannot explain the start (spin-up) and the start-of-motion match is used"}
+      coarse_step_s: {type: number, minimum: 0.0001, maximum: 10, default: 0.01, description: "grid step of the coarse cross-correlation; 2 max_offset_s / coarse_step_s grid points, at most 2 000 000"}
+      refine_range_s: {type: number, exclusiveMinimum: 0, maximum: 5, default: 0.1, description: half-width of the fine least-squares scan around the coarse offset}
+      onset_reach_wheels_m: {type: number, exclusiveMinimum: 0, maximum: 100, default: 0.01, description: "start-of-motion fit of the commanded displacement uses the samples until it is this far from rest, m"}
+      onset_max_rise_s: {type: number, minimum: 0, maximum: 10, default: 0.08, description: "start-of-motion fit of the wheels: the time over which their acceleration builds up (motor speed controller) is fitted within [0, this], s"}
+      onset_reach_body_m: {type: number, exclusiveMinimum: 0, maximum: 100, default: 0.04, description: "start-of-motion fit of the tracked marker uses the frames until it is this far from rest, m"}
+      edge_tolerance_s: {type: number, exclusiveMinimum: 0, maximum: 60, default: 0.04, description: "slip-model fit and start-of-motion match further apart than this: the slip model cannot explain the start (spin-up) and the start-of-motion match is used"}
   slip:
     type: object
     additionalProperties: false
     properties:
-      rest_speed_mps: {type: number, exclusiveMinimum: 0, default: 0.02, description: "both speeds below this: rest, slip ratio 0"}
-      cruise_accel_mps2: {type: number, exclusiveMinimum: 0, default: 0.08, description: "|d|v_cmd|/dt| below this while moving: cruise; above: accelerate / brake"}
-      min_phase_s: {type: number, minimum: 0, default: 0.2, description: phase segments shorter than this are merged into a neighbour}
-      accel_window_s: {type: number, exclusiveMinimum: 0, default: 0.2, description: window of the local quadratic fit giving d|v_cmd|/dt}
-      track_accel_window_s: {type: number, exclusiveMinimum: 0, default: 0.5, description: "window of the local quadratic fit giving dv_track/dt; cruise needs |dv_track/dt| below cruise_accel_mps2 too"}
+      rest_speed_mps: {type: number, exclusiveMinimum: 0, maximum: 10, default: 0.02, description: "both speeds below this: rest, slip ratio 0"}
+      cruise_accel_mps2: {type: number, exclusiveMinimum: 0, maximum: 100, default: 0.08, description: "|d|v_cmd|/dt| below this while moving: cruise; above: accelerate / brake"}
+      min_phase_s: {type: number, minimum: 0, maximum: 3600, default: 0.2, description: phase segments shorter than this are merged into a neighbour}
+      accel_window_s: {type: number, exclusiveMinimum: 0, maximum: 60, default: 0.2, description: window of the local quadratic fit giving d|v_cmd|/dt}
+      track_accel_window_s: {type: number, exclusiveMinimum: 0, maximum: 60, default: 0.5, description: "window of the local quadratic fit giving dv_track/dt; cruise needs |dv_track/dt| below cruise_accel_mps2 too"}
   fit:
     type: object
     additionalProperties: false
     properties:
-      knots_per_phase: {type: integer, minimum: 1, default: 2}
+      knots_per_phase: {type: integer, minimum: 1, maximum: 100, default: 2}
       fit_rolling_resistance: {type: boolean, default: false}
-      max_nfev: {type: integer, minimum: 1, default: 400}
-      yaw_rate_weight_m: {type: number, minimum: 0, default: 0.18, description: length (m) scaling the yaw-rate residual to a speed residual}
-      yaw_min_speed_mps: {type: number, minimum: 0, default: 0.05, description: tracked speed above which the course rate enters the fit}
-      heading_distance_m: {type: number, exclusiveMinimum: 0, default: 0.10, description: initial heading from the direction to the first sample this far from the start}
+      max_nfev: {type: integer, minimum: 1, maximum: 1000000, default: 400}
+      yaw_rate_weight_m: {type: number, minimum: 0, maximum: 100, default: 0.18, description: length (m) scaling the yaw-rate residual to a speed residual}
+      yaw_min_speed_mps: {type: number, minimum: 0, maximum: 10, default: 0.05, description: tracked speed above which the course rate enters the fit}
+      heading_distance_m: {type: number, exclusiveMinimum: 0, maximum: 100, default: 0.10, description: initial heading from the direction to the first sample this far from the start}
       sides: {enum: [auto, symmetric, independent], default: auto, description: one torque course for both sides or one per side (auto - per side when the course turns)}
-      turn_min_rad: {type: number, minimum: 0, default: 0.1, description: 5-95 % range of the course angle above which auto fits each side}
+      turn_min_rad: {type: number, minimum: 0, maximum: 1000, default: 0.1, description: 5-95 % range of the course angle above which auto fits each side}
   model:
     type: object
     additionalProperties: false
     properties:
-      rk4_step_s: {type: number, exclusiveMinimum: 0, maximum: 0.1, default: 0.001, description: fixed step of the classical Runge-Kutta 4 integrator, s}
-      sign_smoothing_mps: {type: number, exclusiveMinimum: 0, default: 0.001, description: "lower bound of the velocity band of the stick-slip sign() in Coulomb friction; raised automatically so that friction cannot reverse a velocity within one RK4 step (fit.json reports the value used as sign_smoothing_effective_mps)"}
+      rk4_step_s: {type: number, minimum: 0.00001, maximum: 0.1, default: 0.001, description: fixed step of the classical Runge-Kutta 4 integrator, s}
+      sign_smoothing_mps: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.001, description: "lower bound of the velocity band of the stick-slip sign() in Coulomb friction; raised automatically so that friction cannot reverse a velocity within one RK4 step (fit.json reports the value used as sign_smoothing_effective_mps)"}

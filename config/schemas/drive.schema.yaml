@@ -4,7 +4,7 @@ type: object
 additionalProperties: false
 required: [robot, calibration, marker]
 $defs:
-  point2: {type: array, items: {type: number}, minItems: 2, maxItems: 2}
+  point2: {type: array, items: {type: number, minimum: -100000, maximum: 100000}, minItems: 2, maxItems: 2}
 properties:
   robot: {type: string, minLength: 1, description: a key of `robots:` in config/config.yaml}
   description: {type: string, description: free text}
@@ -12,7 +12,7 @@ properties:
     type: object
     additionalProperties: false
     properties:
-      fps: {type: number, exclusiveMinimum: 0, description: "frame rate overriding the container timestamps; required with a video/ image sequence"}
+      fps: {type: number, exclusiveMinimum: 0, maximum: 100000, description: "frame rate overriding the container timestamps; required with a video/ image sequence"}
   calibration:
     type: object
     additionalProperties: false
@@ -24,17 +24,17 @@ properties:
         type: array
         minItems: 3
         maxItems: 3
-        items: {type: array, items: {type: number}, minItems: 3, maxItems: 3}
+        items: {type: array, items: {type: number, minimum: -1000000, maximum: 1000000}, minItems: 3, maxItems: 3}
         description: 3x3 pinhole camera matrix; with dist_coeffs, the track is undistorted first
-      dist_coeffs: {type: array, items: {type: number}, minItems: 4, maxItems: 8, description: "OpenCV distortion coefficients k1 k2 p1 p2 (k3 ...)"}
+      dist_coeffs: {type: array, items: {type: number, minimum: -10000, maximum: 10000}, minItems: 4, maxItems: 8, description: "OpenCV distortion coefficients k1 k2 p1 p2 (k3 ...)"}
   marker:
     type: object
     additionalProperties: false
     required: [frame, center_px, radius_px]
     properties:
-      frame: {type: integer, minimum: 0, description: frame index where the marker is identified}
+      frame: {type: integer, minimum: 0, maximum: 10000000, description: frame index where the marker is identified}
       center_px: {$ref: "#/$defs/point2", description: "marker centre [u, v] in that frame"}
-      radius_px: {type: number, exclusiveMinimum: 0, description: approximate marker radius}
+      radius_px: {type: number, exclusiveMinimum: 0, maximum: 5000, description: approximate marker radius}
   wheels:
     type: object
     additionalProperties: false
@@ -57,10 +57,10 @@ properties:
     additionalProperties: false
     required: [ticks_per_rev]
     properties:
-      ticks_per_rev: {type: number, exclusiveMinimum: 0}
+      ticks_per_rev: {type: number, exclusiveMinimum: 0, maximum: 1000000000}
       counter_bits: {type: integer, minimum: 2, maximum: 64}
   sync:
     type: object
     additionalProperties: false
     properties:
-      offset_s: {type: [number, "null"], default: null, description: "t_log = t_video + offset_s; null = estimate from the data"}
+      offset_s: {type: [number, "null"], minimum: -86400, maximum: 86400, default: null, description: "t_log = t_video + offset_s; null = estimate from the data"}

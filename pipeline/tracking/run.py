@@ -88,8 +88,9 @@ def track_frames(frames: Iterable[tuple[int, float, np.ndarray]], marker: Marker
     Raises
     ------
     PipelineError
-        If the marker's centre is outside the image (key ``marker.center_px``) or the video
-        ends before ``marker.frame`` (key ``marker.frame``).
+        If the marker's centre is outside the image (key ``marker.center_px``), the marker is
+        larger than the image (key ``marker.radius_px``) or the video ends before
+        ``marker.frame`` (key ``marker.frame``).
     """
     rows: dict[int, tuple[float, float, float, float, bool]] = {}
     before: list[tuple[int, float, np.ndarray]] = []  # grey frames before the key frame
@@ -121,6 +122,10 @@ def track_frames(frames: Iterable[tuple[int, float, np.ndarray]], marker: Marker
                 raise PipelineError(f"the marker centre ({marker.u_px}, {marker.v_px}) is outside "
                                     f"the {w}x{h} image; expected 0 <= u <= {w - 1}, "
                                     f"0 <= v <= {h - 1}", key="marker.center_px")
+            if marker.radius_px > min(w, h) / 2:
+                raise PipelineError(f"a marker of radius {marker.radius_px} px does not fit in the "
+                                    f"{w}x{h} image (at most {min(w, h) / 2:g} px); give the "
+                                    f"marker's radius in pixels of this video", key="marker.radius_px")
             lens = Lens((w, h), camera_matrix, dist_coeffs)
             u0, v0 = lens.to_ideal(marker.u_px, marker.v_px)
             size = template_size(marker.radius_px, params)
