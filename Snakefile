@@ -15,6 +15,7 @@ include: "rules/common.smk"
 include: "rules/measure.smk"
 include: "rules/slip.smk"
 include: "rules/model.smk"
+include: "rules/predict.smk"
 include: "rules/report.smk"
 
 

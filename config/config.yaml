@@ -76,3 +76,8 @@ fit:
 model:
   rk4_step_s: 0.001           # fixed RK4 step; vs 0.125 ms it changes the paper run by < 5e-7 m/s (docs/model.md)
   sign_smoothing_mps: 0.001   # lower bound of the stick-slip band of sign(); raised with the step (fit.json: sign_smoothing_effective_mps)
+
+prediction:                   # models fitted across the drives of a robot/surface (study/odometry.json, study/surfaces.json, prediction)
+  heading_distance_m: 0.10    # initial heading of a prediction: align the predicted and tracked directions at this distance from the start
+  max_nfev: 200               # evaluations of a joint fit (at most)
+  slip_speed_floor_mps: 0.05  # slip model: reference-speed floor of the slips (regularises rest; docs/model.md)

@@ -31,6 +31,13 @@ class Drive:
     wheel_log: Path
     tracker_file: Path | None
     truth_dir: Path | None
+    robot: str = ""
+    surface: str = "default"
+
+    @property
+    def group(self) -> str:
+        """``robot/surface``: drives of one group share the physical parameters of floor and tyres."""
+        return f"{self.robot}/{self.surface}"
 
     @property
     def wheel_log_kind(self) -> str:
@@ -116,7 +123,8 @@ def inspect_drive(folder: Path, robots: dict | None) -> tuple[Drive | None, list
         return None, problems
     return Drive(drive_id=folder.name, folder=folder, meta_path=meta_path, video=videos[0],
                  wheel_log=logs[0], tracker_file=trackers[0] if trackers else None,
-                 truth_dir=truth if truth.is_dir() else None), []
+                 truth_dir=truth if truth.is_dir() else None, robot=str(meta["robot"]),
+                 surface=str(meta.get("surface") or "default")), []
 
 
 def discover_drives(raw_dir: Path, robots: dict | None = None) -> dict[str, Drive]:

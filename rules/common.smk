@@ -111,7 +111,8 @@ PLOTS = {
 def drive_targets(drive_id):
     d = DRIVES[drive_id]
     names = ["track.csv", "trajectory.csv", "commanded.csv", "sync.json", "slip.csv", "slip.json",
-             "fit.json", "simulation.csv", "comparison.json", "report.html", "recording.rrd"]
+             "fit.json", "simulation.csv", "comparison.json", "prediction.csv", "prediction.json",
+             "report.html", "recording.rrd"]
     names += [f"plots/{p}.png" for p in PLOTS]
     if d.tracker_file is not None:
         names.append("tracker_comparison.json")
@@ -123,7 +124,8 @@ def drive_targets(drive_id):
 def all_targets():
     targets = [t for d in DRIVE_IDS for t in drive_targets(d)]
     if DRIVE_IDS:
-        targets += [f"{RES}/study/summary.csv", f"{RES}/study/report.html"]
+        targets += [f"{RES}/study/summary.csv", f"{RES}/study/report.html",
+                    f"{RES}/study/odometry.json", f"{RES}/study/surfaces.json"]
     return targets
 
 

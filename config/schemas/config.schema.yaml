@@ -106,3 +106,12 @@ properties:
     properties:
       rk4_step_s: {type: number, minimum: 0.00001, maximum: 0.1, default: 0.001, description: fixed step of the classical Runge-Kutta 4 integrator, s}
       sign_smoothing_mps: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.001, description: "lower bound of the velocity band of the stick-slip sign() in Coulomb friction; raised automatically so that friction cannot reverse a velocity within one RK4 step (fit.json reports the value used as sign_smoothing_effective_mps)"}
+  prediction:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: models fitted across the drives of one robot/surface and the prediction of each drive from the others
+    properties:
+      heading_distance_m: {type: number, exclusiveMinimum: 0, maximum: 10, default: 0.10, description: "initial heading of a prediction: the predicted and the tracked direction from the start agree at the first sample this far away"}
+      max_nfev: {type: integer, minimum: 1, maximum: 100000, default: 200, description: evaluations of a joint fit (at most)}
+      slip_speed_floor_mps: {type: number, exclusiveMinimum: 0, maximum: 10, default: 0.05, description: "slip model: floor of the reference speed dividing the slips (regularises rest; larger = softer tyre at low speed)"}

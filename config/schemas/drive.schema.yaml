@@ -8,6 +8,11 @@ $defs:
 properties:
   robot: {type: string, minLength: 1, description: a key of `robots:` in config/config.yaml}
   description: {type: string, description: free text}
+  surface:
+    type: string
+    pattern: "^[A-Za-z0-9][A-Za-z0-9_-]*$"
+    default: default
+    description: "the floor the drive is on (letters, digits, '_', '-'); drives of one robot and surface share the floor's and tyres' parameters (study/odometry.json, study/surfaces.json); default: default"
   video:
     type: object
     additionalProperties: false

@@ -6,3 +6,8 @@
   fitted to, registered in :data:`MODELS` (name -> model object with ``fit(drives) -> params`` and
   ``simulate(params, wheels, pose0) -> path``), see :mod:`.base`.
 """
+from pipeline.models.base import DriveData, FitOutcome, Model, Pose, Settings, WheelLog, drive_data  # noqa: F401
+from pipeline.models.kinematic import Kinematic, Odometry
+
+#: the models fitted across drives (and plain odometry), by their name in prediction.csv
+MODELS: dict[str, Model] = {m.name: m for m in (Odometry(), Kinematic())}

@@ -1,0 +1,271 @@
+"""Kinematic models: the body's velocity from the wheel speeds alone, integrated by the shared RK4.
+
+* ``odometry``: plain wheel odometry -- nominal radius, no skid (yaw rate ``(v_R - v_L) / track``),
+  the tracked point taken as the body's reference point;
+* ``kinematic``: the skid-steer ICR model of Mandow et al. (2007): an effective rolling radius and an
+  ICR expansion factor, fitted on all drives of a robot/surface, with the tracked point's place on the
+  body (a nuisance parameter: the marker is not at the centre).
+
+For a skid-steer robot, with ``v_L, v_R`` the mean ground speed of the left (FL, RL) and right (FR, RR)
+wheels at the nominal radius ``r_n`` (``commanded.csv``):
+
+    vx = (r_eff / r_n) (v_L + v_R) / 2,   vy = 0,   omega = (v_R - v_L) / (track * icr_expansion)
+
+so ``icr_expansion`` = commanded yaw rate (nominal radius, the firmware's) / measured yaw rate -- the
+LEO Rover firmware's ``angular_velocity_multiplier``. The body kinematics are a family
+(:data:`BODY_KINEMATICS`, chosen by the robot's ``kinematics:`` key): a variant gives its parameter
+names, start values, bounds and the body velocity (``twist``) from the wheel log; the pose integration,
+the fit and the prediction are shared.
+
+The pose ``(X, Y, yaw)`` of the geometric centre follows ``dX/dt = cos(yaw) vx - sin(yaw) vy``,
+``dY/dt = sin(yaw) vx + cos(yaw) vy``, ``dyaw/dt = omega`` (:func:`pipeline.models.rk4.integrate_inputs`,
+the twist linearly interpolated between the log samples); the marked point is at ``(point_x_m,
+point_y_m)`` in the body frame.
+
+The fit (``scipy.optimize.least_squares``) minimises the distance between the modelled and the
+tracked point at every tracked sample of every drive, each drive from its first tracked sample with
+its own initial heading (a free parameter per drive); a weak prior keeps the point near the centre
+when no drive turns (:data:`POINT_PRIOR_M`). Standard errors ``sqrt(diag((J^T J)^+) s^2)``,
+``s^2 = sum(r^2) / (n - p)`` (the residuals of a path are correlated: read them as lower bounds).
+"""
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+from numba import njit
+from scipy.optimize import least_squares
+
+from pipeline.errors import PipelineError
+from pipeline.models.base import (DriveData, FitOutcome, Model, Pose, Settings, WheelLog, heading_alignment,
+                                  path_frame)
+from pipeline.models.rk4 import _JIT, check_grid, integrate_inputs
+
+#: a LEO Rover firmware's default angular_velocity_multiplier (leo_fw, diff_drive)
+LEO_FIRMWARE_MULTIPLIER = 1.76
+#: scale of the weak prior on the tracked point's place on the body, m (residual = offset / this *
+#: POINT_PRIOR_WEIGHT_M): it matters only where the drives cannot tell the place (no turn)
+POINT_PRIOR_M = 0.3
+POINT_PRIOR_WEIGHT_M = 0.002
+POINT_KEYS = ("point_x_m", "point_y_m")
+#: the tracked point lies on the robot: within this distance of the centre along each axis, m
+POINT_BOUND_M = 0.25
+
+
+@njit(**_JIT)
+def _pose_rhs(t, y, u, p, dy):
+    """Planar pose rate of a body with the body-frame twist ``u = (vx, vy, omega)``."""
+    c = np.cos(y[2])
+    s = np.sin(y[2])
+    dy[0] = c * u[0] - s * u[1]
+    dy[1] = s * u[0] + c * u[1]
+    dy[2] = u[2]
+
+
+_NO_PARAMS = np.zeros(1)
+
+
+def integrate_pose(t_u: np.ndarray, twist: np.ndarray, t_out: np.ndarray, pose0: np.ndarray,
+                   h_max: float) -> np.ndarray:
+    """Pose ``(X, Y, yaw)`` of the body at ``t_out`` from the twist samples ``(t_u, twist)``.
+
+    Parameters
+    ----------
+    t_u : ndarray, shape (n_u,)
+    twist : ndarray, shape (n_u, 3)
+        Body-frame ``vx_mps, vy_mps, omega_rads`` at ``t_u``.
+    t_out : ndarray, shape (n_out,)
+    pose0 : ndarray, shape (3,)
+        Pose at ``t_out[0]``.
+
+    Returns
+    -------
+    ndarray, shape (n_out, 3)
+    """
+    t_out, y0 = check_grid(t_out, pose0, h_max, 3)
+    out = np.empty((t_out.size, 3))
+    integrate_inputs(_pose_rhs, t_out, y0, float(h_max), _NO_PARAMS, np.ascontiguousarray(t_u, float),
+                     np.ascontiguousarray(twist, float), out)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Body kinematics (the family a mecanum variant joins)
+# ---------------------------------------------------------------------------------------------
+
+class SkidSteer:
+    """Skid-steer ICR kinematics (see the module docstring)."""
+
+    name = "skid_steer"
+    param_names = ("effective_radius_m", "icr_expansion")
+    units = {"effective_radius_m": "m", "icr_expansion": ""}
+
+    def nominal(self, robot: Mapping) -> np.ndarray:
+        """Plain odometry's values: nominal radius, no skid."""
+        return np.array([float(robot["wheel_radius_m"]), 1.0])
+
+    def start(self, robot: Mapping) -> np.ndarray:
+        return np.array([float(robot["wheel_radius_m"]), 1.5])
+
+    def bounds(self, robot: Mapping) -> tuple[np.ndarray, np.ndarray]:
+        r = float(robot["wheel_radius_m"])
+        return np.array([0.7 * r, 0.5]), np.array([1.3 * r, 6.0])
+
+    def twist(self, values: np.ndarray, wheels: WheelLog, robot: Mapping) -> np.ndarray:
+        """Body-frame ``(vx, vy, omega)`` at the log samples, shape (n, 3)."""
+        r_eff, chi = float(values[0]), float(values[1])
+        v = wheels.speed_mps
+        v_l = 0.5 * (v[:, 0] + v[:, 2])
+        v_r = 0.5 * (v[:, 1] + v[:, 3])
+        k = r_eff / float(robot["wheel_radius_m"])
+        return np.column_stack([k * 0.5 * (v_l + v_r), np.zeros_like(v_l),
+                                (v_r - v_l) / (float(robot["track_m"]) * chi)])
+
+    def firmware(self, values: dict, stderr: dict, robot: Mapping) -> dict:
+        """What to set in a LEO Rover's firmware (``diff_drive`` parameters)."""
+        chi = float(values["icr_expansion"])
+        r_eff, r_n = float(values["effective_radius_m"]), float(robot["wheel_radius_m"])
+        return {
+            "angular_velocity_multiplier": chi,
+            "angular_velocity_multiplier_stderr": stderr.get("icr_expansion"),
+            "firmware_default": LEO_FIRMWARE_MULTIPLIER,
+            "with_wheel_radius_m": r_n,
+            "if_wheel_radius_set_to_effective": {"wheel_radius": r_eff,
+                                                 "angular_velocity_multiplier": chi * r_eff / r_n},
+        }
+
+
+#: body kinematics by the robot's ``kinematics:`` key
+BODY_KINEMATICS = {"skid_steer": SkidSteer()}
+
+
+def body_kinematics(robot: Mapping):
+    kind = str(robot.get("kinematics", "skid_steer"))
+    try:
+        return BODY_KINEMATICS[kind]
+    except KeyError:
+        raise PipelineError(f"no kinematic model for kinematics '{kind}' (known: {', '.join(BODY_KINEMATICS)})",
+                            key="robot.kinematics") from None
+
+
+# ---------------------------------------------------------------------------------------------
+# The marked point's path
+# ---------------------------------------------------------------------------------------------
+
+def point_path(kin, values: np.ndarray, point_m: np.ndarray, wheels: WheelLog, t_s: np.ndarray,
+               start_xy_m: tuple[float, float], yaw0_rad: float, robot: Mapping,
+               h_max: float) -> np.ndarray:
+    """The marked point's ``(x, y)`` and the body's yaw at ``t_s``, shape (n, 3).
+
+    The point starts at ``start_xy_m`` with the body at heading ``yaw0_rad``.
+    """
+    c, s = np.cos(yaw0_rad), np.sin(yaw0_rad)
+    px, py = float(point_m[0]), float(point_m[1])
+    body0 = np.array([start_xy_m[0] - (c * px - s * py), start_xy_m[1] - (s * px + c * py), yaw0_rad])
+    pose = integrate_pose(wheels.t_s, kin.twist(values, wheels, robot), t_s, body0, h_max)
+    c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+    return np.column_stack([pose[:, 0] + c * px - s * py, pose[:, 1] + s * px + c * py, pose[:, 2]])
+
+
+def _initial_yaw(kin, values, point_m, d: DriveData, robot, settings: Settings) -> float:
+    tr = d.tracked
+    start = (float(tr.x_m[0]), float(tr.y_m[0]))
+    p0 = point_path(kin, values, point_m, d.wheels, tr.t_s, start, 0.0, robot, settings.rk4_step_s)
+    return heading_alignment(tr, p0[:, 0], p0[:, 1], settings.heading_distance_m)
+
+
+def _predict(kin, values, point_m, wheels: WheelLog, pose0: Pose, t_s, robot, settings) -> pd.DataFrame:
+    p = point_path(kin, values, point_m, wheels, np.asarray(t_s, float), (pose0.x_m, pose0.y_m), pose0.yaw_rad,
+                   robot, settings.rk4_step_s)
+    return path_frame(np.asarray(t_s, float), p[:, 0], p[:, 1], p[:, 2])
+
+
+class Odometry(Model):
+    """Plain wheel odometry: nominal radius, no skid, the tracked point as the reference point."""
+
+    name = "odometry"
+    fitted = False
+
+    def fit(self, drives: Sequence[DriveData], robot: Mapping, settings: Settings) -> FitOutcome:
+        kin = body_kinematics(robot)
+        values = dict(zip(kin.param_names, kin.nominal(robot)))
+        return FitOutcome(model=self.name, ok=True, values=values, units=dict(kin.units),
+                          drives=[d.drive_id for d in drives], message="nominal parameters, not fitted")
+
+    def simulate(self, outcome, wheels, pose0, t_s, robot, settings):
+        kin = body_kinematics(robot)
+        values = np.array([outcome.values[k] for k in kin.param_names])
+        return _predict(kin, values, np.zeros(2), wheels, pose0, t_s, robot, settings)
+
+
+class Kinematic(Model):
+    """The skid-steer ICR model (Mandow et al. 2007) fitted across drives (see the module docstring)."""
+
+    name = "kinematic"
+
+    def fit(self, drives: Sequence[DriveData], robot: Mapping, settings: Settings) -> FitOutcome:
+        kin = body_kinematics(robot)
+        names = list(kin.param_names)
+        n_k = len(names)
+        ids = [d.drive_id for d in drives]
+        if not drives:
+            return FitOutcome(model=self.name, ok=False, message="no drives to fit on")
+        lo_k, hi_k = kin.bounds(robot)
+        theta_k = kin.start(robot)
+        point0 = np.zeros(2)
+        try:
+            yaw0 = [_initial_yaw(kin, theta_k, point0, d, robot, settings) for d in drives]
+        except PipelineError as exc:
+            return FitOutcome(model=self.name, ok=False, drives=ids, message=exc.describe())
+        n_samples = sum(d.tracked.t_s.size for d in drives)
+
+        def unpack(theta):
+            return theta[:n_k], theta[n_k:n_k + 2], theta[n_k + 2:]
+
+        def fun(theta):
+            values, point, yaws = unpack(theta)
+            res = []
+            for d, yaw in zip(drives, yaws):
+                tr = d.tracked
+                p = point_path(kin, values, point, d.wheels, tr.t_s, (tr.x_m[0], tr.y_m[0]), yaw, robot,
+                               settings.rk4_step_s)
+                res += [p[:, 0] - tr.x_m, p[:, 1] - tr.y_m]
+            res.append(point / POINT_PRIOR_M * POINT_PRIOR_WEIGHT_M)
+            return np.concatenate(res)
+
+        theta0 = np.concatenate([theta_k, point0, yaw0])
+        big = np.full(len(drives), np.inf)
+        lower = np.concatenate([lo_k, [-POINT_BOUND_M, -POINT_BOUND_M], -big])
+        upper = np.concatenate([hi_k, [POINT_BOUND_M, POINT_BOUND_M], big])
+        try:
+            res = least_squares(fun, theta0, bounds=(lower, upper), x_scale="jac", max_nfev=settings.max_nfev)
+        except (ValueError, PipelineError) as exc:
+            return FitOutcome(model=self.name, ok=False, drives=ids, message=f"the fit failed: {exc}")
+        if not np.all(np.isfinite(res.fun)) or res.status <= 0:
+            return FitOutcome(model=self.name, ok=False, drives=ids,
+                              message=f"the fit did not converge (status {res.status}: {res.message})")
+        J = res.jac
+        dof = max(res.fun.size - theta0.size, 1)
+        s2 = float(res.fun @ res.fun) / dof
+        cov = np.linalg.pinv(J.T @ J) * s2
+        se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        values, point, yaws = unpack(res.x)
+        all_names = names + list(POINT_KEYS)
+        vals = dict(zip(all_names, [float(v) for v in np.concatenate([values, point])]))
+        ses = dict(zip(all_names, [float(v) for v in se[:n_k + 2]]))
+        units = dict(kin.units, point_x_m="m", point_y_m="m")
+        data_res = res.fun[:-2]
+        rms = float(np.sqrt(np.sum(data_res ** 2) / max(n_samples, 1)))   # RMS point distance
+        extra = {"kinematics": kin.name, "initial_yaw_rad": dict(zip(ids, [float(y) for y in yaws])),
+                 "optimizer_status": int(res.status), "nfev": int(res.nfev)}
+        if hasattr(kin, "firmware"):
+            extra["firmware"] = kin.firmware(vals, ses, robot)
+        return FitOutcome(model=self.name, ok=True, values=vals, stderr=ses, units=units, drives=ids,
+                          n_samples=n_samples, residual_rms_m=rms, message=str(res.message), extra=extra)
+
+    def simulate(self, outcome, wheels, pose0, t_s, robot, settings):
+        kin = body_kinematics(robot)
+        values = np.array([outcome.values[k] for k in kin.param_names])
+        point = np.array([outcome.values.get(k, 0.0) for k in POINT_KEYS])
+        return _predict(kin, values, point, wheels, pose0, t_s, robot, settings)

@@ -1,0 +1,120 @@
+"""Validation by prediction: a drive predicted from its wheel log and initial pose (prediction.csv/json).
+
+For every model of :data:`pipeline.models.MODELS`, the parameters are fitted on the **other** drives of
+the drive's robot/surface (leave one out; on the drive itself, ``in_sample: true``, only when no other
+drive shares the surface), then the drive is predicted from its own wheel log (``commanded.csv``) and
+its initial pose (the first tracked point; the heading that aligns the early predicted path with the
+tracked one, or the measured ``yaw_rad`` where ``trajectory.csv`` has it), at the tracked samples.
+
+``prediction.csv``: ``t_s, model, x_m, y_m, v_mps, yaw_rad``. ``prediction.json``, per model:
+
+* ``path_rmse_m``: RMS distance between the predicted and the tracked point over the drive;
+* ``final_position_error_m``: that distance at the last shared sample;
+* ``distance_m``: the tracked path length; ``path_rmse_pct`` and ``final_position_error_pct``: the two
+  errors as % of it;
+* ``distance_error_pct``: 100 (s_pred(T) - s_track(T)) / s_track(T);
+* ``speed_rmse_mps``: RMS of v_pred - v_track;
+* ``fitted_on``, ``in_sample``; ``ok: false`` with a ``message`` where the model does not apply or
+  its fit failed (then no path and no errors).
+
+The other drives are named in ``--drives-json`` as for :mod:`pipeline.surfaces`.
+"""
+from __future__ import annotations
+
+import json
+from typing import Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from pipeline.cli import run_stage, stage_parser
+from pipeline.errors import PipelineError
+
+PREDICTION_COLUMNS = ["t_s", "model", "x_m", "y_m", "v_mps", "yaw_rad"]
+METRIC_KEYS = ("path_rmse_m", "final_position_error_m", "distance_error_pct", "speed_rmse_mps",
+               "path_rmse_pct", "final_position_error_pct", "distance_m")
+
+
+def prediction_metrics(path: pd.DataFrame, tracked) -> dict:
+    """Errors of a predicted path against the tracked motion (see the module docstring)."""
+    e = np.hypot(path["x_m"].to_numpy() - tracked.x_m, path["y_m"].to_numpy() - tracked.y_m)
+    xp, yp = path["x_m"].to_numpy(), path["y_m"].to_numpy()
+    s_pred = float(np.sum(np.hypot(np.diff(xp), np.diff(yp))))
+    s_track = float(tracked.s_m[-1] - tracked.s_m[0])
+    dist = s_track if s_track > 0 else float("nan")
+    rmse = float(np.sqrt(np.mean(e ** 2)))
+    return {"path_rmse_m": rmse, "final_position_error_m": float(e[-1]),
+            "distance_error_pct": 100.0 * (s_pred - s_track) / dist,
+            "speed_rmse_mps": float(np.sqrt(np.mean((path["v_mps"].to_numpy() - tracked.v_mps) ** 2))),
+            "path_rmse_pct": 100.0 * rmse / dist, "final_position_error_pct": 100.0 * float(e[-1]) / dist,
+            "distance_m": s_track}
+
+
+def predict_drive(target, others: Sequence, robot: Mapping, settings) -> tuple[pd.DataFrame, dict]:
+    """Predict ``target`` (DriveData) with parameters fitted on ``others`` (or on itself if none).
+
+    Returns
+    -------
+    paths : DataFrame
+        :data:`PREDICTION_COLUMNS`, the models one after the other.
+    summary : dict
+        ``model -> metrics`` (the content of ``prediction.json``).
+    """
+    from pipeline.models import MODELS, FitOutcome
+
+    in_sample = len(others) == 0
+    fit_on = [target] if in_sample else list(others)
+    frames, summary = [], {}
+    for name, model in MODELS.items():
+        entry = {"fitted_on": [d.drive_id for d in fit_on], "in_sample": in_sample}
+        why = model.applies(robot)
+        outcome = (FitOutcome(model=name, ok=False, message=f"does not apply: {why}") if why is not None
+                   else model.fit(fit_on, robot, settings))
+        if not outcome.ok:
+            summary[name] = {**entry, "ok": False, "message": outcome.message,
+                             **{k: None for k in METRIC_KEYS}}
+            continue
+        try:
+            pose = model.initial_pose(outcome, target, robot, settings)
+            path = model.simulate(outcome, target.wheels, pose, target.tracked.t_s, robot, settings)
+        except PipelineError as exc:
+            summary[name] = {**entry, "ok": False, "message": f"prediction failed: {exc.describe()}",
+                             **{k: None for k in METRIC_KEYS}}
+            continue
+        if not np.all(np.isfinite(path[["x_m", "y_m", "v_mps"]].to_numpy())):
+            summary[name] = {**entry, "ok": False, "message": "the prediction diverged (non-finite path)",
+                             **{k: None for k in METRIC_KEYS}}
+            continue
+        summary[name] = {**entry, "ok": True, "message": "", **prediction_metrics(path, target.tracked),
+                         "initial_yaw_rad": pose.yaw_rad,
+                         "parameters": {k: float(v) for k, v in outcome.values.items()}}
+        frames.append(path.assign(model=name)[PREDICTION_COLUMNS])
+    paths = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=PREDICTION_COLUMNS)
+    return paths, summary
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = stage_parser(__doc__)
+    parser.add_argument("--drives-json", type=json.loads, required=True,
+                        help="this drive and the others of its robot/surface")
+    parser.add_argument("--out-prediction-csv", required=True)
+    parser.add_argument("--out-prediction-json", required=True)
+    args = parser.parse_args(argv)
+    from pipeline.io import write_csv, write_json
+    from pipeline.models import Settings
+    from pipeline.surfaces import load_drives
+
+    settings = Settings.from_params(args.params.get("prediction", {}), args.params.get("model", {}))
+    spec = args.drives_json
+    if args.drive not in spec:
+        raise PipelineError("--drives-json does not name this drive", key=args.drive)
+    data = load_drives(spec)
+    target = data.pop(args.drive)
+    robot = args.params.get("robot", {})
+    paths, summary = predict_drive(target, list(data.values()), robot, settings)
+    write_csv(args.out_prediction_csv, paths)
+    write_json(args.out_prediction_json, summary)
+
+
+if __name__ == "__main__":
+    run_stage(main, stage="predict")

@@ -1,0 +1,139 @@
+"""Study-level fits across the drives of each robot/surface (study/odometry.json, study/surfaces.json).
+
+Drives with the same ``robot`` and ``surface`` (drive.yaml) share the physical parameters of the floor
+and the tyres. Every model of :data:`pipeline.models.MODELS` that is fitted across drives is fitted once
+per robot/surface on all of its drives:
+
+* ``study/odometry.json``: per ``robot/surface`` the kinematic model's ``effective_radius_m`` and
+  ``icr_expansion`` with their ``_stderr``, the drives used, ``n_samples``, and what to set in a LEO
+  Rover's firmware (``angular_velocity_multiplier``);
+* ``study/surfaces.json``: per ``robot/surface`` the fitted parameters of every model fitted across
+  drives (name, value, ``stderr``, unit), the drives used and the residuals; a model that does not apply
+  to the robot or whose fit failed says so (``ok: false`` and ``message``).
+
+The inputs of each drive are named in ``--drives-json``: ``{drive_id: {"robot": ..., "surface": ...,
+"trajectory": path, "commanded": path}}``.
+"""
+from __future__ import annotations
+
+import json
+import logging
+from typing import Mapping, Sequence
+
+from pipeline.cli import run_stage, stage_parser
+from pipeline.errors import PipelineError
+
+log = logging.getLogger("slipstudy")
+
+
+def group_key(robot: str, surface: str) -> str:
+    return f"{robot}/{surface}"
+
+
+def load_drives(spec: Mapping[str, Mapping]) -> dict:
+    """``drive_id -> DriveData`` from the files named in ``spec`` (see the module docstring)."""
+    from pipeline.io import read_csv_table
+    from pipeline.models import drive_data
+
+    out = {}
+    for drive_id, files in sorted(spec.items()):
+        trajectory = read_csv_table(files["trajectory"], columns=("t_s", "x_m", "y_m", "s_m", "v_mps"),
+                                    drive=drive_id)
+        commanded = read_csv_table(files["commanded"], columns=("t_s",), drive=drive_id)
+        try:
+            out[drive_id] = drive_data(drive_id, trajectory, commanded)
+        except PipelineError as exc:
+            raise exc.with_context(drive=drive_id, file=files["trajectory"]) from None
+    return out
+
+
+def groups_of(spec: Mapping[str, Mapping]) -> dict[str, list[str]]:
+    """``robot/surface -> [drive ids]``, sorted."""
+    groups: dict[str, list[str]] = {}
+    for drive_id, files in sorted(spec.items()):
+        groups.setdefault(group_key(files["robot"], files.get("surface") or "default"), []).append(drive_id)
+    return groups
+
+
+def fit_models(drives: Sequence, robot: Mapping, settings) -> dict:
+    """``model name -> FitOutcome`` of every model fitted across drives, on ``drives``."""
+    from pipeline.models import MODELS, FitOutcome
+
+    out = {}
+    for name, model in MODELS.items():
+        if not model.fitted:
+            continue
+        why = model.applies(robot)
+        if why is not None:
+            out[name] = FitOutcome(model=name, ok=False, drives=[d.drive_id for d in drives],
+                                   message=f"does not apply: {why}")
+            continue
+        out[name] = model.fit(drives, robot, settings)
+    return out
+
+
+def odometry_entry(robot_name: str, surface: str, outcome) -> dict:
+    """The ``study/odometry.json`` entry of one robot/surface from the kinematic model's fit."""
+    entry = {"robot": robot_name, "surface": surface, "ok": outcome.ok, "message": outcome.message,
+             "drives": list(outcome.drives), "n_samples": int(outcome.n_samples),
+             "residual_rms_m": outcome.residual_rms_m if outcome.ok else None}
+    for name, value in outcome.values.items():
+        entry[name] = value
+        entry[f"{name}_stderr"] = outcome.stderr.get(name)
+    for key in ("kinematics", "firmware", "initial_yaw_rad"):
+        if key in outcome.extra:
+            entry[key] = outcome.extra[key]
+    return entry
+
+
+def study_fits(spec: Mapping[str, Mapping], robots: Mapping, settings) -> tuple[dict, dict]:
+    """The contents of ``study/odometry.json`` and ``study/surfaces.json``."""
+    data = load_drives(spec)
+    odometry, surfaces = {}, {}
+    for key, ids in groups_of(spec).items():
+        robot_name, surface = key.split("/", 1)
+        robot = dict(robots[robot_name], name=robot_name)
+        fits = fit_models([data[i] for i in ids], robot, settings)
+        if "kinematic" in fits:
+            odometry[key] = odometry_entry(robot_name, surface, fits["kinematic"])
+        surfaces[key] = {"robot": robot_name, "surface": surface, "drives": ids,
+                         "models": {name: f.to_json() for name, f in fits.items()}}
+    return odometry, surfaces
+
+
+def firmware_lines(odometry: Mapping) -> list[str]:
+    """One line per robot/surface: the LEO Rover firmware setting to use."""
+    lines = []
+    for key, e in odometry.items():
+        fw = e.get("firmware")
+        if not e.get("ok") or not fw:
+            lines.append(f"{key}: no kinematic fit ({e.get('message')})")
+            continue
+        se = fw.get("angular_velocity_multiplier_stderr")
+        lines.append(f"{key}: set angular_velocity_multiplier to {fw['angular_velocity_multiplier']:.3f}"
+                     + (f" (+- {se:.3f})" if se is not None else "")
+                     + f" (firmware default {fw['firmware_default']}); effective wheel radius "
+                     f"{e['effective_radius_m']:.5f} m (nominal {fw['with_wheel_radius_m']} m)")
+    return lines
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = stage_parser(__doc__)
+    parser.add_argument("--drives-json", type=json.loads, required=True)
+    parser.add_argument("--out-odometry", required=True)
+    parser.add_argument("--out-surfaces", required=True)
+    args = parser.parse_args(argv)
+    from pipeline.io import write_json
+    from pipeline.models import Settings
+
+    settings = Settings.from_params(args.params.get("prediction", {}), args.params.get("model", {}))
+    odometry, surfaces = study_fits(args.drives_json, args.params.get("robots", {}), settings)
+    for line in firmware_lines(odometry):
+        print(line)
+        log.info(line)
+    write_json(args.out_odometry, odometry)
+    write_json(args.out_surfaces, surfaces)
+
+
+if __name__ == "__main__":
+    run_stage(main, stage="surfaces")
