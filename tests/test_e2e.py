@@ -29,6 +29,7 @@ SPEC_COLUMNS = {
     "commanded.csv": ["t_s", "FL_m", "FR_m", "RL_m", "RR_m", "s_cmd_m", "v_cmd_mps"],
     "slip.csv": ["t_s", "s_track_m", "s_cmd_m", "v_track_mps", "v_cmd_mps", "slip_ratio", "phase"],
     "simulation.csv": ["t_s", "x_m", "y_m", "beta_rad", "vx_mps", "vy_mps", "omega_rads", "s_m", "v_mps"],
+    "prediction.csv": ["t_s", "model", "x_m", "y_m", "v_mps", "yaw_rad"],
 }
 SPEC_KEYS = {
     "sync.json": ["offset_s", "method", "uncertainty_s"],
@@ -37,6 +38,7 @@ SPEC_KEYS = {
                         "position_rmse_m", "max_position_error_m"],
     "validation.json": ["track_rmse_px", "position_rmse_m", "sync_error_s",
                         "displacement_difference_error_pct"],
+    "prediction.json": ["odometry", "kinematic"],
 }
 
 
@@ -76,9 +78,11 @@ def test_every_spec_output_exists_with_its_columns(full_run):
         assert (out / name).stat().st_size > 0
     assert len(list((out / "plots").glob("*.png"))) == 10
     for rule in ("track", "commanded", "sync", "trajectory", "slip", "fit", "simulate", "compare",
-                 "plots", "report", "recording", "validate"):
+                 "plots", "report", "recording", "validate", "predict"):
         assert (out / "logs" / f"{rule}.log").exists(), rule
         assert (out / "benchmarks" / f"{rule}.tsv").exists(), rule
+    odometry = json.loads((full_run / "study" / "odometry.json").read_text())
+    assert [e["drives"] for e in odometry.values()] == [[DRIVE]]
     summary = pd.read_csv(full_run / "study" / "summary.csv")
     assert list(summary["drive_id"]) == [DRIVE]
     assert f"../{DRIVE}/report.html" in (full_run / "study" / "report.html").read_text()
