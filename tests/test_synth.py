@@ -170,7 +170,9 @@ def test_written_drive_is_valid_and_complete(tiny_drives):
     assert len(meta["calibration"]["image_points"]) >= 4
     marker = pd.read_csv(folder / "truth" / "marker.csv")
     assert list(marker.columns[:6]) == ["frame", "t_video_s", "u_px", "v_px", "x_m", "y_m"]
-    assert np.allclose(meta["marker"]["center_px"], marker.loc[0, ["u_px", "v_px"]], atol=0.06)
+    # a user's click: 0.5-1.1 px off the true centre (rounded to 0.1 px)
+    off = np.hypot(*(np.asarray(meta["marker"]["center_px"]) - marker.loc[0, ["u_px", "v_px"]]))
+    assert 0.43 <= off <= 1.17
     with av.open(str(folder / "video.mp4")) as c:
         frames = [(f.pts * f.time_base, f.to_ndarray(format="bgr24").shape) for f in c.decode(video=0)]
     assert len(frames) == len(marker)

@@ -57,7 +57,9 @@ class Scenario:
     occlude_at_s: float | None = None   # place the occluder so that it hides the marker then
     occluder_depth_frac: float = 0.35   # ... this far from the marker towards the camera
     log: LogSpec = LogSpec()
-    calib_click_noise_px: float = 0.2   # a user's clicking error on the calibration points
+    # A user's click (marker.center_px, every calibration point) lands this far off the true
+    # point (px, uniform in the range), in a random direction.
+    click_error_px: tuple[float, float] = (0.5, 1.1)
     seed: int = 1
 
     def scaled_to(self, duration_s: float) -> "Scenario":

@@ -182,9 +182,19 @@ def write_ros2_bag(folder: Path, frame: pd.DataFrame, torque_limit_Nm: float) ->
 
 
 # ----------------------------------------------------------------------------- calibration
+def click_errors(rng: np.random.Generator, n: int, error_px: tuple[float, float]) -> np.ndarray:
+    """``n`` click errors (n, 2), px: each ``error_px[0]..error_px[1]`` long (uniform), in a
+    uniformly random direction: where a user's click lands relative to the true point."""
+    r = rng.uniform(error_px[0], error_px[1], n)
+    a = rng.uniform(0.0, 2.0 * np.pi, n)
+    return np.column_stack([r * np.cos(a), r * np.sin(a)])
+
+
 def calibration_points(camera: Camera, path_xy_m: np.ndarray, height_m: float,
-                       rng: np.random.Generator, click_noise_px: float, *, n_side: int = 3) -> tuple:
-    """A grid of points at the marker's height around the marker's path, as a user would click.
+                       rng: np.random.Generator, click_error_px: tuple[float, float], *,
+                       n_side: int = 3) -> tuple:
+    """A grid of points at the marker's height around the marker's path, as a user would click
+    them (each off by a click error, :func:`click_errors`).
 
     Returns ``(image_points (n, 2), world_points (n, 2))`` of the points inside the image.
     """
@@ -200,7 +210,7 @@ def calibration_points(camera: Camera, path_xy_m: np.ndarray, height_m: float,
         & (uv[:, 1] < camera.height - 1 - m)
     if ok.sum() < 4:
         raise RuntimeError("fewer than 4 calibration points inside the image; move the camera")
-    uv = uv[ok] + rng.normal(0, click_noise_px, (int(ok.sum()), 2))
+    uv = uv[ok] + click_errors(rng, int(ok.sum()), click_error_px)
     return np.round(uv, 2), np.round(W[ok], 4)
 
 
@@ -343,13 +353,16 @@ def _generate_into(folder: Path, sc: Scenario, still_png) -> dict:
     offset_s = sc.log.t0_log_s - sc.log.start_s + sc.video_start_s    # t_log - t_video
 
     # --- calibration and drive.yaml
+    # The user's clicks: their own random stream, so the rest of the drive does not change
+    clicks = np.random.default_rng([sc.seed, 0xC1_1C])
     cal_img, cal_world = calibration_points(cam, marker[["x_m", "y_m"]].to_numpy(), sc.marker.height_m,
-                                            rng, sc.calib_click_noise_px)
+                                            clicks, sc.click_error_px)
     ring_uv, _ = cam.project(_ring(poses[0], sc))
     radius_px = float(np.round(np.mean(np.linalg.norm(ring_uv - uv[0], axis=1)), 1))
+    click = uv[0] + click_errors(clicks, 1, sc.click_error_px)[0]
     meta = {"robot": "leo_rover", "description": sc.description,
             "calibration": {"image_points": cal_img.tolist(), "world_points": cal_world.tolist()},
-            "marker": {"frame": 0, "center_px": [round(float(uv[0, 0]), 1), round(float(uv[0, 1]), 1)],
+            "marker": {"frame": 0, "center_px": [round(float(click[0]), 1), round(float(click[1]), 1)],
                        "radius_px": radius_px},
             "sync": {"offset_s": None}}
     if sc.camera.give_intrinsics:

@@ -3,16 +3,16 @@ description: 'synthetic: very low friction (mu 0.045), abrupt start: strong whee
   spin-up, then sliding at the stop; wrapping 16-bit encoder counters'
 calibration:
   image_points:
-  - [106.48, 292.85]
-  - [278.89, 295.03]
-  - [452.71, 296.35]
-  - [142.63, 238.07]
-  - [286.97, 239.17]
-  - [432.42, 240.64]
-  - [45.48, 197.62]
-  - [168.57, 198.34]
-  - [292.45, 198.92]
-  - [417.3, 200.11]
+  - [107.31, 293.1]
+  - [278.26, 294.07]
+  - [452.29, 295.8]
+  - [142.69, 238.5]
+  - [287.43, 240.05]
+  - [431.73, 240.43]
+  - [44.61, 197.62]
+  - [169.08, 197.74]
+  - [292.36, 198.62]
+  - [417.71, 200.75]
   world_points:
   - [0.6737, -0.6]
   - [1.6374, -0.6]
@@ -26,7 +26,7 @@ calibration:
   - [2.6011, 0.6]
 marker:
   frame: 0
-  center_px: [36.5, 237.1]
+  center_px: [37.2, 236.3]
   radius_px: 7.5
 sync: {offset_s: null}
 encoder: {ticks_per_rev: 16384, counter_bits: 16}
