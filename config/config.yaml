@@ -18,6 +18,7 @@ robots:
     track_m: 0.358
     body_length_m: 0.414
     body_width_m: 0.438
+    max_speed_mps: 0.4        # the LEO Rover's top speed (checks: speed_beyond_limit)
 
 tracking:
   search_radius_px: 24        # half-size of the search window around the predicted position
@@ -62,6 +63,19 @@ slip:
   min_phase_s: 0.2            # shorter phase segments are merged into a neighbour (no flicker)
   accel_window_s: 0.2         # window of the local fit giving d|v_cmd|/dt for the phase rule
   track_accel_window_s: 0.5   # window of the local fit giving dv_track/dt (cruise only where the body is steady too)
+
+checks:                       # thresholds of the named checks in the stage JSONs (docs/formats.md)
+  max_lost_run_s: 0.5         # the marker lost for longer than this in one run: marker_lost_run
+  max_lost_fraction: 0.2      # ...or in more than this fraction of the frames: marker_lost_fraction
+  jump_radii: 2.0             # a step between visible frames above this many marker radii per frame: marker_jump
+  calibration_residual_px: 2.0  # RMS residual of the calibration points above this: calibration_residual
+  speed_margin: 0.25          # tracked speed above max_speed_mps by more than this fraction: speed_beyond_limit
+  accel_margin: 0.5           # tracked acceleration above max_accel_mps2 (default mu_longitudinal * g) by this: acceleration_beyond_limit
+  static_fraction: 0.2        # tracked path below this fraction of the wheels' distance: marker_static
+  sync_uncertainty_s: 0.05    # sync uncertainty above this: sync_uncertain
+  cruise_slip: 0.1            # |mean cruise slip| above this...
+  cruise_slip_spread: 0.5     # ...with its spread (std) below this fraction of it...
+  speed_gain_tolerance: 0.1   # ...and |cruise speed gain - 1| above this: cruise_slip_constant
 
 fit:
   knots_per_phase: 4          # torque profile knots placed inside each accelerate/cruise/brake phase

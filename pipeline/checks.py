@@ -46,10 +46,10 @@ CATALOGUE: dict[str, tuple[str, str]] = {
     "marker_lost_run": ("track", "the marker was lost for a long run of frames"),
     "marker_lost_fraction": ("track", "the marker was lost in a large part of the video"),
     "marker_jump": ("track", "the tracked point jumps further than the robot can move in a frame"),
-    "marker_static": ("track", "the tracked point hardly moves while the video is long: the click "
-                      "may be on the floor, not the marker"),
 
-    # sync (sync.json)
+    # sync (sync.json): the first stage that sees the track and the wheels together
+    "marker_static": ("sync", "the tracked point hardly moves although the wheels turn: the click "
+                      "may be on the floor, not the marker"),
     "sync_uncertain": ("sync", "the clock offset is uncertain"),
     "sync_candidates_disagree": ("sync", "the offset estimates disagree"),
 
@@ -60,9 +60,6 @@ CATALOGUE: dict[str, tuple[str, str]] = {
     # slip (slip.json)
     "cruise_slip_constant": ("slip", "constant cruise slip with speed gain far from 1: a scale or "
                              "wheel radius error, not slip"),
-
-    # fit (fit.json)
-    "fit_not_converged": ("fit", "the torque fit did not converge"),
 }
 
 
@@ -136,6 +133,29 @@ class Check:
                      ("figures", dict(data.get("figures") or {}))):
             object.__setattr__(check, k, v)
         return check
+
+
+@dataclass(frozen=True)
+class CheckParams:
+    """Thresholds of the checks (config section ``checks:``; see config/schemas/config.schema.yaml)."""
+
+    max_lost_run_s: float = 0.5
+    max_lost_fraction: float = 0.2
+    jump_radii: float = 2.0
+    calibration_residual_px: float = 2.0
+    speed_margin: float = 0.25
+    accel_margin: float = 0.5
+    static_fraction: float = 0.2
+    sync_uncertainty_s: float = 0.05
+    cruise_slip: float = 0.1
+    cruise_slip_spread: float = 0.5
+    speed_gain_tolerance: float = 0.1
+
+    @classmethod
+    def from_config(cls, section: Mapping | None) -> "CheckParams":
+        from pipeline.config import params_from_section
+
+        return params_from_section(cls, section or {})
 
 
 def sort_checks(checks: Iterable[Check]) -> list[Check]:

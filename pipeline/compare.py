@@ -75,6 +75,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         result = compare(*frames)
     except PipelineError as exc:
         raise exc.with_context(drive=args.drive, file=args.simulation) from None
+    result["checks"] = []  # a failed fit fails with the upstream checks named (pipeline.fit)
     write_json(args.out_comparison, result)
 
 

@@ -524,7 +524,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--commanded", required=True)
     parser.add_argument("--slip-csv", required=True)
     parser.add_argument("--out-fit", required=True)
+    parser.add_argument("--checks-from", nargs="*", default=[],
+                        help="upstream stage JSONs whose checks explain a failed fit")
     args = parser.parse_args(argv)
+    from pipeline.checks import explain, read_checks_file
     from pipeline.io import read_csv_table, write_json
 
     params = args.params
@@ -535,12 +538,15 @@ def main(argv: Sequence[str] | None = None) -> None:
         result = fit_torque(trajectory, slip, params.get("robot", {}), params.get("model", {}), settings)
     except PipelineError as exc:
         f = args.slip_csv if exc.key == "phase" else args.trajectory
-        raise exc.with_context(drive=args.drive, file=f) from None
+        upstream = [c for path in args.checks_from for c in read_checks_file(path, drive=args.drive)]
+        raise PipelineError(explain(exc.problem, upstream), drive=exc.drive or args.drive,
+                            file=exc.file or f, key=exc.key) from None
     out = result.to_json()
     out["robot"] = params.get("robot", {}).get("name")
     # File names only: results must not depend on where the results folder lives.
     out["inputs"] = {"trajectory": Path(args.trajectory).name, "slip": Path(args.slip_csv).name,
                      "commanded": Path(args.commanded).name, "commanded_used": False}
+    out["checks"] = []
     write_json(args.out_fit, out)
 
 

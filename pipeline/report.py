@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 
+from pipeline.checks import Check, count_by_severity, read_checks, sort_checks
 from pipeline.cli import run_stage, stage_parser
 from pipeline.errors import PipelineError
 from pipeline.io import atomic_path, read_json_object, read_yaml_object
@@ -63,6 +64,7 @@ figure img { max-width: 100%; height: auto; border: 1px solid #e4e7eb; }
 figcaption { font-size: 0.9em; color: #444; margin-top: 4px; }
 .note { color: #666; font-size: 0.9em; }
 .bad { color: #b00020; font-weight: 600; }
+.warn { color: #9a5b00; font-weight: 600; }
 """
 
 
@@ -232,13 +234,36 @@ def headline_cards(files: dict[str, dict]) -> str:
     return "\n".join(out)
 
 
+SEVERITY_STYLE = {"error": "bad", "warning": "warn", "info": "note"}
+
+
+def checks_section(checks: Sequence[Check]) -> str:
+    """The drive's checks, worst first: severity, name, stage, what was seen, the fix."""
+    if not checks:
+        return ('<p class="note">No check found anything doubtful in this drive\'s set-up or '
+                'results (docs/formats.md lists the checks).</p>')
+    counts = count_by_severity(checks)
+    lead = ", ".join(f"{n} {s}{'s' if n != 1 else ''}" for s, n in counts.items() if n)
+    rows = ["<table>", "<tr><th>severity</th><th>check</th><th>stage</th><th>what was seen</th>"
+            "<th>fix</th></tr>"]
+    for c in sort_checks(checks):
+        rows.append(f'<tr><td class="{SEVERITY_STYLE.get(c.severity, "")}">{_esc(c.severity)}</td>'
+                    f"<td><code>{_esc(c.name)}</code></td><td>{_esc(c.stage)}</td>"
+                    f"<td>{_esc(c.message)}</td><td>{_esc(c.hint)}</td></tr>")
+    rows.append("</table>")
+    worst_text = ("Fix the set-up before reading the numbers below." if counts["error"]
+                  else "The numbers below are doubtful where these checks say so.")
+    return f'<p><b>{_esc(lead)}.</b> {_esc(worst_text)}</p>\n' + "\n".join(rows)
+
+
 def png_data_uri(png: bytes) -> str:
     return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
 
 
 def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit: dict, comparison: dict,
                       figures: dict[str, bytes], captions: dict[str, str] | None = None,
-                      validation: dict | None = None, tracker_comparison: dict | None = None) -> str:
+                      validation: dict | None = None, tracker_comparison: dict | None = None,
+                      track: dict | None = None, trajectory: dict | None = None) -> str:
     """The report page of one drive as one HTML string.
 
     Parameters
@@ -254,27 +279,42 @@ def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit:
         ``{figure name: caption}`` (default: :data:`pipeline.plots.FIGURES`).
     validation, tracker_comparison : dict, optional
         validation.json and tracker_comparison.json, when the drive has them.
+    track, trajectory : dict, optional
+        track.json and trajectory.json.
+
+    The page starts with every stage's ``checks`` (worst first).
     """
     captions = FIGURES if captions is None else captions
     sections: list[tuple[str, str, str]] = []  # (anchor, title, body)
+    stage_files = {"track": track, "sync": sync, "trajectory": trajectory, "slip": slip,
+                   "fit": fit, "comparison": comparison}
+    checks = [c for data in stage_files.values() if data for c in read_checks(data)]
+    sections.append(("checks", "Checks", checks_section(checks)))
 
     sections.append(("summary", "Headline numbers",
                      headline_cards({"slip": slip, "fit": fit, "comparison": comparison})
                      + ('<p class="note">The fit did <span class="bad">not converge</span>.</p>'
                         if fit.get("converged") is False else "")))
     sections.append(("metadata", "Drive metadata (drive.yaml)", key_value_table(meta)))
+    if track is not None:
+        sections.append(("track", "Marker track and calibration (track.json)",
+                         key_value_table(track, skip={"checks"})))
     sections.append(("sync", "Clock synchronisation (sync.json)",
-                     '<p class="note">t_log = t_video + offset_s</p>' + key_value_table(sync)))
-    phase_keys = {"phases", "per_phase", *PHASES}
+                     '<p class="note">t_log = t_video + offset_s</p>'
+                     + key_value_table(sync, skip={"checks"})))
+    if trajectory is not None:
+        sections.append(("trajectory", "Tracked motion (trajectory.json)",
+                         key_value_table(trajectory, skip={"checks"})))
+    phase_keys = {"phases", "per_phase", "checks", *PHASES}
     sections.append(("slip", "Slip (slip.json)",
                      key_value_table(slip, skip=phase_keys) + "<h3>Per phase</h3>" + phase_table(slip)))
-    list_keys = {"knots_t_s", "torque_left_Nm", "torque_right_Nm", "torque_left_stderr_Nm",
+    list_keys = {"checks", "knots_t_s", "torque_left_Nm", "torque_right_Nm", "torque_left_stderr_Nm",
                  "torque_right_stderr_Nm"}
     sections.append(("fit", "Fitted effective drive torque (fit.json)",
                      key_value_table(fit, skip=list_keys) + "<h3>Torque at the knots</h3>"
                      + knot_table(fit)))
     sections.append(("comparison", "Simulation vs tracked motion (comparison.json)",
-                     key_value_table(comparison)))
+                     key_value_table(comparison, skip={"checks"})))
     if validation is not None:
         sections.append(("validation", "Accuracy against the synthetic truth (validation.json)",
                          key_value_table(validation)))
@@ -334,6 +374,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--out-report", required=True)
     parser.add_argument("--validation")
     parser.add_argument("--tracker-comparison")
+    parser.add_argument("--track-json")
+    parser.add_argument("--trajectory-json")
     args = parser.parse_args(argv)
     d = args.drive
     meta = read_yaml_object(args.meta, drive=d)
@@ -344,7 +386,9 @@ def main(argv: Sequence[str] | None = None) -> None:
         figures=read_figures(args.plots_dir, drive=d),
         validation=_read_json(args.validation, drive=d) if args.validation else None,
         tracker_comparison=(_read_json(args.tracker_comparison, drive=d)
-                            if args.tracker_comparison else None))
+                            if args.tracker_comparison else None),
+        track=_read_json(args.track_json, drive=d) if args.track_json else None,
+        trajectory=_read_json(args.trajectory_json, drive=d) if args.trajectory_json else None)
     with atomic_path(args.out_report) as tmp:
         tmp.write_text(page, encoding="utf-8")
 

@@ -292,6 +292,8 @@ def _require(frame: pd.DataFrame, columns: Sequence[str], *, drive, file) -> Non
 
 def main(argv: Sequence[str] | None = None) -> None:
     from pipeline.io import write_csv, write_json
+    from pipeline.checks import CheckParams, checks_json, log_checks
+    from pipeline.motion_checks import slip_checks
 
     parser = stage_parser(__doc__)
     parser.add_argument("--trajectory", required=True)
@@ -312,6 +314,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     log.info("%s: displacement difference %.3f %%, velocity difference %s %%", args.drive,
              summary["displacement_difference_pct"] or float("nan"),
              summary["velocity_difference_pct"])
+    checks_summary, found = slip_checks(table["slip_ratio"], table["v_track_mps"],
+                                        table["v_cmd_mps"], table["phase"].astype(str),
+                                        CheckParams.from_config(args.params.get("checks")))
+    summary.update(checks_summary)
+    summary["checks"] = checks_json(found)
+    log_checks(log, found)
     write_csv(args.out_slip_csv, table)
     write_json(args.out_slip_json, summary)
 

@@ -1,8 +1,10 @@
 """Summarise every drive of the study (study/summary.csv, study/report.html).
 
-``summary.csv`` has one row per drive: ``drive_id`` and the headline numbers of its ``slip.json``,
+``summary.csv`` has one row per drive: ``drive_id``, ``status``, the counts and names of the
+drive's checks (every stage JSON's ``checks``) and the headline numbers of its ``slip.json``,
 ``fit.json`` and ``comparison.json`` (and, for drives with ground truth, ``validation.json`` with
-its keys prefixed ``validation_``). ``report.html`` is self-contained like the drive reports: a
+its keys prefixed ``validation_``). With ``--partial`` (after a failed run) a drive whose stage
+failed or whose results are missing is marked, not refused, and its page is not linked. ``report.html`` is self-contained like the drive reports: a
 table of the drives linking each one's page (``../<drive_id>/report.html``) and one figure
 comparing the drives, embedded as a data URI.
 """
@@ -10,6 +12,7 @@ from __future__ import annotations
 
 import html
 import io
+import re
 from pathlib import Path
 from typing import Sequence
 
@@ -21,6 +24,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from pipeline.checks import Check, count_by_severity, read_checks_file, sort_checks  # noqa: E402
 from pipeline.cli import run_stage, stage_parser  # noqa: E402
 from pipeline.errors import PipelineError  # noqa: E402
 from pipeline.io import atomic_path, read_json_object, write_csv  # noqa: E402
@@ -54,15 +58,73 @@ def _read(path: Path, *, drive: str, required: bool = True) -> dict | None:
     return read_json_object(path, drive=drive)
 
 
-def summary_row(results_dir: str | Path, drive_id: str) -> dict:
-    """The headline numbers of one drive (missing keys are empty cells, missing files an error)."""
+CHECK_FILES = ("track.json", "sync.json", "trajectory.json", "slip.json", "fit.json", "comparison.json")
+CHECK_COLUMNS = ("checks_error", "checks_warning", "checks_info", "checks")
+
+
+def drive_checks(folder: Path, drive_id: str) -> list[Check]:
+    """Every check in a drive's stage JSONs (those that exist: track.json only with a video)."""
+    return [c for name in CHECK_FILES if (folder / name).is_file()
+            for c in read_checks_file(folder / name, drive=drive_id)]
+
+
+ERROR_LINE = re.compile(r"^slipstudy (\S+) error: (.*)$")
+
+
+def drive_failure(folder: Path) -> tuple[str, str] | None:
+    """``(stage, message)`` of the newest stage log of a drive that ends in an error, or None.
+
+    Stage CLIs report a broken input as one line ``slipstudy <stage> error: ...`` on stderr,
+    which the rule writes into ``logs/<rule>.log``; a rule that runs again overwrites its log.
+    """
+    found = []
+    for log_path in sorted((folder / "logs").glob("*.log")):
+        try:
+            lines = log_path.read_text(encoding="utf-8", errors="replace").splitlines()
+        except OSError:
+            continue
+        for line in lines:
+            m = ERROR_LINE.match(line.strip())
+            if m:
+                found.append((log_path.stat().st_mtime, m.group(1), m.group(2)))
+    if not found:
+        return None
+    _, stage, message = max(found)
+    return stage, message
+
+
+def failed_row(drive_id: str, status: str, stage: str | None, message: str) -> dict:
+    """The summary row of a drive whose results are missing or whose upstream stage failed."""
+    return {"drive_id": drive_id, "status": status, "failed_stage": stage, "error": message}
+
+
+def summary_row(results_dir: str | Path, drive_id: str, *, partial: bool = False) -> dict:
+    """The headline numbers of one drive (missing keys are empty cells, missing files an error).
+
+    With ``partial`` (a run in which some job failed), a drive with a failed stage log or a
+    missing result gets a row with ``status`` ``failed`` or ``incomplete`` and the error instead
+    of numbers: its other files may be left from an earlier run and are not shown.
+    """
     folder = Path(results_dir) / drive_id
+    if partial:
+        failure = drive_failure(folder)
+        if failure is not None:
+            return failed_row(drive_id, "failed", *failure)
+        missing = [n for n in ("slip.json", "fit.json", "comparison.json", "report.html")
+                   if not (folder / n).is_file()]
+        if missing:
+            return failed_row(drive_id, "incomplete", None, f"missing {', '.join(missing)}")
     files = {name: _read(folder / name, drive=drive_id)
              for name in ("slip.json", "fit.json", "comparison.json")}
-    row: dict = {"drive_id": drive_id}
+    row: dict = {"drive_id": drive_id, "status": "ok", "failed_stage": None, "error": None}
     for col, (fname, key) in HEADLINE_COLUMNS.items():
         value = files[fname].get(key)
         row[col] = value if isinstance(value, (int, float, bool)) else np.nan
+    checks = drive_checks(folder, drive_id)
+    counts = count_by_severity(checks)
+    for sev in ("error", "warning", "info"):
+        row[f"checks_{sev}"] = counts[sev]
+    row["checks"] = " ".join(f"{c.name}({c.severity})" for c in sort_checks(checks))
     validation = _read(folder / "validation.json", drive=drive_id, required=False)
     for key in VALIDATION_KEYS:
         value = validation.get(key) if validation else None
@@ -70,10 +132,14 @@ def summary_row(results_dir: str | Path, drive_id: str) -> dict:
     return row
 
 
-def build_summary(results_dir: str | Path, drives: Sequence[str]) -> pd.DataFrame:
-    """One row per drive (sorted by id); validation columns dropped when no drive has truth."""
-    frame = pd.DataFrame([summary_row(results_dir, d) for d in sorted(drives)],
-                         columns=["drive_id", *HEADLINE_COLUMNS, *(f"validation_{k}" for k in VALIDATION_KEYS)])
+def build_summary(results_dir: str | Path, drives: Sequence[str], *, partial: bool = False) -> pd.DataFrame:
+    """One row per drive (sorted by id); validation columns dropped when no drive has truth,
+    ``failed_stage``/``error`` dropped when every drive is ``ok``."""
+    frame = pd.DataFrame([summary_row(results_dir, d, partial=partial) for d in sorted(drives)],
+                         columns=["drive_id", "status", "failed_stage", "error", *CHECK_COLUMNS,
+                                  *HEADLINE_COLUMNS, *(f"validation_{k}" for k in VALIDATION_KEYS)])
+    if (frame["status"] == "ok").all():
+        frame = frame.drop(columns=["failed_stage", "error"])
     val_cols = [c for c in frame.columns if c.startswith("validation_")]
     if frame[val_cols].isna().all().all():
         frame = frame.drop(columns=val_cols)
@@ -101,7 +167,7 @@ def study_figure(summary: pd.DataFrame) -> bytes:
     ax1.set_title("Slip and model error per drive")
     vals = np.r_[summary["displacement_difference_pct"].to_numpy(float),
                  summary["velocity_rel_diff_pct"].to_numpy(float), PAPER["displacement_difference_pct"], 0.0]
-    vals = vals[np.isfinite(vals)]
+    vals = vals[np.isfinite(vals)]  # the paper's values are always there
     span = vals.max() - vals.min()
     ax1.set_ylim(vals.min() - 0.05 * span, vals.max() + 0.45 * span)  # room for the legend on top
     ax1.legend(fontsize=9, loc="upper left")
@@ -122,6 +188,19 @@ def study_figure(summary: pd.DataFrame) -> bytes:
     return buf.getvalue()
 
 
+def failed_note(summary: pd.DataFrame) -> str:
+    """A warning paragraph naming the drives that failed (their pages may be stale: not linked)."""
+    bad = summary[summary["status"] != "ok"] if "status" in summary else summary.iloc[:0]
+    if bad.empty:
+        return ""
+    items = "".join(f"<li><b>{html.escape(str(r.drive_id))}</b>: {html.escape(str(r.status))}"
+                    + (f" in stage <code>{html.escape(str(r.failed_stage))}</code>"
+                       if isinstance(r.failed_stage, str) else "")
+                    + f" — {html.escape(str(r.error))}</li>" for r in bad.itertuples())
+    return (f'<p class="bad">{len(bad)} of {len(summary)} drives have no current results: their '
+            f"pages are not linked (any left from an earlier run would be stale).</p><ul>{items}</ul>\n")
+
+
 def build_study_html(summary: pd.DataFrame, figure_png: bytes) -> str:
     """The study page: the summary table with a link per drive, and the figure."""
     esc = html.escape
@@ -131,7 +210,8 @@ def build_study_html(summary: pd.DataFrame, figure_png: bytes) -> str:
     rows = []
     for rec in summary.to_dict(orient="records"):
         d = str(rec["drive_id"])
-        link = f'<a href="../{esc(d, quote=True)}/report.html">{esc(d)}</a>'
+        link = (f'<a href="../{esc(d, quote=True)}/report.html">{esc(d)}</a>'
+                if rec.get("status", "ok") == "ok" else f'<span class="bad">{esc(d)}</span>')
         cells = []
         for c in cols:
             v = rec[c]
@@ -149,6 +229,7 @@ def build_study_html(summary: pd.DataFrame, figure_png: bytes) -> str:
             "<p>Slip between wheels and tracked body, fitted effective torque, RK4 model vs measurement</p>"
             "</header>\n<main>\n"
             '<section><h2>Drives</h2><p class="note">Each drive id links to its report.</p>\n'
+            f"{failed_note(summary)}"
             f"{table}\n</section>\n"
             f'<section><h2>Across drives</h2><figure><img src="{png_data_uri(figure_png)}" '
             'alt="per-drive slip, model error and fitted torque"><figcaption>Left: distance difference '
@@ -163,10 +244,13 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--out-summary", required=True)
     parser.add_argument("--out-report", required=True)
     parser.add_argument("--drives", nargs="*", default=[])
+    parser.add_argument("--partial", action="store_true",
+                        help="after a failed run: mark drives with a failed stage or missing "
+                             "results instead of refusing (the workflow's onerror handler)")
     args = parser.parse_args(argv)
     if not args.drives:
         raise PipelineError("no drives given (expected --drives <id> ...)", drive=args.drive)
-    summary = build_summary(args.results_dir, args.drives)
+    summary = build_summary(args.results_dir, args.drives, partial=args.partial)
     page = build_study_html(summary, study_figure(summary))
     write_csv(args.out_summary, summary)
     with atomic_path(args.out_report) as tmp:

@@ -654,8 +654,10 @@ def tracked_speed(meta: Mapping, track: pd.DataFrame, *, window_s: float, polyor
 
 
 def main(argv: Sequence[str] | None = None) -> None:
+    from pipeline.checks import CheckParams, checks_json, log_checks
     from pipeline.config import read_yaml
     from pipeline.io import write_json
+    from pipeline.motion_checks import sync_checks
 
     parser = stage_parser(__doc__)
     parser.add_argument("--meta", required=True)
@@ -665,6 +667,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     args = parser.parse_args(argv)
     meta = read_yaml(Path(args.meta)) or {}
     result = sync_from_meta(meta)
+    extent = wheel_distance = None
     if result is None:
         p = SyncParams.from_config(args.params)
         track = pd.read_csv(args.track)
@@ -677,6 +680,10 @@ def main(argv: Sequence[str] | None = None) -> None:
                                                    window_s=p.smooth_window_s or 0.25,
                                                    polyorder=p.smooth_polyorder,
                                                    max_gap_s=p.smooth_max_gap_s)
+        if len(x_m):
+            extent = float(np.max(np.hypot(x_m - x_m[0], y_m - y_m[0])))
+        if "s_cmd_m" in commanded.columns:
+            wheel_distance = float(np.ptp(commanded["s_cmd_m"].to_numpy(float)))
         try:
             result = estimate_offset(
                 t_video, v_track, commanded["t_s"].to_numpy(float),
@@ -695,7 +702,12 @@ def main(argv: Sequence[str] | None = None) -> None:
             raise exc.with_context(drive=args.drive, file=args.meta) from None
     log.info("%s: offset %.4f s (%s, +- %.4f s)", args.drive, result.offset_s, result.method,
              result.uncertainty_s)
-    write_json(args.out_sync, result.to_json())
+    out = result.to_json()
+    out["checks"] = checks_json(found := sync_checks(
+        out, CheckParams.from_config(args.params.get("checks")), tracked_extent_m=extent,
+        wheel_distance_m=wheel_distance))
+    log_checks(log, found)
+    write_json(args.out_sync, out)
 
 
 if __name__ == "__main__":

@@ -195,6 +195,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--track", required=True)
     parser.add_argument("--sync", required=True)
     parser.add_argument("--out-trajectory", required=True)
+    parser.add_argument("--out-trajectory-json", help="trajectory.json: path length, peak speed "
+                        "and acceleration, and their checks against the robot's limits")
     args = parser.parse_args(argv)
     params = TrajectoryParams.from_config(args.params.get("trajectory"))
     meta = read_yaml_object(args.meta, drive=args.drive)
@@ -216,6 +218,19 @@ def main(argv: Sequence[str] | None = None) -> None:
     log.info("trajectory: %d samples, path %.3f m, max speed %.3f m/s", len(traj),
              float(traj["s_m"].iloc[-1]), float(traj["v_mps"].max()))
     write_csv(args.out_trajectory, traj[TRAJECTORY_COLUMNS])
+    if args.out_trajectory_json:
+        from pipeline.checks import CheckParams, checks_json, log_checks
+        from pipeline.io import write_json
+        from pipeline.motion_checks import trajectory_checks
+
+        summary, found = trajectory_checks(traj["v_mps"], traj["a_mps2"], traj["t_s"],
+                                           args.params.get("robot"),
+                                           CheckParams.from_config(args.params.get("checks")))
+        log_checks(log, found)
+        write_json(args.out_trajectory_json,
+                   {"samples": len(traj), "path_length_m": float(traj["s_m"].iloc[-1]),
+                    "duration_s": float(traj["t_s"].iloc[-1] - traj["t_s"].iloc[0]),
+                    **summary, "checks": checks_json(found)})
 
 
 if __name__ == "__main__":

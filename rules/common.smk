@@ -110,9 +110,9 @@ PLOTS = {
 
 def drive_targets(drive_id):
     d = DRIVES[drive_id]
-    names = ["track.csv", "trajectory.csv", "commanded.csv", "sync.json", "slip.csv", "slip.json",
-             "fit.json", "simulation.csv", "comparison.json", "prediction.csv", "prediction.json",
-             "report.html", "recording.rrd"]
+    names = ["track.csv", "track.json", "trajectory.csv", "trajectory.json", "commanded.csv",
+             "sync.json", "slip.csv", "slip.json", "fit.json", "simulation.csv", "comparison.json",
+             "prediction.csv", "prediction.json", "report.html", "recording.rrd"]
     names += [f"plots/{p}.png" for p in PLOTS]
     if d.tracker_file is not None:
         names.append("tracker_comparison.json")
@@ -129,6 +129,18 @@ def all_targets():
     return targets
 
 
+# Stage JSONs carrying `checks` (docs/formats.md), in stage order; track.json only with a video.
+CHECKS_FILES = ("track.json", "sync.json", "trajectory.json", "slip.json", "fit.json", "comparison.json")
+
+
+def checks_inputs(wildcards, upto="slip.json"):
+    """The drive's stage JSONs with checks, up to and including ``upto``."""
+    d = drive_of(wildcards)
+    names = CHECKS_FILES[: CHECKS_FILES.index(upto) + 1]
+    return [f"{RES}/{wildcards.drive}/{n}" for n in names
+            if n != "track.json" or getattr(d, "video", None) is not None]
+
+
 def optional_inputs(wildcards):
     d = drive_of(wildcards)
     extra = {}
@@ -136,6 +148,8 @@ def optional_inputs(wildcards):
         extra["validation"] = f"{RES}/{wildcards.drive}/validation.json"
     if d.tracker_file is not None:
         extra["tracker_comparison"] = f"{RES}/{wildcards.drive}/tracker_comparison.json"
+    if getattr(d, "video", None) is not None:
+        extra["track_json"] = f"{RES}/{wildcards.drive}/track.json"
     return extra
 
 
@@ -143,7 +157,7 @@ def optional_args(wildcards, input):
     """Shell arguments for the optional inputs, every path quoted (it goes into a shell command)."""
     return " ".join(
         f"--{k.replace('_', '-')} {shlex.quote(str(input[k]))}"
-        for k in ("validation", "tracker_comparison")
+        for k in ("validation", "tracker_comparison", "track_json")
         if k in input.keys()
     )
 
@@ -151,8 +165,11 @@ def optional_args(wildcards, input):
 def study_inputs(wildcards):
     files = {}
     for d in DRIVE_IDS:
-        for name in ("slip.json", "fit.json", "comparison.json", "report.html"):
+        for name in ("sync.json", "trajectory.json", "slip.json", "fit.json", "comparison.json",
+                     "report.html"):
             files[f"{d}/{name}"] = f"{RES}/{d}/{name}"
+        if getattr(DRIVES[d], "video", None) is not None:
+            files[f"{d}/track.json"] = f"{RES}/{d}/track.json"
         if DRIVES[d].truth_dir is not None:
             files[f"{d}/validation.json"] = f"{RES}/{d}/validation.json"
     return list(files.values())

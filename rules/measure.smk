@@ -8,8 +8,9 @@ rule track:
     output:
         track=out("track.csv"),
         tracker_text=out("track_tracker.txt"),
+        track_json=out("track.json"),
     params:
-        p=params_of("tracking"),
+        p=params_of("tracking", "checks", robot=True),
     log:
         log_of("track"),
     benchmark:
@@ -21,7 +22,8 @@ rule track:
     shell:
         "python -m pipeline.track --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} --video {input.video:q} "
-        "--out-track {output.track:q} --out-tracker-text {output.tracker_text:q} 2> {log:q}"
+        "--out-track {output.track:q} --out-tracker-text {output.tracker_text:q} "
+        "--out-track-json {output.track_json:q} 2> {log:q}"
 
 
 rule commanded:
@@ -54,7 +56,7 @@ rule sync:
     output:
         sync=out("sync.json"),
     params:
-        p=params_of("sync", "trajectory"),
+        p=params_of("sync", "trajectory", "checks"),
     log:
         log_of("sync"),
     benchmark:
@@ -76,8 +78,9 @@ rule trajectory:
         sync=rules.sync.output.sync,
     output:
         trajectory=out("trajectory.csv"),
+        trajectory_json=out("trajectory.json"),
     params:
-        p=params_of("trajectory"),
+        p=params_of("trajectory", "checks", robot=True),
     log:
         log_of("trajectory"),
     benchmark:
@@ -89,7 +92,8 @@ rule trajectory:
     shell:
         "python -m pipeline.trajectory --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} --track {input.track:q} --sync {input.sync:q} "
-        "--out-trajectory {output.trajectory:q} 2> {log:q}"
+        "--out-trajectory {output.trajectory:q} --out-trajectory-json {output.trajectory_json:q} "
+        "2> {log:q}"
 
 
 rule tracker_comparison:

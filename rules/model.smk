@@ -6,6 +6,7 @@ rule fit:
         trajectory=rules.trajectory.output.trajectory,
         commanded=rules.commanded.output.commanded,
         slip_csv=rules.slip.output.slip_csv,
+        checks=checks_inputs,
     output:
         fit=out("fit.json"),
     params:
@@ -21,7 +22,8 @@ rule fit:
     shell:
         "python -m pipeline.fit --drive {wildcards.drive} --params {params.p:q} "
         "--trajectory {input.trajectory:q} --commanded {input.commanded:q} "
-        "--slip-csv {input.slip_csv:q} --out-fit {output.fit:q} 2> {log:q}"
+        "--slip-csv {input.slip_csv:q} --checks-from {input.checks:q} "
+        "--out-fit {output.fit:q} 2> {log:q}"
 
 
 rule simulate:

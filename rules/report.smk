@@ -79,6 +79,7 @@ rule drive_report:
         slip_json=rules.slip.output.slip_json,
         fit=rules.fit.output.fit,
         comparison=rules.compare.output.comparison,
+        trajectory_json=rules.trajectory.output.trajectory_json,
     output:
         report=report(
             out("report.html"),
@@ -102,6 +103,7 @@ rule drive_report:
         "python -m pipeline.report --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} --plots-dir {params.plots_dir:q} --sync {input.sync:q} "
         "--slip-json {input.slip_json:q} --fit {input.fit:q} --comparison {input.comparison:q} "
+        "--trajectory-json {input.trajectory_json:q} "
         "{params.optional} --out-report {output.report:q} 2> {log:q}"
 
 
@@ -161,3 +163,16 @@ rule study:
         "python -m pipeline.study --drive study --results-dir {params.results_dir:q} "
         "--drives {params.drives:q} --out-summary {output.summary:q} "
         "--out-report {output.report:q} 2> {log:q}"
+
+
+# A drive failed (with --keep-going the others finished, the study rule did not run): the study page
+# still lists every drive, marking the failed ones with their error and never linking their pages
+# (anything left there from an earlier run would be stale).
+onerror:
+    import subprocess
+
+    if DRIVE_IDS and os.path.isdir(RES):
+        subprocess.run([sys.executable, "-m", "pipeline.study", "--drive", "study", "--partial",
+                        "--results-dir", RES, "--drives", *DRIVE_IDS,
+                        "--out-summary", f"{RES}/study/summary.csv",
+                        "--out-report", f"{RES}/study/report.html"], check=False)

@@ -9,7 +9,7 @@ rule slip:
         slip_csv=out("slip.csv"),
         slip_json=out("slip.json"),
     params:
-        p=params_of("slip"),
+        p=params_of("slip", "checks"),
     log:
         log_of("slip"),
     benchmark:

@@ -39,12 +39,12 @@ def test_bad_checks_are_refused(kwargs, word):
 
 
 def test_order_worst_first_then_stage():
-    fit = Check("fit_not_converged", "error", "m", "h")
+    fit = Check("cruise_slip_constant", "error", "m", "h")
     sync = Check("sync_uncertain", "warning", "m", "h")
     track = _lost("warning")
     info = Check("marker_jump", "info", "m", "h")
     assert [c.name for c in sort_checks([info, sync, fit, track])] == [
-        "fit_not_converged", "marker_lost_run", "sync_uncertain", "marker_jump"]
+        "cruise_slip_constant", "marker_lost_run", "sync_uncertain", "marker_jump"]
     assert worst([info, sync]) == "warning" and worst([]) is None
     assert count_by_severity([info, sync, fit, track]) == {"error": 1, "warning": 2, "info": 1}
 

@@ -167,7 +167,7 @@ def test_cli_given_offset(tmp_path):
         "correlation": None, "speed_gain": None, "slip_accel_coef_s": None, "n_samples": None,
         "slip_fit_offset_s": None, "slip_fit_uncertainty_s": None, "onset_offset_s": None,
         "onset_uncertainty_s": None, "edge_spread_s": None, "catch_up_s": None,
-        "warning": None}
+        "warning": None, "checks": []}
 
 
 def test_truth_simulator_drive():

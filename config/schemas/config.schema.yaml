@@ -33,6 +33,8 @@ properties:
         track_m: {type: number, exclusiveMinimum: 0, maximum: 100, description: distance between left and right wheel centres}
         body_length_m: {type: number, exclusiveMinimum: 0, maximum: 100, description: body length, used for the yaw inertia}
         body_width_m: {type: number, exclusiveMinimum: 0, maximum: 100, description: body width, used for the yaw inertia}
+        max_speed_mps: {type: number, exclusiveMinimum: 0, maximum: 100, description: "the robot's top speed; tracked speed far above it is a set-up error (check speed_beyond_limit); absent: not checked"}
+        max_accel_mps2: {type: number, exclusiveMinimum: 0, maximum: 1000, description: "the robot's largest acceleration (check acceleration_beyond_limit); default mu_longitudinal * 9.81 (friction limit of four driven wheels)"}
         yaw_inertia_kgm2: {type: number, exclusiveMinimum: 0, maximum: 10000000, description: yaw moment of inertia I_z; default from a uniform box}
         com_x_m: {type: number, minimum: -100, maximum: 100, default: 0.0, description: centre-of-mass offset forward of the geometric centre (static normal loads)}
         com_y_m: {type: number, minimum: -100, maximum: 100, default: 0.0, description: centre-of-mass offset left of the geometric centre (static normal loads)}
@@ -88,6 +90,23 @@ properties:
       min_phase_s: {type: number, minimum: 0, maximum: 3600, default: 0.2, description: phase segments shorter than this are merged into a neighbour}
       accel_window_s: {type: number, exclusiveMinimum: 0, maximum: 60, default: 0.2, description: window of the local quadratic fit giving d|v_cmd|/dt}
       track_accel_window_s: {type: number, exclusiveMinimum: 0, maximum: 60, default: 0.5, description: "window of the local quadratic fit giving dv_track/dt; cruise needs |dv_track/dt| below cruise_accel_mps2 too"}
+  checks:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: thresholds of the named checks written into the stage JSONs (docs/formats.md, Checks)
+    properties:
+      max_lost_run_s: {type: number, exclusiveMinimum: 0, maximum: 3600, default: 0.5, description: "the marker lost for longer than this in one run (s): check marker_lost_run"}
+      max_lost_fraction: {type: number, minimum: 0, maximum: 1, default: 0.2, description: "lost in more than this fraction of the frames: check marker_lost_fraction"}
+      jump_radii: {type: number, exclusiveMinimum: 0, maximum: 1000, default: 2.0, description: "a step between visible frames above this many marker radii per frame: check marker_jump"}
+      calibration_residual_px: {type: number, exclusiveMinimum: 0, maximum: 10000, default: 2.0, description: "RMS residual of the calibration points above this (px): check calibration_residual"}
+      speed_margin: {type: number, minimum: 0, maximum: 100, default: 0.25, description: "tracked speed above the robot's max_speed_mps by more than this fraction: check speed_beyond_limit"}
+      accel_margin: {type: number, minimum: 0, maximum: 100, default: 0.5, description: "tracked acceleration above max_accel_mps2 by more than this fraction: check acceleration_beyond_limit"}
+      static_fraction: {type: number, minimum: 0, maximum: 1, default: 0.2, description: "tracked path shorter than this fraction of the wheels' distance: check marker_static"}
+      sync_uncertainty_s: {type: number, exclusiveMinimum: 0, maximum: 3600, default: 0.05, description: "sync uncertainty above this (s): check sync_uncertain"}
+      cruise_slip: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.1, description: "|mean cruise slip ratio| above this (with the two below): check cruise_slip_constant"}
+      cruise_slip_spread: {type: number, exclusiveMinimum: 0, maximum: 100, default: 0.5, description: "the cruise slip's standard deviation below this fraction of its mean: constant"}
+      speed_gain_tolerance: {type: number, exclusiveMinimum: 0, maximum: 100, default: 0.1, description: "|cruise speed gain (v_track / v_cmd) - 1| above this"}
   fit:
     type: object
     additionalProperties: false
