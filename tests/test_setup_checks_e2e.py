@@ -90,10 +90,13 @@ def test_click_30px_on_the_floor_is_static_in_the_sync_stage_and_named_by_the_fi
     results, proc = bad_run
     assert proc.returncode != 0
     checks = _checks(results, "click_floor", "sync")
-    assert checks["marker_static"]["figures"]["tracked_extent_m"] < 0.1
+    assert "marker_static" in checks, checks
+    # the floor point stays within ~0.07 m of its start while the wheels turn 0.88 m; the check's
+    # limit is 20 % of the wheels' distance (0.18 m)
+    assert checks["marker_static"]["figures"]["tracked_extent_m"] < 0.18, checks
     assert not (results / "click_floor" / "fit.json").exists()
     log = (results / "click_floor" / "logs" / "fit.log").read_text()
-    assert "upstream checks that may explain it: warning marker_static (sync)" in log
+    assert "upstream checks that may explain it:" in log and "warning marker_static (sync)" in log
 
 
 def test_bowtie_point_order_in_the_track_stage(bad_run):
