@@ -1,5 +1,5 @@
 # slipstudy: test drives (video + wheel log) -> tracked motion, slip, fitted RK4 model, reports.
-# The data contract is SPEC.md; this file is only the table of contents.
+# The data contract is docs/formats.md; this file is only the table of contents.
 from snakemake.utils import min_version
 
 min_version("9.0")

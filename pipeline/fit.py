@@ -492,27 +492,36 @@ def fit_torque(trajectory: pd.DataFrame, slip: pd.DataFrame, robot: Mapping, mod
         diff_knots_t_s=knots[free_idx[d_idx]])
 
 
+def _time_grid(intervals, step_s: float = 5e-4) -> tuple[np.ndarray, np.ndarray]:
+    """Sample times over ``(a, b)`` intervals and their weights, each sample standing for an equal
+    share of its interval: averages over them are time averages (a 4 s phase counts 4x a 1 s one)."""
+    grids, weights = [], []
+    for a, b in intervals:
+        n = max(2, int(np.ceil((b - a) / step_s)) + 1)
+        grids.append(np.linspace(a, b, n))
+        weights.append(np.full(n, (b - a) / n if b > a else 1.0))
+    return np.concatenate(grids), np.concatenate(weights)
+
+
 def _torque_means(profile: mdl.TorqueProfile, segments, free_idx, n_free, n_par):
-    """Weights w with ``mean_torque = w @ theta`` (accelerate phases), the drive mean and the peak."""
-    tt = []
-    acc_t = []
-    for ph, a, b in segments:
-        grid = np.linspace(a, b, 201)
-        if ph != "rest":
-            tt.append(grid)
-        if ph == "accelerate":
-            acc_t.append(grid)
-    mean_side = lambda g: 0.5 * (np.mean(profile.at(g)[0]) + np.mean(profile.at(g)[1]))  # noqa: E731
-    drive_grid = np.concatenate(tt) if tt else np.array([profile.knots_t_s[0]])
-    mean_drive = float(mean_side(drive_grid))
+    """Weights w with ``mean_torque = w @ theta`` (time average over the accelerate phases), the
+    time average over every non-rest phase and the peak."""
+    moving = [(a, b) for ph, a, b in segments if ph != "rest"]
+    accel = [(a, b) for ph, a, b in segments if ph == "accelerate"]
+    if moving:
+        drive_grid, drive_w = _time_grid(moving)
+    else:
+        drive_grid, drive_w = np.array([profile.knots_t_s[0]]), np.ones(1)
     tl, tr = profile.at(drive_grid)
+    mean_drive = float(np.sum(drive_w * 0.5 * (tl + tr)) / np.sum(drive_w))
     peak = float(np.max(np.abs(np.concatenate([tl, tr]))))
-    if not acc_t:
+    if not accel:
         return None, mean_drive, peak
-    g = np.concatenate(acc_t)
-    # interpolation weights of each free knot, averaged over the grid
+    g, gw = _time_grid(accel)
+    # interpolation weights of each free knot, time-averaged over the accelerate phases
     K = profile.knots_t_s.size
-    basis = np.array([np.interp(g, profile.knots_t_s, np.eye(K)[k]) for k in range(K)]).mean(axis=1)
+    basis = np.array([np.sum(gw * np.interp(g, profile.knots_t_s, np.eye(K)[k])) / np.sum(gw)
+                      for k in range(K)])
     w = np.zeros(n_par)
     w[:n_free] = basis[free_idx]
     return w, mean_drive, peak
