@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-from-lock
 
-.PHONY: study test bench venv lint clean examples
+.PHONY: study test test-slurm bench venv lint clean examples
 
 venv: $(STAMP)
 
@@ -21,6 +21,11 @@ study: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest
+
+# The workflow on a real (single-node, localhost) SLURM cluster, compared with a local run; installs
+# Debian's slurm-wlm + munge when missing (root). Opt-in: not part of `make test`.
+test-slurm: $(STAMP)
+	SLIPSTUDY_SLURM_TEST=1 $(PY) -m pytest -s -q tests/test_slurm.py
 
 bench: $(STAMP)
 	$(PY) -m pipeline.bench
