@@ -33,7 +33,9 @@ HEADLINES = (
     ("slip", "displacement_difference_pct", "wheel vs tracked distance at the end", "paper: 6.58 %"),
     ("slip", "velocity_difference_pct", "wheel vs tracked speed, cruise", "paper: < 1 %"),
     ("fit", "mean_torque_total_Nm", "mean fitted effective torque, all four wheels", "paper: 0.133 N·m"),
-    ("comparison", "velocity_rel_diff_pct", "simulated vs tracked speed (RMS / max)", "paper: < 1 %"),
+    # the paper's < 1 % is wheels vs tracked in cruise (the card above), not a model error
+    ("comparison", "velocity_rel_diff_pct", "simulated vs tracked speed (RMS / max)",
+     "no paper value (its < 1 % is wheels vs tracked, above)"),
     ("comparison", "position_rmse_m", "simulated vs tracked position RMSE", None),
 )
 
