@@ -43,12 +43,14 @@ def test_paper_straight_from_truth_meets_the_goal():
     res = F.fit_torque(traj, slip, robot, model, F.FitSettings.from_params(cfg["fit"], model))
     fit = json.loads(json.dumps(res.to_json(), default=lambda o: o.tolist()))
     cmp_ = C.compare(S.simulate_drive(fit, traj["t_s"].to_numpy(), robot, model), traj)
-    # Issue 6 goal: <= 2 % (the paper claims < 1 %). Measured on the re-tuned drive (start-up spin
-    # on a slippery floor, which the paper's Coulomb model cannot show as slip): 1.95 %.
-    assert cmp_["velocity_rel_diff_pct"] < 2.0
-    assert cmp_["displacement_rel_diff_pct"] < 0.5      # measured 0.007 %
-    assert cmp_["position_rmse_m"] < 0.01               # measured 1.8 mm
-    # The effective torque (excess over resistance, all four wheels) is well determined. On this
-    # floor it is 0.087 N m, below Table 1's 0.133 N m: the body's acceleration is friction-limited.
-    assert 0.03 < fit["mean_torque_total_Nm"] < 0.2
-    assert np.isfinite(fit["mean_torque_total_stderr_Nm"]) and fit["mean_torque_total_stderr_Nm"] < 0.005
+    # Bounds at about twice the figures measured on the example drive as generated now (the model
+    # from the truth track; raw/paper_straight after the click-noise regeneration):
+    # velocity 0.38 %, distance 0.011 %, position 0.69 mm, torque 0.1176 +- 0.0001 N m (4 wheels).
+    # Issue 6's goal (<= 2 %) and the paper's 0.133 N m are not what this test guards.
+    assert cmp_["velocity_rel_diff_pct"] < 0.8
+    assert cmp_["displacement_rel_diff_pct"] < 0.025
+    assert cmp_["position_rmse_m"] < 0.0015
+    # the effective torque (excess over resistance, all four wheels): +-2 % (0.0024 N m), about
+    # the pipeline fit's standard error of +-0.002 N m on this drive; its own stderr is 1e-4
+    assert 0.1152 < fit["mean_torque_total_Nm"] < 0.1200
+    assert np.isfinite(fit["mean_torque_total_stderr_Nm"]) and fit["mean_torque_total_stderr_Nm"] < 0.0002

@@ -1,7 +1,7 @@
 """The tracker on real footage in ../shared/real (skipped when absent).
 
 * BallToss.trz: Tracker's example project, a ball hand-marked in frames 2-12. We start from
-  the mark at frame 2 (as a user's click) and compare with the marks (goal: RMSE <= 1.5 px).
+  the mark at frame 2 (as a user's click) and compare with the marks of frames 3-12.
 * pendulum_film1_vga.mp4: a swinging globe-patterned bob, 1535 frames at 59.9 fps. The bob
   centre in frame 0 was read off a saved frame: (214.5, 112.5) px, radius ~29 px. Goals:
   no lost frame; the swing period constant over the film (periods between upward crossings
@@ -29,11 +29,14 @@ def test_balltoss_against_tracker_hand_marks(tmp_path):
     marks = read_tracker_project(BALLTOSS).tracks["ball"]
     start = marks[marks.frame == 2].iloc[0]
     track = track_video(video, Marker(2, start.u_px, start.v_px, 5.0), TrackingParams())
-    res = compare_with_marks(track, marks[(marks.frame >= 2) & (marks.frame <= 12)])
+    # frame 2 is where the click is (Tracker's own mark): scoring it would score the click against
+    # itself, so frames 3-12 are scored
+    res = compare_with_marks(track, marks[(marks.frame >= 3) & (marks.frame <= 12)])
     print(f"BallToss: RMSE {res['rmse_px']:.3f} px, max {res['max_error_px']:.3f} px over "
           f"{res['n_frames']} frames")
-    assert res["n_frames"] == 11
-    assert res["rmse_px"] <= 1.5
+    assert res["n_frames"] == 10
+    # measured 0.66 px RMS (tracking.centre: mark, the default); the bound is twice that
+    assert res["rmse_px"] <= 1.3
 
 
 def _periods(t, u):
@@ -56,4 +59,5 @@ def test_pendulum_no_lost_frames_and_steady_period():
     print(f"pendulum: {len(p)} periods, mean {p.mean():.4f} s, std {1000 * p.std(ddof=1):.1f} ms, "
           f"range {1000 * np.ptp(p):.1f} ms")
     assert len(p) >= 20
+    # measured 6.3 ms (24 periods of 1.025 s); 1 % of the period (10.2 ms) is 1.6 times that
     assert p.std(ddof=1) < 0.01 * p.mean()
