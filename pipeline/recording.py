@@ -225,8 +225,9 @@ def log_series(rec: rr.RecordingStream, data: DriveRecordingData) -> list[str]:
     add("series/torque/right", t_torque, course["torque_right_Nm"], "right torque [N·m]", COLOURS["right"], 2)
     paper = data.robot.get("effective_torque_Nm")
     if paper is not None:
-        add("series/torque/paper", t_torque[[0, -1]], [float(paper)] * 2,
-            f"paper {float(paper):.3f} N·m", COLOURS["paper"], 1)
+        # Table 1's effective torque is the robot's total; the series are per wheel (as Fig. 10)
+        add("series/torque/paper", t_torque[[0, -1]], [float(paper) / 4] * 2,
+            f"paper {float(paper):.3f} N·m / 4 wheels", COLOURS["paper"], 1)
     for w in WHEELS:
         add(f"series/forces/{w}", sim["t_s"], sim[f"Fx_{w}_N"], f"Fx {w} [N]", COLOURS[w])
     tr = data.track
