@@ -26,7 +26,9 @@ try:
     check_directories(config["raw_dir"], config["results_dir"])
     DRIVES = discover_drives(Path(config["raw_dir"]), robots=config["robots"])
 except PipelineError as exc:
-    raise WorkflowError(exc.describe()) from None
+    # the user's mistake, not the workflow's: one message, no Snakemake traceback around it
+    print(f"slipstudy error: {exc.describe()}", file=sys.stderr)
+    sys.exit(1)
 
 RAW = config["raw_dir"]
 RES = config["results_dir"]

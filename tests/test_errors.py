@@ -120,6 +120,9 @@ def test_metadata_faults_refuse_the_run_before_any_job(tmp_path):
     for name, (_, words) in METADATA_FAULTS.items():
         assert words in text, f"{name}: {words!r} not in\n{text}"
     assert f"{len(METADATA_FAULTS)} metadata problem(s)" in text
+    # the user's mistake in one message, without Snakemake's traceback around it
+    assert "slipstudy error:" in text
+    assert "Traceback" not in text and "WorkflowError" not in text and 'File "' not in text
     assert not results.exists(), "a job ran although the metadata was refused"
     assert tree_checksums(raw) == before
 
