@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-from-lock
 
-.PHONY: study test test-slurm bench venv lint clean examples
+.PHONY: study test test-slurm bench venv lint clean examples docs
 
 venv: $(STAMP)
 
@@ -26,6 +26,12 @@ test: $(STAMP)
 # Debian's slurm-wlm + munge when missing (root). Opt-in: not part of `make test`.
 test-slurm: $(STAMP)
 	SLIPSTUDY_SLURM_TEST=1 $(PY) -m pytest -s -q tests/test_slurm.py
+
+# Write every measured table/figure of README.md and docs/*.md (between their `generated` markers)
+# from the example study's results (tests/test_docs.py fails when the committed text differs).
+docs: $(STAMP)
+	$(VENV)/bin/snakemake
+	$(PY) -m pipeline.docs --results-dir results --raw-dir raw
 
 bench: $(STAMP)
 	$(PY) -m pipeline.bench

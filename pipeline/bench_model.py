@@ -94,9 +94,12 @@ def run() -> list[dict]:
         {"name": "scipy_rk45_realtime_factor", "value": rtf_scipy, "unit": "x real time",
          "note": f"solve_ivp RK45 (rtol {RK45_RTOL}, atol {RK45_ATOL}, max_step {max_step:.3g} s) on the "
                  f"pure numpy RHS, {nfev_scipy} RHS evaluations"},
-        {"name": "rk4_vs_scipy_rk45_speedup", "value": rtf_rk4 / rtf_scipy, "unit": "ratio"},
+        {"name": "rk4_vs_scipy_rk45_speedup", "value": rtf_rk4 / rtf_scipy, "unit": "ratio",
+         "note": "compiled RK4 against RK45 on the plain-numpy RHS: integrator and compilation together"},
         {"name": "scipy_rk45_compiled_rhs_realtime_factor", "value": RUN_TIME_S / wall_scipy_nb,
          "unit": "x real time", "note": "solve_ivp RK45 calling the numba RHS"},
+        {"name": "rk4_vs_scipy_rk45_same_rhs_speedup", "value": wall_scipy_nb / wall_rk4, "unit": "ratio",
+         "note": "compiled RK4 against RK45 on the same compiled RHS: the integrators alone"},
         {"name": "rk4_batch_realtime_factor", "value": nb * RUN_TIME_S / wall_batch, "unit": "x real time",
          "note": f"{nb} parameter sets in one compiled call (the fit's Jacobian)"},
         {"name": "rk4_compile_s", "value": compile_s, "unit": "s",

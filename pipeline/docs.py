@@ -1,0 +1,228 @@
+"""Write the measured figures of README.md and docs/*.md from ``results/`` (``make docs``).
+
+Numbers in the documentation are generated, not typed: each measured table or sentence sits
+between two markers,
+
+    <!-- generated: example_drives -->
+    ...
+    <!-- end generated -->
+
+and this module rewrites what is between them from the study's results (and the drives'
+``truth/`` folders and the config). ``--check`` writes nothing and exits 1 naming every block
+whose committed text differs from what the results give (the CI test runs it on the example
+drives). Every block names the settings its figures were made with.
+
+``python -m pipeline.docs --results-dir results [--raw-dir raw] [--check] [FILE ...]``
+"""
+from __future__ import annotations
+
+import argparse
+import difflib
+import json
+import re
+import sys
+from pathlib import Path
+from typing import Callable, Mapping, Sequence
+
+REPO = Path(__file__).resolve().parent.parent
+BLOCK = re.compile(r"(<!-- generated: (?P<name>[a-z0-9_]+) -->\n)(?P<body>.*?)(<!-- end generated -->)",
+                   re.S)
+DEFAULT_FILES = ("README.md", "docs/*.md")
+
+
+class Sources:
+    """What the generators read: per-drive result JSONs, truth.json, the validated config."""
+
+    def __init__(self, results_dir: Path, raw_dir: Path, config: Mapping):
+        self.results_dir, self.raw_dir, self.config = Path(results_dir), Path(raw_dir), config
+
+    def drives(self) -> list[str]:
+        """Drive ids with a result folder holding comparison.json (finished drives), sorted."""
+        return sorted(p.parent.name for p in self.results_dir.glob("*/comparison.json"))
+
+    def json(self, drive: str, name: str) -> dict | None:
+        path = self.results_dir / drive / name
+        return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
+
+    def truth(self, drive: str) -> dict | None:
+        path = self.raw_dir / drive / "truth" / "truth.json"
+        return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
+
+
+def _num(value, digits: int = 2, unit: str = "", signed: bool = False) -> str:
+    if value is None:
+        return "—"
+    text = f"{value:+.{digits}f}" if signed else f"{value:.{digits}f}"
+    text = text.replace("-", "−")
+    return f"{text} {unit}".rstrip() if unit else text
+
+
+def settings_line(cfg: Mapping) -> str:
+    """The settings the study's figures depend on most, as one sentence."""
+    t, f, m, tr = cfg["tracking"], cfg["fit"], cfg["model"], cfg["trajectory"]
+    return (f"Settings: `config/config.yaml` as committed — `tracking.centre: {t.get('centre', 'click')}`, "
+            f"`tracking.lk_model: {t['lk_model']}`, `trajectory.savgol_window_s: {tr['savgol_window_s']}`, "
+            f"`fit.knots_per_phase: {f['knots_per_phase']}`, `fit.sides: {f['sides']}`, "
+            f"`model.rk4_step_s: {m['rk4_step_s']}`.")
+
+
+def example_drives(src: Sources) -> str:
+    """README: per example drive, the pipeline's figures against the drive's truth."""
+    rows = ["| drive | track RMSE | lost frames | sync error | displacement diff. (truth) | "
+            "velocity diff. cruise (truth) | model speed error / distance error | model position RMSE "
+            "| fitted torque, 4 wheels | checks |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for d in src.drives():
+        val = src.json(d, "validation.json") or {}
+        slip, cmp_, fit = (src.json(d, n) or {} for n in ("slip.json", "comparison.json", "fit.json"))
+        track = src.json(d, "track.json") or {}
+        truth = val.get("truth") or src.truth(d) or {}
+        checks = [c for n in ("track.json", "sync.json", "trajectory.json", "slip.json", "fit.json",
+                              "comparison.json") for c in (src.json(d, n) or {}).get("checks", [])]
+        names = ", ".join(f"`{c['name']}` ({c['severity']})" for c in checks) or "none"
+        sync_ms = val.get("sync_error_s")
+        rows.append(
+            f"| `{d}` | {_num(val.get('track_rmse_px'), 3, 'px')} | {track.get('lost_frames', '—')} "
+            f"| {_num(None if sync_ms is None else 1000 * sync_ms, 1, 'ms', signed=True)} "
+            f"| {_num(slip.get('displacement_difference_pct'), 2, '%')} "
+            f"({_num(truth.get('displacement_difference_pct'), 2, '%')}) "
+            f"| {_num(slip.get('velocity_difference_pct'), 2, '%')} "
+            f"({_num(truth.get('velocity_difference_pct'), 2, '%')}) "
+            f"| {_num(cmp_.get('velocity_rel_diff_pct'), 2, '%')} / "
+            f"{_num(cmp_.get('displacement_rel_diff_pct'), 2, '%')} "
+            f"| {_num(None if cmp_.get('position_rmse_m') is None else 1000 * cmp_['position_rmse_m'], 1, 'mm')} "
+            f"| {_num(fit.get('mean_torque_total_Nm'), 3)} ± {_num(fit.get('mean_torque_total_stderr_Nm'), 3, 'N·m')} "
+            f"| {names} |")
+    notes = ["",
+             "Sync error: estimated minus true clock offset. Model speed error: RMS(v_sim − v_track) / "
+             "max v_track (`velocity_rel_diff_pct`), a fit residual with no counterpart in the paper; "
+             "the paper's \"< 1 % in velocity\" is the wheels-vs-tracked column before it. Fitted torque: "
+             "`mean_torque_total_Nm`, the time average over the accelerate phases summed over the four "
+             "wheels, ± its standard error; the paper's Table 1 gives 0.133 N·m for the robot's total.",
+             "", settings_line(src.config)]
+    return "\n".join(rows + notes) + "\n"
+
+
+def tracker_marks(src: Sources) -> str:
+    """README: our track against the simulated Tracker hand marks."""
+    out = []
+    for d in src.drives():
+        tc = src.json(d, "tracker_comparison.json")
+        if tc:
+            out.append(f"`{d}`: `tracker_comparison.json` puts our track {_num(tc.get('rmse_px'), 2, 'px')} "
+                       f"RMS from Tracker's marks over {tc.get('n_frames')} marks "
+                       f"(max {_num(tc.get('max_error_px'), 2, 'px')}).")
+    return ("\n".join(out) or "No example drive has a Tracker file.") + "\n"
+
+
+def truth_vs_measured(src: Sources) -> str:
+    """docs/synth.md: the pipeline's figures against each drive's truth."""
+    drives = [d for d in src.drives() if src.json(d, "validation.json")]
+    head = "| figure | " + " | ".join(f"`{d}` truth | measured" for d in drives) + " |"
+    rule = "| --- |" + " --- | --- |" * len(drives)
+    rows = [head, rule]
+
+    def row(label, truth_of, measured_of):
+        cells = []
+        for d in drives:
+            val = src.json(d, "validation.json") or {}
+            cells += [truth_of(d, val), measured_of(d, val)]
+        rows.append(f"| {label} | " + " | ".join(cells) + " |")
+
+    t = lambda key: (lambda d, v: _num((v.get("truth") or {}).get(key), 2, "%"))  # noqa: E731
+    e = lambda key: (lambda d, v: _num((v.get("estimated") or {}).get(key), 2, "%"))  # noqa: E731
+    blank = lambda d, v: ""  # noqa: E731
+    row("displacement difference", t("displacement_difference_pct"), e("displacement_difference_pct"))
+    row("velocity difference (cruise)", t("velocity_difference_pct"), e("velocity_difference_pct"))
+    row("clock offset error (`sync_error_s`)", blank,
+        lambda d, v: _num(None if v.get("sync_error_s") is None else 1000 * v["sync_error_s"], 1, "ms",
+                          signed=True))
+    row("track RMSE", blank, lambda d, v: _num(v.get("track_rmse_px"), 3, "px"))
+    row("position RMSE (frame-matched)", blank,
+        lambda d, v: _num(None if v.get("position_rmse_frame_matched_m") is None
+                          else 1000 * v["position_rmse_frame_matched_m"], 1, "mm"))
+    return "\n".join(rows) + "\n\n" + settings_line(src.config) + "\n"
+
+
+def model_fits(src: Sources) -> str:
+    """docs/model.md: the fitted model of every drive, from its pipeline track."""
+    rows = ["| drive | velocity_rel_diff_pct | displacement_rel_diff_pct | position_rmse_m | "
+            "mean torque per wheel (accelerate) | ×4 wheels | knots | converged |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for d in src.drives():
+        cmp_, fit = src.json(d, "comparison.json") or {}, src.json(d, "fit.json") or {}
+        rows.append(f"| {d} | {_num(cmp_.get('velocity_rel_diff_pct'), 2)} "
+                    f"| {_num(cmp_.get('displacement_rel_diff_pct'), 3)} "
+                    f"| {_num(cmp_.get('position_rmse_m'), 4)} "
+                    f"| {_num(fit.get('mean_torque_Nm'), 4)} ± {_num(fit.get('mean_torque_stderr_Nm'), 4, 'N·m')} "
+                    f"| {_num(fit.get('mean_torque_total_Nm'), 3)} ± "
+                    f"{_num(fit.get('mean_torque_total_stderr_Nm'), 3, 'N·m')} "
+                    f"| {len(fit.get('knots_t_s') or [])} | {'yes' if fit.get('converged') else 'no'} |")
+    return "\n".join(rows) + "\n\n" + settings_line(src.config) + "\n"
+
+
+GENERATORS: dict[str, Callable[[Sources], str]] = {
+    "example_drives": example_drives,
+    "tracker_marks": tracker_marks,
+    "truth_vs_measured": truth_vs_measured,
+    "model_fits": model_fits,
+}
+
+
+def render(text: str, src: Sources, *, file: str = "") -> str:
+    """``text`` with every generated block rewritten."""
+    def repl(m: re.Match) -> str:
+        name = m.group("name")
+        if name not in GENERATORS:
+            raise SystemExit(f"{file}: unknown generated block '{name}' (known: {', '.join(GENERATORS)})")
+        return m.group(1) + GENERATORS[name](src) + m.group(4)
+
+    return BLOCK.sub(repl, text)
+
+
+def doc_files(patterns: Sequence[str], root: Path = REPO) -> list[Path]:
+    files = []
+    for pat in patterns:
+        files += sorted(root.glob(pat)) if any(ch in pat for ch in "*?[") else [root / pat]
+    return files
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from pipeline.config import read_yaml, validate_config
+
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("files", nargs="*", default=list(DEFAULT_FILES))
+    parser.add_argument("--results-dir", default="results")
+    parser.add_argument("--raw-dir", default="raw")
+    parser.add_argument("--config", default=str(REPO / "config" / "config.yaml"))
+    parser.add_argument("--check", action="store_true",
+                        help="write nothing; exit 1 if any generated block differs from the results")
+    args = parser.parse_args(argv)
+    results = Path(args.results_dir)
+    if not any(results.glob("*/comparison.json")):
+        print(f"slipstudy docs error: no finished drive in {results} (run `make study` first)",
+              file=sys.stderr)
+        return 1
+    src = Sources(results, Path(args.raw_dir), validate_config(read_yaml(Path(args.config))))
+    stale = []
+    for path in doc_files(args.files):
+        old = path.read_text(encoding="utf-8")
+        new = render(old, src, file=str(path))
+        if new == old:
+            continue
+        if args.check:
+            stale.append(path)
+            sys.stdout.writelines(difflib.unified_diff(old.splitlines(True), new.splitlines(True),
+                                                       f"{path} (committed)", f"{path} (from results)", n=0))
+        else:
+            path.write_text(new, encoding="utf-8")
+            print(f"docs: rewrote {path}")
+    if stale:
+        print(f"slipstudy docs error: {len(stale)} file(s) differ from what {results} gives: "
+              f"{', '.join(map(str, stale))}; run `make docs`", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

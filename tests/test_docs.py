@@ -1,0 +1,101 @@
+"""``make docs`` (pipeline.docs): generated blocks in README.md and docs/*.md.
+
+The unit tests rewrite blocks from made-up results; the slow test runs the example study once
+(only the stages the documentation reads: no figures, pages or recordings) and fails when the
+committed documentation differs from what the example drives give.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pipeline.docs import GENERATORS, main, render, Sources
+from tests.conftest import REPO, SNAKEMAKE, snakemake_env
+
+CONFIG = {"tracking": {"centre": "mark", "lk_model": "affine"}, "trajectory": {"savgol_window_s": 0.25},
+          "fit": {"knots_per_phase": 2, "sides": "auto"}, "model": {"rk4_step_s": 0.001}}
+
+
+def _results(tmp: Path, torque: float) -> Path:
+    d = tmp / "results" / "d1"
+    d.mkdir(parents=True)
+    (d / "comparison.json").write_text(json.dumps({"velocity_rel_diff_pct": 0.5,
+                                                   "displacement_rel_diff_pct": 0.01,
+                                                   "position_rmse_m": 0.004, "checks": []}))
+    (d / "fit.json").write_text(json.dumps({"mean_torque_Nm": torque / 4, "mean_torque_stderr_Nm": 0.0005,
+                                            "mean_torque_total_Nm": torque,
+                                            "mean_torque_total_stderr_Nm": 0.002, "knots_t_s": [1, 2],
+                                            "converged": True, "checks": []}))
+    (d / "slip.json").write_text(json.dumps({"displacement_difference_pct": 6.47, "checks": [
+        {"name": "cruise_slip_constant", "severity": "warning", "stage": "slip", "message": "m", "hint": "h"}]}))
+    return tmp / "results"
+
+
+def test_blocks_are_rewritten_from_results(tmp_path):
+    src = Sources(_results(tmp_path, 0.117), tmp_path / "raw", CONFIG)
+    text = ("intro\n<!-- generated: model_fits -->\nstale 0.132\n<!-- end generated -->\nafter\n"
+            "<!-- generated: example_drives -->\n<!-- end generated -->\n")
+    out = render(text, src)
+    assert out.startswith("intro\n<!-- generated: model_fits -->\n| drive |")
+    assert "0.132" not in out and "| d1 |" in out and "0.117 ± 0.002 N·m" in out
+    assert "`cruise_slip_constant` (warning)" in out            # the checks column
+    assert "`tracking.lk_model: affine`" in out                 # every block names its settings
+    assert render(out, src) == out                               # idempotent
+    with pytest.raises(SystemExit, match="unknown generated block 'nope'"):
+        render("<!-- generated: nope -->\n<!-- end generated -->", src, file="x.md")
+
+
+def test_check_fails_on_stale_text_and_passes_after_writing(tmp_path, capsys):
+    results = _results(tmp_path, 0.117)
+    doc = tmp_path / "doc.md"
+    doc.write_text("<!-- generated: model_fits -->\n| old | table |\n<!-- end generated -->\n")
+    args = [str(doc), "--results-dir", str(results), "--raw-dir", str(tmp_path / "raw")]
+    assert main(args + ["--check"]) == 1
+    assert "| old | table |" in doc.read_text()                   # --check writes nothing
+    assert "differ from what" in capsys.readouterr().err
+    assert main(args) == 0
+    assert main(args + ["--check"]) == 0
+
+
+def test_every_block_in_the_docs_is_known():
+    import re
+
+    for path in [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]:
+        for name in re.findall(r"<!-- generated: ([a-z0-9_]+) -->", path.read_text(encoding="utf-8")):
+            assert name in GENERATORS, (path, name)
+
+
+DOC_INPUTS = ("track.json", "sync.json", "trajectory.json", "slip.json", "fit.json", "comparison.json")
+
+
+@pytest.mark.slow
+def test_committed_docs_match_the_example_drives(tmp_path_factory):
+    """The CI check: what `make docs` would write from the example drives is what is committed."""
+    from pipeline.config import read_yaml, validate_config
+    from pipeline.drives import discover_drives
+
+    cfg = validate_config(read_yaml(REPO / "config" / "config.yaml"))
+    drives = discover_drives(REPO / "raw", robots=cfg["robots"])
+    if not drives:
+        pytest.skip("no example drives in raw/")
+    results = tmp_path_factory.mktemp("docs") / "results"
+    targets = []
+    for d, drive in drives.items():
+        names = list(DOC_INPUTS)
+        if drive.truth_dir is not None:
+            names.append("validation.json")
+        if drive.tracker_file is not None:
+            names.append("tracker_comparison.json")
+        targets += [str(results / d / n) for n in names]
+    proc = subprocess.run([SNAKEMAKE, *targets, "--cores", "2", "--config", f"results_dir={results}"],
+                          cwd=REPO, capture_output=True, text=True, env=snakemake_env(), timeout=1800)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    check = subprocess.run([sys.executable, "-m", "pipeline.docs", "--check", "--results-dir",
+                            str(results), "--raw-dir", str(REPO / "raw")], cwd=REPO,
+                           capture_output=True, text=True)
+    assert check.returncode == 0, ("README.md/docs differ from the example drives' results; run "
+                                   "`make docs`:\n" + check.stdout[-4000:] + check.stderr)
