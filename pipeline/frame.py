@@ -77,6 +77,20 @@ def draw_grid(bgr: np.ndarray, step_px: int) -> np.ndarray:
     return out
 
 
+def inside_raw(out: Path, video: Path) -> Path | None:
+    """The drives folder ``out`` would land in, or None: the repository's ``raw/``, or the folder
+    holding the video's drive (a folder with a ``drive.yaml``)."""
+    out = out.resolve()
+    roots = [Path(__file__).resolve().parent.parent / "raw"]
+    drive = next((p for p in Path(video).resolve().parents if (p / "drive.yaml").is_file()), None)
+    if drive is not None:
+        roots.append(drive.parent)
+    for root in roots:
+        if out == root or root in out.parents:
+            return root
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("video", type=Path)
@@ -84,9 +98,18 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, required=True, help="PNG to write (outside raw/)")
     parser.add_argument("--grid", type=int, default=50, help="grid spacing in pixels")
     args = parser.parse_args(argv)
+    raw = inside_raw(args.out, args.video)
+    if raw is not None:
+        raise SystemExit(f"--out {args.out}: inside the drives folder {raw}, which nothing may write "
+                         f"into; write the PNG elsewhere (e.g. --out /tmp/frame{args.frame}.png)")
+    from pipeline.video import probe_video
+
+    info = probe_video(args.video)
     frame = read_frame(args.video, args.frame)
     h, w = frame.shape[:2]
-    print(f"{args.video}: frame {args.frame}, {w} x {h} px")
+    print(f"{args.video}: {info.n_frames} frames at {info.fps:.3f} frames/s "
+          f"({info.n_frames / info.fps:.2f} s; the container's timestamps, video.fps in drive.yaml "
+          f"overrides them); frame {args.frame}, {w} x {h} px")
     for u, v, r in marker_candidates(frame)[:5]:
         print(f"  marker candidate: center_px: [{u:.1f}, {v:.1f}]  radius_px: {r:.0f}")
     cv2.imwrite(str(args.out), draw_grid(frame, args.grid))

@@ -32,6 +32,16 @@ def test_cli_writes_a_grid_png(tmp_path):
                            "--frame", "0", "--out", str(out)], cwd=REPO, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert "640 x 480 px" in proc.stdout and "marker candidate: center_px:" in proc.stdout
+    assert " frames at " in proc.stdout and " frames/s (" in proc.stdout   # count, rate, duration
     assert out.stat().st_size > 10_000
     grid = draw_grid(np.zeros((100, 100, 3), np.uint8), 50)
     assert grid[:, 50].any() and grid[50, :].any()
+
+
+def test_cli_refuses_to_write_into_raw(tmp_path):
+    video = REPO / "raw" / "paper_straight" / "video.mp4"
+    for out in (REPO / "raw" / "paper_straight" / "f.png", REPO / "raw" / "f.png"):
+        proc = subprocess.run([sys.executable, "-m", "pipeline.frame", str(video), "--out", str(out)],
+                              cwd=REPO, capture_output=True, text=True)
+        assert proc.returncode != 0 and "nothing may write" in proc.stderr
+        assert not out.exists()
