@@ -176,3 +176,19 @@ onerror:
                         "--results-dir", RES, "--drives", *DRIVE_IDS,
                         "--out-summary", f"{RES}/study/summary.csv",
                         "--out-report", f"{RES}/study/report.html"], check=False)
+
+
+# One target per drive that builds all of it (figures, page, recording, checks):
+# `snakemake results/<drive>/outputs.txt` (the file lists the drive's outputs).
+rule drive_outputs:
+    input:
+        lambda wc: [t for t in drive_targets(wc.drive) if not t.endswith("/outputs.txt")],
+    output:
+        listing=out("outputs.txt"),
+    localrule: True
+    run:
+        from pipeline.io import atomic_path
+
+        with atomic_path(output.listing) as tmp:
+            tmp.write_text("".join(f"{os.path.relpath(p, os.path.dirname(output.listing))}\n"
+                                   for p in sorted(input)), encoding="utf-8")
