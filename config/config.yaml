@@ -40,6 +40,18 @@ tracking:
   far_match_score: 0.95       # ...unless it scores at least this
   centre: mark                # follow the centre of the round mark (the click only seeds the search) | click (exactly the clicked point)
   snap_start: false           # with centre: click, move the click to the marker's centre of point symmetry
+  # lost-target tests (docs/tracking.md): a match must pass more than its score
+  search_speed_frac: 0.75     # search window >= this fraction of the predicted motion per frame (fast targets)
+  gate_speed_frac: 0.75       # the motion gate widens by this fraction of the predicted motion
+  moving_radii: 1.0           # moving from this many marker radii per frame: stop and background tests apply
+  stop_fraction: 0.25         # a match moving less than this fraction of the predicted motion is `stopped`
+  background_score: 0.9       # a match already at that place in the previous frame is `background`
+  appearance_score: 0.4       # the aligned key template must correlate this much with the match
+  motion_memory_frames: 5     # frames without a found one after which the whole frame is searched
+  candidates: 3               # peaks tested per search window ...
+  redetect_candidates: 8      # ... and per wide search (first frame, whole-frame re-detection)
+  ambiguity_margin: 0.05      # look-alikes scoring within this of the best: the nearest to the prediction
+  ambiguity_ratio: 0.5        # with no motion known, look-alikes are `ambiguous` unless one is clearly nearest
 
 trajectory:
   savgol_window_s: 0.25       # Savitzky-Golay window for positions, speed and acceleration

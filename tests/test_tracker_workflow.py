@@ -102,6 +102,11 @@ def test_cupsclips_image_video_project_as_a_drive(tmp_path, shared_real):
     print(f"CupsClips cup 7 via snakemake: {comparison}")
     assert comparison["kind"] == "project" and comparison["track_name"] == "cup 7"
     assert comparison["n_tracker_frames"] == 9
+    # Honest lost: the cups are identical and 12 px apart, and from frame 0 (cups on their
+    # holder) no motion is known to tell them apart: the tracker says lost rather than follow
+    # a neighbour (before the lost-target tests: frame 1 "found" on cup 3, 49 px off; RMSE 35 px).
+    # Measured: only the key frame found, 0.8 px (the click's error); bound twice that.
+    assert comparison["max_error_px"] <= 2.0
     track = (results / "cups7" / "track.csv").read_text().splitlines()
     assert len(track) == 1 + 17                               # every image is a frame
     assert track[2].split(",")[1] == "0.099"                  # t = frame * delta_t

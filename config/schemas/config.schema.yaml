@@ -61,6 +61,17 @@ properties:
       far_match_score: {type: number, minimum: 0, maximum: 1, default: 0.95, description: score a match beyond the motion gate needs to be accepted}
       snap_start: {type: boolean, default: false, description: "with centre: click, move the click (marker.center_px) to the marker's centre of point symmetry before tracking"}
       centre: {type: string, enum: [mark, click], default: mark, description: "what the track follows: mark = the centre of the round mark, found from the click in the key frame and in every frame (the click only seeds the search); click = exactly the clicked point, as Tracker does"}
+      search_speed_frac: {type: number, minimum: 0, maximum: 10, default: 0.75, description: "fast targets: the search window's half-size is at least this fraction of the predicted motion per frame"}
+      gate_speed_frac: {type: number, minimum: 0, maximum: 10, default: 0.75, description: "the motion gate widens by this fraction of the predicted motion per frame (per frame since the last found one)"}
+      moving_radii: {type: number, exclusiveMinimum: 0, maximum: 1000, default: 1.0, description: "the target counts as moving (stop and background tests apply, the turn of its motion is measured) from this many marker radii per frame"}
+      stop_fraction: {type: number, minimum: 0, maximum: 1, default: 0.25, description: "stop test: a match that moved less than this fraction of the predicted motion while the target was moving is lost (stopped)"}
+      background_score: {type: number, minimum: 0, maximum: 1, default: 0.9, description: "background test: a match whose patch correlates this much with the same place in the previous frame, where the target was not, is lost (background)"}
+      appearance_score: {type: number, minimum: -1, maximum: 1, default: 0.4, description: "appearance test: the key template, warped to the aligned shape, must correlate at least this much with the match (else lost: appearance)"}
+      motion_memory_frames: {type: integer, minimum: 1, maximum: 1000000, default: 5, description: "after this many frames without a found one the motion is forgotten: the whole frame is searched, without motion-based tests"}
+      candidates: {type: integer, minimum: 1, maximum: 50, default: 3, description: "peaks of the search window tested in turn by the lost-target tests"}
+      redetect_candidates: {type: integer, minimum: 1, maximum: 50, default: 8, description: "peaks tested in the wide searches (first frame after the key frame, whole-frame re-detection)"}
+      ambiguity_margin: {type: number, minimum: 0, maximum: 1, default: 0.05, description: "candidates scoring within this of the best are near-equals (look-alikes); the one nearest the prediction is taken"}
+      ambiguity_ratio: {type: number, minimum: 0, maximum: 1, default: 0.5, description: "with no motion known, near-equal look-alikes make the frame lost (ambiguous) unless the nearest is closer than this fraction of the next one's distance"}
   trajectory:
     type: object
     additionalProperties: false

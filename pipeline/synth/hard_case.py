@@ -30,7 +30,7 @@ from pipeline.synth.render import (Camera, MarkerSpec, RenderSpec, _fill, build_
                                    marker_circle_world, marker_visible_fraction, render_subframes,
                                    sensor_effects)
 from pipeline.synth.truth import CommandProfile, InitialPose, VehicleParams, simulate_truth
-from pipeline.synth.write import geometric_centre_pose
+from pipeline.synth.write import calibration_points, geometric_centre_pose
 
 SKIN_BGR = (120, 160, 215)
 
@@ -98,15 +98,17 @@ class HardCase:
     camera_position_m: tuple[float, float, float] = (0.0, 0.15, 1.5)
     camera_target_m: tuple[float, float, float] = (0.0, 0.6, 0.0)
     hfov_deg: float = 72.0
-    marker: MarkerSpec = MarkerSpec(body_xy_m=(0.13, 0.0))
+    marker: MarkerSpec = MarkerSpec(body_xy_m=(0.06, 0.0))
     render: RenderSpec = RenderSpec(width=320, height=240, fps=2.5, supersample=3, n_subframes=5,
                                     exposure_frac=0.1)
     video_start_s: float = 0.7
     n_frames: int = 24
     hand_frame: int = 10
-    hand_offset_px: tuple[float, float] = (-20.0, -8.0)
-    hand_velocity_px_per_frame: tuple[float, float] = (40.0, 6.0)
+    hand_offset_px: tuple[float, float] = (-10.0, -5.0)
+    hand_velocity_px_per_frame: tuple[float, float] = (45.0, 10.0)
     hand_frames: float = 5.0
+    click_noise_px: float = 0.5          # the user's click on the marker (frame 0)
+    calib_click_noise_px: float = 0.2    # ... and on the calibration points
     seed: int = 5
 
 
@@ -165,7 +167,10 @@ def hard_case(case: HardCase = HardCase()) -> tuple[list[np.ndarray], pd.DataFra
         fraction, the robot's heading (world frame), and the marker's image displacement
         since the previous frame.
     info : dict
-        ``fps``, ``radius_px`` (the ring's mean image radius in frame 0), ``width``, ``height``.
+        ``fps``, ``radius_px`` (the ring's mean image radius in frame 0), ``width``, ``height``,
+        and ``meta``: a ``drive.yaml`` as a user would write it (a homography calibration from
+        clicked floor-grid points at the marker's height, the marker clicked in frame 0, both
+        with a click's error, ``video.fps``).
     """
     spec = case.render
     fps = spec.fps
@@ -211,17 +216,35 @@ def hard_case(case: HardCase = HardCase()) -> tuple[list[np.ndarray], pd.DataFra
     truth["speed_px_per_frame"] = np.concatenate([[np.nan], d])
     ring0 = rows[0][6]
     radius_px = float(np.mean(np.linalg.norm(ring0 - np.array([rows[0][2], rows[0][3]]), axis=1)))
+    pw = sol.point_world(t_sim, case.marker.body_xy_m)
+    # a floor grid of +-0.6 m around the circle's centre at the marker's height (in view)
+    centre = np.array([(pw["x_m"].min() + pw["x_m"].max()) / 2, (pw["y_m"].min() + pw["y_m"].max()) / 2])
+    cal_img, cal_world = calibration_points(cam, np.vstack([centre - 0.3, centre + 0.3]),
+                                            case.marker.height_m, rng, case.calib_click_noise_px)
+    click = truth.loc[0, ["u_px", "v_px"]].to_numpy(float) + rng.normal(0, case.click_noise_px, 2)
+    meta = {"robot": "leo_rover",
+            "description": "synthetic hard case: fast turning robot, a hand passing in front",
+            "video": {"fps": float(fps)},
+            "calibration": {"image_points": cal_img.tolist(), "world_points": cal_world.tolist()},
+            "marker": {"frame": 0, "center_px": [round(float(c), 2) for c in click],
+                       "radius_px": round(radius_px, 1)}}
     return frames, truth, {"fps": fps, "radius_px": radius_px, "width": spec.width,
-                           "height": spec.height}
+                           "height": spec.height, "meta": meta}
 
 
 def write_hard_case(folder: str | Path, case: HardCase = HardCase()) -> dict:
-    """Write the hard case as ``folder/video/frame_NNNN.png`` and ``folder/truth/marker.csv``.
+    """Write the hard case as ``folder/video/frame_NNNN.png``, ``folder/drive.yaml`` and
+    ``folder/truth/marker.csv`` (no wheel log: it tests the tracker alone).
 
     Returns the ``info`` of :func:`hard_case` with the truth table under ``truth``.
     """
+    import yaml
+
     folder = Path(folder)
     frames, truth, info = hard_case(case)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "drive.yaml").write_text(yaml.safe_dump(info["meta"], sort_keys=False,
+                                                      default_flow_style=None), encoding="utf-8")
     (folder / "video").mkdir(parents=True, exist_ok=True)
     (folder / "truth").mkdir(parents=True, exist_ok=True)
     for k, bgr in enumerate(frames):

@@ -96,6 +96,26 @@ class Lens:
         return cv2.remap(crop, mx - np.float32(ax0), my - np.float32(ay0), cv2.INTER_LINEAR,
                          borderMode=cv2.BORDER_REPLICATE)
 
+    def reduced(self, gray: np.ndarray, f: int) -> np.ndarray:
+        """The whole ideal image reduced ``f`` times (float32, ``(H // f, W // f)`` of the
+        canvas): the raw image area-reduced, then undistorted through the map sampled at every
+        ``f``-th canvas pixel (cached), for the whole-frame re-detection."""
+        import cv2
+
+        w, h = self.ideal_size
+        nx, ny = w // f, h // f
+        H, W = gray.shape
+        small = cv2.resize(gray.astype(np.float32), (W // f, H // f), interpolation=cv2.INTER_AREA)
+        if not self.distorted:
+            return small[:ny, :nx]
+        key = (f, nx, ny)
+        if getattr(self, "_small_maps", (None,))[0] != key:
+            mx = (self.mapx[:ny * f:f, :nx * f:f] + 0.5) / f - 0.5
+            my = (self.mapy[:ny * f:f, :nx * f:f] + 0.5) / f - 0.5
+            self._small_maps = (key, mx.astype(np.float32), my.astype(np.float32))
+        _, mx, my = self._small_maps
+        return cv2.remap(small, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
     def patch(self, gray: np.ndarray, size: int, u: float, v: float) -> np.ndarray:
         """Square ``size`` x ``size`` patch of the ideal image centred (sub-pixel) at (u, v)."""
         import cv2

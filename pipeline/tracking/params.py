@@ -76,6 +76,48 @@ class TrackingParams:
         (needs a homography calibration; otherwise the click is moved to the mark's centre
         of point symmetry in the image), so a click a few pixels off changes nothing.
         ``click``: the clicked point itself, as Tracker does.
+    search_speed_frac : float
+        Fast targets: the search window's half-size is at least this fraction of the
+        predicted motion per frame (a target moving 50 px/frame needs a window of tens of px
+        for the prediction's error alone).
+    gate_speed_frac : float
+        The motion gate widens by this fraction of the predicted motion per frame (per frame
+        since the last found one): the prediction of a fast, turning target errs by a part of
+        its motion.
+    moving_radii : float
+        The target counts as *moving* while its predicted motion is at least this many marker
+        radii per frame; only then the stop and background tests apply.
+    stop_fraction : float
+        Stop test: a match that moved less than this fraction of the predicted motion since
+        the last found frame, while the target was moving, is not the target (a target cannot
+        stop within one frame; a tracker left behind on the background does).
+    background_score : float
+        Background test: a match whose patch correlates at least this much with the same
+        image place in the previous frame, while the target was more than a radius away from
+        that place then, is a static feature of the background.
+    appearance_score : float
+        Appearance test: after the sub-pixel alignment, the key-frame template warped to the
+        aligned shape must correlate at least this much with the image over the marker's
+        circular window; a match that only the search template fits is not the target.
+    motion_memory_frames : int
+        After this many frames without a found one the recent motion is forgotten: the
+        target is searched as at the start (whole frame, ``reacquire_score``), without the
+        motion-based tests.
+    candidates : int
+        The search window's best-scoring separate peaks tested in turn by the lost-target
+        tests; 1 tests the best peak only.
+    redetect_candidates : int
+        The same for the wide searches: the first frame after the key frame (no motion known
+        yet) and the re-detection over the whole frame once lost.
+    ambiguity_margin : float
+        Among candidates passing every test, those scoring within this of the best are
+        near-equals (look-alikes: several identical cups, wheels); the one nearest the
+        prediction is taken.
+    ambiguity_ratio : float
+        With no motion known (the first frame after the key frame, or once the motion is
+        forgotten), near-equal look-alikes more than a radius apart make the frame ``lost``
+        (``ambiguous``) unless the nearest is closer than this fraction of the next one's
+        distance to the prediction.
     """
 
     search_radius_px: float = 24.0
@@ -97,6 +139,17 @@ class TrackingParams:
     snap_start: bool = False
     lk_plane: bool = True
     centre: str = "mark"
+    search_speed_frac: float = 0.75
+    gate_speed_frac: float = 0.75
+    moving_radii: float = 1.0
+    stop_fraction: float = 0.25
+    background_score: float = 0.9
+    appearance_score: float = 0.4
+    motion_memory_frames: int = 5
+    candidates: int = 3
+    redetect_candidates: int = 8
+    ambiguity_margin: float = 0.05
+    ambiguity_ratio: float = 0.5
 
     def __post_init__(self) -> None:
         if self.subpixel not in SUBPIXEL_METHODS:
@@ -134,11 +187,25 @@ class Marker:
                    float(m["radius_px"]))
 
 
+#: Why a frame is ``lost`` (the log and the stage's checks count them by these names).
+LOST_REASONS = {
+    "low_score": "no match scores lost_score (reacquire_score after a loss)",
+    "motion_gate": "the best match is further from the predicted position than the target can go",
+    "appearance": "the key template, aligned to the match, does not fit it (appearance_score)",
+    "stopped": "the match stopped although the target was moving (stop_fraction)",
+    "background": "the match was already there in the previous frame, where the target was not",
+    "ambiguous": "look-alikes score alike and no motion is known to tell them apart",
+    "outside": "the search window or the match lies outside the image",
+}
+
+
 @dataclass(frozen=True)
 class StepResult:
-    """One frame's match: centre (NaN when lost), score in [0, 1], and whether it was found."""
+    """One frame's match: centre (NaN when lost), score in [0, 1], whether it was found and,
+    when lost, why (a key of :data:`LOST_REASONS`)."""
 
     u_px: float
     v_px: float
     score: float
     ok: bool
+    reason: str = ""

@@ -17,7 +17,9 @@ from pipeline.errors import PipelineError
 from pipeline.tracking.centre import locate_mark_centre
 from pipeline.tracking.lens import Lens, read_patch, to_gray
 from pipeline.tracking.params import Marker, TrackingParams
-from pipeline.tracking.step import Predictor, track_step, update_template
+from pipeline.tracking.motion import MotionModel
+from pipeline.tracking.params import LOST_REASONS
+from pipeline.tracking.step import StepContext, track_step, update_template
 from pipeline.tracking.subpixel import snap_to_symmetry_centre
 from pipeline.tracking.template import Template
 
@@ -100,15 +102,31 @@ def track_frames(frames: Iterable[tuple[int, float, np.ndarray]], marker: Marker
     t0 = time.perf_counter()
     n_seen = 0
 
-    def run(i: int, t: float, gray: np.ndarray, p: Predictor) -> None:
+    reasons: dict[int, str] = {}
+    # per pass: the last frame seen, where the target was (or was predicted), whether found
+    prev: dict[int, tuple[np.ndarray, tuple[float, float], bool]] = {}
+
+    def run(i: int, t: float, gray: np.ndarray, p: MotionModel) -> None:
         u, v, radius = p.predict(i, params)
+        gate = p.gate_px(i, params)
+        moving = p.moving(i, params)
+        before = prev.get(id(p))
+        f1, u1, v1 = p.last_position()
+        ctx = StepContext(prev_gray=None if before is None else before[0],
+                          prev_uv=None if before is None else before[1],
+                          prev_found=before is not None and before[2],
+                          last_uv=(u1, v1), expected_px=math.hypot(u - u1, v - v1), moving=moving)
         res = track_step(gray, tmpl, u, v, radius, params, lens, after_loss=p.lost_since_found,
-                         gate_px=p.gate_px(i, tmpl.radius_px, params))
+                         gate_px=gate, context=ctx)
         if res.ok:
-            p.found(i, res.u_px, res.v_px)
+            p.found(i, res.u_px, res.v_px, params)
             update_template(tmpl, res.score, params)
+            prev[id(p)] = (gray, (res.u_px, res.v_px), True)
         else:
-            p.lost()
+            p.lost(i)
+            reasons[i] = res.reason
+            log.debug("frame %d lost: %s (score %.2f)", i, res.reason, res.score)
+            prev[id(p)] = (gray, (u, v), False)
         rows[i] = (t, res.u_px, res.v_px, res.score, not res.ok)
 
     for i, t, bgr in frames:
@@ -170,8 +188,9 @@ def track_frames(frames: Iterable[tuple[int, float, np.ndarray]], marker: Marker
 
             tmpl = key_template()
             rows[i] = (t, u0, v0, 1.0, False)
-            pred = Predictor(i, u0, v0)
-            back = Predictor(i, u0, v0)
+            pred = MotionModel(i, u0, v0, marker.radius_px)
+            back = MotionModel(i, u0, v0, marker.radius_px)
+            prev[id(pred)] = prev[id(back)] = (gray, (u0, v0), True)
             if before:
                 for j, tj, gj in reversed(before):   # frames before the key frame: backwards
                     run(j, tj, gj, back)
@@ -201,9 +220,29 @@ def track_frames(frames: Iterable[tuple[int, float, np.ndarray]], marker: Marker
         "score": data[:, 3],
         "lost": data[:, 4].astype(bool),
     })
-    log.info("tracked %d frames in %.2f s (%.0f frames/s, decoding included); %d lost",
-             len(track), dt, len(track) / max(dt, 1e-9), int(track["lost"].sum()))
+    counts = {r: sum(1 for x in reasons.values() if x == r) for r in LOST_REASONS}
+    counts = {r: n for r, n in counts.items() if n}
+    track.attrs["lost_reasons"] = {int(k): v for k, v in sorted(reasons.items())}
+    track.attrs["lost_reason_counts"] = counts
+    log.info("tracked %d frames in %.2f s (%.0f frames/s, decoding included); %d lost%s",
+             len(track), dt, len(track) / max(dt, 1e-9), int(track["lost"].sum()),
+             (" (" + ", ".join(f"{n} {r}" for r, n in counts.items()) + ")") if counts else "")
+    for r, frames_ in _runs_by_reason(reasons).items():
+        log.info("lost (%s: %s): frames %s", r, LOST_REASONS[r], frames_)
     return track
+
+
+def _runs_by_reason(reasons: dict[int, str]) -> dict[str, str]:
+    """``reason -> "3-7, 12"``: the lost frames of each reason as runs, for the log."""
+    out: dict[str, list[list[int]]] = {}
+    for i in sorted(reasons):
+        runs = out.setdefault(reasons[i], [])
+        if runs and runs[-1][1] == i - 1:
+            runs[-1][1] = i
+        else:
+            runs.append([i, i])
+    return {r: ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in runs)
+            for r, runs in out.items()}
 
 
 def prefetch(iterator: Iterator, depth: int = 16) -> Iterator:

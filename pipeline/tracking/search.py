@@ -9,6 +9,8 @@ from pipeline.tracking.lens import Lens, image_size, read_patch, read_region
 from pipeline.tracking.peaks import quadratic_peak
 from pipeline.tracking.template import Template
 
+_MIN_REDUCED_SIZE = 9   # px: the whole-frame re-detection runs reduced if the template keeps this
+
 
 def search_window(u: float, v: float, radius: float, half: int, w: int,
                    h: int) -> tuple[int, int, int, int]:
@@ -48,6 +50,18 @@ def search(gray: np.ndarray, tmpl: Template, u: float, v: float, radius: float,
     _, peak, _, (ix, iy) = cv2.minMaxLoc(score)
     if not np.isfinite(peak):
         return None
+    return peak_at(gray, tmpl, score, ix, iy, x0, y0, lens)
+
+
+def peak_at(gray: np.ndarray, tmpl: Template, score: np.ndarray, ix: int, iy: int, x0: int,
+            y0: int, lens: Lens | None) -> tuple[float, float, float]:
+    """(u, v, score) of the peak ``(ix, iy)`` of the score map ``score`` of a window whose
+    top-left pixel is ``(x0, y0)``: the masked score and its sub-pixel peak."""
+    import cv2
+
+    w, h = image_size(gray, lens)
+    half = int(tmpl.half)
+    peak = float(score[iy, ix])
     # The frame's score: the same correlation restricted to the template's circular window
     # (the marker and its ring, not the square's corners, which show whatever lies behind
     # the marker), on the 5x5 neighbourhood of the peak (a mask doubles matchTemplate's
@@ -100,3 +114,74 @@ def search_score_map(gray: np.ndarray, tmpl: Template, u: float, v: float,
 
 
 # The Lucas-Kanade loop compiled with numba: numpy's per-call overhead on a few hundred
+
+
+def search_candidates(gray: np.ndarray, tmpl: Template, lens: Lens | None, n: int, *,
+                      centre: tuple[float, float] | None = None, radius: float = math.inf,
+                      min_score: float = 0.0, within: float = math.inf
+                      ) -> list[tuple[float, float, float]]:
+    """The ``n`` best separate matches of ``tmpl.current`` within ``radius`` of ``centre``
+    (``radius = inf``: over the whole frame, the re-detection once the target is lost).
+
+    The window (reduced by ``2**tmpl.level`` for a large marker) is correlated with the search
+    template once; the ``n`` highest peaks at least a template half-size apart are each
+    refined (masked score, sub-pixel peak; a reduced image's peaks are re-searched at full
+    size); after the best, peaks whose correlation is below ``min_score``, or more than
+    ``within`` below the best's, are not refined.
+
+    Returns
+    -------
+    list of (u, v, score)
+        Best first; empty when the template does not fit in the window.
+    """
+    import cv2
+
+    w, h = image_size(gray, lens)
+    level = tmpl.level
+    half = int(tmpl.half)
+    if math.isfinite(radius):
+        x0, y0, x1, y1 = search_window(centre[0], centre[1], radius, half, w, h)
+    else:   # the whole frame, reduced at least once when the template stays large enough
+        x0, y0, x1, y1 = 0, 0, w, h
+        if not level and tmpl.size >= 2 * _MIN_REDUCED_SIZE:
+            level = 1
+    f = 2 ** level
+    templ = tmpl.current
+    if level:
+        nx, ny = (x1 - x0) // f, (y1 - y0) // f
+        templ = (tmpl.current_small if level == tmpl.level else
+                 cv2.resize(tmpl.current, (tmpl.size // f,) * 2, interpolation=cv2.INTER_AREA))
+        if nx < templ.shape[1] or ny < templ.shape[0]:
+            return []
+        x1, y1 = x0 + nx * f, y0 + ny * f
+        if not math.isfinite(radius):   # the whole frame: reduce first, then undistort
+            region = (lens or Lens((w, h))).reduced(gray, f)[:ny, :nx]
+        else:
+            region = cv2.resize(read_region(gray, lens, x0, y0, x1, y1), (nx, ny),
+                                interpolation=cv2.INTER_AREA)
+    else:
+        if x1 - x0 < tmpl.size or y1 - y0 < tmpl.size:
+            return []
+        region = read_region(gray, lens, x0, y0, x1, y1)
+    score = cv2.matchTemplate(region, templ, cv2.TM_CCOEFF_NORMED)
+    score[~np.isfinite(score)] = -1.0
+    sep = max(1, half // f)
+    half_t = templ.shape[0] / 2.0
+    found = []
+    work = score.copy() if not level else score
+    first = None
+    for k in range(max(int(n), 0)):
+        _, peak, _, (ix, iy) = cv2.minMaxLoc(work)
+        first = peak if first is None else first
+        if peak <= 0 or (k and (peak < min_score or peak < first - within)):
+            break
+        work[max(iy - sep, 0):iy + sep + 1, max(ix - sep, 0):ix + sep + 1] = -1.0
+        if level:
+            u, v = x0 + (ix + half_t) * f - 0.5, y0 + (iy + half_t) * f - 0.5
+            refined = search(gray, tmpl, u, v, f + 1, lens)
+        else:
+            refined = peak_at(gray, tmpl, score, ix, iy, x0, y0, lens)
+        if refined is not None:
+            found.append(refined)
+    found.sort(key=lambda c: -c[2])
+    return found

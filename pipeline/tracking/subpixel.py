@@ -130,6 +130,50 @@ def _lk_loop(img, mapx, mapy, use_map, R, px, py, key, gx, gy, u, v, A, iteratio
 
 
 
+@numba.njit(cache=True)
+def _aligned_ncc(img, mapx, mapy, use_map, R, px, py, key, u, v, A):
+    """Normalised correlation of the key samples ``key`` (normalised) with the image read at
+    the warp ``W(X) = A X + (u, v)`` of their plane coordinates (as in :func:`_lk_loop`)."""
+    n = px.shape[0]
+    vals = np.empty(n)
+    m = 0.0
+    for k in range(n):
+        X = u + A[0, 0] * px[k] + A[0, 1] * py[k]
+        Y = v + A[1, 0] * px[k] + A[1, 1] * py[k]
+        wz = R[2, 0] * X + R[2, 1] * Y + R[2, 2]
+        x = (R[0, 0] * X + R[0, 1] * Y + R[0, 2]) / wz
+        y = (R[1, 0] * X + R[1, 1] * Y + R[1, 2]) / wz
+        if use_map:
+            x, y = _bilinear(mapx, x, y), _bilinear(mapy, x, y)
+        vals[k] = _bilinear(img, x, y)
+        m += vals[k]
+    m /= n
+    var = 0.0
+    for k in range(n):
+        var += (vals[k] - m) ** 2
+    sd = np.sqrt(var / n)
+    if sd <= 0:
+        return 0.0
+    c = 0.0
+    for k in range(n):
+        c += (vals[k] - m) / sd * key[k]
+    return c / n
+
+
+def aligned_score(gray: np.ndarray, tmpl: Template, u: float, v: float, shape: np.ndarray,
+                  lens: Lens) -> float:
+    """Normalised correlation of the key template, warped to ``shape`` (the alignment's, in
+    its plane coordinates) at ``(u, v)``, with the image, over the alignment's sample points
+    (the marker's circular window)."""
+    if lens.distorted:
+        mapx, mapy, use_map = lens.mapx, lens.mapy, True
+    else:
+        mapx, mapy, use_map = _NO_MAP, _NO_MAP, False
+    X, Y = tmpl.to_plane(u, v)
+    return float(_aligned_ncc(gray, mapx, mapy, use_map, tmpl.R, tmpl.px, tmpl.py, tmpl.key_s,
+                              X, Y, np.asarray(shape, np.float64)))
+
+
 def _lk_kernel():
     return _lk_loop
 

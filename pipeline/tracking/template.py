@@ -162,15 +162,17 @@ class Template:
         u, v = apply_h3(self.R, X, Y)
         return float(u), float(v)
 
-    def image_shape(self) -> np.ndarray:
+    def image_shape(self, shape: np.ndarray | None = None,
+                    at: tuple[float, float] | None = None) -> np.ndarray:
         """The current shape as seen in the image: the Jacobian (2, 2) at the key centre of the
         map from key-frame image offsets to the current image (``shape`` itself without a
-        plane)."""
+        plane). ``shape`` and ``at`` default to the template's own."""
+        shape = self.shape if shape is None else shape
         if not self.plane:
-            return self.shape
-        X, Y = self.to_plane(*self.at)
-        W = np.array([[self.shape[0, 0], self.shape[0, 1], X],
-                      [self.shape[1, 0], self.shape[1, 1], Y], [0, 0, 1.0]])
+            return shape
+        X, Y = self.to_plane(*(self.at if at is None else at))
+        W = np.array([[shape[0, 0], shape[0, 1], X],
+                      [shape[1, 0], shape[1, 1], Y], [0, 0, 1.0]])
         return homography_jacobian(self.R @ W @ self.Hn, *self.c0)
 
     @staticmethod
@@ -181,9 +183,13 @@ class Template:
     def warped_key(self) -> np.ndarray:
         """The key-frame template seen through the current shape: ``S(y) = T(shape^-1 y)``,
         sampled from the key frame's wider neighbourhood (so shrinking adds no border)."""
+        return self.warped_key_for(self.shape, self.at)
+
+    def warped_key_for(self, shape: np.ndarray, at: tuple[float, float]) -> np.ndarray:
+        """:meth:`warped_key` for the shape ``shape`` measured at ``at`` (image canvas px)."""
         import cv2
 
-        Ainv = np.linalg.inv(self.image_shape())
+        Ainv = np.linalg.inv(self.image_shape(shape, at))
         cs = (self.key_source.shape[0] - 1) / 2.0
         c = np.array([self.half, self.half])
         M = np.hstack([Ainv, (np.array([cs, cs]) - Ainv @ c)[:, None]])
