@@ -48,10 +48,11 @@ tracking:
   background_score: 0.9       # a match already at that place in the previous frame is `background`
   appearance_score: 0.4       # the aligned key template must correlate this much with the match
   motion_memory_frames: 5     # frames without a found one after which the whole frame is searched
-  candidates: 3               # peaks tested per search window ...
+  candidates: 5               # peaks tested per search window ...
   redetect_candidates: 8      # ... and per wide search (first frame, whole-frame re-detection)
   ambiguity_margin: 0.05      # look-alikes scoring within this of the best: the nearest to the prediction
-  ambiguity_ratio: 0.5        # with no motion known, look-alikes are `ambiguous` unless one is clearly nearest
+  ambiguity_ratio: 0.5        # look-alikes are `ambiguous` unless one is clearly nearest the prediction
+  motion_weight: 0.5          # within the gate, score - this * (distance / gate)^2 (the motion's prior)
 
 trajectory:
   savgol_window_s: 0.25       # Savitzky-Golay window for positions, speed and acceleration

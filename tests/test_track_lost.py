@@ -55,8 +55,9 @@ def test_hard_case_must_show(hard, plane):
           f"{err[found].max():.2f} px, lost reasons {track.attrs['lost_reason_counts']}")
     assert not (found & (err > 3.0)).any()                       # the bound
     assert (found & visible).sum() >= 0.8 * visible.sum()         # the 80 %
-    # measured: 0.59 px (plane), 0.69 px (image); twice that as the bound
-    assert err[found].max() <= (1.2 if plane else 1.4)
+    # measured: 0.15 px (plane: the round mark's centre, 17 of 21 visible frames found),
+    # 0.41 px (image: the click, 21 of 21); about twice that as the bound
+    assert err[found].max() <= (0.3 if plane else 0.8)
     assert not (found & ~visible).any() or err[found & ~visible].max() <= 3.0
     assert set(track.attrs["lost_reason_counts"]) <= set(LOST_REASONS)
 
@@ -65,7 +66,7 @@ def test_hard_case_without_trusting_the_score(hard):
     # Score thresholds so low that every frame's best match passes them: the hand-covered
     # frames must still not be reported as found elsewhere (the appearance test and the motion
     # gate reject them). Measured: frame 10 (marker fully covered) lost by "appearance", the
-    # partly covered frames 9 and 11 found within 1.24 px.
+    # partly covered frames found within 1.22 px.
     low = replace(TrackingParams(), lost_score=0.1, reacquire_score=0.1, template_update_low=0.1,
                   far_match_score=0.1)
     track, err, found, visible = _track_hard(hard, low)

@@ -102,11 +102,13 @@ def test_cupsclips_image_video_project_as_a_drive(tmp_path, shared_real):
     print(f"CupsClips cup 7 via snakemake: {comparison}")
     assert comparison["kind"] == "project" and comparison["track_name"] == "cup 7"
     assert comparison["n_tracker_frames"] == 9
-    # Honest lost: the cups are identical and 12 px apart, and from frame 0 (cups on their
-    # holder) no motion is known to tell them apart: the tracker says lost rather than follow
-    # a neighbour (before the lost-target tests: frame 1 "found" on cup 3, 49 px off; RMSE 35 px).
-    # Measured: only the key frame found, 0.8 px (the click's error); bound twice that.
-    assert comparison["max_error_px"] <= 2.0
+    # Identical cups 12 px apart falling up to 30 px/frame (7 radii): the lost-target tests
+    # (the best peaks of the window, the motion prior, ambiguity among look-alikes) keep the
+    # track on cup 7. Before them: frame 1 "found" on cup 3, 49 px off, 15 of 17 frames lost.
+    # Measured: 8 of the 9 marked frames found, RMSE 0.56 px, max 0.82 px; bounds about twice.
+    assert comparison["max_error_px"] <= 1.6
+    assert comparison["rmse_px"] <= 1.2
+    assert comparison["n_frames"] >= 7
     track = (results / "cups7" / "track.csv").read_text().splitlines()
     assert len(track) == 1 + 17                               # every image is a frame
     assert track[2].split(",")[1] == "0.099"                  # t = frame * delta_t

@@ -68,10 +68,11 @@ properties:
       background_score: {type: number, minimum: 0, maximum: 1, default: 0.9, description: "background test: a match whose patch correlates this much with the same place in the previous frame, where the target was not, is lost (background)"}
       appearance_score: {type: number, minimum: -1, maximum: 1, default: 0.4, description: "appearance test: the key template, warped to the aligned shape, must correlate at least this much with the match (else lost: appearance)"}
       motion_memory_frames: {type: integer, minimum: 1, maximum: 1000000, default: 5, description: "after this many frames without a found one the motion is forgotten: the whole frame is searched, without motion-based tests"}
-      candidates: {type: integer, minimum: 1, maximum: 50, default: 3, description: "peaks of the search window tested in turn by the lost-target tests"}
+      candidates: {type: integer, minimum: 1, maximum: 50, default: 5, description: "peaks of the search window tested in turn by the lost-target tests"}
       redetect_candidates: {type: integer, minimum: 1, maximum: 50, default: 8, description: "peaks tested in the wide searches (first frame after the key frame, whole-frame re-detection)"}
       ambiguity_margin: {type: number, minimum: 0, maximum: 1, default: 0.05, description: "candidates scoring within this of the best are near-equals (look-alikes); the one nearest the prediction is taken"}
-      ambiguity_ratio: {type: number, minimum: 0, maximum: 1, default: 0.5, description: "with no motion known, near-equal look-alikes make the frame lost (ambiguous) unless the nearest is closer than this fraction of the next one's distance"}
+      ambiguity_ratio: {type: number, minimum: 0, maximum: 1, default: 0.5, description: "near-equal look-alikes make the frame lost (ambiguous) unless the nearest is closer than this fraction of the next one's distance to the prediction"}
+      motion_weight: {type: number, minimum: 0, maximum: 10, default: 0.5, description: "within the motion gate a candidate's score counts less by this times its squared distance from the prediction in gate units"}
   trajectory:
     type: object
     additionalProperties: false

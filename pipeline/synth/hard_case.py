@@ -30,7 +30,7 @@ from pipeline.synth.render import (Camera, MarkerSpec, RenderSpec, _fill, build_
                                    marker_circle_world, marker_visible_fraction, render_subframes,
                                    sensor_effects)
 from pipeline.synth.truth import CommandProfile, InitialPose, VehicleParams, simulate_truth
-from pipeline.synth.write import calibration_points, geometric_centre_pose
+from pipeline.synth.write import calibration_points, click_errors, geometric_centre_pose
 
 SKIN_BGR = (120, 160, 215)
 
@@ -107,8 +107,9 @@ class HardCase:
     hand_offset_px: tuple[float, float] = (-10.0, -5.0)
     hand_velocity_px_per_frame: tuple[float, float] = (45.0, 10.0)
     hand_frames: float = 5.0
-    click_noise_px: float = 0.5          # the user's click on the marker (frame 0)
-    calib_click_noise_px: float = 0.2    # ... and on the calibration points
+    # a user's click (marker.center_px, every calibration point) lands this far off the true
+    # point, in a random direction (as the example drives' clicks)
+    click_error_px: tuple[float, float] = (0.5, 1.1)
     seed: int = 5
 
 
@@ -219,9 +220,11 @@ def hard_case(case: HardCase = HardCase()) -> tuple[list[np.ndarray], pd.DataFra
     pw = sol.point_world(t_sim, case.marker.body_xy_m)
     # a floor grid of +-0.6 m around the circle's centre at the marker's height (in view)
     centre = np.array([(pw["x_m"].min() + pw["x_m"].max()) / 2, (pw["y_m"].min() + pw["y_m"].max()) / 2])
+    clicks = np.random.default_rng([case.seed, 0xC1_1C])   # the clicks' own random stream
     cal_img, cal_world = calibration_points(cam, np.vstack([centre - 0.3, centre + 0.3]),
-                                            case.marker.height_m, rng, case.calib_click_noise_px)
-    click = truth.loc[0, ["u_px", "v_px"]].to_numpy(float) + rng.normal(0, case.click_noise_px, 2)
+                                            case.marker.height_m, clicks, case.click_error_px)
+    click = (truth.loc[0, ["u_px", "v_px"]].to_numpy(float)
+             + click_errors(clicks, 1, case.click_error_px)[0])
     meta = {"robot": "leo_rover",
             "description": "synthetic hard case: fast turning robot, a hand passing in front",
             "video": {"fps": float(fps)},

@@ -113,11 +113,14 @@ class TrackingParams:
         Among candidates passing every test, those scoring within this of the best are
         near-equals (look-alikes: several identical cups, wheels); the one nearest the
         prediction is taken.
+    motion_weight : float
+        Among candidates within the motion gate, the score counts less by this times the
+        squared distance from the prediction in gate units (the motion's prior): a look-alike
+        near the gate's edge must score this much more than one at the prediction.
     ambiguity_ratio : float
-        With no motion known (the first frame after the key frame, or once the motion is
-        forgotten), near-equal look-alikes more than a radius apart make the frame ``lost``
-        (``ambiguous``) unless the nearest is closer than this fraction of the next one's
-        distance to the prediction.
+        Near-equal look-alikes more than a radius apart (within the motion gate when the
+        motion is known) make the frame ``lost`` (``ambiguous``) unless the nearest is closer
+        than this fraction of the next one's distance to the prediction.
     """
 
     search_radius_px: float = 24.0
@@ -146,10 +149,11 @@ class TrackingParams:
     background_score: float = 0.9
     appearance_score: float = 0.4
     motion_memory_frames: int = 5
-    candidates: int = 3
+    candidates: int = 5
     redetect_candidates: int = 8
     ambiguity_margin: float = 0.05
     ambiguity_ratio: float = 0.5
+    motion_weight: float = 0.5
 
     def __post_init__(self) -> None:
         if self.subpixel not in SUBPIXEL_METHODS:
@@ -194,7 +198,7 @@ LOST_REASONS = {
     "appearance": "the key template, aligned to the match, does not fit it (appearance_score)",
     "stopped": "the match stopped although the target was moving (stop_fraction)",
     "background": "the match was already there in the previous frame, where the target was not",
-    "ambiguous": "look-alikes score alike and no motion is known to tell them apart",
+    "ambiguous": "look-alikes score alike and the motion does not tell them apart",
     "outside": "the search window or the match lies outside the image",
 }
 

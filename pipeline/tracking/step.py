@@ -232,17 +232,25 @@ def track_step(gray: np.ndarray, tmpl: Template, u_pred: float, v_pred: float,
     # the candidate nearest the prediction.
     near = [p for p in passed if math.hypot(p[1] - u_pred, p[2] - v_pred) <= gate_px]
     pool = near or passed
+    if near and math.isfinite(gate_px):
+        # within the gate, the score less a penalty growing with the distance from the
+        # prediction (the motion's prior): a look-alike further off must score clearly more
+        pool = [(p[0] - params.motion_weight * (math.hypot(p[1] - u_pred, p[2] - v_pred)
+                                                / gate_px) ** 2,) + p[1:] + (p[0],) for p in near]
+    else:
+        pool = [p + (p[0],) for p in pool]
     best = max(p[0] for p in pool)
     near_equals = sorted((p for p in pool if p[0] >= best - params.ambiguity_margin),
                          key=lambda p: math.hypot(p[1] - u_pred, p[2] - v_pred))
     distinct = [near_equals[0]] + [p for p in near_equals[1:] if math.hypot(
         p[1] - near_equals[0][1], p[2] - near_equals[0][2]) > tmpl.radius_px]
-    if not math.isfinite(gate_px) and len(distinct) > 1:
-        # No motion known: look-alikes can only be told apart if one is clearly the nearest.
+    if len(distinct) > 1:
+        # Look-alikes scoring alike (within the gate, if the motion is known) can only be told
+        # apart if one is clearly the nearest to the prediction.
         d0, d1 = (math.hypot(p[1] - u_pred, p[2] - v_pred) for p in distinct[:2])
         if d0 > params.ambiguity_ratio * d1:
             return StepResult(math.nan, math.nan, best, False, "ambiguous")
-    score, u, v, (shape, move_at) = near_equals[0]
+    _, u, v, (shape, move_at), score = near_equals[0]
     if shape is not None:
         tmpl.shape = shape
         tmpl.at = (u, v)
