@@ -81,12 +81,17 @@ def example_drives(src: Sources) -> str:
                               "comparison.json") for c in (src.json(d, n) or {}).get("checks", [])]
         names = ", ".join(f"`{c['name']}` ({c['severity']})" for c in checks) or "none"
         sync_ms = val.get("sync_error_s")
+        unc = {k: (v or {}).get("total") for k, v in (slip.get("uncertainty") or {}).items()}
+
+        def pm(key):
+            return f" ± {_num(unc[key], 2)}" if unc.get(key) is not None else ""
+
         rows.append(
             f"| `{d}` | {_num(val.get('track_rmse_px'), 3, 'px')} | {track.get('lost_frames', '—')} "
             f"| {_num(None if sync_ms is None else 1000 * sync_ms, 1, 'ms', signed=True)} "
-            f"| {_num(slip.get('displacement_difference_pct'), 2, '%')} "
+            f"| {_num(slip.get('displacement_difference_pct'), 2)}{pm('displacement_difference_pct')} % "
             f"({_num(truth.get('displacement_difference_pct'), 2, '%')}) "
-            f"| {_num(slip.get('velocity_difference_pct'), 2, '%')} "
+            f"| {_num(slip.get('velocity_difference_pct'), 2)}{pm('velocity_difference_pct')} % "
             f"({_num(truth.get('velocity_difference_pct'), 2, '%')}) "
             f"| {_num(cmp_.get('velocity_rel_diff_pct'), 2, '%')} / "
             f"{_num(cmp_.get('displacement_rel_diff_pct'), 2, '%')} "
@@ -94,7 +99,8 @@ def example_drives(src: Sources) -> str:
             f"| {_num(fit.get('mean_torque_total_Nm'), 3)} ± {_num(fit.get('mean_torque_total_stderr_Nm'), 3, 'N·m')} "
             f"| {names} |")
     notes = ["",
-             "Sync error: estimated minus true clock offset. Model speed error: RMS(v_sim − v_track) / "
+             "Slip figures ± their standard uncertainty from the sync and the calibration scale "
+             "(`slip.json` `uncertainty`). Sync error: estimated minus true clock offset. Model speed error: RMS(v_sim − v_track) / "
              "max v_track (`velocity_rel_diff_pct`), a fit residual with no counterpart in the paper; "
              "the paper's \"< 1 % in velocity\" is the wheels-vs-tracked column before it. Fitted torque: "
              "`mean_torque_total_Nm`, the time average over the accelerate phases summed over the four "

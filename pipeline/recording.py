@@ -1,6 +1,8 @@
 """Write one drive's Rerun recording (recording.rrd).
 
-What is in it (entity paths; every time-varying entity sits on the timeline ``t_s``, the log clock):
+What is in it (entity paths; every time-varying entity sits on the timeline ``t_s``, the log clock,
+and on ``t_motion_s``, the same time counted from the start of motion: the first sample of
+``slip.csv`` that is not ``rest``):
 
 - ``video/frame``: the camera frames as JPEG ``EncodedImage`` at reduced size, each at
   ``t_video_s + offset_s`` (also on the ``frame`` sequence timeline); ``video/marker`` the tracked
@@ -45,6 +47,7 @@ from pipeline.plots import (WHEELS, check_fit, dead_reckoning, initial_heading_r
                             read_table, torque_course, wheel_tracks)
 
 TIMELINE = "t_s"
+MOTION_TIMELINE = "t_motion_s"   # t_s from the start of motion
 APPLICATION_ID = "slipstudy"
 
 GREEN = (40, 200, 60)
@@ -84,6 +87,16 @@ class DriveRecordingData:
     robot: dict
 
 
+def motion_start_s(slip: pd.DataFrame) -> float:
+    """Log time of the start of motion: the first slip.csv sample not labelled ``rest``."""
+    moving = slip.loc[slip["phase"].astype(str) != "rest", "t_s"]
+    return float(moving.iloc[0] if len(moving) else slip["t_s"].iloc[0])
+
+
+def _time_columns(t_s: np.ndarray, t0_s: float) -> list:
+    return [rr.TimeColumn(TIMELINE, duration=t_s), rr.TimeColumn(MOTION_TIMELINE, duration=t_s - t0_s)]
+
+
 # ----------------------------------------------------------------------------- video
 
 def _frames(video: Path, fps_override: float | None) -> Iterator[tuple[int, float, np.ndarray]]:
@@ -113,6 +126,7 @@ def log_video(rec: rr.RecordingStream, data: DriveRecordingData, params: Recordi
     vis_t = visible["t_video_s"].to_numpy(float)
     vis_uv = visible[["u_px", "v_px"]].to_numpy(float)
     n_logged = 0
+    t_motion = motion_start_s(data.slip)
     last_uv = None
     r_px = None
     next_t = -np.inf
@@ -128,6 +142,7 @@ def log_video(rec: rr.RecordingStream, data: DriveRecordingData, params: Recordi
             r_px = max(2.0, 0.008 * bgr.shape[1] * scale)
         rec.set_time("frame", sequence=int(i))
         rec.set_time(TIMELINE, duration=float(t_video) + data.offset_s)
+        rec.set_time(MOTION_TIMELINE, duration=float(t_video) + data.offset_s - t_motion)
         rec.log("video/frame", rr.EncodedImage(contents=jpeg, media_type="image/jpeg"))
         # trail: visible positions within trail_s before this frame
         in_trail = (vis_frames <= i) & (vis_t >= t_video - params.trail_s)
@@ -179,7 +194,7 @@ def log_plane(rec: rr.RecordingStream, data: DriveRecordingData) -> None:
         rec.log(f"plane/{name}/path", rr.LineStrips3D([xyz], colors=[COLOURS[name]],
                                                       radii=[widths[name]]), static=True)
         rec.send_columns(f"plane/{name}/position",
-                         indexes=[rr.TimeColumn(TIMELINE, duration=path["t_s"].to_numpy(float))],
+                         indexes=_time_columns(path["t_s"].to_numpy(float), motion_start_s(data.slip)),
                          columns=rr.Points3D.columns(positions=xyz))
         rec.log(f"plane/{name}/position", rr.Points3D.from_fields(colors=[COLOURS[name]], radii=[0.02]),
                 static=True)
@@ -193,13 +208,13 @@ def log_plane(rec: rr.RecordingStream, data: DriveRecordingData) -> None:
 # ----------------------------------------------------------------------------- time series
 
 def _series(rec: rr.RecordingStream, entity: str, t_s: np.ndarray, values: np.ndarray, *, name: str,
-            colour: tuple[int, int, int], width: float = 1.5) -> None:
+            colour: tuple[int, int, int], width: float = 1.5, t0_s: float = 0.0) -> None:
     """One scalar series: static SeriesLines style, then all samples in one send_columns call."""
     t_s = np.asarray(t_s, float)
     values = np.asarray(values, float)
     keep = np.isfinite(t_s) & np.isfinite(values)
     rec.log(entity, rr.SeriesLines(names=[name], colors=[colour], widths=[width]), static=True)
-    rec.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=t_s[keep])],
+    rec.send_columns(entity, indexes=_time_columns(t_s[keep], t0_s),
                      columns=rr.Scalars.columns(scalars=values[keep]))
 
 
@@ -208,8 +223,10 @@ def log_series(rec: rr.RecordingStream, data: DriveRecordingData) -> list[str]:
     s, sim, fit = data.slip, data.simulation, data.fit
     entities = []
 
+    t0 = motion_start_s(s)
+
     def add(entity, t, v, name, colour, width=1.5):
-        _series(rec, entity, t, v, name=name, colour=colour, width=width)
+        _series(rec, entity, t, v, name=name, colour=colour, width=width, t0_s=t0)
         entities.append(entity)
 
     add("series/speed/v_track", s["t_s"], s["v_track_mps"], "v_track [m/s] (tracked)", COLOURS["v_track"], 2.5)

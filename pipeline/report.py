@@ -228,7 +228,9 @@ def headline_cards(files: dict[str, dict]) -> str:
         if value is None:
             continue
         unit = unit_of(key)
-        text = format_value(value) + (f" {unit}" if unit else "")
+        unc = ((files.get(source, {}).get("uncertainty") or {}).get(key) or {}).get("total")
+        text = format_value(value) + (f" ± {format_value(unc)}" if unc is not None else "") \
+            + (f" {unit}" if unit else "")
         out.append(f'<div class="card"><div class="value">{_esc(text)}</div>'
                    f'<div class="label">{_esc(label)} <code>{_esc(key)}</code></div>'
                    + (f'<div class="ref">{_esc(ref)}</div>' if ref else "") + "</div>")
@@ -237,6 +239,14 @@ def headline_cards(files: dict[str, dict]) -> str:
 
 
 SEVERITY_STYLE = {"error": "bad", "warning": "warn", "info": "note"}
+
+
+def motion_start(slip: dict) -> float | None:
+    """Log time of the start of motion: the start of slip.json's first phase interval that is not rest."""
+    for iv in slip.get("phase_intervals") or []:
+        if isinstance(iv, dict) and iv.get("phase") != "rest" and _is_num(iv.get("t_start_s")):
+            return float(iv["t_start_s"])
+    return None
 
 
 def checks_section(checks: Sequence[Check]) -> str:
@@ -307,9 +317,17 @@ def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit:
     if trajectory is not None:
         sections.append(("trajectory", "Tracked motion (trajectory.json)",
                          key_value_table(trajectory, skip={"checks"})))
-    phase_keys = {"phases", "per_phase", "checks", *PHASES}
+    phase_keys = {"phases", "per_phase", "checks", "phase_intervals", *PHASES}
+    t0 = motion_start(slip)
+    intervals = [dict(iv, **{"t_start_from_motion_s": iv["t_start_s"] - t0,
+                             "t_end_from_motion_s": iv["t_end_s"] - t0})
+                 for iv in slip.get("phase_intervals") or [] if t0 is not None]
     sections.append(("slip", "Slip (slip.json)",
-                     key_value_table(slip, skip=phase_keys) + "<h3>Per phase</h3>" + phase_table(slip)))
+                     key_value_table(slip, skip=phase_keys) + "<h3>Per phase</h3>" + phase_table(slip)
+                     + (f"<h3>phase_intervals</h3><p class=\"note\">Start of motion (the first phase "
+                        f"that is not rest) at t_s = {_esc(format_value(t0))} s on the log clock; the "
+                        f"*_from_motion_s columns count from there.</p>" + records_table(intervals)
+                        if intervals else "")))
     list_keys = {"checks", "knots_t_s", "torque_left_Nm", "torque_right_Nm", "torque_left_stderr_Nm",
                  "torque_right_stderr_Nm"}
     sections.append(("fit", "Fitted effective drive torque (fit.json)",

@@ -283,6 +283,53 @@ def slip_summary(slip: pd.DataFrame) -> dict:
     }
 
 
+UNCERTAIN_KEYS = ("displacement_difference_pct", "velocity_difference_pct")
+
+
+def slip_uncertainty(trajectory: pd.DataFrame, commanded: pd.DataFrame, params: SlipParams, *,
+                     sync_uncertainty_s: float | None, scale_rel_uncertainty: float | None,
+                     drive: str | None = None) -> dict:
+    """Standard uncertainties of the headline slip figures from the sync and the calibration scale.
+
+    Each source is propagated by recomputing the figures with the trajectory shifted in time by
+    ``± sync_uncertainty_s`` and with its lengths and speeds scaled by ``1 ± scale_rel_uncertainty``
+    (half the difference of the two); ``total`` adds the two in quadrature.
+
+    Returns
+    -------
+    dict
+        ``{key: {"sync": ..., "calibration_scale": ..., "total": ...}}`` for
+        ``displacement_difference_pct`` and ``velocity_difference_pct`` (percentage points; None
+        where a figure or a source is missing).
+    """
+    def figures(traj):
+        try:
+            return slip_summary(slip_table(traj, commanded, params, drive=drive))
+        except PipelineError:
+            return {}
+
+    def spread(make):
+        lo, hi = figures(make(-1.0)), figures(make(+1.0))
+        return {k: (abs(hi[k] - lo[k]) / 2 if hi.get(k) is not None and lo.get(k) is not None else None)
+                for k in UNCERTAIN_KEYS}
+
+    sources = {}
+    if sync_uncertainty_s:
+        sources["sync"] = spread(lambda sign: trajectory.assign(
+            t_s=trajectory["t_s"] + sign * sync_uncertainty_s))
+    if scale_rel_uncertainty:
+        sources["calibration_scale"] = spread(lambda sign: trajectory.assign(
+            s_m=trajectory["s_m"] * (1 + sign * scale_rel_uncertainty),
+            v_mps=trajectory["v_mps"] * (1 + sign * scale_rel_uncertainty)))
+    out = {}
+    for k in UNCERTAIN_KEYS:
+        parts = {name: vals.get(k) for name, vals in sources.items()}
+        known = [v for v in parts.values() if v is not None]
+        out[k] = {"sync": parts.get("sync"), "calibration_scale": parts.get("calibration_scale"),
+                  "total": float(np.hypot.reduce(known)) if known else None}
+    return out
+
+
 def _require(frame: pd.DataFrame, columns: Sequence[str], *, drive, file) -> None:
     for col in columns:
         if col not in frame.columns:
@@ -300,6 +347,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--commanded", required=True)
     parser.add_argument("--out-slip-csv", required=True)
     parser.add_argument("--out-slip-json", required=True)
+    parser.add_argument("--sync", help="sync.json: its uncertainty_s is propagated into the figures")
+    parser.add_argument("--track-json", help="track.json: its calibration scale uncertainty is "
+                        "propagated into the figures")
     args = parser.parse_args(argv)
     params = SlipParams.from_config(args.params)
     trajectory = pd.read_csv(args.trajectory)
@@ -314,6 +364,23 @@ def main(argv: Sequence[str] | None = None) -> None:
     log.info("%s: displacement difference %.3f %%, velocity difference %s %%", args.drive,
              summary["displacement_difference_pct"] or float("nan"),
              summary["velocity_difference_pct"])
+    from pipeline.io import read_json_object
+
+    sync_unc = scale_unc = None
+    if args.sync:
+        sync = read_json_object(args.sync, drive=args.drive)
+        # with the start of motion used, uncertainty_s is the spread of two estimates; the
+        # estimate's own standard error is the start of motion's
+        sync_unc = (sync.get("onset_uncertainty_s") if sync.get("method") == "xcorr+onset"
+                    else sync.get("uncertainty_s"))
+    if args.track_json:
+        cal = read_json_object(args.track_json, drive=args.drive).get("calibration") or {}
+        scale_unc = cal.get("scale_rel_uncertainty")
+    summary["uncertainty"] = slip_uncertainty(trajectory, commanded, params,
+                                              sync_uncertainty_s=sync_unc,
+                                              scale_rel_uncertainty=scale_unc, drive=args.drive)
+    summary["uncertainty_sources"] = {"sync_uncertainty_s": sync_unc,
+                                      "calibration_scale_rel_uncertainty": scale_unc}
     checks_summary, found = slip_checks(table["slip_ratio"], table["v_track_mps"],
                                         table["v_cmd_mps"], table["phase"].astype(str),
                                         CheckParams.from_config(args.params.get("checks")))

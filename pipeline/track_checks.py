@@ -70,6 +70,26 @@ def resolving_swap(image_px: np.ndarray, world_m: np.ndarray) -> tuple[int, int]
     return hits[0] if len(hits) == 1 else None
 
 
+CLICK_ERROR_PX = 0.5   # a careful click on a calibration mark
+
+
+def scale_rel_uncertainty(image_px: np.ndarray, residual_px: float | None) -> float | None:
+    """Relative standard error of the calibration's scale.
+
+    The scale of ``n`` points spread with RMS radius ``R`` px about their centre, each off by
+    ``e`` px (the fit's RMS residual, at least a click's 0.5 px), is known to ``e / (R sqrt(n))``.
+    An approximation: it ignores the perspective terms of a homography.
+    """
+    img = np.asarray(image_px, float).reshape(-1, 2)
+    if len(img) < 2:
+        return None
+    radius = float(np.sqrt(np.mean(np.sum((img - img.mean(axis=0)) ** 2, axis=1))))
+    if radius <= 0:
+        return None
+    e = max(float(residual_px or 0.0), CLICK_ERROR_PX)
+    return e / (radius * np.sqrt(len(img)))
+
+
 def local_scale_m_per_px(calibration, u_px: float, v_px: float, step_px: float = 1.0) -> float:
     """Metres per pixel of ``calibration`` at an image point (square root of the Jacobian's area)."""
     u = np.array([u_px, u_px + step_px, u_px])
@@ -109,6 +129,7 @@ def calibration_checks(calibration, meta: Mapping, robot: Mapping | None,
     summary = {"kind": calibration.kind, "n_points": int(len(img)),
                "residual_px": calibration.residual_px, "residual_m": calibration.residual_m}
 
+    summary["scale_rel_uncertainty"] = scale_rel_uncertainty(img, calibration.residual_px)
     res = calibration.residual_px
     if res is not None and np.isfinite(res) and res > params.calibration_residual_px:
         found.append(Check(

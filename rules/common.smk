@@ -155,13 +155,21 @@ def optional_inputs(wildcards):
     return extra
 
 
-def optional_args(wildcards, input):
+def optional_args(wildcards, input, keys=("validation", "tracker_comparison", "track_json")):
     """Shell arguments for the optional inputs, every path quoted (it goes into a shell command)."""
     return " ".join(
         f"--{k.replace('_', '-')} {shlex.quote(str(input[k]))}"
-        for k in ("validation", "tracker_comparison", "track_json")
+        for k in keys
         if k in input.keys()
     )
+
+
+def uncertainty_inputs(wildcards):
+    """sync.json and (with a video) track.json: the slip stage propagates their uncertainties."""
+    extra = {"sync": f"{RES}/{wildcards.drive}/sync.json"}
+    if getattr(drive_of(wildcards), "video", None) is not None:
+        extra["track_json"] = f"{RES}/{wildcards.drive}/track.json"
+    return extra
 
 
 def study_inputs(wildcards):

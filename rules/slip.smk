@@ -3,6 +3,7 @@
 
 rule slip:
     input:
+        unpack(uncertainty_inputs),
         trajectory=rules.trajectory.output.trajectory,
         commanded=rules.commanded.output.commanded,
     output:
@@ -10,6 +11,7 @@ rule slip:
         slip_json=out("slip.json"),
     params:
         p=params_of("slip", "checks"),
+        uncertainty=lambda wc, input: optional_args(wc, input, keys=("sync", "track_json")),
     log:
         log_of("slip"),
     benchmark:
@@ -21,4 +23,5 @@ rule slip:
     shell:
         "python -m pipeline.slip --drive {wildcards.drive} --params {params.p:q} "
         "--trajectory {input.trajectory:q} --commanded {input.commanded:q} "
-        "--out-slip-csv {output.slip_csv:q} --out-slip-json {output.slip_json:q} 2> {log:q}"
+        "--out-slip-csv {output.slip_csv:q} --out-slip-json {output.slip_json:q} "
+        "{params.uncertainty} 2> {log:q}"

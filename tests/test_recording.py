@@ -107,6 +107,11 @@ def test_series_carry_every_sample(rrd):
     t = _seconds(_column(path, "/series/slip_ratio", "t_s"))
     v = np.array([x[0] for x in _column(path, "/series/slip_ratio", "Scalars:scalars")])
     assert np.allclose(t, slip["t_s"]) and np.allclose(v, slip["slip_ratio"])
+    # the same samples on t_motion_s: counted from the first sample that is not at rest
+    t0 = float(slip.loc[slip["phase"] != "rest", "t_s"].iloc[0])
+    assert np.allclose(_seconds(_column(path, "/series/slip_ratio", "t_motion_s")), slip["t_s"] - t0)
+    frames_t = _seconds(_column(path, "/video/frame", "t_s"))
+    assert np.allclose(_seconds(_column(path, "/video/frame", "t_motion_s")), frames_t - t0)
     sim = pd.read_csv(p["simulation"])
     v = np.array([x[0] for x in _column(path, "/series/forces/RR", "Scalars:scalars")])
     assert np.allclose(v, sim["Fx_RR_N"])

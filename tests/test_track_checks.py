@@ -147,3 +147,32 @@ def test_slip_checks_constant_cruise_slip():
     v_track = v_cmd * np.where(np.arange(n) % 20 < 10, 0.98, 0.6)
     ratio = (v_cmd - v_track) / np.maximum(v_cmd, v_track)
     assert slip_checks(ratio, v_track, v_cmd, phase, CheckParams())[1] == []
+
+
+def test_scale_uncertainty_formula():
+    from pipeline.track_checks import scale_rel_uncertainty
+
+    square = np.array([[0, 0], [100, 0], [100, 100], [0, 100]], float)   # R = 70.7 px, n = 4
+    assert scale_rel_uncertainty(square, 0.1) == pytest.approx(0.5 / (np.sqrt(5000) * 2))  # a click
+    assert scale_rel_uncertainty(square, 2.0) == pytest.approx(2.0 / (np.sqrt(5000) * 2))
+
+
+def test_slip_uncertainty_from_scale_and_sync():
+    """A 1 % scale error moves a 5 % displacement difference by 1.05 percentage points
+    (s_cmd / (s_track (1 + e)) - 1); a sync error matters only where the speeds change."""
+    from pipeline.slip import SlipParams, slip_summary, slip_table, slip_uncertainty
+
+    t = np.arange(0, 10, 0.02)
+    v = np.clip(np.minimum(t - 1, 8 - t), 0, 0.4)          # ramp up, cruise, ramp down
+    s = np.concatenate([[0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+    traj = pd.DataFrame({"t_s": t, "x_m": s, "y_m": 0 * s, "s_m": s, "v_mps": v, "a_mps2": np.gradient(v, t)})
+    cmd = pd.DataFrame({"t_s": t, "s_cmd_m": 1.05 * s, "v_cmd_mps": 1.05 * v})
+    base = slip_summary(slip_table(traj, cmd, SlipParams()))
+    assert base["displacement_difference_pct"] == pytest.approx(5.0, abs=0.01)
+    u = slip_uncertainty(traj, cmd, SlipParams(), sync_uncertainty_s=0.01, scale_rel_uncertainty=0.01)
+    d = u["displacement_difference_pct"]
+    assert d["calibration_scale"] == pytest.approx(1.05, rel=0.01)
+    assert d["sync"] < 0.05                                  # the end of the drive is at rest
+    assert d["total"] == pytest.approx(np.hypot(d["sync"], d["calibration_scale"]))
+    none = slip_uncertainty(traj, cmd, SlipParams(), sync_uncertainty_s=None, scale_rel_uncertainty=None)
+    assert none["displacement_difference_pct"]["total"] is None
