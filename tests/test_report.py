@@ -177,3 +177,29 @@ def test_lists_of_objects_become_tables():
                                                               "t_end_s": 3.0}]})
     assert "<th>t_start_s [s]</th>" in html and "<td>cruise</td>" in html
     assert "1.25" in html and "[{" not in html
+
+
+def test_checks_come_first_worst_first_and_slip_figures_carry_their_uncertainty():
+    from pipeline.checks import Check, checks_json
+
+    slip = {"displacement_difference_pct": 6.45,
+            "uncertainty": {"displacement_difference_pct": {"sync": 0.0, "calibration_scale": 0.087,
+                                                            "total": 0.087}},
+            "phase_intervals": [{"phase": "rest", "t_start_s": 1000.0, "t_end_s": 1000.8},
+                                {"phase": "accelerate", "t_start_s": 1000.8, "t_end_s": 1002.0}],
+            "checks": checks_json([Check("cruise_slip_constant", "warning", "cruise slip −17 %",
+                                         "check the calibration scale or the wheel radius")])}
+    track = {"frames": 10, "checks": checks_json([Check("calibration_point_order", "error",
+                                                        "8 of 146 triples", "swap points 1 and 2")])}
+    page = report.build_report_html(drive_id="d1", meta={"robot": "r"}, sync={}, slip=slip, fit={},
+                                    comparison={}, figures={}, track=track)
+    sections = re.findall(r'<section id="([a-z]+)"', page)
+    assert sections[0] == "checks"
+    checks = page[page.index('<section id="checks"'):page.index("</section>")]
+    assert "1 error, 1 warning" in checks and "Fix the set-up" in checks
+    assert checks.index("calibration_point_order") < checks.index("cruise_slip_constant")
+    assert "6.45 ± 0.087 %" in page
+    assert "t_start_from_motion_s" in page and "1000.8" in page
+    empty = report.build_report_html(drive_id="d1", meta={}, sync={}, slip={}, fit={}, comparison={},
+                                     figures={})
+    assert "No check found anything doubtful" in empty
