@@ -101,3 +101,21 @@ def test_build_summary_sorts_and_keeps_missing_keys_empty(results):
     assert summary["drive_id"].tolist() == ["a-plain", "b_truth"]
     assert np.isnan(summary.loc[0, "residual_rms_mps"]) and summary.loc[1, "residual_rms_mps"] > 0
     assert parse(study.build_study_html(summary, b"")).loads[0] == ("a", "href", "../a-plain/report.html")
+
+
+def test_checks_are_counted_per_drive(tmp_path):
+    from pipeline.checks import Check, checks_json
+
+    folder = tmp_path / "d1"
+    folder.mkdir()
+    for name in ("slip.json", "fit.json", "comparison.json"):
+        (folder / name).write_text("{}")
+    (folder / "track.json").write_text(json.dumps({"checks": checks_json([
+        Check("marker_lost_run", "warning", "lost 0.6 s", "re-click"),
+        Check("calibration_point_order", "error", "bowtie", "swap")])}))
+    (folder / "sync.json").write_text(json.dumps({"checks": checks_json([
+        Check("sync_candidates_disagree", "info", "spin-up", "nothing")])}))
+    row = study.build_summary(tmp_path, ["d1"]).iloc[0]
+    assert (row["status"], row["checks_error"], row["checks_warning"], row["checks_info"]) == ("ok", 1, 1, 1)
+    assert row["checks"] == ("calibration_point_order(error) marker_lost_run(warning) "
+                             "sync_candidates_disagree(info)")
