@@ -6,6 +6,7 @@ parameters as JSON) and turns a :class:`PipelineError` into one clear line and e
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import logging
 import sys
@@ -60,6 +61,26 @@ def run_stage(main: Callable[[Sequence[str] | None], None], argv: Sequence[str] 
     except PipelineError as exc:
         print(f"slipstudy {stage} error: {fill_context(exc, args).describe()}", file=sys.stderr)
         sys.exit(1)
+    except OSError as exc:
+        if exc.errno not in NO_SPACE_ERRNOS:
+            raise
+        print(f"slipstudy {stage} error: {no_space_message(exc, args)}", file=sys.stderr)
+        sys.exit(1)
+
+
+# A full disk, an exhausted quota, a file-size limit: the same fix (make room, rerun).
+NO_SPACE_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+
+
+def no_space_message(exc: OSError, argv: Sequence[str]) -> str:
+    """One line for a write that failed for lack of space, naming the drive and the outputs."""
+    outputs = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a.startswith("--out-")]
+    where = exc.filename or (", ".join(outputs) if outputs else "its outputs")
+    drive = _argument(argv, "--drive")
+    return (f"{f'drive {drive!r}, ' if drive else ''}cannot write {where}: {exc.strerror} "
+            f"(errno {errno.errorcode.get(exc.errno, exc.errno)}); free space on that file system "
+            f"(or raise the quota / file-size limit) and run again: finished outputs are kept, "
+            f"this job left no partial file")
 
 
 def not_implemented(stage: str) -> None:

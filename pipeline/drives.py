@@ -4,6 +4,7 @@ Metadata problems of all drives are collected and reported together, before any 
 """
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -127,6 +128,35 @@ def inspect_drive(folder: Path, robots: dict | None) -> tuple[Drive | None, list
                  surface=str(meta.get("surface") or "default")), []
 
 
+def not_a_drive(folder: Path) -> list[str]:
+    """Why a folder without a readable ``drive.yaml`` looks like a drive anyway (empty: it does not).
+
+    A misnamed metadata file (``drive.yml``, ``Drive.yaml``, ``drive.yaml.txt``), a ``drive.yaml``
+    that is a dangling symbolic link or a folder, or a video and a wheel log without metadata
+    would otherwise be skipped without a word.
+    """
+    meta = folder / "drive.yaml"
+    if meta.is_symlink() and not meta.exists():
+        return [f"{meta}: a symbolic link to {os.readlink(meta)}, which does not exist; "
+                f"fix the link or copy the file in"]
+    if meta.exists():
+        return [f"{meta}: expected a file, found a folder"]
+    try:
+        names = sorted(p.name for p in folder.iterdir())
+    except OSError as exc:
+        return [f"{folder}: cannot list the folder ({exc.strerror})"]
+    lookalikes = [n for n in names if n.lower().startswith("drive.") and n != "drive.yaml"]
+    if lookalikes:
+        return [f"{folder}: no drive.yaml, but {', '.join(lookalikes)}; the metadata file must be "
+                f"named exactly drive.yaml"]
+    data = [n for n in names if n in VIDEO_NAMES or n in WHEEL_LOG_NAMES or n == "video"
+            or n in TRACKER_NAMES]
+    if data:
+        return [f"{folder}: holds {', '.join(data)} but no drive.yaml; add one (docs/formats.md) or "
+                f"move the folder out of raw_dir"]
+    return []
+
+
 def discover_drives(raw_dir: Path, robots: dict | None = None) -> dict[str, Drive]:
     """Find and check every drive in ``raw_dir``.
 
@@ -154,6 +184,7 @@ def discover_drives(raw_dir: Path, robots: dict | None = None) -> dict[str, Driv
     problems: list[str] = []
     for folder in sorted(p for p in raw_dir.iterdir() if p.is_dir()):
         if not (folder / "drive.yaml").is_file():
+            problems += not_a_drive(folder)
             continue
         drive, found = inspect_drive(folder, robots)
         problems += found

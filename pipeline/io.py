@@ -20,15 +20,27 @@ def _current_umask() -> int:
     return mask
 
 
+# Every temporary output is named ``.<final name>.partial-<random>[suffix]`` (a file) or
+# ``.<folder>.partial-<random>`` (a folder of outputs), so that the leftovers of a killed run can be
+# told from anything else and removed by the next run (:func:`pipeline.results_lock.sweep_partials`).
+PARTIAL_MARK = ".partial-"
+
+
+def partial_prefix(name: str) -> str:
+    """Prefix of the temporary twin of the output called ``name``."""
+    return f".{name}{PARTIAL_MARK}"
+
+
 @contextmanager
 def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success it is renamed onto ``path``.
 
-    On an exception the temporary file is removed and ``path`` is left untouched.
+    On an exception the temporary file is removed and ``path`` is left untouched; after a kill
+    (no exception handler runs) the next run removes it.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix,
+    fd, tmp = tempfile.mkstemp(prefix=partial_prefix(path.name), suffix=suffix or path.suffix,
                                dir=path.parent)
     os.close(fd)
     tmp_path = Path(tmp)

@@ -25,7 +25,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from pipeline.cli import run_stage, stage_parser  # noqa: E402
 from pipeline.errors import PipelineError  # noqa: E402
-from pipeline.io import read_csv_table, read_json_object  # noqa: E402
+from pipeline.io import partial_prefix, read_csv_table, read_json_object  # noqa: E402
 
 WHEELS = ("FL", "FR", "RL", "RR")
 PHASES = ("rest", "accelerate", "cruise", "brake")
@@ -474,7 +474,7 @@ def save_figures(figures: dict[str, Figure], out_dir: str | Path, *, dpi: int) -
     """
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    tmp = Path(tempfile.mkdtemp(prefix=partial_prefix(out_dir.name), dir=out_dir.parent))
     try:
         for name, fig in figures.items():
             fig.savefig(tmp / f"{name}.png", dpi=dpi, format="png")

@@ -285,8 +285,13 @@ def make_blueprint(data: DriveRecordingData) -> rrb.Blueprint:
 def write_recording(path: str | Path, data: DriveRecordingData,
                     params: RecordingParams = RecordingParams()) -> dict:
     """Write the recording atomically; return a summary (frames logged, series entities)."""
+    # Same inputs, same content: a fixed recording id, no start-time property (wall clock), no
+    # log_time / log_tick timelines. The bytes still differ run to run: Rerun's row and chunk ids are
+    # time-based (unique by design) and its batcher cuts chunks on a timer; the rows read back are
+    # the same (tests/test_e2e.py compares them).
     rec = rr.RecordingStream(APPLICATION_ID,
-                             recording_id=uuid.uuid5(uuid.NAMESPACE_URL, f"slipstudy/{data.drive_id}"))
+                             recording_id=uuid.uuid5(uuid.NAMESPACE_URL, f"slipstudy/{data.drive_id}"),
+                             send_properties=False)
     rec.set_log_time_enabled(False)   # wall-clock timelines would only make files differ run to run
     rec.set_log_tick_enabled(False)
     with atomic_path(path) as tmp:

@@ -15,6 +15,7 @@ os.environ["PYTHONPATH"] = os.pathsep.join(
 from pipeline.config import check_directories, read_yaml, validate_config
 from pipeline.drives import DRIVE_ID_PATTERN, STUDY_DIR, discover_drives
 from pipeline.errors import PipelineError
+from pipeline.results_lock import claim_results_dir
 
 # Stage commands run `python -m pipeline.<stage>` with the interpreter running this workflow.
 os.environ["PATH"] = os.pathsep.join((os.path.dirname(sys.executable), os.environ.get("PATH", "")))
@@ -25,6 +26,11 @@ try:
     config = validate_config(config)
     check_directories(config["raw_dir"], config["results_dir"])
     DRIVES = discover_drives(Path(config["raw_dir"]), robots=config["robots"])
+    if not DRIVES:
+        raise PipelineError("no drives found: a drive is a folder holding a drive.yaml "
+                            "(docs/formats.md); check raw_dir", file=config["raw_dir"], key="raw_dir")
+    if workflow.is_main_process:  # cluster jobs re-read this file; the submitting process holds the lock
+        RESULTS_CLAIM = claim_results_dir(config["results_dir"])
 except PipelineError as exc:
     # the user's mistake, not the workflow's: one message, no Snakemake traceback around it
     print(f"slipstudy error: {exc.describe()}", file=sys.stderr)

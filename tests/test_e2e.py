@@ -137,28 +137,103 @@ def test_second_run_has_nothing_to_do(tiny_raw, full_run):
     assert "Nothing to be done" in proc.stdout + proc.stderr
 
 
-DETERMINISTIC = ["track.csv", "commanded.csv", "sync.json", "trajectory.csv", "slip.csv", "slip.json",
-                 "fit.json", "simulation.csv", "comparison.json", "validation.json"]
+# Outputs that are byte-identical run to run: everything but the logs, the benchmarks, the lock file and
+# recording.rrd (whose Rerun row and chunk ids are time-based; its content is compared read back).
+NOT_BYTE_IDENTICAL = ("logs", "benchmarks")
+NOT_BYTE_IDENTICAL_FILES = ("recording.rrd", "slipstudy.lock")
+# (stage, log file under results/, the temporary output it leaves when killed mid-write, if reliably)
+KILL_POINTS = [
+    ("track", f"{DRIVE}/logs/track.log", None),
+    ("commanded", f"{DRIVE}/logs/commanded.log", None),
+    ("sync", f"{DRIVE}/logs/sync.log", None),
+    ("trajectory", f"{DRIVE}/logs/trajectory.log", None),
+    ("slip", f"{DRIVE}/logs/slip.log", None),
+    ("fit", f"{DRIVE}/logs/fit.log", None),
+    ("simulate", f"{DRIVE}/logs/simulate.log", None),
+    ("compare", f"{DRIVE}/logs/compare.log", None),
+    ("validate", f"{DRIVE}/logs/validate.log", None),
+    ("plots", f"{DRIVE}/logs/plots.log", ".plots.partial-*"),
+    ("report", f"{DRIVE}/logs/report.log", None),
+    ("recording", f"{DRIVE}/logs/recording.log", ".recording.rrd.partial-*"),
+    ("study", "study/logs/study.log", None),
+]
 
 
-def test_sigkill_mid_run_then_rerun_gives_identical_results(tiny_raw, full_run):
-    results = tiny_raw.parent / "results_killed"
-    cmd = [SNAKEMAKE, "--cores", "1", "--config", f"raw_dir={tiny_raw}", f"results_dir={results}"]
+def output_files(results: Path) -> dict[str, Path]:
+    return {str(p.relative_to(results)): p for p in sorted(results.rglob("*")) if p.is_file()}
+
+
+def recording_content(path: Path) -> dict:
+    """Every row of a recording read back, per entity (chunk boundaries and Rerun's time-based row
+    ids left out: they are storage details that differ run to run)."""
+    import rerun.chunk as rrc
+
+    rows: dict = {}
+    for chunk in rrc.RrdReader(path).store().stream().to_chunks():
+        columns = {k: v for k, v in chunk.to_record_batch().to_pydict().items()
+                   if k != "rerun.controls.RowId"}
+        n = len(next(iter(columns.values()))) if columns else 0
+        rows.setdefault((chunk.entity_path, chunk.is_static), []).extend(
+            repr(sorted((k, repr(v[i])) for k, v in columns.items())) for i in range(n))
+    return {key: sorted(values) for key, values in rows.items()}
+
+
+def start_and_kill_in_a_stage(tiny_raw: Path, results: Path, stages: dict) -> dict:
+    """Start a run and SIGKILL its process group as soon as one of ``stages`` (name -> (log, partial))
+    has (re)written its log and, where given, has its temporary output; return what was seen."""
+    t0 = time.time_ns()
+    cmd = [SNAKEMAKE, "--cores", "1", "--nolock", "--config", f"raw_dir={tiny_raw}",
+           f"results_dir={results}"]
     proc = subprocess.Popen(cmd, cwd=REPO, env=snakemake_env(), stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
-    # Kill the whole process group (snakemake and its running job) once the run is well under way.
-    marker = results / DRIVE / "trajectory.csv"
     deadline = time.monotonic() + 300
-    while not marker.exists() and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert proc.poll() is None, "the run ended before it could be killed"
-    os.killpg(proc.pid, signal.SIGKILL)
+
+    def started():
+        for stage, (log, partial) in stages.items():
+            log_path = results / log
+            if log_path.exists() and log_path.stat().st_mtime_ns >= t0 and (
+                    partial is None or list(log_path.parent.parent.glob(partial))):
+                return stage
+        return None
+
+    stage = None
+    while stage is None and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+        stage = started()
+    alive = proc.poll() is None
+    if alive:
+        os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
-    assert not (results / DRIVE / "report.html").exists()
+    return {"stage": stage if alive else None,
+            "leftovers": [str(p.relative_to(results)) for p in results.rglob(".*")]}
+
+
+def test_sigkill_in_every_stage_then_rerun_leaves_no_hidden_file_and_identical_results(tiny_raw, full_run):
+    """Runs killed in each stage in turn (each next run sweeps the previous one's leftovers and
+    redoes the interrupted job), then `snakemake --unlock` and a last run: no hidden file anywhere,
+    every output byte-identical to the uninterrupted run's (recording.rrd: identical content)."""
+    results = tiny_raw.parent / "results_killed"
+    remaining = {stage: (log, partial) for stage, log, partial in KILL_POINTS}
+    seen = {}
+    while remaining:
+        got = start_and_kill_in_a_stage(tiny_raw, results, remaining)
+        assert got["stage"] is not None, f"a run finished with stages never killed: {sorted(remaining)}"
+        seen[got["stage"]] = got
+        del remaining[got["stage"]]
+    # the temporary outputs of the two multi-second writers were there when the kill came
+    assert any(".plots.partial-" in p for p in seen["plots"]["leftovers"]), seen["plots"]
+    assert any(".recording.rrd.partial-" in p for p in seen["recording"]["leftovers"]), seen["recording"]
     unlock = snakemake(tiny_raw, results, "--unlock")
     assert unlock.returncode == 0, unlock.stderr
     rerun = snakemake(tiny_raw, results)
     assert rerun.returncode == 0, rerun.stdout[-3000:] + rerun.stderr[-3000:]
-    for name in DETERMINISTIC:
-        assert (results / DRIVE / name).read_bytes() == (full_run / DRIVE / name).read_bytes(), name
-    assert not list((results / DRIVE).rglob(".*.tmp*")), "temporary files left behind"
+    assert not list(results.rglob(".*")), "hidden (temporary) files left behind"
+    ours, clean = output_files(results), output_files(full_run)
+    assert set(ours) == set(clean)
+    for name, path in ours.items():
+        parts = Path(name).parts
+        if parts[-1] in NOT_BYTE_IDENTICAL_FILES or any(p in NOT_BYTE_IDENTICAL for p in parts):
+            continue
+        assert path.read_bytes() == clean[name].read_bytes(), name
+    assert recording_content(results / DRIVE / "recording.rrd") == \
+        recording_content(full_run / DRIVE / "recording.rrd")

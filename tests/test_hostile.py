@@ -103,3 +103,45 @@ def test_folder_names_snakemake_cannot_take_are_refused(tmp_path, raw, results, 
 def test_sibling_folders_with_a_common_prefix_are_fine(tmp_path):
     check_directories(tmp_path / "raw", tmp_path / "raw_results")
     check_directories(tmp_path / "data" / "raw", tmp_path / "data" / "results")
+
+
+# ----------------------------------------------------------------------------- discovery
+
+def test_folders_that_look_like_drives_are_named(tmp_path):
+    from pipeline.drives import discover_drives
+
+    write_drive_folder(tmp_path, "good")
+    misnamed = write_drive_folder(tmp_path, "misnamed")
+    (misnamed / "drive.yaml").rename(misnamed / "drive.yml")
+    dangling = write_drive_folder(tmp_path, "dangling")
+    (dangling / "drive.yaml").unlink()
+    (dangling / "drive.yaml").symlink_to(tmp_path / "elsewhere" / "drive.yaml")
+    folder_meta = write_drive_folder(tmp_path, "folder_meta")
+    (folder_meta / "drive.yaml").unlink()
+    (folder_meta / "drive.yaml").mkdir()
+    no_meta = write_drive_folder(tmp_path, "no_meta")
+    (no_meta / "drive.yaml").unlink()
+    (tmp_path / "notes").mkdir()                   # a folder with nothing of a drive: not reported
+    (tmp_path / "notes" / "todo.txt").write_text("x")
+    with pytest.raises(PipelineError) as err:
+        discover_drives(tmp_path)
+    text = str(err.value)
+    assert "4 metadata problem(s)" in text, text
+    assert f"{misnamed}: no drive.yaml, but drive.yml; the metadata file must be named exactly drive.yaml" in text
+    assert f"{dangling / 'drive.yaml'}: a symbolic link to {tmp_path / 'elsewhere' / 'drive.yaml'}, which does not exist" in text
+    assert f"{folder_meta / 'drive.yaml'}: expected a file, found a folder" in text
+    assert f"{no_meta}: holds video.mp4, wheels.csv but no drive.yaml" in text
+    assert "notes" not in text
+
+
+@pytest.mark.parametrize("content", ["empty", "unrelated_folder"])
+def test_an_empty_study_is_refused(tmp_path, content):
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    if content == "unrelated_folder":
+        (raw / "notes").mkdir()
+    proc = run_snakemake(raw, tmp_path / "results", "-n", timeout=120)
+    assert proc.returncode != 0
+    text = proc.stdout + proc.stderr
+    assert "no drives found" in text and str(raw) in text, text[-2000:]
+    assert not (tmp_path / "results").exists()
