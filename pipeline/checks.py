@@ -46,6 +46,8 @@ CATALOGUE: dict[str, tuple[str, str]] = {
     "marker_lost_run": ("track", "the marker was lost for a long run of frames"),
     "marker_lost_fraction": ("track", "the marker was lost in a large part of the video"),
     "marker_jump": ("track", "the tracked point jumps further than the robot can move in a frame"),
+    "marker_rejected": ("track", "matches that scored like the marker were rejected by the "
+                        "lost-target tests (background, look-alikes, appearance, motion)"),
 
     # sync (sync.json): the first stage that sees the track and the wheels together
     "marker_static": ("sync", "the tracked point hardly moves although the wheels turn: the click "

@@ -16,10 +16,13 @@ def track_summary(track, meta, params, *, image_size_px, drive=None, meta_path=N
     """``track.json``: the track's and the calibration's figures, and their checks."""
     from pipeline.calibration import calibration_from_meta
     from pipeline.checks import CheckParams, checks_json, log_checks
-    from pipeline.track_checks import calibration_checks, track_checks
+    from pipeline.track_checks import calibration_checks, lost_reason_checks, track_checks
 
     p = CheckParams.from_config(params.get("checks"))
     out, found = track_checks(track, (meta.get("marker") or {}).get("radius_px"), p)
+    reasons, reason_found = lost_reason_checks(track.attrs.get("lost_reason_counts"), len(track))
+    out.update(reasons)
+    found += reason_found
     if meta.get("calibration"):
         cal = calibration_from_meta(meta, drive=drive, file=meta_path)
         out["calibration"], cal_found = calibration_checks(cal, meta, params.get("robot"),

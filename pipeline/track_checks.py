@@ -264,3 +264,35 @@ def track_checks(track: pd.DataFrame, radius_px: float | None,
                     figures={"max_step_px": float(step[k]), "jumps": int(len(big)),
                              "frame": int(fv[k + 1])}))
     return summary, found
+
+
+# Lost reasons of the tracker that reject a match which scored like the marker (the others,
+# low_score and outside, are the score's and the image's own verdicts).
+_REJECTING_TESTS = ("motion_gate", "stopped", "appearance", "background", "ambiguous")
+
+
+def lost_reason_checks(counts: Mapping[str, int] | None, n_frames: int) -> tuple[dict, list[Check]]:
+    """The tracker's lost frames by reason (``track.attrs["lost_reason_counts"]``) and their check.
+
+    Returns
+    -------
+    (summary, checks) : ``summary`` is ``{"lost_reasons": {reason: frames}}``; the check
+    ``marker_rejected`` (info: every lost frame is counted by reason, whatever the reason;
+    warning when the lost-target tests rejected matches that scored like the marker in at least
+    one frame: look-alikes, a static feature or an occluder that the score alone would have
+    taken for the marker).
+    """
+    counts = {k: int(v) for k, v in (counts or {}).items() if v}
+    found: list[Check] = []
+    if counts:
+        rejected = sum(counts.get(r, 0) for r in _REJECTING_TESTS)
+        detail = ", ".join(f"{n} {r}" for r, n in sorted(counts.items(), key=lambda kv: -kv[1]))
+        found.append(Check(
+            "marker_rejected", "warning" if rejected else "info",
+            f"{sum(counts.values())} of {n_frames} frames lost ({detail}); {rejected} of them "
+            f"matched like the marker but failed a lost-target test",
+            "the track's log names the frames of each reason; look at them (python -m "
+            "pipeline.frame): a look-alike or a static feature near the marker's path, or an "
+            "occluder, explains the rejections (docs/tracking.md, lost-target tests)",
+            figures={"lost_reasons": counts, "rejected_frames": rejected}))
+    return {"lost_reasons": counts}, found

@@ -186,3 +186,42 @@ def test_motion_model_turns_and_bridges_gaps():
         m.lost(k)
     assert not m.knows_motion(7 + p.motion_memory_frames, p)
     assert m.predict(7 + p.motion_memory_frames, p)[2] == math.inf   # whole-frame re-detection
+
+
+def test_track_stage_counts_lost_reasons_in_its_checks(tmp_path):
+    # The background scene as a drive's image-sequence video, through the stage's CLI: every
+    # lost frame is counted by reason in track.json, and the rejections are a named check.
+    import json
+
+    from pipeline.track import main as track_main
+
+    pos = [(20.0 + 14 * k, 60.0) for k in range(5)] + [None] * 3
+    video = tmp_path / "video"
+    video.mkdir()
+    for k, _, bgr in _frames(pos, extra=[(20.0 + 14 * 5, 60.0)]):
+        cv2.imwrite(str(video / f"img_{k:03d}.png"), bgr)
+    meta = {"robot": "leo_rover", "video": {"fps": 30.0},
+            "calibration": {"image_points": [[0, 0], [100, 0]], "world_points": [[0, 0], [1, 0]]},
+            "marker": {"frame": 0, "center_px": list(pos[0]), "radius_px": R}}
+    (tmp_path / "drive.yaml").write_text(yaml.safe_dump(meta))
+    out = tmp_path / "track.json"
+    track_main(["--drive", "d1", "--params", json.dumps({"tracking": {}}),
+                "--meta", str(tmp_path / "drive.yaml"), "--video", str(video),
+                "--out-track", str(tmp_path / "track.csv"),
+                "--out-tracker-text", str(tmp_path / "track.txt"), "--out-track-json", str(out)])
+    summary = json.loads(out.read_text())
+    assert summary["lost_frames"] == 3
+    assert sum(summary["lost_reasons"].values()) == 3 and summary["lost_reasons"]["background"] >= 1
+    check = next(c for c in summary["checks"] if c["name"] == "marker_rejected")
+    assert check["severity"] == "warning" and check["figures"]["rejected_frames"] == 3
+    assert "3 of 8 frames lost" in check["message"]
+
+
+def test_lost_reason_checks_severity():
+    from pipeline.track_checks import lost_reason_checks
+
+    assert lost_reason_checks({}, 100) == ({"lost_reasons": {}}, [])
+    _, found = lost_reason_checks({"low_score": 4}, 100)
+    assert [c.severity for c in found] == ["info"]          # the score's own verdict only
+    _, found = lost_reason_checks({"low_score": 4, "ambiguous": 1}, 100)
+    assert [c.severity for c in found] == ["warning"] and found[0].figures["rejected_frames"] == 1
