@@ -216,7 +216,10 @@ def track_step(gray: np.ndarray, tmpl: Template, u_pred: float, v_pred: float,
 
     # First the best peak and its near-equals (look-alikes); only if none of them is the
     # target, the other peaks of the window (cheaper: in most frames one peak stands out).
-    cands = candidates(_NEAR_EQUAL_RAW)
+    # (The first frame after the key frame, no motion known: every peak that may pass, since
+    # the distance prior below may prefer a lower-scoring one near the key position.)
+    first_frame = not math.isfinite(gate_px) and math.isfinite(radius_px)
+    cands = candidates(math.inf if first_frame else _NEAR_EQUAL_RAW)
     if not cands:
         return StepResult(math.nan, math.nan, 0.0, False, "outside")
     passed, first_reason = judge_all(cands)
@@ -232,11 +235,13 @@ def track_step(gray: np.ndarray, tmpl: Template, u_pred: float, v_pred: float,
     # the candidate nearest the prediction.
     near = [p for p in passed if math.hypot(p[1] - u_pred, p[2] - v_pred) <= gate_px]
     pool = near or passed
-    if near and math.isfinite(gate_px):
-        # within the gate, the score less a penalty growing with the distance from the
-        # prediction (the motion's prior): a look-alike further off must score clearly more
+    reach = gate_px if math.isfinite(gate_px) else radius_px
+    if near and math.isfinite(reach):
+        # within the gate (the first frame after the key frame: the widened window), the score
+        # less a penalty growing with the distance from the prediction (the motion's prior): a
+        # look-alike further off must score clearly more
         pool = [(p[0] - params.motion_weight * (math.hypot(p[1] - u_pred, p[2] - v_pred)
-                                                / gate_px) ** 2,) + p[1:] + (p[0],) for p in near]
+                                                / reach) ** 2,) + p[1:] + (p[0],) for p in near]
     else:
         pool = [p + (p[0],) for p in pool]
     best = max(p[0] for p in pool)
