@@ -4,7 +4,7 @@ One snakemake run on four copies of the tiny synthetic drive, each with one user
 drive.yaml (never the truth: the errors a user really makes):
 
 - ``click_below``: ``marker.center_px`` 30 px below the marker (the click lands on the robot's
-  edge and the floor): the track loses it (``marker_lost_fraction`` in track.json);
+  edge and the floor): named in track.json (lost) or sync.json (``marker_static``), see the test;
 - ``click_floor``: 30 px above (on the floor): the tracked point stays put while the wheels turn
   (``marker_static`` in sync.json), and the fit fails naming that check;
 - ``bowtie``: two world points swapped (``calibration_point_order`` in track.json);
@@ -79,11 +79,17 @@ def _checks(results: Path, drive: str, stage: str) -> dict:
     return {c["name"]: c for c in data["checks"]}
 
 
-def test_click_30px_below_the_marker_is_lost_in_the_track_stage(bad_run):
+def test_click_30px_below_the_marker_is_named_by_the_track_or_sync_stage(bad_run):
+    """Where a click 30 px off lands decides which stage sees it first: a track that loses the
+    marker (track.json: lost runs, lost fraction, jumps) or a track that holds on to a floor or edge
+    feature, barely moving while the wheels turn (sync.json: marker_static). With the tracker of
+    issue 17 (lost-target tests) this click is held on a feature that moves 0.10 m of the wheels'
+    0.88 m: marker_static; before it, the track lost the marker in a third of the frames."""
     results, _ = bad_run
-    checks = _checks(results, "click_below", "track")
-    assert "marker_lost_fraction" in checks, checks
-    assert "re-click marker.center_px" in checks["marker_lost_fraction"]["hint"]
+    named = {**_checks(results, "click_below", "track"), **_checks(results, "click_below", "sync")}
+    click = {"marker_lost_fraction", "marker_lost_run", "marker_jump", "marker_static"} & set(named)
+    assert click, named
+    assert all("re-click marker.center_px" in named[n]["hint"] for n in click)
 
 
 def test_click_30px_on_the_floor_is_static_in_the_sync_stage_and_named_by_the_fit(bad_run):
