@@ -57,6 +57,7 @@ class Calibration:
     residual_m: float = 0.0
 
     centre_px: tuple[float, float] = (0.0, 0.0)
+    camera: dict | None = None     # the solved camera (tags on the floor): pose, focal, error
 
     @property
     def m_per_px(self) -> float:
@@ -155,14 +156,60 @@ def _collinear(points: np.ndarray, tol: float) -> bool:
     return s[-1] <= tol * max(s[0], 1e-12)
 
 
-def calibration_from_meta(meta: dict, *, drive: str | None = None, file=None) -> Calibration:
+def _calibration_from_tags(meta: dict, *, drive, file, video) -> Calibration:
+    """``calibration.aruco``: the floor tags in the drive's video (:mod:`pipeline.calibration_tags`)."""
+    from pathlib import Path
+
+    from pipeline.calibration_tags import floor_tag_calibration
+
+    cal = meta["calibration"]
+    height = (meta.get("marker") or {}).get("height_m")
+    if height is None:
+        raise PipelineError("calibration.aruco (tags on the floor) needs marker.height_m, the "
+                            "height of the marker's plane above the floor (m)", drive=drive,
+                            file=file, key="marker.height_m")
+    if video is None:
+        if file is None:
+            raise PipelineError("calibration.aruco needs the drive's video to find the floor tags",
+                                drive=drive, key="calibration.aruco")
+        folder = Path(file).parent
+        found = sorted(p for p in folder.iterdir() if p.stem == "video")
+        if not found:
+            raise PipelineError(f"calibration.aruco needs the drive's video; none in {folder}",
+                                drive=drive, file=file, key="calibration.aruco")
+        video = found[0]
+    frame = int(cal["aruco"].get("frame", 0))
+    gray = _frame_gray(video, frame, fps=(meta.get("video") or {}).get("fps"))
+    if gray is None:
+        raise PipelineError(f"calibration.aruco.frame {frame} is not in the video", drive=drive,
+                            file=file, key="calibration.aruco.frame")
+    return floor_tag_calibration(gray, cal["aruco"], float(height),
+                                 camera_matrix=cal.get("camera_matrix"),
+                                 dist_coeffs=cal.get("dist_coeffs"), drive=drive, file=file)
+
+
+def _frame_gray(video, frame: int, fps=None):
+    import cv2
+
+    from pipeline.video import iter_frames
+
+    for i, _, bgr in iter_frames(video, fps):
+        if i == frame:
+            return bgr if bgr.ndim == 2 else cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+    return None
+
+
+def calibration_from_meta(meta: dict, *, drive: str | None = None, file=None,
+                          video=None) -> Calibration:
     """Build the image-to-plane mapping from a drive's metadata.
 
     Parameters
     ----------
     meta : dict
         ``drive.yaml`` contents; uses ``calibration.image_points`` (px), ``world_points`` (m),
-        optional ``camera_matrix`` (3x3) and ``dist_coeffs``.
+        optional ``camera_matrix`` (3x3) and ``dist_coeffs``; or ``calibration.aruco`` (tags on
+        the floor, found in the video: ``video``, or the drive folder's ``video.*`` next to
+        ``file``) with ``marker.height_m``.
 
     Returns
     -------
@@ -182,6 +229,8 @@ def calibration_from_meta(meta: dict, *, drive: str | None = None, file=None) ->
     cal = meta.get("calibration")
     if not isinstance(cal, dict):
         raise fail("missing calibration section", key="calibration")
+    if "aruco" in cal:
+        return _calibration_from_tags(meta, drive=drive, file=file, video=video)
     try:
         img = np.asarray(cal["image_points"], float).reshape(-1, 2)
         world = np.asarray(cal["world_points"], float).reshape(-1, 2)

@@ -634,7 +634,7 @@ def sync_from_meta(meta: Mapping) -> SyncResult | None:
 
 
 def tracked_speed(meta: Mapping, track: pd.DataFrame, *, window_s: float, polyorder: int,
-                  max_gap_s: float | None = None
+                  max_gap_s: float | None = None, meta_path=None
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Tracked speed on the video clock, as the trajectory stage computes it (the
     ``trajectory:`` section's ``savgol_window_s``, ``savgol_polyorder`` and ``max_gap_s``).
@@ -645,7 +645,7 @@ def tracked_speed(meta: Mapping, track: pd.DataFrame, *, window_s: float, polyor
     from pipeline.calibration import calibration_from_meta
     from pipeline.trajectory import smooth_trajectory, track_to_world
 
-    world = track_to_world(track, calibration_from_meta(meta))
+    world = track_to_world(track, calibration_from_meta(meta, file=meta_path))
     smooth = smooth_trajectory(world["t_video_s"].to_numpy(float), world["x_m"].to_numpy(float),
                                world["y_m"].to_numpy(float), window_s=window_s,
                                polyorder=polyorder, max_gap_s=max_gap_s)
@@ -679,7 +679,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         t_video, v_track, x_m, y_m = tracked_speed(meta, track,
                                                    window_s=p.smooth_window_s or 0.25,
                                                    polyorder=p.smooth_polyorder,
-                                                   max_gap_s=p.smooth_max_gap_s)
+                                                   max_gap_s=p.smooth_max_gap_s,
+                                                   meta_path=args.meta)
         if len(x_m):
             extent = float(np.max(np.hypot(x_m - x_m[0], y_m - y_m[0])))
         if "s_cmd_m" in commanded.columns:

@@ -10,6 +10,7 @@ from pipeline.cli import log, run_stage, stage_parser
 from pipeline.errors import PipelineError
 from pipeline.tracking import (Marker, TrackingParams, plane_of, to_tracker_text,
                                track_video)
+from pipeline.tracking.tag import TagMarker, track_tag_frames
 
 
 def track_summary(track, meta, params, *, image_size_px, drive=None, meta_path=None) -> dict:
@@ -49,15 +50,27 @@ def main(argv: Sequence[str] | None = None) -> None:
     try:
         meta = read_yaml(args.meta)
         params = TrackingParams.from_config(args.params.get("tracking"))
-        marker = Marker.from_meta(meta)
+        tag = TagMarker.from_meta(meta)
+        marker = None if tag is not None else Marker.from_meta(meta)
         fps = (meta.get("video") or {}).get("fps")
         info = probe_video(args.video, fps)
         try:
             cal = meta.get("calibration") or {}
-            track = track_video(args.video, marker, params, fps_override=fps,
-                                camera_matrix=cal.get("camera_matrix"),
-                                dist_coeffs=cal.get("dist_coeffs"),
-                                plane_homography=plane_of(meta, args.drive, args.meta))
+            if tag is not None:
+                from pipeline.calibration import calibration_from_meta
+                from pipeline.tracking.run import prefetch
+                from pipeline.video import iter_frames
+
+                calibration = calibration_from_meta(meta, drive=args.drive, file=args.meta,
+                                                    video=args.video)
+                track = track_tag_frames(prefetch(iter_frames(args.video, fps)), tag, params,
+                                         calibration)
+            else:
+                track = track_video(args.video, marker, params, fps_override=fps,
+                                    camera_matrix=cal.get("camera_matrix"),
+                                    dist_coeffs=cal.get("dist_coeffs"),
+                                    plane_homography=plane_of(meta, args.drive, args.meta,
+                                                              video=args.video))
         except PipelineError as exc:
             f = args.meta if exc.key and exc.key.startswith("marker") else args.video
             raise exc.with_context(drive=args.drive, file=f) from None

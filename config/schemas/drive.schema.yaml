@@ -5,6 +5,15 @@ additionalProperties: false
 required: [robot, calibration, marker]
 $defs:
   point2: {type: array, items: {type: number, minimum: -100000, maximum: 100000}, minItems: 2, maxItems: 2}
+  aruco_dictionary:
+    type: string
+    enum: [DICT_4X4_50, DICT_4X4_100, DICT_4X4_250, DICT_4X4_1000, DICT_5X5_50, DICT_5X5_100, DICT_5X5_250,
+           DICT_5X5_1000, DICT_6X6_50, DICT_6X6_100, DICT_6X6_250, DICT_6X6_1000, DICT_7X7_50, DICT_7X7_100,
+           DICT_7X7_250, DICT_7X7_1000, DICT_ARUCO_ORIGINAL, DICT_ARUCO_MIP_36H12, DICT_APRILTAG_16H5,
+           DICT_APRILTAG_25H9, DICT_APRILTAG_36H10, DICT_APRILTAG_36H11]
+    description: OpenCV's predefined ArUco dictionary (cv2.aruco)
+if: {properties: {calibration: {required: [aruco]}}, required: [calibration]}
+then: {properties: {marker: {required: [height_m]}}}
 properties:
   robot: {type: string, minLength: 1, description: a key of `robots:` in config/config.yaml}
   description: {type: string, description: free text}
@@ -21,8 +30,24 @@ properties:
   calibration:
     type: object
     additionalProperties: false
-    required: [image_points, world_points]
+    if: {required: [aruco]}
+    then: {}
+    else: {required: [image_points, world_points]}
     properties:
+      aruco:
+        type: object
+        additionalProperties: false
+        required: [dictionary, size_m, tags]
+        description: "ArUco tags lying on the floor at known positions replace image_points/world_points (needs marker.height_m)"
+        properties:
+          dictionary: {$ref: "#/$defs/aruco_dictionary"}
+          size_m: {type: number, exclusiveMinimum: 0, maximum: 100, description: "side of each tag's black square, m"}
+          tags:
+            type: object
+            minProperties: 2
+            additionalProperties: {$ref: "#/$defs/point2"}
+            description: "tag id -> [x, y], the tag's centre on the floor, m (the calibration's world frame)"
+          frame: {type: integer, minimum: 0, maximum: 10000000, default: 0, description: the frame the floor tags are detected in}
       image_points: {type: array, items: {$ref: "#/$defs/point2"}, minItems: 2, description: "pixels [u, v]; 2 = scale stick, >= 4 = homography"}
       world_points: {type: array, items: {$ref: "#/$defs/point2"}, minItems: 2, description: "metres [x, y] in the marker's plane, same order"}
       camera_matrix:
@@ -35,8 +60,21 @@ properties:
   marker:
     type: object
     additionalProperties: false
-    required: [frame, center_px, radius_px]
+    if: {required: [aruco]}
+    then: {}
+    else: {required: [frame, center_px, radius_px]}
     properties:
+      aruco:
+        type: object
+        additionalProperties: false
+        required: [dictionary, id, size_m]
+        description: "an ArUco tag on the robot replaces frame/center_px/radius_px: its centre is the tracked point, its x-axis gives the heading"
+        properties:
+          dictionary: {$ref: "#/$defs/aruco_dictionary"}
+          id: {type: integer, minimum: 0, maximum: 100000, description: the tag's id in the dictionary}
+          size_m: {type: number, exclusiveMinimum: 0, maximum: 100, description: "side of the tag's black square, m"}
+          yaw_offset_rad: {type: number, minimum: -7, maximum: 7, default: 0.0, description: "angle from the tag's x-axis to the robot's forward axis, rad"}
+      height_m: {type: number, minimum: 0, maximum: 100, description: "height of the marker's plane above the floor, m (required with calibration.aruco)"}
       frame: {type: integer, minimum: 0, maximum: 10000000, description: frame index where the marker is identified}
       center_px: {$ref: "#/$defs/point2", description: "marker centre [u, v] in that frame"}
       radius_px: {type: number, exclusiveMinimum: 0, maximum: 5000, description: approximate marker radius}

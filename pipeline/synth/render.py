@@ -104,7 +104,9 @@ class Camera:
 # ----------------------------------------------------------------------------- scene
 @dataclass(frozen=True)
 class MarkerSpec:
-    """A coloured disc with a white ring, lying flat at ``height_m`` on the robot."""
+    """A coloured disc with a white ring, lying flat at ``height_m`` on the robot; or, with
+    ``aruco = (dictionary, id, size_m)``, an ArUco tag there instead, its x-axis
+    ``tag_yaw_rad`` from the robot's forward axis."""
 
     body_xy_m: tuple[float, float] = (-0.04, 0.0)
     height_m: float = 0.18
@@ -112,6 +114,17 @@ class MarkerSpec:
     ring_radius_m: float = 0.06
     color_bgr: tuple[int, int, int] = (40, 40, 215)
     ring_bgr: tuple[int, int, int] = (245, 245, 245)
+    aruco: tuple[str, int, float] | None = None
+    tag_yaw_rad: float = 0.0
+
+
+@dataclass(frozen=True)
+class FloorTagsSpec:
+    """ArUco tags lying on the floor: ``tags`` = ((id, x_m, y_m, yaw_rad), ...) of their centres."""
+
+    dictionary: str = "DICT_4X4_50"
+    size_m: float = 0.15
+    tags: tuple[tuple[int, float, float, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -207,6 +220,24 @@ def marker_circle_world(pose: tuple[float, float, float], marker: MarkerSpec, ra
                   marker.body_xy_m[1] + radius_m * np.sin(ang),
                   np.full(n, marker.height_m)], axis=1)
     return pose_transform(*pose, P)
+
+
+def tag_pose_world(pose: tuple[float, float, float], marker: MarkerSpec) -> tuple[float, float, float]:
+    """(x, y, yaw) of the marker's centre and of the tag's x-axis in the world."""
+    c = marker_centre_world(pose, marker)
+    return float(c[0]), float(c[1]), float(pose[2] + marker.tag_yaw_rad)
+
+
+def marker_polygons_world(pose: tuple[float, float, float], marker: MarkerSpec) -> list:
+    """The marker's polygons ``[(world points (k, 3), colour), ...]`` to paint in order."""
+    if marker.aruco is None:
+        return [(marker_circle_world(pose, marker, marker.ring_radius_m), marker.ring_bgr),
+                (marker_circle_world(pose, marker, marker.disc_radius_m), marker.color_bgr)]
+    from pipeline.synth.tags import place, tag_polygons
+
+    x, y, yaw = tag_pose_world(pose, marker)
+    return [(place(P, x, y, yaw, marker.height_m), col)
+            for P, col in tag_polygons(marker.aruco[0], marker.aruco[1], marker.aruco[2])]
 
 
 def marker_centre_world(pose: tuple[float, float, float], marker: MarkerSpec) -> np.ndarray:
@@ -312,13 +343,22 @@ def _subdivide(P: np.ndarray, n: int) -> np.ndarray:
 
 def build_scene(camera: Camera, spec: RenderSpec, mesh: RobotMesh, marker: MarkerSpec,
                 occluder: OccluderSpec | None = None, *, floor_seed: int = 7,
-                plain_floor: bool = False) -> Scene:
-    """Render the static parts once (floor, occluder, vignette); ``plain_floor`` = uniform grey."""
+                plain_floor: bool = False, floor_tags: FloorTagsSpec | None = None) -> Scene:
+    """Render the static parts once (floor and its tags, occluder, vignette); ``plain_floor`` =
+    uniform grey."""
     s = spec.supersample
     if plain_floor:
         bg = np.full((camera.height * s, camera.width * s, 3), 128.0, np.float32)
     else:
         bg = render_floor(camera, s, floor_seed)
+    if floor_tags is not None:
+        from pipeline.synth.tags import place, tag_polygons
+
+        nsub = 8 if camera.distorted else 1
+        for tag_id, x, y, yaw in floor_tags.tags:
+            for P, col in tag_polygons(floor_tags.dictionary, tag_id, floor_tags.size_m):
+                uv, _ = camera.project(_subdivide(place(P, x, y, yaw, 0.0), nsub))
+                _fill(bg, uv, col, s, (0, 0))
     alpha = None
     if occluder is not None:
         ox, oy = occluder.xy_m
@@ -439,9 +479,9 @@ def render_subframes(scene: Scene, poses: Sequence[tuple[float, float, float]],
         shadow, parts = robot_polygons(scene, pose, theta)
         polys = [_subdivide(P, nsub_edge) if len(P) <= 4 else P for _, items in parts for P, _ in items]
         cols = [col for _, items in parts for _, col in items]
-        polys.append(marker_circle_world(pose, scene.marker, scene.marker.ring_radius_m))
-        polys.append(marker_circle_world(pose, scene.marker, scene.marker.disc_radius_m))
-        cols += [scene.marker.ring_bgr, scene.marker.color_bgr]
+        for P, col in marker_polygons_world(pose, scene.marker):
+            polys.append(_subdivide(P, nsub_edge) if len(P) <= 4 else P)
+            cols.append(col)
         if j == len(poses) // 2:
             polys.append(_subdivide(shadow, nsub_edge))
         uv = _project_many(cam, polys)
@@ -481,7 +521,8 @@ def render_subframes(scene: Scene, poses: Sequence[tuple[float, float, float]],
 def marker_visible_fraction(scene: Scene, pose: tuple[float, float, float]) -> float:
     """Fraction of the marker (ring included) inside the image and not behind the occluder."""
     cam, s = scene.camera, scene.spec.supersample
-    uv, _ = cam.project(marker_circle_world(pose, scene.marker, scene.marker.ring_radius_m))
+    outline = marker_polygons_world(pose, scene.marker)[0][0]    # the ring, or the quiet zone
+    uv, _ = cam.project(_subdivide(outline, 8) if len(outline) <= 4 else outline)
     u0, v0 = np.floor(uv.min(axis=0)).astype(int) - 2
     u1, v1 = np.ceil(uv.max(axis=0)).astype(int) + 3
     w, h = (u1 - u0) * s, (v1 - v0) * s

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from pipeline.synth.render import MarkerSpec, OccluderSpec, RenderSpec
+from pipeline.synth.render import FloorTagsSpec, MarkerSpec, OccluderSpec, RenderSpec
 from pipeline.synth.truth import CommandProfile, InitialPose, VehicleParams
 
 
@@ -57,6 +57,7 @@ class Scenario:
     occlude_at_s: float | None = None   # place the occluder so that it hides the marker then
     occluder_depth_frac: float = 0.35   # ... this far from the marker towards the camera
     log: LogSpec = LogSpec()
+    floor_tags: FloorTagsSpec | None = None   # ArUco tags on the floor: calibration.aruco
     # A user's click (marker.center_px, every calibration point) lands this far off the true
     # point (px, uniform in the range), in a random direction.
     click_error_px: tuple[float, float] = (0.5, 1.1)
@@ -169,7 +170,47 @@ def _occluded_distorted() -> Scenario:
                     seed=14)
 
 
-SCENARIOS = {f().drive_id: f for f in (_paper_straight, _skid_turn, _low_friction, _occluded_distorted)}
+# ---------------------------------------------------------------------------------------------
+# Drives with ArUco tags: one on the robot (centre and heading, no click) and four on the floor at
+# known centres (the calibration, no clicked points). One lab set-up: the same floor tags and camera.
+TAG_FLOOR = FloorTagsSpec(dictionary="DICT_4X4_50", size_m=0.15,
+                          tags=((3, -0.15, -0.45, 0.06), (4, 1.25, -0.45, -0.11),
+                                (5, 1.25, 0.85, 0.17), (6, -0.15, 0.85, -0.04)))
+TAG_CAMERA = CameraSpec(position_m=(0.55, -1.55, 1.45), target_m=(0.55, 0.25, 0.0), hfov_deg=62.0)
+TAG_RENDER = RenderSpec(width=480, height=360)
+# on the robot: a 0.14 m tag of DICT_4X4_50, printed a quarter turn from the robot's forward axis
+TAG_MARKER = MarkerSpec(body_xy_m=(-0.03, 0.0), aruco=("DICT_4X4_50", 7, 0.14), tag_yaw_rad=1.5707963267948966)
+
+
+def _tags_straight() -> Scenario:
+    veh = VehicleParams(mu=0.7, rolling_radius_m=0.0615, torque_limit_Nm=0.4)
+    prof = CommandProfile.trapezoid(0.6, 0.5, 2.2, 0.5, 0.3)
+    return Scenario(drive_id="tags_straight",
+                    description="synthetic: straight run with an ArUco tag on the robot and four on the floor "
+                                "(calibration from the floor tags, no clicks)",
+                    vehicle=veh, profile=prof, duration_s=4.6, video_start_s=0.3, video_end_s=4.45,
+                    pose=InitialPose(0.0, 0.1, 0.0), camera=TAG_CAMERA, render=TAG_RENDER,
+                    marker=TAG_MARKER, floor_tags=TAG_FLOOR,
+                    log=LogSpec(kind="csv_rad", rate_hz=50.0, t0_log_s=200.25), seed=21)
+
+
+def _tags_turn() -> Scenario:
+    # turning with the inner side backing a little needs more torque than driving straight
+    veh = VehicleParams(mu=0.7, rolling_radius_m=0.0615, torque_limit_Nm=0.8)
+    prof = CommandProfile(t_s=(0.0, 0.5, 1.0, 1.5, 1.9, 4.3, 4.7, 5.2),
+                          left_mps=(0, 0, 0.2, 0.2, -0.05, -0.05, 0.2, 0),
+                          right_mps=(0, 0, 0.2, 0.2, 0.3, 0.3, 0.2, 0))
+    return Scenario(drive_id="tags_turn",
+                    description="synthetic: left turn (about 75 degrees) with an ArUco tag on the robot "
+                                "(heading measured) and four on the floor",
+                    vehicle=veh, profile=prof, duration_s=5.8, video_start_s=0.3, video_end_s=5.65,
+                    pose=InitialPose(0.05, -0.15, 0.0), camera=TAG_CAMERA, render=TAG_RENDER,
+                    marker=TAG_MARKER, floor_tags=TAG_FLOOR,
+                    log=LogSpec(kind="csv_rad", rate_hz=50.0, t0_log_s=310.5), seed=22)
+
+
+SCENARIOS = {f().drive_id: f for f in (_paper_straight, _skid_turn, _low_friction, _occluded_distorted,
+                                       _tags_straight, _tags_turn)}
 
 
 def scenario(name: str) -> Scenario:

@@ -310,7 +310,7 @@ def _generate_into(folder: Path, sc: Scenario, still_png) -> dict:
     mesh = leo_mesh(wheelbase_m=sc.vehicle.wheelbase_m, track_m=sc.vehicle.track_m,
                     body_length_m=sc.vehicle.body_length_m,
                     wheel_radius_m=sc.vehicle.rolling_radius_m, deck_top_m=sc.marker.height_m)
-    scene = build_scene(cam, spec, mesh, sc.marker, occ, floor_seed=sc.seed)
+    scene = build_scene(cam, spec, mesh, sc.marker, occ, floor_seed=sc.seed, floor_tags=sc.floor_tags)
     E = 0.0 if spec.clean else spec.exposure_frac / spec.fps
     t_frames = frame_times(sc)
     if t_frames[0] - E / 2 < 0 or t_frames[-1] + E / 2 > sc.duration_s:
@@ -326,6 +326,8 @@ def _generate_into(folder: Path, sc: Scenario, still_png) -> dict:
     marker = pd.DataFrame({"frame": np.arange(t_frames.size), "t_video_s": t_video,
                            "u_px": uv[:, 0], "v_px": uv[:, 1], "x_m": pw["x_m"], "y_m": pw["y_m"],
                            "visible_fraction": visible})
+    if sc.marker.aruco is not None:   # the robot's heading (the tag's x-axis + yaw_offset_rad)
+        marker["yaw_rad"] = poses[:, 2]
     if visible[0] < 1.0:
         raise ValueError("the marker must be fully visible in frame 0 (where the user marks it)")
 
@@ -360,11 +362,22 @@ def _generate_into(folder: Path, sc: Scenario, still_png) -> dict:
     ring_uv, _ = cam.project(_ring(poses[0], sc))
     radius_px = float(np.round(np.mean(np.linalg.norm(ring_uv - uv[0], axis=1)), 1))
     click = uv[0] + click_errors(clicks, 1, sc.click_error_px)[0]
+    points = {"image_points": cal_img.tolist(), "world_points": cal_world.tolist()}
     meta = {"robot": "leo_rover", "description": sc.description,
-            "calibration": {"image_points": cal_img.tolist(), "world_points": cal_world.tolist()},
+            "calibration": dict(points),
             "marker": {"frame": 0, "center_px": [round(float(click[0]), 1), round(float(click[1]), 1)],
                        "radius_px": radius_px},
             "sync": {"offset_s": None}}
+    if sc.marker.aruco is not None:
+        dictionary, tag_id, size_m = sc.marker.aruco
+        meta["marker"] = {"aruco": {"dictionary": dictionary, "id": int(tag_id), "size_m": size_m,
+                                    "yaw_offset_rad": -sc.marker.tag_yaw_rad},
+                          "height_m": sc.marker.height_m}
+    if sc.floor_tags is not None:
+        ft = sc.floor_tags
+        meta["calibration"] = {"aruco": {"dictionary": ft.dictionary, "size_m": ft.size_m,
+                                         "tags": {int(i): [float(x), float(y)] for i, x, y, _ in ft.tags}}}
+        meta["marker"]["height_m"] = sc.marker.height_m
     if sc.camera.give_intrinsics:
         meta["calibration"]["camera_matrix"] = cam.K.round(4).tolist()
         meta["calibration"]["dist_coeffs"] = [float(d) for d in cam.dist]
@@ -417,6 +430,10 @@ def _generate_into(folder: Path, sc: Scenario, still_png) -> dict:
         "scenario": _scenario_dict(sc),
         "timing_s": {"simulate": t_sim, "render_encode": t_render},
     }
+    if sc.floor_tags is not None:
+        # what a user clicking the calibration grid would have given (for comparisons)
+        truth["clicked_calibration"] = points
+        truth["floor_tags"] = asdict(sc.floor_tags)
     write_json(folder / "truth" / "truth.json", truth)
     return {"drive_id": sc.drive_id, "displacement_difference_pct": fig["displacement_difference_pct"],
             "velocity_difference_pct": fig["velocity_difference_pct"], "offset_s": offset_s,

@@ -19,12 +19,12 @@ def homography_jacobian(H: np.ndarray, u: float, v: float) -> np.ndarray:
                      [H[1, 0] - y * H[2, 0], H[1, 1] - y * H[2, 1]]]) / w
 
 
-def plane_of(meta: dict, drive: str | None, meta_path) -> np.ndarray | None:
+def plane_of(meta: dict, drive: str | None, meta_path, video=None) -> np.ndarray | None:
     """The calibration's homography (ideal px -> the marker's plane), or None for a scale
     stick or no calibration (the alignment then runs in the image)."""
     if not meta.get("calibration"):
         return None
     from pipeline.calibration import calibration_from_meta
 
-    cal = calibration_from_meta(meta, drive=drive, file=meta_path)
+    cal = calibration_from_meta(meta, drive=drive, file=meta_path, video=video)
     return cal.H if cal.kind == "homography" else None
