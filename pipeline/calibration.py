@@ -55,6 +55,7 @@ class Calibration:
     kind: str
     residual_px: float = 0.0
     residual_m: float = 0.0
+    loo_px: tuple[float, ...] | None = None   # leave-one-out error of each point (>= 5 points)
 
     centre_px: tuple[float, float] = (0.0, 0.0)
     camera: dict | None = None     # the solved camera (tags on the floor): pose, focal, error
@@ -199,6 +200,38 @@ def _frame_gray(video, frame: int, fps=None):
     return None
 
 
+def _points_on_a_line(points: np.ndarray) -> str:
+    """Which points (counting from 1) lie on one line, for the message."""
+    from itertools import combinations
+
+    n = len(points)
+    for k in range(n, 2, -1):
+        for idx in combinations(range(n), k):
+            if _collinear(points[list(idx)], 1e-3):
+                return f"points {', '.join(str(i + 1) for i in idx)} (counting from 1) lie on one line"
+    return "they coincide"
+
+
+def leave_one_out_px(ideal: np.ndarray, world: np.ndarray, calibration: Calibration) -> tuple[float, ...]:
+    """For each calibration point, the image distance (raw px) between it and its world point
+    mapped back by the homography of the *other* points: a point clicked or measured wrong
+    stands out (its own fit hides it among the residuals)."""
+    import cv2
+
+    out = []
+    for k in range(len(ideal)):
+        keep = np.arange(len(ideal)) != k
+        H, _ = cv2.findHomography(ideal[keep].reshape(-1, 1, 2), world[keep].reshape(-1, 1, 2), 0)
+        if H is None or not np.all(np.isfinite(H)):
+            out.append(float("nan"))
+            continue
+        u, v = _apply_h(np.linalg.inv(H), np.array([world[k, 0]]), np.array([world[k, 1]]))
+        u, v = calibration.distort(u, v)
+        ur, vr = calibration.distort(np.array([ideal[k, 0]]), np.array([ideal[k, 1]]))
+        out.append(float(np.hypot(u[0] - ur[0], v[0] - vr[0])))
+    return tuple(out)
+
+
 def calibration_from_meta(meta: dict, *, drive: str | None = None, file=None,
                           video=None) -> Calibration:
     """Build the image-to-plane mapping from a drive's metadata.
@@ -262,10 +295,14 @@ def calibration_from_meta(meta: dict, *, drive: str | None = None, file=None,
         three_on_a_line = n == 4 and any(
             _collinear(np.delete(ideal, k, axis=0), 1e-3) for k in range(4))
         if _collinear(ideal, 1e-3) or span < 1.0 or three_on_a_line:
-            raise fail(f"the {n} image points are collinear or coincide; a homography needs "
-                       f"at least 4 points spread over the plane, no 3 of them on a line")
-        if _collinear(world, 1e-3):
-            raise fail(f"the {n} world points are collinear", key="calibration.world_points")
+            raise fail(f"the {n} image points are collinear or coincide ({_points_on_a_line(ideal)}); "
+                       f"a homography needs at least 4 points spread over the plane, no 3 of "
+                       f"them on a line")
+        if _collinear(world, 1e-3) or (n == 4 and any(
+                _collinear(np.delete(world, k, axis=0), 1e-3) for k in range(4))):
+            raise fail(f"the {n} world points are collinear ({_points_on_a_line(world)}); a "
+                       f"homography needs at least 4 points spread over the plane, no 3 of them "
+                       f"on a line", key="calibration.world_points")
         H, _ = cv2.findHomography(ideal.reshape(-1, 1, 2), world.reshape(-1, 1, 2), 0)
         if H is None or not np.all(np.isfinite(H)) or abs(np.linalg.det(H)) < 1e-18:
             raise fail("the points do not define a homography (degenerate configuration)")
@@ -277,8 +314,14 @@ def calibration_from_meta(meta: dict, *, drive: str | None = None, file=None,
     res_m = float(np.sqrt(np.mean((x - world[:, 0]) ** 2 + (y - world[:, 1]) ** 2)))
     uu, vv = c.world_to_image(world[:, 0], world[:, 1])
     res_px = float(np.sqrt(np.mean((uu - img[:, 0]) ** 2 + (vv - img[:, 1]) ** 2)))
+    loo = leave_one_out_px(ideal, world, c) if kind == "homography" and n >= 5 else None
     c = Calibration(c.H, K, D, kind, residual_px=res_px, residual_m=res_m,
-                    centre_px=(float(ideal[:, 0].mean()), float(ideal[:, 1].mean())))
+                    centre_px=(float(ideal[:, 0].mean()), float(ideal[:, 1].mean())),
+                    loo_px=loo)
+    if loo is not None:
+        worst = int(np.argmax(loo))
+        log.info("calibration: leave-one-out error %.3f px RMS, worst point %d (counting from "
+                 "1) %.3f px", float(np.sqrt(np.mean(np.square(loo)))), worst + 1, loo[worst])
     log.info("calibration: %s from %d points%s; residual %.3f px, %.2f mm (RMS); %.3f mm/px",
              kind, n, ", undistorted first" if K is not None else "", res_px, 1000 * res_m,
              1000 * c.m_per_px)

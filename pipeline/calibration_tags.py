@@ -87,6 +87,14 @@ def floor_tag_calibration(gray: np.ndarray, spec: dict, height_m: float, *, came
             f"{f'; other tags seen: {others}' if others else ''}); at least 2 are needed: check "
             f"calibration.aruco.dictionary, the ids and that the tags are in view",
             drive=drive, file=file, key="calibration.aruco.tags")
+    centres_all = np.array([given[i] for i in ids])
+    spread = np.linalg.svd(centres_all - centres_all.mean(axis=0), compute_uv=False)
+    if spread[0] < size or (len(ids) > 2 and spread[-1] < 0.05 * spread[0]):
+        raise PipelineError(
+            f"the centres of the floor tags {ids} coincide or lie on a line "
+            f"({', '.join(f'{i}: {given[i].tolist()}' for i in ids)}); expected each tag's "
+            f"measured centre on the floor (m), the tags spread over the floor around the drive",
+            drive=drive, file=file, key="calibration.aruco.tags")
     missing = sorted(set(given) - set(ids))
     if missing:
         log.warning("calibration: floor tags %s not found; using %s", missing, ids)

@@ -1,9 +1,13 @@
-"""Save one video frame with a labelled pixel grid, to read the marker centre and calibration points.
+"""Set up a drive: the ArUco tags in its video as a ``drive.yaml`` draft, or a frame with a pixel grid.
 
-``python -m pipeline.frame raw/<drive_id>/video.mp4 --frame 0 --out frame0.png [--grid 50]``
-prints the frame size and the centres of round, saturated blobs (marker candidates), and writes the
-frame with a grid every ``--grid`` pixels, so that ``marker.center_px`` and
-``calibration.image_points`` can be read off it (or off the same frame in any image viewer).
+``python -m pipeline.frame raw/<drive_id>/video.mp4 --frame 0 --out frame0.png [--grid 50]
+[--draft drive.yaml]`` prints the frame size, the ArUco tags it sees (the one that moves between
+this frame and a later one is the robot's; the others lie on the floor) and the centres of round,
+saturated blobs (round-marker candidates), and writes the frame with a grid every ``--grid``
+pixels (to read ``marker.center_px`` or ``calibration.image_points`` off, for a drive without
+tags). ``--draft`` writes a ``drive.yaml`` draft from the tags seen: ``marker.aruco`` and
+``calibration.aruco`` filled in, the tags' sizes, the floor tags' positions and the marker's
+height left for the user to measure (never into ``raw/``: copy it there once filled in).
 """
 from __future__ import annotations
 
@@ -31,6 +35,16 @@ def read_frame(video: Path, index: int) -> np.ndarray:
     except PipelineError as exc:
         raise SystemExit(exc.describe()) from None
     raise SystemExit(f"{video}: has no frame {index}")
+
+
+def _later_frame(video: Path, index: int, after: int) -> np.ndarray | None:
+    """Frame ``index + after``, or the video's last frame when it is shorter."""
+    from pipeline.video import iter_frames
+
+    last = None
+    for i, _, frame in iter_frames(video, fps_override=1.0, start=index + 1, stop=index + after + 1):
+        last = frame
+    return last
 
 
 def marker_candidates(bgr: np.ndarray, *, min_area_px: float = 12.0) -> list[tuple[float, float, float]]:
@@ -62,6 +76,73 @@ def marker_candidates(bgr: np.ndarray, *, min_area_px: float = 12.0) -> list[tup
         found.append((float(u), float(v), float(max(w, h) / 2), min(fill, 1.0) * max(whiteness, 0.0)))
     found.sort(key=lambda c: -c[3])
     return [c[:3] for c in found]
+
+
+#: dictionaries tried, most common first (the printable tags of OpenCV's and AprilTag's families)
+DICTIONARIES = ("DICT_4X4_50", "DICT_5X5_100", "DICT_6X6_250", "DICT_7X7_250", "DICT_ARUCO_ORIGINAL",
+                "DICT_APRILTAG_36H11", "DICT_APRILTAG_25H9", "DICT_APRILTAG_16H5")
+
+
+def find_tags(bgr: np.ndarray) -> tuple[str | None, dict[int, np.ndarray]]:
+    """The dictionary with the most tags in the frame and those tags' corners ``{id: (4, 2) px}``."""
+    from pipeline.tags import detect_tags
+
+    gray = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if bgr.ndim == 3 else bgr
+    best: tuple[str | None, dict] = (None, {})
+    for name in DICTIONARIES:
+        found = {i: c for i, (c, _) in detect_tags(gray, name, upsample=2).items()}
+        if len(found) > len(best[1]):
+            best = (name, found)
+    return best
+
+
+def moving_tags(first: dict[int, np.ndarray], later: dict[int, np.ndarray],
+                min_move_px: float = 3.0) -> list[int]:
+    """Ids of the tags whose centre moved more than ``min_move_px`` between two frames."""
+    return sorted(i for i in first if i in later
+                  and np.hypot(*(first[i].mean(axis=0) - later[i].mean(axis=0))) > min_move_px)
+
+
+def yaw_offset_guess(first: np.ndarray, later: np.ndarray) -> float:
+    """The robot tag's ``yaw_offset_rad`` guessed from its motion between two frames (corners
+    (4, 2) px each), assuming the robot drove forwards and the tag is mounted square to it: the
+    angle from the tag's x-axis to the direction of motion, to the nearest quarter turn. The
+    image is the floor seen from above mirrored (v points down), hence the sign."""
+    axis = first[1] - first[0]
+    motion = later.mean(axis=0) - first.mean(axis=0)
+    a = -(np.arctan2(motion[1], motion[0]) - np.arctan2(axis[1], axis[0]))
+    q = round(float(np.angle(np.exp(1j * a))) / (np.pi / 2)) * (np.pi / 2)
+    return float(np.angle(np.exp(1j * q))) if abs(q) > 1e-9 else 0.0
+
+
+def draft_yaml(dictionary: str, robot_ids: list[int], floor_ids: list[int], frame: int,
+               yaw_offset_rad: float | None = None) -> str:
+    """A ``drive.yaml`` draft for a drive filmed with tags (comments say what to measure)."""
+    robot = robot_ids[0] if robot_ids else None
+    lines = ["# drive.yaml draft written by python -m pipeline.frame: measure and fill in the values",
+             "# marked MEASURE, then copy it to raw/<drive_id>/drive.yaml", "robot: leo_rover",
+             "marker:", "  aruco:", f"    dictionary: {dictionary}"]
+    if robot is None:
+        lines.append("    id: 0             # MEASURE: no tag moved between the two frames; the robot's tag id")
+    else:
+        lines.append(f"    id: {robot}" + (f"             # moved; other moving tags: {robot_ids[1:]}"
+                                           if len(robot_ids) > 1 else ""))
+    lines += ["    size_m: 0.10        # MEASURE: side of the robot tag's black square, m",
+              (f"    yaw_offset_rad: {yaw_offset_rad:.6f}  # CHECK: from the tag's motion; the angle from the "
+               "tag's x-axis (printed left to right) to the robot's forward axis" if yaw_offset_rad is not None else
+               "    yaw_offset_rad: 0.0 # MEASURE: angle from the tag's x-axis (printed left to right) to the robot's "
+               "forward axis"),
+              "  height_m: 0.18      # MEASURE: height of the robot tag above the floor, m"]
+    if floor_ids:
+        lines += ["calibration:", "  aruco:", f"    dictionary: {dictionary}",
+                  "    size_m: 0.15      # MEASURE: side of the floor tags' black squares, m",
+                  f"    frame: {frame}",
+                  "    tags:             # MEASURE: each floor tag's centre [x, y] on the floor, m"]
+        lines += [f"      {i}: [0.0, 0.0]" for i in floor_ids]
+    else:
+        lines += ["calibration:          # no floor tags seen: click points (--out grid) or lay tags",
+                  "  image_points: []", "  world_points: []"]
+    return "\n".join(lines) + "\n"
 
 
 def draw_grid(bgr: np.ndarray, step_px: int) -> np.ndarray:
@@ -97,11 +178,19 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--frame", type=int, default=0)
     parser.add_argument("--out", type=Path, required=True, help="PNG to write (outside raw/)")
     parser.add_argument("--grid", type=int, default=50, help="grid spacing in pixels")
+    parser.add_argument("--draft", type=Path, help="write a drive.yaml draft from the tags seen (outside raw/)")
+    parser.add_argument("--later", type=int, default=60,
+                        help="frames after --frame to compare with: the tag that moves is the robot's")
     args = parser.parse_args(argv)
     raw = inside_raw(args.out, args.video)
     if raw is not None:
         raise SystemExit(f"--out {args.out}: inside the drives folder {raw}, which nothing may write "
                          f"into; write the PNG elsewhere (e.g. --out /tmp/frame{args.frame}.png)")
+    if args.draft is not None:
+        raw = inside_raw(args.draft, args.video)
+        if raw is not None or "raw" in args.draft.resolve().parent.parts:
+            raise SystemExit(f"--draft {args.draft}: the draft is not written into raw/ or the "
+                             f"drives folder; write it elsewhere and copy it there once filled in")
     from pipeline.video import probe_video
 
     info = probe_video(args.video)
@@ -110,10 +199,36 @@ def main(argv: Sequence[str] | None = None) -> None:
     print(f"{args.video}: {info.n_frames} frames at {info.fps:.3f} frames/s "
           f"({info.n_frames / info.fps:.2f} s; the container's timestamps, video.fps in drive.yaml "
           f"overrides them); frame {args.frame}, {w} x {h} px")
-    for u, v, r in marker_candidates(frame)[:5]:
+    dictionary, tags = find_tags(frame)
+    robot_ids: list[int] = []
+    yaw_offset = None
+    if tags:
+        later = _later_frame(args.video, args.frame, args.later) if args.later > 0 else None
+        if later is not None:
+            from pipeline.tags import detect_tags
+            seen = detect_tags(cv2.cvtColor(later, cv2.COLOR_BGR2GRAY), dictionary, upsample=2)
+            seen = {i: c for i, (c, _) in seen.items()}
+            robot_ids = moving_tags(tags, seen)
+            yaw_offset = yaw_offset_guess(tags[robot_ids[0]], seen[robot_ids[0]]) if robot_ids else None
+        for i, c in sorted(tags.items()):
+            u, v = c.mean(axis=0)
+            role = "moves: the robot's" if i in robot_ids else "static: on the floor"
+            print(f"  tag {dictionary} id {i} at [{u:.1f}, {v:.1f}] ({role})")
+    for u, v, r in ([] if robot_ids else marker_candidates(frame)[:5]):
         print(f"  marker candidate: center_px: [{u:.1f}, {v:.1f}]  radius_px: {r:.0f}")
     cv2.imwrite(str(args.out), draw_grid(frame, args.grid))
     print(f"wrote {args.out}")
+    if args.draft is not None:
+        if not tags:
+            raise SystemExit(f"{args.video}: no ArUco tags in frame {args.frame} (tried "
+                             f"{', '.join(DICTIONARIES)}); no draft written")
+        floor = [i for i in sorted(tags) if i not in robot_ids]
+        from pipeline.io import atomic_path
+
+        with atomic_path(args.draft) as tmp:
+            tmp.write_text(draft_yaml(dictionary, robot_ids, floor, args.frame, yaw_offset),
+                           encoding="utf-8")
+        print(f"wrote the draft {args.draft}: fill in the values marked MEASURE")
 
 
 if __name__ == "__main__":

@@ -217,3 +217,43 @@ def tag_score(gray, tmpl: TagTemplate, R, u, v, A, mapx, mapy, use_map) -> float
     if not np.isfinite(sd) or sd <= 0:
         return 0.0
     return float(np.clip(np.mean((vals - vals.mean()) / sd * tmpl.key), 0.0, 1.0))
+
+
+def tag_image(dictionary_name: str, tag_id: int, side_px: int = 600) -> np.ndarray:
+    """A printable tag: its black square ``side_px`` wide on a white quiet zone of one cell, uint8."""
+    import cv2
+
+    cells = design(dictionary_name, tag_id)
+    n = cells.shape[0]
+    cell_px = max(side_px // n, 1)
+    img = np.kron(cells, np.ones((cell_px, cell_px), np.float32))
+    img = cv2.copyMakeBorder((img * 255).astype(np.uint8), cell_px, cell_px, cell_px, cell_px,
+                             cv2.BORDER_CONSTANT, value=255)
+    return img
+
+
+def main(argv=None) -> None:
+    """``python -m pipeline.tags DICT_4X4_50 3 4 5 6 7 --out-dir tags/``: printable tags as PNGs."""
+    import argparse
+    from pathlib import Path
+
+    import cv2
+
+    parser = argparse.ArgumentParser(description="Write printable ArUco tags (PNG, one per id).")
+    parser.add_argument("dictionary", help="e.g. DICT_4X4_50")
+    parser.add_argument("ids", type=int, nargs="+")
+    parser.add_argument("--out-dir", type=Path, required=True)
+    parser.add_argument("--px", type=int, default=600, help="side of the black square, px")
+    args = parser.parse_args(argv)
+    try:
+        args.out_dir.mkdir(parents=True, exist_ok=True)
+        for i in args.ids:
+            path = args.out_dir / f"{args.dictionary}_{i}.png"
+            cv2.imwrite(str(path), tag_image(args.dictionary, i, args.px))
+            print(f"wrote {path}: print it, then measure the black square's side (size_m)")
+    except PipelineError as exc:
+        raise SystemExit(exc.describe()) from None
+
+
+if __name__ == "__main__":
+    main()

@@ -34,6 +34,8 @@ from pipeline.errors import PipelineError
 log = logging.getLogger("slipstudy.trajectory")
 
 TRAJECTORY_COLUMNS = ["t_s", "x_m", "y_m", "s_m", "v_mps", "a_mps2"]
+# where the motion source measures the heading (a fiducial tag, motion capture)
+YAW_COLUMNS = ["yaw_rad", "omega_rads"]
 _REST_SPEED_MPS = 1e-3
 
 
@@ -131,7 +133,7 @@ def _smooth_segment(t: np.ndarray, x: np.ndarray, y: np.ndarray, window_s: float
 
 
 def smooth_trajectory(t_s, x_m, y_m, *, window_s: float, polyorder: int,
-                      max_gap_s: float | None = None) -> pd.DataFrame:
+                      max_gap_s: float | None = None, yaw_rad=None) -> pd.DataFrame:
     """Savitzky–Golay smoothed positions, path length, speed and tangential acceleration.
 
     Parameters
@@ -145,19 +147,27 @@ def smooth_trajectory(t_s, x_m, y_m, *, window_s: float, polyorder: int,
     max_gap_s : float, optional
         Gaps longer than this split the samples into separately smoothed segments; default
         ``window_s``.
+    yaw_rad : array_like, shape (n,), optional
+        The body's heading (rad) where the motion source measures it; unwrapped and smoothed
+        by the same filter (``yaw_rad``, and its rate ``omega_rads``).
 
     Returns
     -------
     DataFrame
-        ``t_s, x_m, y_m, s_m, v_mps, a_mps2``, one row per input sample.
+        ``t_s, x_m, y_m, s_m, v_mps, a_mps2`` (+ ``yaw_rad, omega_rads`` with a heading), one
+        row per input sample.
     """
     t = np.asarray(t_s, float)
     x = np.asarray(x_m, float)
     y = np.asarray(y_m, float)
     if not (len(t) == len(x) == len(y)):
         raise ValueError("t_s, x_m and y_m must have the same length")
+    yaw = None if yaw_rad is None else np.unwrap(np.asarray(yaw_rad, float))
+    if yaw is not None and len(yaw) != len(t):
+        raise ValueError("yaw_rad must have the length of t_s")
     if len(t) == 0:
-        return pd.DataFrame({c: np.zeros(0) for c in TRAJECTORY_COLUMNS})
+        return pd.DataFrame({c: np.zeros(0) for c in
+                             TRAJECTORY_COLUMNS + (YAW_COLUMNS if yaw is not None else [])})
     if np.any(np.diff(t) <= 0):
         raise PipelineError("time is not strictly increasing", key="t_video_s")
     max_gap = window_s if max_gap_s is None else max_gap_s
@@ -177,8 +187,13 @@ def smooth_trajectory(t_s, x_m, y_m, *, window_s: float, polyorder: int,
         speed = np.hypot(vx, vy)
         with np.errstate(invalid="ignore", divide="ignore"):
             a_t = np.where(speed > _REST_SPEED_MPS, (vx * ax + vy * ay) / speed, 0.0)
-        parts.append(pd.DataFrame({"t_s": t[a:b], "x_m": sx, "y_m": sy, "s_m": s,
-                                   "v_mps": speed, "a_mps2": a_t}))
+        part = pd.DataFrame({"t_s": t[a:b], "x_m": sx, "y_m": sy, "s_m": s,
+                             "v_mps": speed, "a_mps2": a_t})
+        if yaw is not None:
+            syaw, _, omega, _, _, _ = _smooth_segment(t[a:b], yaw[a:b], np.zeros(b - a),
+                                                      window_s, polyorder)
+            part["yaw_rad"], part["omega_rads"] = syaw, omega
+        parts.append(part)
         s_prev_end, last_xy = float(s[-1]), (sx[-1], sy[-1])
     if len(parts) > 1:
         log.info("trajectory: %d segments (gaps longer than %.3f s are not bridged)",
@@ -212,12 +227,19 @@ def main(argv: Sequence[str] | None = None) -> None:
         raise PipelineError(f"only {len(world)} visible frames: the marker was lost in "
                             f"(nearly) all of the video", drive=args.drive, file=args.track,
                             key="lost")
+    yaw = None
+    if "yaw_rad" in track.columns and "frame" in world.columns:   # a tag measured the heading
+        yaw = track.set_index("frame")["yaw_rad"].reindex(world["frame"]).to_numpy(float)
+        if not np.all(np.isfinite(yaw)):
+            raise PipelineError("yaw_rad is empty in a frame that is not lost", drive=args.drive,
+                                file=args.track, key="yaw_rad")
     traj = smooth_trajectory(world["t_video_s"].to_numpy() + float(offset), world["x_m"],
                              world["y_m"], window_s=params.savgol_window_s,
-                             polyorder=params.savgol_polyorder, max_gap_s=params.max_gap_s)
+                             polyorder=params.savgol_polyorder, max_gap_s=params.max_gap_s,
+                             yaw_rad=yaw)
     log.info("trajectory: %d samples, path %.3f m, max speed %.3f m/s", len(traj),
              float(traj["s_m"].iloc[-1]), float(traj["v_mps"].max()))
-    write_csv(args.out_trajectory, traj[TRAJECTORY_COLUMNS])
+    write_csv(args.out_trajectory, traj[TRAJECTORY_COLUMNS + (YAW_COLUMNS if yaw is not None else [])])
     if args.out_trajectory_json:
         from pipeline.checks import CheckParams, checks_json, log_checks
         from pipeline.io import write_json

@@ -100,3 +100,45 @@ def test_lens_needs_both_matrices():
     with pytest.raises(PipelineError):
         calibration_from_meta(_meta([[0, 0], [100, 0]], [[0, 0], [1, 0]],
                                     camera_matrix=K.tolist()))
+
+
+def _grid_meta(noise_px=0.0, bad=None, offset_px=(0.0, 0.0)):
+    """3 x 3 points of a tilted view (a known homography) with one point optionally moved."""
+    H = np.array([[120.0, 15.0, 200.0], [5.0, -60.0, 400.0], [0.01, 0.08, 1.0]])
+    world = np.array([[x, y] for y in (0.0, 1.0, 2.0) for x in (0.0, 1.0, 2.0)])
+    q = np.c_[world, np.ones(len(world))] @ H.T
+    img = q[:, :2] / q[:, 2:] + np.random.default_rng(3).normal(0, noise_px, (len(world), 2))
+    if bad is not None:
+        img[bad] += offset_px
+    return {"calibration": {"image_points": img.tolist(), "world_points": world.tolist()}}
+
+
+def test_leave_one_out_names_the_point_clicked_wrong():
+    """Each point against the homography of the others: a point clicked 4 px off stands out
+    (its own fit spreads it over the residuals of all)."""
+    good = calibration_from_meta(_grid_meta(noise_px=0.3))
+    assert len(good.loo_px) == 9 and max(good.loo_px) < 2.0
+    c = calibration_from_meta(_grid_meta(noise_px=0.3, bad=4, offset_px=(4.0, -2.0)))
+    assert int(np.argmax(c.loo_px)) == 4
+    assert max(c.loo_px) > 3.0 > sorted(c.loo_px)[-2]
+    assert c.residual_px < max(c.loo_px)
+
+
+def test_fewer_than_5_points_have_no_leave_one_out():
+    meta = _grid_meta()
+    meta["calibration"]["image_points"] = meta["calibration"]["image_points"][:4:]
+    meta["calibration"]["world_points"] = [[0, 0], [1, 0], [2, 0.5], [0, 2]]
+    meta["calibration"]["image_points"] = [[0, 0], [100, 0], [200, 40], [0, 180]]
+    assert calibration_from_meta(meta).loo_px is None
+
+
+def test_points_on_a_line_are_named():
+    meta = {"calibration": {"image_points": [[0, 0], [100, 0], [50, 0.01], [0, 100]],
+                            "world_points": [[0, 0], [1, 0], [0.5, 0.5], [0, 1]]}}
+    with pytest.raises(PipelineError, match=r"points 1, 2, 3 \(counting from 1\) lie on one line"):
+        calibration_from_meta(meta)
+    meta = {"calibration": {"image_points": [[0, 0], [100, 0], [60, 50], [0, 100]],
+                            "world_points": [[0, 0], [1, 0], [2, 0], [0, 1]]}}
+    with pytest.raises(PipelineError, match=r"world points are collinear \(points 1, 2, 3") as err:
+        calibration_from_meta(meta)
+    assert err.value.key == "calibration.world_points"

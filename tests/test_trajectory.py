@@ -93,3 +93,16 @@ def test_jittered_timestamps_get_values_at_their_own_times():
     out = smooth_trajectory(t, x, np.zeros_like(t), window_s=0.25, polyorder=3)
     assert np.abs(out["x_m"].to_numpy() - x).max() < 2e-3      # grid-snapped values: up to 4.8 mm
     assert np.abs(out["v_mps"].to_numpy()[5:-5] - 0.4).max() < 0.05
+
+
+def test_heading_is_smoothed_with_its_rate():
+    """A tag's heading (track.csv yaw_rad) goes through the same filter: a constant turn rate
+    across the +-pi wrap comes out unwrapped with that rate."""
+    t = np.arange(0, 3, 1 / 30)
+    yaw = np.angle(np.exp(1j * (3.0 + 0.8 * t)))         # wraps at pi
+    traj = smooth_trajectory(t, np.cos(t), np.sin(t), window_s=0.25, polyorder=3, yaw_rad=yaw)
+    assert list(traj.columns[-2:]) == ["yaw_rad", "omega_rads"]
+    np.testing.assert_allclose(traj["omega_rads"], 0.8, atol=1e-6)
+    np.testing.assert_allclose(traj["yaw_rad"], 3.0 + 0.8 * t, atol=1e-6)
+    plain = smooth_trajectory(t, np.cos(t), np.sin(t), window_s=0.25, polyorder=3)
+    assert "yaw_rad" not in plain.columns
