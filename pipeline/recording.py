@@ -198,6 +198,18 @@ def log_plane(rec: rr.RecordingStream, data: DriveRecordingData) -> None:
                          columns=rr.Points3D.columns(positions=xyz))
         rec.log(f"plane/{name}/position", rr.Points3D.from_fields(colors=[COLOURS[name]], radii=[0.02]),
                 static=True)
+    traj = data.trajectory
+    if "yaw_rad" in traj.columns and len(traj):   # a tag measured the heading: the robot's outline
+        yaw = traj["yaw_rad"].to_numpy(float)
+        half = [float(data.robot.get("body_length_m", 0.414)) / 2,
+                float(data.robot.get("body_width_m", 0.438)) / 2, 0.01]
+        quats = np.column_stack([np.zeros(len(yaw)), np.zeros(len(yaw)), np.sin(yaw / 2), np.cos(yaw / 2)])
+        rec.log("plane/robot", rr.Boxes3D.from_fields(half_sizes=[half], colors=[COLOURS["tracked"]],
+                                                      fill_mode="MajorWireframe"), static=True)
+        rec.send_columns("plane/robot",
+                         indexes=[rr.TimeColumn(TIMELINE, duration=traj["t_s"].to_numpy(float))],
+                         columns=rr.Boxes3D.columns(centers=_xyz(traj["x_m"], traj["y_m"]),
+                                                    quaternions=quats))
     tracks = wheel_tracks(data.simulation, wheelbase_m=float(data.robot.get("wheelbase_m", 0.305)),
                           track_m=float(data.robot.get("track_m", 0.358)))
     for w, tr in tracks.items():

@@ -167,3 +167,28 @@ def test_lost_column_as_text_is_read(tmp_path):
     (tmp_path / "bad.csv").write_text("frame,t_video_s,u_px,v_px,score\n0,0,1,2,0.9\n")
     with pytest.raises(recording.PipelineError, match="lost"):
         recording.read_track(tmp_path / "bad.csv", drive="d")
+
+
+def test_robot_outline_at_the_measured_heading(tmp_path):
+    """With a heading in trajectory.csv (a tag), the robot's outline is drawn at each sample's
+    position and heading: quaternions about z read back equal the headings."""
+    results = tmp_path / "results"
+    p = write_drive_results(results, "synth_a", with_video=True)
+    traj = pd.read_csv(p["trajectory"])
+    yaw = np.linspace(-0.5, 1.2, len(traj))
+    traj["yaw_rad"], traj["omega_rads"] = yaw, np.gradient(yaw, traj["t_s"])
+    traj.to_csv(p["trajectory"], index=False)
+    out = results / "synth_a" / "recording.rrd"
+    run = subprocess.run(
+        [sys.executable, "-m", "pipeline.recording", "--drive", "synth_a", "--params",
+         json.dumps({"robot": ROBOT}), "--meta", str(p["meta"]), "--video", str(p["video"]),
+         "--track", str(p["track"]), "--sync", str(p["sync"]), "--trajectory", str(p["trajectory"]),
+         "--commanded", str(p["commanded"]), "--slip-csv", str(p["slip"]), "--fit", str(p["fit"]),
+         "--simulation", str(p["simulation"]), "--out-recording", str(out)],
+        capture_output=True, text=True, cwd=REPO)
+    assert run.returncode == 0, run.stderr
+    quats = [q for batch in _chunks(out, "/plane/robot") for k, v in batch.items()
+             if "quaternion" in k.lower() for q in v]
+    assert len(quats) == len(traj)
+    q = np.array([np.ravel(x) for x in quats], float)
+    np.testing.assert_allclose(2 * np.arctan2(q[:, 2], q[:, 3]), yaw, atol=1e-6)
