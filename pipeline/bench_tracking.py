@@ -229,6 +229,42 @@ def run(repeats: int = 3) -> list[dict]:
         {"name": "decode_fps", "value": round(d, 1), "unit": f"frames/s ({label})"},
         {"name": "track_fps", "value": round(t, 1), "unit": f"frames/s ({label})"},
         {"name": "track_fps_over_decode_fps", "value": round(t / d, 3), "unit": "ratio"},
+    ] + run_tag(params, repeats)
+
+
+TAG_VIDEO = REPO / "raw" / "tags_turn" / "video.mp4"
+
+
+def run_tag(params, repeats: int = 3) -> list[dict]:
+    """The same figures for an ArUco tag (``raw/tags_turn``, when present): decoding, and the
+    tag's tracking with its decoding thread (the floor-tag calibration is done once, before)."""
+    from pipeline.calibration import calibration_from_meta
+    from pipeline.config import read_yaml
+    from pipeline.tracking.run import prefetch
+    from pipeline.tracking.tag import TagMarker, track_tag_frames
+    from pipeline.video import iter_frames, probe_video
+
+    if not TAG_VIDEO.is_file():
+        return []
+    meta = read_yaml(TAG_VIDEO.parent / "drive.yaml")
+    cal = calibration_from_meta(meta, file=TAG_VIDEO.parent / "drive.yaml", video=TAG_VIDEO)
+    tag = TagMarker.from_meta(meta)
+    n = probe_video(TAG_VIDEO).n_frames
+    decode, track = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _frame in iter_frames(TAG_VIDEO):
+            pass
+        decode.append(n / (time.perf_counter() - t0))
+        t0 = time.perf_counter()
+        tr = track_tag_frames(prefetch(iter_frames(TAG_VIDEO)), tag, params, cal)
+        track.append(len(tr) / (time.perf_counter() - t0))
+    d, t = max(decode), max(track)
+    label = "raw/tags_turn/video.mp4, ArUco tag"
+    return [
+        {"name": "tag_decode_fps", "value": round(d, 1), "unit": f"frames/s ({label})"},
+        {"name": "tag_track_fps", "value": round(t, 1), "unit": f"frames/s ({label})"},
+        {"name": "tag_track_fps_over_decode_fps", "value": round(t / d, 3), "unit": "ratio"},
     ]
 
 
