@@ -72,7 +72,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                                     plane_homography=plane_of(meta, args.drive, args.meta,
                                                               video=args.video))
         except PipelineError as exc:
-            f = args.meta if exc.key and exc.key.startswith("marker") else args.video
+            f = args.meta if exc.key and exc.key.startswith(("marker", "calibration")) else args.video
             raise exc.with_context(drive=args.drive, file=f) from None
     except PipelineError as exc:
         raise exc.with_context(drive=args.drive, file=args.video) from None
