@@ -118,8 +118,8 @@ def search_score_map(gray: np.ndarray, tmpl: Template, u: float, v: float,
 
 def search_candidates(gray: np.ndarray, tmpl: Template, lens: Lens | None, n: int, *,
                       centre: tuple[float, float] | None = None, radius: float = math.inf,
-                      min_score: float = 0.0, within: float = math.inf
-                      ) -> list[tuple[float, float, float]]:
+                      min_score: float = 0.0, within: float = math.inf,
+                      memo: dict | None = None) -> list[tuple[float, float, float]]:
     """The ``n`` best separate matches of ``tmpl.current`` within ``radius`` of ``centre``
     (``radius = inf``: over the whole frame, the re-detection once the target is lost).
 
@@ -127,7 +127,9 @@ def search_candidates(gray: np.ndarray, tmpl: Template, lens: Lens | None, n: in
     template once; the ``n`` highest peaks at least a template half-size apart are each
     refined (masked score, sub-pixel peak; a reduced image's peaks are re-searched at full
     size); after the best, peaks whose correlation is below ``min_score``, or more than
-    ``within`` below the best's, are not refined.
+    ``within`` below the best's, are not refined. ``memo`` (a dict kept for one frame) holds
+    the score maps of windows already correlated, so a second call on the same window only
+    refines more peaks.
 
     Returns
     -------
@@ -136,6 +138,11 @@ def search_candidates(gray: np.ndarray, tmpl: Template, lens: Lens | None, n: in
     """
     import cv2
 
+    key = (None if centre is None else (round(centre[0], 3), round(centre[1], 3)), radius)
+    if memo is not None and key in memo:
+        score, x0, y0, level, templ_n = memo[key]
+        return _refine_peaks(gray, tmpl, lens, score, x0, y0, level, templ_n, n, min_score,
+                             within)
     w, h = image_size(gray, lens)
     level = tmpl.level
     half = int(tmpl.half)
@@ -165,10 +172,21 @@ def search_candidates(gray: np.ndarray, tmpl: Template, lens: Lens | None, n: in
         region = read_region(gray, lens, x0, y0, x1, y1)
     score = cv2.matchTemplate(region, templ, cv2.TM_CCOEFF_NORMED)
     score[~np.isfinite(score)] = -1.0
-    sep = max(1, half // f)
-    half_t = templ.shape[0] / 2.0
+    if memo is not None:
+        memo[key] = (score, x0, y0, level, templ.shape[0])
+    return _refine_peaks(gray, tmpl, lens, score, x0, y0, level, templ.shape[0], n, min_score,
+                         within)
+
+
+def _refine_peaks(gray, tmpl, lens, score, x0, y0, level, templ_n, n, min_score, within):
+    """The ``n`` best separate peaks of a window's score map, refined (:func:`search_candidates`)."""
+    import cv2
+
+    f = 2 ** level
+    sep = max(1, int(tmpl.half) // f)
+    half_t = templ_n / 2.0
     found = []
-    work = score.copy() if not level else score
+    work = score.copy()
     first = None
     for k in range(max(int(n), 0)):
         _, peak, _, (ix, iy) = cv2.minMaxLoc(work)

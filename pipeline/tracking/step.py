@@ -187,18 +187,20 @@ def track_step(gray: np.ndarray, tmpl: Template, u_pred: float, v_pred: float,
     floor = (params.reacquire_score if after_loss else params.lost_score) - _PEAK_SLACK
     wide = not math.isfinite(gate_px) or not math.isfinite(radius_px)
 
+    memo: dict = {}   # the windows' score maps, computed once per frame
+
     def candidates(within: float) -> list[tuple[float, float, float]]:
         if params.candidates <= 1 and not wide:
             found = search(gray, tmpl, u_pred, v_pred, radius_px, lens)
             return [] if found is None else [found]
         n = params.redetect_candidates if wide else params.candidates
         out = search_candidates(gray, tmpl, lens, n, centre=(u_pred, v_pred), radius=radius_px,
-                                min_score=floor, within=within)
+                                min_score=floor, within=within, memo=memo)
         if not math.isfinite(radius_px) and math.isfinite(gate_px):
             out += search_candidates(gray, tmpl, lens, params.candidates,
                                      centre=(u_pred, v_pred),
                                      radius=max(gate_px, params.search_radius_px),
-                                     min_score=floor, within=within)
+                                     min_score=floor, within=within, memo=memo)
         return sorted(out, key=lambda c: -c[2])
 
     def judge_all(cands):
