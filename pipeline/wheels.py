@@ -551,13 +551,83 @@ def rate_of(t_s: np.ndarray, y: np.ndarray, *, window_s: float = DERIVATIVE_WIND
     # At the ends, keep at least three samples for the one-sided parabola.
     hi = np.where(hi - lo < 3, np.minimum(lo + 3, n), hi)
     lo = np.where(hi - lo < 3, np.maximum(hi - 3, 0), lo)
+    return _local_quadratic_slopes(t, y, lo, hi, half)
+
+
+# Prefix sums restart every this many half-windows (a local origin at the block's middle keeps the
+# moments' binomial expansion to differences of numbers at most (BLOCK/2)^4 = 4096 times the result).
+BLOCK_HALF_WINDOWS = 16
+
+
+def _local_quadratic_slopes(t: np.ndarray, y: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                            half: float) -> np.ndarray:
+    """Slope at ``t[i]`` of the least-squares parabola through samples ``lo[i]:hi[i]``, for all i.
+
+    Linear in the number of samples: the normal equations of every window come from prefix sums
+    of powers of time (moments about each sample by the binomial expansion), not one least-squares
+    solve per sample. The prefix sums restart every ``BLOCK_HALF_WINDOWS`` half-windows of time with
+    a local origin and time in half-windows, so that the moments stay differences of numbers of
+    similar size wherever the log is in time.
+    """
+    n = t.size
+    h = half if half > 0 else float(np.median(np.diff(t)))
+    block = np.floor((t - t[0]) / (BLOCK_HALF_WINDOWS * h)).astype(np.int64)
+    starts = np.flatnonzero(np.r_[True, block[1:] != block[:-1]])
+    ends = np.r_[starts[1:], n]
     out = np.empty(n)
-    for i in range(n):
-        tau = t[lo[i]:hi[i]] - t[i]
-        yy = y[lo[i]:hi[i]] - y[i]
-        a = np.vander(tau, 3, increasing=True)  # columns 1, tau, tau^2
-        coef, *_ = np.linalg.lstsq(a, yy, rcond=None)
-        out[i] = coef[1]
+    # Windows far from the window's nominal width (a neighbour pulled in across a gap, or a burst of
+    # samples much closer together than the window) would make the normal equations lose digits,
+    # and a far sample in the prefix sums would spoil its neighbours' windows too: those few are
+    # solved one by one (below), as are the windows of three samples.
+    extent = t[hi - 1] - t[lo]
+    odd = (hi - lo > 3) & ((extent < h / 8) | (extent > 2 * h * (1 + 1e-9)))
+    fast = (hi - lo > 3) & ~odd
+    for a, b in zip(starts, ends):
+        keep = np.flatnonzero(fast[a:b]) + a
+        if keep.size == 0:
+            continue
+        s0, s1 = int(lo[keep].min()), int(hi[keep].max())
+        c, yc = 0.5 * (t[keep[0]] + t[keep[-1]]), y[keep[0]]
+        u = (t[s0:s1] - c) / h
+        v = y[s0:s1] - yc
+        powers = np.empty((8, u.size + 1))
+        powers[:, 0] = 0.0
+        u2 = u * u
+        for k, col in enumerate((np.ones_like(u), u, u2, u2 * u, u2 * u2, v, v * u, v * u2)):
+            powers[k, 1:] = col
+        np.cumsum(powers, axis=1, out=powers)
+        i0, i1 = lo[keep] - s0, hi[keep] - s0
+        S0, S1, S2, S3, S4, Y0, Y1, Y2 = powers[:, i1] - powers[:, i0]  # window sums of u^k, v u^k
+        ui = (t[keep] - c) / h
+        vi = y[keep] - yc
+        # moments about each sample: M_k = sum (u - ui)^k, R_k = sum (v - vi) (u - ui)^k
+        M0 = S0
+        M1 = S1 - ui * S0
+        M2 = S2 - 2 * ui * S1 + ui ** 2 * S0
+        M3 = S3 - 3 * ui * S2 + 3 * ui ** 2 * S1 - ui ** 3 * S0
+        M4 = S4 - 4 * ui * S3 + 6 * ui ** 2 * S2 - 4 * ui ** 3 * S1 + ui ** 4 * S0
+        R0 = Y0 - vi * M0
+        R1 = Y1 - ui * Y0 - vi * M1
+        R2 = Y2 - 2 * ui * Y1 + ui ** 2 * Y0 - vi * M2
+        # the linear coefficient of [[M0 M1 M2] [M1 M2 M3] [M2 M3 M4]] x = [R0 R1 R2] (Cramer)
+        det = M0 * (M2 * M4 - M3 * M3) - M1 * (M1 * M4 - M3 * M2) + M2 * (M1 * M3 - M2 * M2)
+        det1 = M0 * (R1 * M4 - M3 * R2) - R0 * (M1 * M4 - M3 * M2) + M2 * (M1 * R2 - R1 * M2)
+        out[keep] = det1 / det / h
+    for i in np.flatnonzero(odd):
+        tau, yy = t[lo[i]:hi[i]] - t[i], y[lo[i]:hi[i]] - y[i]
+        out[i] = np.linalg.lstsq(np.vander(tau, 3, increasing=True), yy, rcond=None)[0][1]
+    # Windows of exactly three samples (the ends, sparse logs) are the interpolating parabola: its
+    # slope straight from the Lagrange form, which stays exact where the normal equations lose
+    # digits (two samples close together, the third far away).
+    three = np.flatnonzero(hi - lo == 3)
+    if three.size:
+        x = t[lo[three, None] + np.arange(3)] - t[three, None]
+        f = y[lo[three, None] + np.arange(3)] - y[three, None]
+        x0, x1, x2 = x.T
+        f0, f1, f2 = f.T
+        out[three] = (f0 * (-x1 - x2) / ((x0 - x1) * (x0 - x2))
+                      + f1 * (-x0 - x2) / ((x1 - x0) * (x1 - x2))
+                      + f2 * (-x0 - x1) / ((x2 - x0) * (x2 - x1)))
     return out
 
 

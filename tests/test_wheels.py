@@ -244,3 +244,65 @@ def test_per_wheel_radius():
     for w in WHEELS:
         a = log[f"{w}_rad"].to_numpy()
         np.testing.assert_allclose(com[f"{w}_m"], radii[w] * (a - a[0]))
+
+
+# ----------------------------------------------------------------------------- rate_of at scale
+
+def _rate_of_per_window(t, y, window_s):
+    """The definition: one least-squares parabola per sample (the former implementation)."""
+    n, half = t.size, window_s / 2
+    lo = np.searchsorted(t, t - half, side="left")
+    hi = np.searchsorted(t, t + half, side="right")
+    idx = np.arange(n)
+    lo = np.minimum(lo, np.maximum(idx - 1, 0))
+    hi = np.maximum(hi, np.minimum(idx + 2, n))
+    hi = np.where(hi - lo < 3, np.minimum(lo + 3, n), hi)
+    lo = np.where(hi - lo < 3, np.maximum(hi - 3, 0), lo)
+    out = np.empty(n)
+    for i in range(n):
+        tau, yy = t[lo[i]:hi[i]] - t[i], y[lo[i]:hi[i]] - y[i]
+        out[i] = np.linalg.lstsq(np.vander(tau, 3, increasing=True), yy, rcond=None)[0][1]
+    return out
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(3, 400), dt=st.floats(1e-4, 1.0), t0=st.floats(0, 1e5),
+       window=st.floats(1e-3, 2.0), gap=st.floats(0, 10), seed=st.integers(0, 1000))
+def test_rate_of_equals_the_per_window_least_squares(n, dt, t0, window, gap, seed):
+    rng = np.random.default_rng(seed)
+    t = t0 + np.cumsum(rng.uniform(0.3, 1.7, n) * dt)
+    t[n // 2:] += gap
+    y = 40.0 + 0.4 * (t - t0) + 0.05 * np.sin(3 * t) + rng.normal(0, 1e-3, n)
+    fast, slow = rate_of(t, y, window_s=window), _rate_of_per_window(t, y, window)
+    # both are float64 solutions of the same least squares; the noise of 1e-3 over windows of a
+    # few samples makes slopes up to ~1e3 m/s, so compare relative to the largest slope
+    scale = max(1.0, float(np.max(np.abs(slow))))
+    assert np.max(np.abs(fast - slow)) < 1e-6 * scale
+
+
+def test_rate_of_is_exact_on_a_parabola_an_hour_into_the_log():
+    t = 3600.0 + np.arange(0, 60, 0.01)
+    y = 1000.0 + 0.3 * (t - 3600) + 0.02 * (t - 3600) ** 2
+    assert np.max(np.abs(rate_of(t, y) - (0.3 + 0.04 * (t - 3600)))) < 1e-8
+
+
+def test_rate_of_is_linear_in_the_number_of_samples():
+    """10^6 rows in 2 s (500 kHz) took ~20 min with one least-squares solve per sample. Now it is
+    prefix sums: measured ~2.5 s for 10^6 rows and ~0.25 s for 10^5 on this project's loaded
+    2-core machine. Bounds: 10x the rows may cost at most 20x the time (linear gives 10x, the old
+    per-sample solve with 10x denser windows 100x), and 10^6 rows under 8 s (twice a loaded run)."""
+    import time
+
+    rng = np.random.default_rng(0)
+
+    def timed(n):
+        t = np.unique(rng.uniform(0.0, 2.0, n))
+        y = np.cumsum(rng.normal(0, 1, t.size)) * 1e-3
+        t0 = time.perf_counter()
+        rate_of(t, y)
+        return time.perf_counter() - t0
+
+    small = min(timed(100_000) for _ in range(2))
+    large = timed(1_000_000)
+    assert large < 8.0, f"10^6 rows took {large:.1f} s"
+    assert large < 20 * max(small, 0.05), f"10^5: {small:.2f} s, 10^6: {large:.2f} s"
