@@ -150,6 +150,45 @@ def _check_time(t_s: np.ndarray, *, path, drive, what: str = "data row") -> None
             f"{float(t_s[i - 1])!r}", drive=drive, file=path, key="t_s")
 
 
+# A wheel log is sampled at ~2 Hz .. 10 kHz; a median step above this is a log in another unit.
+MAX_SAMPLE_STEP_S = 0.5
+_TIME_UNITS = (("milliseconds", 1e3), ("microseconds", 1e6), ("nanoseconds", 1e9))
+
+
+def _check_time_unit(t_s: np.ndarray, *, path, drive) -> None:
+    """Refuse ``t_s`` that is evidently not in seconds (ms / us / ns), naming the factor."""
+    if t_s.size < 3:
+        return
+    step = float(np.median(np.diff(t_s)))
+    if step <= MAX_SAMPLE_STEP_S:
+        return
+    for unit, factor in _TIME_UNITS:
+        if step / factor <= MAX_SAMPLE_STEP_S:
+            raise PipelineError(
+                f"t_s looks like {unit}, not seconds: the median step between samples is {step:g} "
+                f"({1.0 / (step / factor):.4g} Hz if {unit}, {1.0 / step:.3g} Hz if seconds); "
+                f"divide the column by {factor:g} (t_s is in seconds)", drive=drive, file=path,
+                key="t_s")
+    raise PipelineError(f"the median step between samples is {step:g} s; a wheel log needs at least "
+                        f"{1 / MAX_SAMPLE_STEP_S:g} samples per second (is t_s in seconds?)",
+                        drive=drive, file=path, key="t_s")
+
+
+def _separator_problem(text: str) -> str | None:
+    """What is wrong with a header that is not comma-separated (``;`` or tab, decimal commas)."""
+    header = text.lstrip("\ufeff").splitlines()[0] if text.strip() else ""
+    for sep, name in ((";", "semicolons"), ("\t", "tabs")):
+        if sep in header and "," not in header:
+            sample = text.splitlines()[1] if len(text.splitlines()) > 1 else ""
+            commas = "," in sample
+            return (f"the columns are separated by {name} ({header[:60]!r})"
+                    + (" and the numbers use decimal commas" if commas else "")
+                    + "; wheels.csv must be comma-separated with a decimal point: export it again "
+                    "with ',' as the field separator and '.' as the decimal mark (a spreadsheet's "
+                    "'CSV, comma' with an English number format)")
+    return None
+
+
 def parse_wheel_csv(text: str, meta: Mapping | None = None, *, path: str | Path = "wheels.csv",
                     drive: str | None = None) -> pd.DataFrame:
     """Parse the text of a ``wheels.csv`` (SPEC section 2).
@@ -179,6 +218,9 @@ def parse_wheel_csv(text: str, meta: Mapping | None = None, *, path: str | Path 
     if not text.strip():
         raise PipelineError("the wheel log is empty (expected a header row t_s, FL_rad, ... "
                             "and one row per sample)", drive=drive, file=path)
+    separator = _separator_problem(text)
+    if separator:
+        raise PipelineError(separator, drive=drive, file=path)
     try:
         with warnings.catch_warnings():
             # A row longer than the header would silently lose values: refuse it instead.
@@ -188,7 +230,9 @@ def parse_wheel_csv(text: str, meta: Mapping | None = None, *, path: str | Path 
     except (pd.errors.ParserError, pd.errors.EmptyDataError, pd.errors.ParserWarning,
             ValueError, csv.Error) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise PipelineError(f"not a readable comma-separated table: {first}",
+        hint = ("; rows with more fields than the header: decimal commas? (numbers must use '.' "
+                "as the decimal mark)" if re.search(r"\d,\d+,\d", text) else "")
+        raise PipelineError(f"not a readable comma-separated table: {first}{hint}",
                             drive=drive, file=path) from None
     frame.columns = [str(c).strip() for c in frame.columns]
     dup = sorted({c for c in frame.columns if list(frame.columns).count(c) > 1})
@@ -204,6 +248,7 @@ def parse_wheel_csv(text: str, meta: Mapping | None = None, *, path: str | Path 
                             key="t_s")
     t_s = _numeric_column(frame, "t_s", path=path, drive=drive)
     _check_time(t_s, path=path, drive=drive)
+    _check_time_unit(t_s, path=path, drive=drive)
     out = {"t_s": t_s}
     encoder = meta.get("encoder") or {}
     for wheel in WHEELS:

@@ -306,3 +306,49 @@ def test_rate_of_is_linear_in_the_number_of_samples():
     large = timed(1_000_000)
     assert large < 8.0, f"10^6 rows took {large:.1f} s"
     assert large < 20 * max(small, 0.05), f"10^5: {small:.2f} s, 10^6: {large:.2f} s"
+
+
+# ----------------------------------------------------------------------------- units and separators
+
+def _log_text(t_s, sep=",", decimal="."):
+    rows = [sep.join(["t_s", "FL_rad", "FR_rad", "RL_rad", "RR_rad"])]
+    for i, t in enumerate(t_s):
+        values = [f"{t:.6f}"] + [f"{0.5 * i:.3f}"] * 4
+        rows.append(sep.join(v.replace(".", decimal) for v in values))
+    return "\n".join(rows) + "\n"
+
+
+@pytest.mark.parametrize("unit, factor", [("milliseconds", 1e3), ("microseconds", 1e6),
+                                          ("nanoseconds", 1e9)])
+@pytest.mark.parametrize("rate_hz", [20.0, 100.0, 1000.0])
+def test_t_s_in_another_unit_names_the_factor(unit, factor, rate_hz):
+    t = (1000.0 + np.arange(50) / rate_hz) * factor
+    with pytest.raises(PipelineError) as err:
+        parse_wheel_csv(_log_text(t), path="raw/d/wheels.csv", drive="d")
+    msg = str(err.value)
+    assert f"t_s looks like {unit}" in msg and f"divide the column by {factor:g}" in msg, msg
+    assert err.value.key == "t_s" and "sync.offset_s" not in msg
+
+
+@pytest.mark.parametrize("rate_hz", [2.5, 20.0, 1000.0])
+def test_t_s_in_seconds_is_accepted_at_any_usual_rate(rate_hz):
+    frame = parse_wheel_csv(_log_text(1.7e9 + np.arange(50) / rate_hz))
+    assert len(frame) == 50
+
+
+@pytest.mark.parametrize("sep, decimal, expected", [
+    (";", ",", "separated by semicolons ('t_s;FL_rad;FR_rad;RL_rad;RR_rad') and the numbers use decimal commas"),
+    (";", ".", "separated by semicolons"),
+    ("\t", ".", "separated by tabs"),
+])
+def test_other_separators_and_decimal_commas_get_the_export_fix(sep, decimal, expected):
+    with pytest.raises(PipelineError) as err:
+        parse_wheel_csv(_log_text(np.arange(20) * 0.01, sep=sep, decimal=decimal), path="wheels.csv")
+    msg = str(err.value)
+    assert expected in msg and "',' as the field separator and '.' as the decimal mark" in msg, msg
+    assert "sync.offset_s" not in msg
+
+
+def test_decimal_commas_in_a_comma_separated_file_are_named():
+    with pytest.raises(PipelineError, match="decimal commas"):
+        parse_wheel_csv(_log_text(np.arange(20) * 0.01, decimal=","), path="wheels.csv")
