@@ -189,6 +189,28 @@ def read_checks_file(path: str | Path, *, drive: str | None = None) -> list[Chec
     return read_checks(read_json_object(path, drive=drive), file=path, drive=drive)
 
 
+# Stage JSONs of a drive's results folder that carry checks, in stage order.
+CHECK_FILES = ("track.json", "sync.json", "trajectory.json", "slip.json", "fit.json", "comparison.json")
+
+
+def checks_in_folder(folder: str | Path, *, drive: str | None = None,
+                     names: Sequence[str] = CHECK_FILES) -> list[Check]:
+    """Every check in a drive's results folder (the stage JSONs that exist there)."""
+    folder = Path(folder)
+    return [c for name in names if (folder / name).is_file()
+            for c in read_checks_file(folder / name, drive=drive)]
+
+
+def explain_drives(problem: str, folders: Mapping[str, str | Path]) -> str:
+    """``problem`` with the warning/error checks of several drives (``drive id -> results folder``),
+    each prefixed with its drive: for stages that fit across drives."""
+    upstream = []
+    for drive, folder in sorted(folders.items()):
+        for c in checks_in_folder(folder, drive=drive):
+            upstream.append(Check.from_json({**c.to_json(), "message": f"drive {drive}: {c.message}"}))
+    return explain(problem, upstream)
+
+
 def worst(checks: Iterable[Check]) -> str | None:
     """The highest severity among ``checks``, or None."""
     ranks = [_RANK[c.severity] for c in checks]

@@ -22,6 +22,7 @@ The other drives are named in ``--drives-json`` as for :mod:`pipeline.surfaces`.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -111,7 +112,18 @@ def main(argv: Sequence[str] | None = None) -> None:
     data = load_drives(spec)
     target = data.pop(args.drive)
     robot = args.params.get("robot", {})
-    paths, summary = predict_drive(target, list(data.values()), robot, settings)
+    from pipeline.checks import explain_drives
+
+    folders = {d: Path(f["trajectory"]).parent for d, f in spec.items()}
+    try:
+        paths, summary = predict_drive(target, list(data.values()), robot, settings)
+    except PipelineError as exc:
+        raise PipelineError(explain_drives(exc.problem, folders), drive=exc.drive or args.drive,
+                            file=exc.file, key=exc.key) from None
+    for entry in summary.values():   # a failed fit or prediction names the checks that may explain it
+        if isinstance(entry, dict) and entry.get("ok") is False \
+                and not str(entry.get("message", "")).startswith("does not apply"):
+            entry["message"] = explain_drives(str(entry["message"]), folders)
     write_csv(args.out_prediction_csv, paths)
     write_json(args.out_prediction_json, summary)
 

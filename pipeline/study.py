@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from pipeline.checks import Check, count_by_severity, read_checks_file, sort_checks  # noqa: E402
+from pipeline.checks import checks_in_folder, count_by_severity, sort_checks  # noqa: E402
 from pipeline.cli import run_stage, stage_parser  # noqa: E402
 from pipeline.errors import PipelineError  # noqa: E402
 from pipeline.io import atomic_path, read_json_object, write_csv  # noqa: E402
@@ -58,14 +58,7 @@ def _read(path: Path, *, drive: str, required: bool = True) -> dict | None:
     return read_json_object(path, drive=drive)
 
 
-CHECK_FILES = ("track.json", "sync.json", "trajectory.json", "slip.json", "fit.json", "comparison.json")
 CHECK_COLUMNS = ("checks_error", "checks_warning", "checks_info", "checks")
-
-
-def drive_checks(folder: Path, drive_id: str) -> list[Check]:
-    """Every check in a drive's stage JSONs (those that exist: track.json only with a video)."""
-    return [c for name in CHECK_FILES if (folder / name).is_file()
-            for c in read_checks_file(folder / name, drive=drive_id)]
 
 
 ERROR_LINE = re.compile(r"^slipstudy (\S+) error: (.*)$")
@@ -120,7 +113,7 @@ def summary_row(results_dir: str | Path, drive_id: str, *, partial: bool = False
     for col, (fname, key) in HEADLINE_COLUMNS.items():
         value = files[fname].get(key)
         row[col] = value if isinstance(value, (int, float, bool)) else np.nan
-    checks = drive_checks(folder, drive_id)
+    checks = checks_in_folder(folder, drive=drive_id)
     counts = count_by_severity(checks)
     for sev in ("error", "warning", "info"):
         row[f"checks_{sev}"] = counts[sev]

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import logging
+from pathlib import Path
 from typing import Mapping, Sequence
 
 from pipeline.cli import run_stage, stage_parser
@@ -127,7 +128,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     from pipeline.models import Settings
 
     settings = Settings.from_params(args.params.get("prediction", {}), args.params.get("model", {}))
-    odometry, surfaces = study_fits(args.drives_json, args.params.get("robots", {}), settings)
+    try:
+        odometry, surfaces = study_fits(args.drives_json, args.params.get("robots", {}), settings)
+    except PipelineError as exc:
+        from pipeline.checks import explain_drives
+
+        folders = {d: Path(f["trajectory"]).parent for d, f in args.drives_json.items()}
+        raise PipelineError(explain_drives(exc.problem, folders), drive=exc.drive or args.drive,
+                            file=exc.file, key=exc.key) from None
     for line in firmware_lines(odometry):
         print(line)
         log.info(line)

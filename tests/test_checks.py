@@ -81,3 +81,15 @@ def test_every_catalogued_check_is_documented():
     documented = set(re.findall(r"^\| `([a-z0-9_]+)` \| (?:info|warning|error)", text, re.M))
     assert set(CATALOGUE) <= documented, sorted(set(CATALOGUE) - documented)
     assert SEVERITIES == ("info", "warning", "error")
+
+
+def test_explain_drives_names_each_drive(tmp_path):
+    from pipeline.checks import checks_in_folder, explain_drives
+
+    for d, check in (("a", _lost()), ("b", Check("marker_jump", "info", "small", "none"))):
+        (tmp_path / d).mkdir()
+        (tmp_path / d / "track.json").write_text(json.dumps({"checks": checks_json([check])}))
+    assert [c.name for c in checks_in_folder(tmp_path / "a", drive="a")] == ["marker_lost_run"]
+    text = explain_drives("the surface fit did not converge", {"a": tmp_path / "a", "b": tmp_path / "b"})
+    assert "warning marker_lost_run (track): drive a: marker lost" in text
+    assert "marker_jump" not in text
