@@ -8,7 +8,7 @@ the tag and its four corners; the pose is then refined by aligning the tag's **k
 design** (black border, bits, white quiet zone; rendered and blurred like a camera sees it)
 to the image through the plane's homography: a Lucas-Kanade alignment of a similarity in
 the plane over every edge of the tag, so its centre and heading do not rest on four corner
-estimates (measured: ArUco's sub-pixel corners alone leave 0.2 px and 0.4-1 degrees).
+estimates (ArUco's sub-pixel corners alone leave several times the error).
 """
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ import numpy as np
 
 from pipeline.errors import PipelineError
 
-_MAX_SAMPLES = 1500        # alignment samples (the strongest edges of the design)
+_MAX_SAMPLES = 800         # alignment samples (the strongest edges of the design)
 _SAMPLE_STEP = 0.5         # spacing of the candidate samples, plane units (~px)
 _BLUR_PX = 0.8             # the camera's blur of an edge (Gaussian sigma, px)
 _RES_PER_CELL = 24         # raster of the rendered design, samples per cell
@@ -157,7 +157,7 @@ class TagTemplate:
 
 
 def align_tag(gray: np.ndarray, tmpl: TagTemplate, plane_to_image: np.ndarray,
-              x: float, y: float, yaw: float, *, lens=None, iterations: int = 20,
+              x: float, y: float, yaw: float, *, lens=None, iterations: int = 12,
               scale: float = 1.0) -> tuple[float, float, float, float, float]:
     """Refine a tag's pose in its plane by aligning its design to the image.
 
