@@ -179,7 +179,7 @@ def floor_tag_calibration(gray: np.ndarray, spec: dict, height_m: float, *, came
     camera = {"camera_matrix": Kuse.tolist(), "focal_px": float(Kuse[0, 0]),
               "focal_estimated": focal_estimated, "rvec": rvec.ravel().tolist(), "tvec_m": t.tolist(),
               "position_m": (-Rm.T @ t).tolist(), "reprojection_px": reproj,
-              "tags": ids, "tags_missing": missing,
+              "tags": ids, "tags_missing": missing, "corners_px": raw_pts.tolist(),
               "tag_yaw_rad": {int(i): float(y) for i, y in zip(ids, yaws)}}
     log.info("calibration: %d floor tags %s, camera %s focal %.1f px, height %.3f m; "
              "reprojection %.3f px (RMS over %d corners)", len(ids), ids,

@@ -129,7 +129,12 @@ def calibration_checks(calibration, meta: Mapping, robot: Mapping | None,
     summary = {"kind": calibration.kind, "n_points": int(len(img)),
                "residual_px": calibration.residual_px, "residual_m": calibration.residual_m}
 
-    summary["scale_rel_uncertainty"] = scale_rel_uncertainty(img, calibration.residual_px)
+    camera = getattr(calibration, "camera", None)
+    if camera:   # tags on the floor: their corners are the calibration's points
+        summary["camera"] = {k: camera[k] for k in ("focal_px", "focal_estimated", "position_m",
+                                                    "reprojection_px", "tags", "tags_missing")}
+    corners = np.asarray(camera["corners_px"], float) if camera and not len(img) else img
+    summary["scale_rel_uncertainty"] = scale_rel_uncertainty(corners, calibration.residual_px)
     res = calibration.residual_px
     if res is not None and np.isfinite(res) and res > params.calibration_residual_px:
         found.append(Check(

@@ -88,3 +88,24 @@ def test_floor_tags_need_the_marker_height():
     with pytest.raises(PipelineError) as err:
         calibration_from_meta(meta, drive="d", file=folder / "drive.yaml")
     assert err.value.key == "marker.height_m"
+
+
+def test_track_json_reports_the_solved_camera(tmp_path):
+    """track.json of a tag drive: the camera (focal estimated, reprojection error) and a scale
+    uncertainty from the floor tags' corners (slip.json's uncertainty needs it)."""
+    import subprocess
+    import sys
+
+    folder, meta, truth = _drive("tags_turn")
+    out = tmp_path / "track.json"
+    proc = subprocess.run([sys.executable, "-m", "pipeline.track", "--drive", "tags_turn", "--params", "{}",
+                           "--meta", str(folder / "drive.yaml"), "--video", str(folder / "video.mp4"),
+                           "--out-track", str(tmp_path / "track.csv"), "--out-tracker-text",
+                           str(tmp_path / "t.txt"), "--out-track-json", str(out)],
+                          cwd=REPO, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    cal = json.loads(out.read_text())["calibration"]
+    assert cal["camera"]["focal_estimated"] and cal["camera"]["tags"] == [3, 4, 5, 6]
+    assert cal["camera"]["reprojection_px"] == cal["residual_px"] < 0.6
+    assert 0 < cal["scale_rel_uncertainty"] < 0.01
+    assert "yaw_rad" in pd.read_csv(tmp_path / "track.csv").columns
