@@ -109,3 +109,30 @@ def test_track_json_reports_the_solved_camera(tmp_path):
     assert cal["camera"]["reprojection_px"] == cal["residual_px"] < 0.6
     assert 0 < cal["scale_rel_uncertainty"] < 0.01
     assert "yaw_rad" in pd.read_csv(tmp_path / "track.csv").columns
+
+
+def test_hidden_tag_is_lost_then_found_again():
+    """A hand over the tag (frames 60-74 painted over): those frames are lost, never an invented
+    pose; the tag is found again right after and tracked as before."""
+    folder, meta, _ = _drive("tags_turn")
+    cal = calibration_from_meta(meta, drive="tags_turn", file=folder / "drive.yaml")
+    truth = pd.read_csv(folder / "truth" / "marker.csv")
+    hidden = range(60, 75)
+
+    def frames():
+        for i, t, bgr in iter_frames(folder / "video.mp4"):
+            if i in hidden:
+                bgr = bgr.copy()
+                u, v = int(truth.u_px[i]), int(truth.v_px[i])
+                bgr[v - 25:v + 25, u - 25:u + 25] = (120, 110, 100)
+            yield i, t, bgr
+
+    track = track_tag_frames(frames(), TagMarker.from_meta(meta), TrackingParams(), cal)
+    lost = track.set_index("frame")["lost"]
+    assert lost.loc[list(hidden)].all()
+    assert track.loc[track.lost, ["u_px", "v_px", "yaw_rad"]].isna().all().all()
+    assert not lost.drop(list(hidden)).any()
+    m = track.merge(truth, on="frame", suffixes=("", "_true"))
+    ok = ~m["lost"]
+    e = np.hypot(m.u_px[ok] - m.u_px_true[ok], m.v_px[ok] - m.v_px_true[ok])
+    assert float(np.sqrt(np.mean(e ** 2))) <= 0.07
