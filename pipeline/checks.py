@@ -62,6 +62,8 @@ CATALOGUE: dict[str, tuple[str, str]] = {
     # slip (slip.json)
     "cruise_slip_constant": ("slip", "constant cruise slip with speed gain far from 1: a scale or "
                              "wheel radius error, not slip"),
+    "wheels_static": ("slip", "the wheels hardly turn while the tracked body travels"),
+    "wheels_backwards": ("slip", "the wheels turn backwards while the tracked body travels"),
 }
 
 

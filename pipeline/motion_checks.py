@@ -144,3 +144,39 @@ def slip_checks(slip_ratio: np.ndarray, v_track_mps: np.ndarray, v_cmd_mps: np.n
             "robots.<robot>.wheel_radius_m in config/config.yaml)",
             figures={"cruise_speed_gain": gain, "cruise_slip_mean": mean, "cruise_slip_std": std}))
     return summary, found
+
+
+# The body must travel this far before the wheels' distance is compared with it (tracking jitter
+# at rest is millimetres); below WHEEL_FRACTION of the body's travel the wheels did not turn.
+WHEEL_CHECK_MIN_TRAVEL_M = 0.1
+WHEEL_FRACTION = 0.1
+
+
+def wheel_direction_checks(s_track_m: float, s_cmd_m: float) -> list[Check]:
+    """Wheels that contradict the tracked motion: still while the body travels, or backwards.
+
+    ``s_track_m`` is the tracked path length (never negative), ``s_cmd_m`` the wheels' signed
+    commanded distance over the same span. A slip ratio computed from either is nonsense, so both
+    are ``error`` checks.
+    """
+    found: list[Check] = []
+    if not (np.isfinite(s_track_m) and np.isfinite(s_cmd_m)) or s_track_m < WHEEL_CHECK_MIN_TRAVEL_M:
+        return found
+    figures = {"s_track_m": float(s_track_m), "s_cmd_m": float(s_cmd_m)}
+    if s_cmd_m < -WHEEL_FRACTION * s_track_m:
+        found.append(Check(
+            "wheels_backwards", "error",
+            f"the wheels turn {s_cmd_m:.3f} m (backwards) while the tracked marker travels "
+            f"{s_track_m:.3f} m; the slip figures are meaningless",
+            "wheel angles are positive forward: negate the wheel columns (or fix the joint "
+            "mapping wheels.joints); a robot driven backwards is outside the slip model",
+            figures=figures))
+    elif abs(s_cmd_m) < WHEEL_FRACTION * s_track_m:
+        found.append(Check(
+            "wheels_static", "error",
+            f"the wheels turn {s_cmd_m:.3f} m while the tracked marker travels {s_track_m:.3f} m "
+            f"(less than {100 * WHEEL_FRACTION:.0f} %); the slip figures are meaningless",
+            "check that wheels.csv (or the bag topic) is this drive's log, its columns and units "
+            "(rad, or ticks with encoder.ticks_per_rev), and sync.offset_s if given",
+            figures=figures))
+    return found

@@ -340,7 +340,7 @@ def _require(frame: pd.DataFrame, columns: Sequence[str], *, drive, file) -> Non
 def main(argv: Sequence[str] | None = None) -> None:
     from pipeline.io import write_csv, write_json
     from pipeline.checks import CheckParams, checks_json, log_checks
-    from pipeline.motion_checks import slip_checks
+    from pipeline.motion_checks import slip_checks, wheel_direction_checks
 
     parser = stage_parser(__doc__)
     parser.add_argument("--trajectory", required=True)
@@ -384,6 +384,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     checks_summary, found = slip_checks(table["slip_ratio"], table["v_track_mps"],
                                         table["v_cmd_mps"], table["phase"].astype(str),
                                         CheckParams.from_config(args.params.get("checks")))
+    found += wheel_direction_checks(float(table["s_track_m"].iloc[-1]),
+                                    float(table["s_cmd_m"].iloc[-1]))
     summary.update(checks_summary)
     summary["checks"] = checks_json(found)
     log_checks(log, found)

@@ -507,6 +507,13 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
     if np.any(np.diff(tv) <= 0) or np.any(np.diff(tl) <= 0):
         fail("times are not strictly increasing")
     if not np.nanmax(vc) > motion_threshold_mps:
+        if np.nanmax(vt) > motion_threshold_mps:   # the body moves: the log, not the clock, is wrong
+            raise PipelineError(
+                f"the wheels never turn faster than {motion_threshold_mps} m/s (at most "
+                f"{float(np.nanmax(vc)):.3g} m/s) while the tracked marker moves at up to "
+                f"{float(np.nanmax(vt)):.3g} m/s: the wheel log shows no motion; check that it is "
+                f"this drive's log, its columns and units (rad, or ticks with "
+                f"encoder.ticks_per_rev) and wheels.joints for a bag", drive=drive, key="FL_rad")
         fail(f"the wheels never move faster than {motion_threshold_mps} m/s")
     if not np.nanmax(vt) > motion_threshold_mps:
         fail(f"the tracked marker never moves faster than {motion_threshold_mps} m/s")
@@ -700,7 +707,9 @@ def main(argv: Sequence[str] | None = None) -> None:
                 onset_reach_body_m=p.onset_reach_body_m, edge_tolerance_s=p.edge_tolerance_s,
                 drive=args.drive)
         except PipelineError as exc:
-            raise exc.with_context(drive=args.drive, file=args.meta) from None
+            about_log = exc.key == "FL_rad"          # the wheels show no motion: their log is wrong
+            raise exc.with_context(drive=args.drive,
+                                   file=args.commanded if about_log else args.meta) from None
     log.info("%s: offset %.4f s (%s, +- %.4f s)", args.drive, result.offset_s, result.method,
              result.uncertainty_s)
     out = result.to_json()

@@ -145,3 +145,54 @@ def test_an_empty_study_is_refused(tmp_path, content):
     text = proc.stdout + proc.stderr
     assert "no drives found" in text and str(raw) in text, text[-2000:]
     assert not (tmp_path / "results").exists()
+
+
+# ----------------------------------------------------------------------------- wheels vs tracked motion
+
+def test_wheel_direction_checks():
+    from pipeline.motion_checks import wheel_direction_checks
+
+    assert [c.name for c in wheel_direction_checks(1.2, -1.1)] == ["wheels_backwards"]
+    assert [c.name for c in wheel_direction_checks(1.2, 0.01)] == ["wheels_static"]
+    assert wheel_direction_checks(1.2, 1.25) == []
+    assert wheel_direction_checks(0.05, 0.0) == [], "a body that hardly moves is not compared"
+    c = wheel_direction_checks(1.2, -1.1)[0]
+    assert c.severity == "error" and "-1.100 m (backwards)" in c.message and "negate" in c.hint
+
+
+def _edit_wheels(folder: Path, change) -> None:
+    import pandas as pd
+
+    path = folder / "wheels.csv"
+    log = pd.read_csv(path)
+    change(log)
+    path.chmod(0o644)
+    log.to_csv(path, index=False)
+
+
+@pytest.mark.slow
+def test_wheels_backwards_or_still_while_the_body_moves_are_named(tmp_path, tiny_drive_source):
+    import json
+
+    raw, results = tmp_path / "raw", tmp_path / "results"
+    for name in ("backwards", "still"):
+        shutil.copytree(tiny_drive_source, raw / name)
+    wheel_cols = lambda log: [c for c in log.columns if c != "t_s"]   # noqa: E731
+
+    def negate(log):
+        log[wheel_cols(log)] = -log[wheel_cols(log)]
+
+    def freeze(log):
+        log[wheel_cols(log)] = 0.0
+
+    _edit_wheels(raw / "backwards", negate)
+    _edit_wheels(raw / "still", freeze)
+    proc = run_snakemake(raw, results, "--keep-going", str(results / "backwards" / "slip.json"),
+                         str(results / "still" / "sync.json"))
+    assert proc.returncode != 0          # the still drive cannot be synchronised
+    checks = {c["name"]: c for c in json.loads((results / "backwards" / "slip.json").read_text())["checks"]}
+    assert checks["wheels_backwards"]["severity"] == "error", checks
+    log = (results / "still" / "logs" / "sync.log").read_text()
+    assert "the wheels never turn faster than" in log and "the wheel log shows no motion" in log, log[-2000:]
+    assert "set sync.offset_s" not in log
+    assert not (results / "still" / "sync.json").exists()
