@@ -240,7 +240,7 @@ def run_tag(params, repeats: int = 3) -> list[dict]:
     tag's tracking with its decoding thread (the floor-tag calibration is done once, before)."""
     from pipeline.calibration import calibration_from_meta
     from pipeline.config import read_yaml
-    from pipeline.tracking.run import prefetch
+    from pipeline.tracking.run import gray_frames, prefetch
     from pipeline.tracking.tag import TagMarker, track_tag_frames
     from pipeline.video import iter_frames, probe_video
 
@@ -257,7 +257,7 @@ def run_tag(params, repeats: int = 3) -> list[dict]:
             pass
         decode.append(n / (time.perf_counter() - t0))
         t0 = time.perf_counter()
-        tr = track_tag_frames(prefetch(iter_frames(TAG_VIDEO)), tag, params, cal)
+        tr = track_tag_frames(prefetch(gray_frames(iter_frames(TAG_VIDEO))), tag, params, cal)
         track.append(len(tr) / (time.perf_counter() - t0))
     d, t = max(decode), max(track)
     label = "raw/tags_turn/video.mp4, ArUco tag"

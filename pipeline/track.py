@@ -58,12 +58,12 @@ def main(argv: Sequence[str] | None = None) -> None:
             cal = meta.get("calibration") or {}
             if tag is not None:
                 from pipeline.calibration import calibration_from_meta
-                from pipeline.tracking.run import prefetch
+                from pipeline.tracking.run import gray_frames, prefetch
                 from pipeline.video import iter_frames
 
                 calibration = calibration_from_meta(meta, drive=args.drive, file=args.meta,
                                                     video=args.video)
-                track = track_tag_frames(prefetch(iter_frames(args.video, fps)), tag, params,
+                track = track_tag_frames(prefetch(gray_frames(iter_frames(args.video, fps))), tag, params,
                                          calibration)
             else:
                 track = track_video(args.video, marker, params, fps_override=fps,

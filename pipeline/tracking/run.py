@@ -245,6 +245,13 @@ def _runs_by_reason(reasons: dict[int, str]) -> dict[str, str]:
             for r, runs in out.items()}
 
 
+def gray_frames(frames: Iterable[tuple[int, float, np.ndarray]]) -> Iterator[tuple[int, float, np.ndarray]]:
+    """The frames converted to grey; run inside :func:`prefetch`'s thread, the conversion
+    (a whole-frame ``cv2.cvtColor``, which releases the GIL) overlaps with the tracking."""
+    for i, t, frame in frames:
+        yield i, t, to_gray(frame)
+
+
 def prefetch(iterator: Iterator, depth: int = 16) -> Iterator:
     """Run ``iterator`` (frame decoding) in a background thread, ``depth`` items ahead.
 
@@ -291,6 +298,6 @@ def track_video(path, marker: Marker, params: TrackingParams, *,
     from pipeline.video import iter_frames, probe_video
 
     info = probe_video(path, fps_override)
-    return track_frames(prefetch(iter_frames(path, fps_override)), marker, params,
+    return track_frames(prefetch(gray_frames(iter_frames(path, fps_override))), marker, params,
                         n_frames=info.n_frames, camera_matrix=camera_matrix,
                         dist_coeffs=dist_coeffs, plane_homography=plane_homography)
