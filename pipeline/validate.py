@@ -14,6 +14,8 @@ Figures (SPEC section 3):
   trajectory's times. It includes the effect of any clock-offset error; the extra
   ``position_rmse_frame_matched_m`` compares at the same video frames instead (recovered with
   the estimated offset), i.e. the position error alone.
+* ``track_heading_rmse_deg`` (a tag, whose truth has ``yaw_rad``): RMS heading error of
+  ``track.csv``'s ``yaw_rad`` over the same frames, degrees (and its maximum).
 * ``sync_error_s`` = estimated ``offset_s`` - true ``offset_s``.
 * ``displacement_difference_error_pct`` = estimated - true ``displacement_difference_pct``
   (percentage points); likewise ``velocity_difference_error_pct``.
@@ -86,11 +88,20 @@ def track_errors(track: pd.DataFrame, marker: pd.DataFrame,
     err = np.hypot(j["tu"].to_numpy()[use] - j["u_px"].to_numpy()[use],
                    j["tv"].to_numpy()[use] - j["v_px"].to_numpy()[use])
     n_vis = int(visible.sum())
-    return {"track_rmse_px": _rms(err),
-            "track_max_error_px": float(err.max()) if err.size else math.nan,
-            "track_frames_compared": int(use.sum()), "track_frames_visible": n_vis,
-            "track_lost_fraction_visible": float((visible & ~reported).sum() / n_vis) if n_vis else math.nan,
-            "track_reported_while_hidden": int((reported & (j["vis"].to_numpy() <= 0.0)).sum())}
+    out = {"track_rmse_px": _rms(err),
+           "track_max_error_px": float(err.max()) if err.size else math.nan,
+           "track_frames_compared": int(use.sum()), "track_frames_visible": n_vis,
+           "track_lost_fraction_visible": float((visible & ~reported).sum() / n_vis) if n_vis else math.nan,
+           "track_reported_while_hidden": int((reported & (j["vis"].to_numpy() <= 0.0)).sum())}
+    if "yaw_rad" in track.columns and "yaw_rad" in marker.columns:   # a tag: its heading too
+        y = marker[["frame", "yaw_rad"]].merge(
+            pd.DataFrame({"frame": track["frame"].to_numpy(),
+                          "ty": pd.to_numeric(track["yaw_rad"])}), on="frame", how="inner")
+        y = y.set_index("frame").reindex(j["frame"])
+        d = np.angle(np.exp(1j * (y["ty"].to_numpy()[use] - y["yaw_rad"].to_numpy()[use])))
+        out["track_heading_rmse_deg"] = math.degrees(_rms(d))
+        out["track_heading_max_error_deg"] = math.degrees(float(np.abs(d).max())) if d.size else math.nan
+    return out
 
 
 def position_errors(trajectory: pd.DataFrame, marker: pd.DataFrame, *, truth_offset_s: float,

@@ -119,3 +119,22 @@ def test_cli_missing_column_names_file_and_column(tmp_path):
     msg = str(err.value)
     assert "track.csv" in msg and "'lost'" in msg and "d1" in msg
     assert not (tmp_path / "out" / "validation.json").exists()
+
+
+def test_heading_error_of_a_tag():
+    """With yaw_rad in both track.csv and the truth (a tag), the heading error is reported,
+    wrapped (a heading of pi - 0.01 against -pi + 0.01 is 0.02 rad off)."""
+    import math
+
+    import pandas as pd
+
+    from pipeline.validate import track_errors
+
+    marker = pd.DataFrame({"frame": [0, 1, 2], "u_px": [1.0, 2, 3], "v_px": [1.0, 1, 1],
+                           "yaw_rad": [0.0, math.pi - 0.01, 0.5]})
+    track = pd.DataFrame({"frame": [0, 1, 2], "u_px": [1.0, 2, 3], "v_px": [1.0, 1, 1],
+                          "lost": [False, False, True], "yaw_rad": [0.01, -math.pi + 0.01, float("nan")]})
+    out = track_errors(track, marker)
+    assert out["track_heading_max_error_deg"] == pytest.approx(math.degrees(0.02))
+    assert out["track_heading_rmse_deg"] == pytest.approx(math.degrees(math.sqrt((0.01 ** 2 + 0.02 ** 2) / 2)))
+    assert "track_heading_rmse_deg" not in track_errors(track.drop(columns="yaw_rad"), marker)
