@@ -51,8 +51,9 @@ def numeric_leaves(schema: dict, root: dict, path: tuple = ()):
         yield path, schema
     for key, sub in schema.get("properties", {}).items():
         yield from numeric_leaves(sub, root, path + (key,))
-    if isinstance(schema.get("additionalProperties"), dict):      # robots: {<name>: {...}}
-        yield from numeric_leaves(schema["additionalProperties"], root, path + ("leo_rover",))
+    if isinstance(schema.get("additionalProperties"), dict):      # robots: {<name>: {...}}, tags: {<id>: [x, y]}
+        name = "leo_rover" if path == ("robots",) else "7"
+        yield from numeric_leaves(schema["additionalProperties"], root, path + (name,))
     if isinstance(schema.get("items"), dict):
         yield from numeric_leaves(schema["items"], root, path + (0,))
 
@@ -68,8 +69,13 @@ def key_of(path: tuple) -> str:
 def with_value(document: dict, path: tuple, value) -> dict:
     doc = copy.deepcopy(document)
     node = doc
-    for part in path[:-1]:
-        node = node[part] if isinstance(part, int) else node.setdefault(part, {})
+    for part, following in zip(path[:-1], path[1:]):
+        if isinstance(part, int):
+            node = node[part]
+        else:
+            node = node.setdefault(part, [] if isinstance(following, int) else {})
+        if isinstance(node, list):
+            node.extend([0.0] * (2 - len(node)))   # a missing point: [0, 0]
     node[path[-1]] = value
     return doc
 
