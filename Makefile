@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-from-lock
 
-.PHONY: study test test-slurm bench venv lint clean examples docs
+.PHONY: study test test-slurm bench scale venv lint clean examples docs
 
 venv: $(STAMP)
 
@@ -45,3 +45,9 @@ examples: $(STAMP)
 
 clean:
 	rm -rf results .snakemake
+
+# The study's cost as the number of drives grows (synthetic drives in a temporary folder).
+# A shorter list: make scale SCALE_N="1 8"
+SCALE_N ?= 1 8 32 100
+scale: $(STAMP)
+	$(PY) -m pipeline.bench_scale --n $(SCALE_N)

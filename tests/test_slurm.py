@@ -19,6 +19,7 @@ from tests.conftest import REPO, SNAKEMAKE, TINY_DRIVE, snakemake_env, tree_chec
 
 pytestmark = [
     pytest.mark.slow,
+    pytest.mark.timeout(1800),  # two drives and the study as three SLURM jobs: ~2 min on an idle machine
     pytest.mark.skipif(os.environ.get("SLIPSTUDY_SLURM_TEST") != "1",
                        reason="opt-in: `make test-slurm` (starts a local SLURM cluster)"),
 ]

@@ -11,8 +11,10 @@ default-resources:
   runtime: 10
 # One submission per drive: every per-drive stage joins the group `drive`; a drive's jobs form one
 # connected part of the job graph, so Snakemake submits each drive as one group job (the stages still
-# run as their own rules inside it, with their own logs and benchmarks). The study summary depends on
-# every drive and runs as its own job. Raise group-components to pack several drives per submission.
+# run as their own rules inside it, with their own logs and benchmarks). The study-level work (the
+# joint fits per robot/surface, each drive's leave-one-out prediction from its peers, the summary)
+# needs every drive and is one more submission, group `study`. Raise drive's group-components to pack
+# several drives per submission.
 groups:
   - track=drive
   - commanded=drive
@@ -27,5 +29,9 @@ groups:
   - plots=drive
   - drive_report=drive
   - recording=drive
+  - surfaces=study
+  - predict=study
+  - study=study
 group-components:
   - drive=1
+  - study=100000

@@ -1,0 +1,194 @@
+"""``make scale``: the study's cost as the number of drives grows.
+
+Generates the largest N of short synthetic drives once (small frames, a few seconds, the example
+scenarios in turn with their own random seeds) into a temporary raw folder, then for each N runs
+the whole study on the first N of them (a fresh results folder each, ``--cores`` as given) and
+prints, per N: the wall time, the wall time per drive, the marginal wall time of each drive added
+since the previous N, the CPU time of every process of the run, and the time of the study-level
+joint fits (rule ``surfaces``, and ``predict``, which fits each drive's model on its peers: both
+grow with the number of drives sharing a robot and surface). Nothing is written outside the
+temporary folders, which are removed at the end.
+
+``python -m pipeline.bench_scale --n 1 8 32 100 [--cores 2] [--stage-server off]``; ``make bench``
+runs :func:`run` (N = 1 and 4) as one of its families.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Sequence
+
+REPO = Path(__file__).resolve().parent.parent
+#: a scaled drive: small frames and a few seconds (the tests' tiny drives are the same size)
+WIDTH, HEIGHT, DURATION_S = 320, 240, 3.0
+JOINT_RULES = ("surfaces", "predict")
+
+
+def drive_plan(n: int) -> list[tuple[str, str, int]]:
+    """``(drive_id, scenario, seed)`` of the first ``n`` scaled drives: the example scenarios in
+    turn, each drive with its own seed (sensor noise, clicks, floor texture)."""
+    from pipeline.synth.scenarios import SCENARIOS
+
+    names = sorted(SCENARIOS)
+    return [(f"scale_{i:03d}_{names[i % len(names)]}", names[i % len(names)], 1000 + i)
+            for i in range(n)]
+
+
+def _generate(job: tuple[str, str, str, int]) -> str:
+    from pipeline.synth.scenarios import scenario
+    from pipeline.synth.write import generate_drive
+
+    raw, drive_id, name, seed = job
+    sc = replace(scenario(name), seed=seed)
+    generate_drive(raw, sc, width=WIDTH, height=HEIGHT, duration_s=DURATION_S, drive_id=drive_id)
+    return drive_id
+
+
+def generate(raw: Path, n: int, jobs: int) -> float:
+    """Generate the first ``n`` scaled drives into ``raw``; return the seconds it took."""
+    t0 = time.perf_counter()
+    todo = [(str(raw), d, name, seed) for d, name, seed in drive_plan(n)]
+    if jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(jobs) as pool:
+            list(pool.map(_generate, todo))
+    else:
+        list(map(_generate, todo))
+    return time.perf_counter() - t0
+
+
+def _children_cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _rule_seconds(results: Path, rule: str) -> float:
+    """Sum of the ``s`` column of a rule's benchmark files (per drive and study level)."""
+    total = 0.0
+    for path in results.glob(f"*/benchmarks/{rule}.tsv"):
+        with open(path, newline="", encoding="utf-8") as fh:
+            for row in csv.DictReader(fh, delimiter="\t"):
+                total += float(row["s"])
+    return total
+
+
+def run_study(raw: Path, results: Path, *, cores: int, stage_server: str) -> dict:
+    """One study run; its wall time, CPU time (every process) and joint-fit time."""
+    stats = results.parent / f"{results.name}.server.jsonl"
+    env = dict(os.environ, SLIPSTUDY_STAGE_SERVER_STATS=str(stats))
+    env["PATH"] = os.pathsep.join((str(Path(sys.executable).parent), env.get("PATH", "")))
+    if stage_server == "off":
+        env["SLIPSTUDY_STAGE_SERVER"] = "off"
+    else:
+        env.pop("SLIPSTUDY_STAGE_SERVER", None)
+    cmd = [str(Path(sys.executable).parent / "snakemake"), "--cores", str(cores), "--config",
+           f"raw_dir={raw}", f"results_dir={results}"]
+    load0 = os.getloadavg()[0]
+    cpu0, t0 = _children_cpu_s(), time.perf_counter()
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    cpu = _children_cpu_s() - cpu0
+    time.sleep(1.0)                               # the server writes its figures once Snakemake ends
+    if stats.exists():
+        cpu += sum(json.loads(line)["cpu_s"] for line in stats.read_text().splitlines() if line)
+    if proc.returncode != 0:
+        tail = (proc.stdout + proc.stderr)[-3000:]
+        raise RuntimeError(f"the study on {raw} failed (exit {proc.returncode}):\n{tail}")
+    return {"wall_s": wall, "cpu_s": cpu, "load_1min": load0,
+            **{f"{r}_s": _rule_seconds(results, r) for r in JOINT_RULES}}
+
+
+def scale(ns: Sequence[int], *, cores: int = 2, stage_server: str = "on", jobs: int = 2,
+          keep: str | None = None) -> list[dict]:
+    """Measure the study for every N in ``ns``; one row per N."""
+    ns = sorted(set(ns))
+    work = Path(keep) if keep else Path(tempfile.mkdtemp(prefix="slipstudy-scale-"))
+    try:
+        source = work / "drives"
+        source.mkdir(parents=True, exist_ok=True)
+        have = {p.name for p in source.iterdir() if p.is_dir()}
+        missing = [d for d, _, _ in drive_plan(ns[-1]) if d not in have]
+        gen_s = generate(source, ns[-1], jobs) if missing else 0.0
+        rows, prev = [], None
+        for n in ns:
+            raw = work / f"raw_{n}"
+            shutil.rmtree(raw, ignore_errors=True)
+            raw.mkdir()
+            for d, _, _ in drive_plan(n):
+                (raw / d).symlink_to(source / d, target_is_directory=True)
+            results = work / f"results_{n}"
+            shutil.rmtree(results, ignore_errors=True)
+            row = {"n_drives": n, **run_study(raw, results, cores=cores, stage_server=stage_server)}
+            row["per_drive_s"] = row["wall_s"] / n
+            row["marginal_s"] = (None if prev is None else
+                                 (row["wall_s"] - prev["wall_s"]) / (n - prev["n_drives"]))
+            row["generation_s"] = gen_s
+            rows.append(row)
+            prev = row
+            shutil.rmtree(results, ignore_errors=True)
+            shutil.rmtree(raw, ignore_errors=True)
+        return rows
+    finally:
+        if not keep:
+            shutil.rmtree(work, ignore_errors=True)
+
+
+def table(rows: Sequence[dict], *, cores: int, stage_server: str) -> str:
+    """The rows as a Markdown table."""
+    head = ("| N | wall s | per drive s | marginal s/drive | CPU s | joint fits s (surfaces + predict) "
+            "| load (1 min) |\n|---|---|---|---|---|---|---|\n")
+    body = "".join(
+        f"| {r['n_drives']} | {r['wall_s']:.1f} | {r['per_drive_s']:.2f} | "
+        f"{'' if r['marginal_s'] is None else format(r['marginal_s'], '.2f')} | {r['cpu_s']:.1f} | "
+        f"{r['surfaces_s'] + r['predict_s']:.1f} | {r['load_1min']:.1f} |\n" for r in rows)
+    return (f"{head}{body}\n{cores} cores, stage server {stage_server}, drives {WIDTH}x{HEIGHT} px, "
+            f"{DURATION_S:g} s each")
+
+
+def run() -> list[dict]:
+    """``make bench`` family: N = 1 and 4, two cores."""
+    records = []
+    for r in scale([1, 4], cores=2):
+        n = r["n_drives"]
+        records += [
+            {"name": f"scale_wall_n{n}", "value": round(r["wall_s"], 2), "unit": "s",
+             "note": f"whole study on {n} drive(s) of {WIDTH}x{HEIGHT} px, {DURATION_S:g} s, 2 cores"},
+            {"name": f"scale_per_drive_n{n}", "value": round(r["per_drive_s"], 2), "unit": "s/drive",
+             "note": f"load {r['load_1min']:.1f} at the start"},
+        ]
+    return records
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--n", type=int, nargs="+", default=[1, 8, 32, 100],
+                        help="numbers of drives to run the study on")
+    parser.add_argument("--cores", type=int, default=2)
+    parser.add_argument("--jobs", type=int, default=2, help="drives generated in parallel")
+    parser.add_argument("--stage-server", choices=("on", "off"), default="on",
+                        help="off: every stage imports its libraries itself (the cost it saves)")
+    parser.add_argument("--keep", help="work folder to keep (and reuse) instead of a temporary one")
+    args = parser.parse_args(argv)
+    if min(args.n) < 1:
+        parser.error("--n: every number of drives must be at least 1")
+    rows = scale(args.n, cores=args.cores, stage_server=args.stage_server, jobs=args.jobs,
+                 keep=args.keep)
+    for r in rows:
+        print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()}),
+              flush=True)
+    print(table(rows, cores=args.cores, stage_server=args.stage_server))
+
+
+if __name__ == "__main__":
+    main()

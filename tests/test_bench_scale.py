@@ -1,0 +1,23 @@
+"""make scale: the drive plan and the table (the runs themselves are `make scale` / `make bench`)."""
+from __future__ import annotations
+
+from pipeline import bench_scale
+from pipeline.synth.scenarios import SCENARIOS
+
+
+def test_drive_plan_cycles_the_scenarios_with_own_seeds():
+    plan = bench_scale.drive_plan(9)
+    assert [p[0] for p in plan] == sorted(p[0] for p in plan), "drive ids sort in plan order"
+    assert len({p[0] for p in plan}) == 9 and len({p[2] for p in plan}) == 9
+    assert {p[1] for p in plan} == set(SCENARIOS)
+    assert bench_scale.drive_plan(4) == plan[:4], "a smaller N is a prefix of a larger one"
+
+
+def test_table_rows():
+    rows = [{"n_drives": 1, "wall_s": 20.0, "per_drive_s": 20.0, "marginal_s": None, "cpu_s": 30.0,
+             "surfaces_s": 1.0, "predict_s": 2.0, "load_1min": 0.5},
+            {"n_drives": 8, "wall_s": 90.0, "per_drive_s": 11.25, "marginal_s": 10.0, "cpu_s": 170.0,
+             "surfaces_s": 3.0, "predict_s": 9.0, "load_1min": 1.5}]
+    text = bench_scale.table(rows, cores=2, stage_server="on")
+    assert "| 8 | 90.0 | 11.25 | 10.00 | 170.0 | 12.0 | 1.5 |" in text
+    assert "| 1 | 20.0 | 20.00 |  | 30.0 | 3.0 | 0.5 |" in text
