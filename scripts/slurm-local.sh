@@ -107,8 +107,14 @@ running() {  # running <pidfile>
 link_config() {
     [ -e /etc/slurm/slurm.conf ] && die "/etc/slurm/slurm.conf exists: this machine has its own SLURM set-up; use that"
     if [ -e "$RUN_LINK" ] || [ -L "$RUN_LINK" ]; then
-        [ "$(readlink "$RUN_LINK")" = "$DIR" ] || die "$RUN_LINK exists and is not this cluster's (remove it or use that SLURM)"
-        return 0
+        local target
+        target="$(readlink "$RUN_LINK" || true)"
+        [ "$target" = "$DIR" ] && return 0
+        # another slurm-local cluster's link: refused while its controller runs, replaced if stale
+        [ -L "$RUN_LINK" ] && [ -f "$target/slurm.conf" ] && grep -q '^# written by scripts/slurm-local.sh' "$target/slurm.conf" \
+            && ! running "$target/slurmctld.pid" \
+            || die "$RUN_LINK exists and is not a stopped slurm-local cluster's (stop that cluster, or use that SLURM)"
+        rm -f "$RUN_LINK"
     fi
     mkdir -p "$(dirname "$RUN_LINK")"
     ln -s "$DIR" "$RUN_LINK"
