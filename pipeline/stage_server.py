@@ -36,6 +36,13 @@ ENV = "SLIPSTUDY_STAGE_SERVER"
 PRELOAD = ("numpy", "pandas", "scipy.signal", "scipy.interpolate", "scipy.optimize", "scipy.stats",
            "numba", "jsonschema", "yaml", "matplotlib", "matplotlib.figure", "matplotlib.pyplot",
            "matplotlib.backends.backend_agg")
+#: thread counts the linear-algebra libraries read once, when they are imported (Snakemake sets them
+#: to each job's ``threads``): the server imports with 1 (every stage rule has ``threads: 1``) and
+#: serves only commands whose environment says the same; others run on their own (a different
+#: thread count may change the last bits of a least-squares fit)
+THREAD_VARS = ("OMP_NUM_THREADS", "GOTO_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+               "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
+SERVER_THREADS = "1"
 #: a file to append the children's total CPU time to when the server stops (measurements)
 STATS_ENV = "SLIPSTUDY_STAGE_SERVER_STATS"
 _LEN = struct.Struct("!I")
@@ -83,6 +90,9 @@ def delegate_if_served() -> None:
         pid = _INT.unpack(_recv_exact(conn, _INT.size))[0]
     except (OSError, ConnectionError):
         return                                   # nothing started: run the stage here
+    if pid == 0:
+        conn.close()
+        return                                   # not served (another thread count): run it here
 
     def forward(signum, _frame):
         try:
@@ -119,6 +129,8 @@ def serve(path: str, parent_pid: int) -> None:
     import importlib
 
     os.environ.setdefault("MPLBACKEND", "Agg")
+    for name in THREAD_VARS:
+        os.environ[name] = SERVER_THREADS
     for name in PRELOAD:
         try:
             importlib.import_module(name)
@@ -206,6 +218,14 @@ def _start(conn: socket.socket, listener: socket.socket, wake: tuple[int, int],
         conn.settimeout(None)
     except (OSError, ConnectionError, ValueError):
         return None
+    if any(request["env"].get(v) != os.environ[v] for v in THREAD_VARS):
+        for fd in fds:
+            os.close(fd)
+        try:
+            conn.sendall(_INT.pack(0))
+        except OSError:
+            pass
+        return None
     pid = os.fork()
     if pid:
         for fd in fds:
@@ -231,6 +251,9 @@ def _start(conn: socket.socket, listener: socket.socket, wake: tuple[int, int],
     os.environ.clear()
     os.environ.update(request["env"])
     import runpy
+    import tempfile
+
+    tempfile.tempdir = None                      # found again from the command's TMPDIR
 
     sys.argv = [request["module"], *request["argv"]]
     try:

@@ -27,8 +27,9 @@ pytestmark = [
 SCRIPT = REPO / "scripts" / "slurm-local.sh"
 SECOND_DRIVE = "tiny_turn"
 SUBMITTED = re.compile(r"has been submitted with SLURM jobid (\d+)")
-# files whose bytes may differ between two runs of the same inputs: logs and timings only
+# files whose bytes may differ between two runs of the same inputs: logs, timings, the run's lock
 NOT_COMPARED = ("logs", "benchmarks")
+LOCK_FILE = "slipstudy.lock"
 
 
 def _free_port_pair() -> int:
@@ -80,7 +81,7 @@ def _snakemake(raw: Path, results: Path, *extra: str, env: dict) -> subprocess.C
 
 def _compared_files(root: Path) -> dict[str, str]:
     return {k: v for k, v in tree_checksums(root).items()
-            if not set(k.split("/")[:-1]) & set(NOT_COMPARED)}
+            if not set(k.split("/")[:-1]) & set(NOT_COMPARED) and k != LOCK_FILE}
 
 
 def _recording_rows(path: Path) -> dict:

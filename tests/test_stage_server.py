@@ -37,7 +37,9 @@ def server(tmp_path):
     finally:
         del os.environ[stage_server.STATS_ENV]
     assert os.path.exists(path)
-    env = dict(os.environ, PYTHONPATH=str(REPO), **{stage_server.ENV: path})
+    # the thread counts Snakemake gives a `threads: 1` job
+    env = dict(os.environ, PYTHONPATH=str(REPO), **{stage_server.ENV: path},
+               **{v: "1" for v in stage_server.THREAD_VARS})
     yield env, stats, parent, path
     parent.kill()
     parent.wait()
@@ -72,6 +74,9 @@ def test_served_commands_behave_as_their_own(server, tmp_path):
         # log lines carry a timestamp; compare the messages
         strip = [line.split(" ", 2)[-1] for line in served.stderr.splitlines()]
         assert strip == [line.split(" ", 2)[-1] for line in own.stderr.splitlines()], args
+    # another thread count: the command runs on its own, with the same result
+    two = _run(cases[0], dict(env, OPENBLAS_NUM_THREADS="2"), cwd=tmp_path)
+    assert (two.returncode, two.stdout) == (0, _run(cases[0], alone, cwd=tmp_path).stdout)
     usage = _stop(parent, path, stats)
     assert usage["stages"] == len(cases), "the commands did not go through the server"
 
