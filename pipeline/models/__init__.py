@@ -8,6 +8,7 @@
 """
 from pipeline.models.base import DriveData, FitOutcome, Model, Pose, Settings, WheelLog, drive_data  # noqa: F401
 from pipeline.models.kinematic import Kinematic, Odometry
+from pipeline.models.slip import Slip
 
 #: the models fitted across drives (and plain odometry), by their name in prediction.csv
-MODELS: dict[str, Model] = {m.name: m for m in (Odometry(), Kinematic())}
+MODELS: dict[str, Model] = {m.name: m for m in (Odometry(), Kinematic(), Slip())}

@@ -30,6 +30,8 @@ WHEELS = ("FL", "FR", "RL", "RR")
 PATH_COLUMNS = ["t_s", "x_m", "y_m", "v_mps", "yaw_rad"]
 #: optional commanded body velocity of commanded.csv (body frame)
 BODY_CMD_COLUMNS = ("vx_cmd_mps", "vy_cmd_mps", "omega_cmd_rads")
+#: a tracked point that never gets this far from its start gives no initial heading, m
+MIN_HEADING_DISTANCE_M = 0.01
 
 
 @dataclass(frozen=True)
@@ -256,21 +258,23 @@ def heading_alignment(tracked: Tracked, x_m: np.ndarray, y_m: np.ndarray, distan
 
     The predicted path ``x_m, y_m`` (at the tracked times, same start point) was made with heading 0;
     the returned angle is the initial heading that makes its displacement at the first tracked
-    sample ``distance_m`` from the start point the same direction as the tracked one. A drive with a
+    sample ``distance_m`` from the start point the same direction as the tracked one (half the
+    largest distance from the start where the point never gets that far, e.g. a marker off the centre
+    of a robot turning on the spot). A drive with a
     measured heading (``yaw_rad``) needs no alignment: its first yaw is the heading.
 
     Raises
     ------
     PipelineError
-        The tracked point never moves ``distance_m`` from its start.
+        The tracked point never moves :data:`MIN_HEADING_DISTANCE_M` from its start.
     """
     if tracked.yaw_rad is not None:
         return float(tracked.yaw_rad[0])
     d = np.hypot(tracked.x_m - tracked.x_m[0], tracked.y_m - tracked.y_m[0])
-    far = np.flatnonzero(d >= distance_m)
-    if far.size == 0:
-        raise PipelineError(f"the tracked point never moves {distance_m} m from its start: no initial "
-                            "heading", key="prediction.heading_distance_m")
+    if d.max() < MIN_HEADING_DISTANCE_M:
+        raise PipelineError(f"the tracked point never moves {MIN_HEADING_DISTANCE_M} m from its start: no "
+                            "initial heading", key="prediction.heading_distance_m")
+    far = np.flatnonzero(d >= min(distance_m, 0.5 * d.max()))
     k = far[0]
     a_track = np.arctan2(tracked.y_m[k] - tracked.y_m[0], tracked.x_m[k] - tracked.x_m[0])
     a_pred = np.arctan2(y_m[k] - y_m[0], x_m[k] - x_m[0])

@@ -62,6 +62,7 @@ class Scenario:
     # point (px, uniform in the range), in a random direction.
     click_error_px: tuple[float, float] = (0.5, 1.1)
     seed: int = 1
+    surface: str = "default"            # drive.yaml `surface:`; its floor parameters are FLOORS[surface]
 
     def scaled_to(self, duration_s: float) -> "Scenario":
         """The same drive compressed/stretched in time to ``duration_s`` of simulation.
@@ -87,6 +88,47 @@ class Scenario:
 
 PAPER_RUN_S = 9.141
 
+# ---------------------------------------------------------------------------------------------
+# The synthetic world: one set of floor (and tyre-on-floor) truth parameters per surface, shared by
+# every drive on it. The motor settings (torque limit, PI gains) are the robot's firmware and may
+# differ from drive to drive; the wheel-driven models do not depend on them.
+# ---------------------------------------------------------------------------------------------
+
+#: surface -> floor/tyre parameters of :class:`VehicleParams` (peak friction, Pacejka shape, loaded
+#: rolling radius, rolling resistance)
+FLOORS: dict[str, dict] = {
+    # a dry lab floor: grippy rubber (mu 0.7, default Pacejka B 10, C 1.9, E 0.97), 0.0615 m loaded radius
+    "lab_floor": dict(mu=0.7, pacejka_B=10.0, pacejka_C=1.9, pacejka_E=0.97, rolling_radius_m=0.0615,
+                      rolling_resistance=0.03),
+    # the paper's floor: slippery and hard (peak mu 0.054, stiff tread B 60), radius 0.3 % below nominal
+    "slippery_floor": dict(mu=0.054, pacejka_B=60.0, pacejka_C=1.9, pacejka_E=0.97, rolling_radius_m=0.0638,
+                           rolling_resistance=0.008),
+    # wet ice: very low friction with a soft "snow" curve
+    "wet_ice": dict(mu=0.045, pacejka_B=5.0, pacejka_C=2.0, pacejka_E=1.0, rolling_radius_m=0.0625,
+                    rolling_resistance=0.01),
+}
+
+
+def on_floor(surface: str, **motor) -> VehicleParams:
+    """The robot on ``surface`` (its :data:`FLOORS` parameters) with the given motor settings."""
+    return VehicleParams(**FLOORS[surface], **motor)
+
+
+def ramps(*segments: tuple[float, float, float]) -> CommandProfile:
+    """A command from rest: each ``(duration_s, left_mps, right_mps)`` ramps linearly to its speeds."""
+    t, left, right = [0.0], [0.0], [0.0]
+    for d, a, b in segments:
+        t.append(t[-1] + d)
+        left.append(a)
+        right.append(b)
+    return CommandProfile(tuple(t), tuple(left), tuple(right))
+
+
+#: the short example drives: small frames, 30 fps
+SHORT_RENDER = RenderSpec(width=320, height=240)
+#: motor torque limit of the short drives: turning on the spot on the grippy lab floor needs ~0.5 N m
+SHORT_TORQUE_LIMIT_NM = 0.8
+
 
 def _paper_straight() -> Scenario:
     # Table 1: weight 61 N, nominal r_k 0.064 m, torque 0.133 N m, run time 9.141 s; the paper's
@@ -102,8 +144,7 @@ def _paper_straight() -> Scenario:
     #   resistance 0.008): small slip while cruising;
     # * a brisk 0.64 s ramp-down, just beyond what the grip allows at its end: the body runs
     #   ~2 cm ahead of the wheels while braking (paper Fig. 8).
-    veh = VehicleParams(mu=0.054, pacejka_B=60.0, rolling_radius_m=0.0638, rolling_resistance=0.008,
-                        torque_limit_Nm=0.133)
+    veh = on_floor("slippery_floor", torque_limit_Nm=0.133)
     t0, ramp_up_s, ramp_down_s = 1.0, 0.1, 0.64
     prof = CommandProfile.trapezoid(t0, ramp_up_s, PAPER_RUN_S - ramp_up_s - ramp_down_s, ramp_down_s,
                                     0.395)
@@ -114,11 +155,11 @@ def _paper_straight() -> Scenario:
                     vehicle=veh, profile=prof, duration_s=t0 + PAPER_RUN_S + 1.6,
                     video_start_s=0.43, video_end_s=t0 + PAPER_RUN_S + 1.45,
                     pose=InitialPose(0.15, 0.0, 0.0),
-                    log=LogSpec(kind="csv_rad", rate_hz=50.0), seed=11)
+                    log=LogSpec(kind="csv_rad", rate_hz=50.0), seed=11, surface="slippery_floor")
 
 
 def _skid_turn() -> Scenario:
-    veh = VehicleParams(mu=0.7, rolling_radius_m=0.0615, torque_limit_Nm=0.4)
+    veh = on_floor("lab_floor", torque_limit_Nm=0.4)
     prof = CommandProfile(t_s=(0.0, 0.8, 1.6, 2.6, 3.2, 5.6, 6.2, 7.0, 7.8),
                           left_mps=(0, 0, 0.3, 0.3, 0.10, 0.10, 0.3, 0.3, 0),
                           right_mps=(0, 0, 0.3, 0.3, 0.42, 0.42, 0.3, 0.3, 0))
@@ -129,7 +170,7 @@ def _skid_turn() -> Scenario:
                     vehicle=veh, profile=prof, duration_s=9.4, video_start_s=0.27, video_end_s=9.25,
                     pose=InitialPose(0.0, -0.3, 0.0), camera=cam,
                     log=LogSpec(kind="ros2", rate_hz=20.0, jitter_s=0.003, t0_log_s=1712.0, start_s=0.0),
-                    seed=12)
+                    seed=12, surface="lab_floor")
 
 
 def _low_friction() -> Scenario:
@@ -137,9 +178,7 @@ def _low_friction() -> Scenario:
     # an abrupt launch to 0.5 m/s spins the wheels for ~1.5 s (the body gains only ~0.33 m/s^2);
     # a gentler 0.8 s ramp-down still lets the body slide ahead at the end, but the spin-up
     # clearly dominates (strong slip, > 10 % displacement difference)
-    veh = VehicleParams(mu=0.045, pacejka_B=5.0, pacejka_C=2.0, pacejka_E=1.0,
-                        rolling_radius_m=0.0625, rolling_resistance=0.01, torque_limit_Nm=0.5,
-                        kp_Nms=0.25, ki_Nm=2.0)
+    veh = on_floor("wet_ice", torque_limit_Nm=0.5, kp_Nms=0.25, ki_Nm=2.0)
     t0, ramp_up_s, ramp_down_s = 0.9, 0.1, 0.8
     prof = CommandProfile.trapezoid(t0, ramp_up_s, 6.9 - t0 - ramp_up_s - ramp_down_s, ramp_down_s, 0.5)
     return Scenario(drive_id="low_friction",
@@ -150,11 +189,11 @@ def _low_friction() -> Scenario:
                     camera=CameraSpec(position_m=(1.9, -2.7, 1.8), target_m=(1.85, 0.3, 0.0)),
                     log=LogSpec(kind="csv_ticks", rate_hz=100.0, jitter_s=0.0008, t0_log_s=52.125,
                                 start_s=0.1),
-                    seed=13)
+                    seed=13, surface="wet_ice")
 
 
 def _occluded_distorted() -> Scenario:
-    veh = VehicleParams(mu=0.6, rolling_radius_m=0.0612, torque_limit_Nm=0.4)
+    veh = on_floor("lab_floor", torque_limit_Nm=0.4)
     prof = CommandProfile.trapezoid(1.0, 1.0, 6.0, 1.0, 0.33)
     cam = CameraSpec(position_m=(0.6, -2.3, 1.5), target_m=(1.5, 0.6, 0.0), hfov_deg=88.0,
                      dist_coeffs=(-0.28, 0.09, 0.0, 0.0, 0.0), give_intrinsics=True)
@@ -167,7 +206,7 @@ def _occluded_distorted() -> Scenario:
                     occlude_at_s=5.2,
                     log=LogSpec(kind="csv_rad", rate_hz=40.0, t0_log_s=3600.5, start_s=0.0,
                                 end_margin_s=0.5),
-                    seed=14)
+                    seed=14, surface="lab_floor")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -183,7 +222,7 @@ TAG_MARKER = MarkerSpec(body_xy_m=(-0.03, 0.0), aruco=("DICT_4X4_50", 7, 0.14), 
 
 
 def _tags_straight() -> Scenario:
-    veh = VehicleParams(mu=0.7, rolling_radius_m=0.0615, torque_limit_Nm=0.4)
+    veh = on_floor("lab_floor", torque_limit_Nm=0.4)
     prof = CommandProfile.trapezoid(0.6, 0.5, 2.2, 0.5, 0.3)
     return Scenario(drive_id="tags_straight",
                     description="synthetic: straight run with an ArUco tag on the robot and four on the floor "
@@ -191,12 +230,12 @@ def _tags_straight() -> Scenario:
                     vehicle=veh, profile=prof, duration_s=4.6, video_start_s=0.3, video_end_s=4.45,
                     pose=InitialPose(0.0, 0.1, 0.0), camera=TAG_CAMERA, render=TAG_RENDER,
                     marker=TAG_MARKER, floor_tags=TAG_FLOOR,
-                    log=LogSpec(kind="csv_rad", rate_hz=50.0, t0_log_s=200.25), seed=21)
+                    log=LogSpec(kind="csv_rad", rate_hz=50.0, t0_log_s=200.25), seed=21, surface="lab_floor")
 
 
 def _tags_turn() -> Scenario:
     # turning with the inner side backing a little needs more torque than driving straight
-    veh = VehicleParams(mu=0.7, rolling_radius_m=0.0615, torque_limit_Nm=0.8)
+    veh = on_floor("lab_floor", torque_limit_Nm=0.8)
     prof = CommandProfile(t_s=(0.0, 0.5, 1.0, 1.5, 1.9, 4.3, 4.7, 5.2),
                           left_mps=(0, 0, 0.2, 0.2, -0.05, -0.05, 0.2, 0),
                           right_mps=(0, 0, 0.2, 0.2, 0.3, 0.3, 0.2, 0))
@@ -206,11 +245,62 @@ def _tags_turn() -> Scenario:
                     vehicle=veh, profile=prof, duration_s=5.8, video_start_s=0.3, video_end_s=5.65,
                     pose=InitialPose(0.05, -0.15, 0.0), camera=TAG_CAMERA, render=TAG_RENDER,
                     marker=TAG_MARKER, floor_tags=TAG_FLOOR,
-                    log=LogSpec(kind="csv_rad", rate_hz=50.0, t0_log_s=310.5), seed=22)
+                    log=LogSpec(kind="csv_rad", rate_hz=50.0, t0_log_s=310.5), seed=22, surface="lab_floor")
+
+
+def _short(drive_id: str, surface: str, description: str, profile: CommandProfile, duration_s: float,
+           camera: CameraSpec, seed: int, log: LogSpec = LogSpec(), pose: InitialPose = InitialPose()) -> Scenario:
+    """A short example drive (a few seconds, 320x240): video from 0.2 s to 0.15 s before the end."""
+    return Scenario(drive_id=drive_id, description=description,
+                    vehicle=on_floor(surface, torque_limit_Nm=SHORT_TORQUE_LIMIT_NM), profile=profile,
+                    duration_s=duration_s, video_start_s=0.2, video_end_s=duration_s - 0.15, pose=pose,
+                    camera=camera, render=SHORT_RENDER, log=log, seed=seed, surface=surface)
+
+
+#: a camera filming a ~1 m x 0.6 m patch ahead of the start from the side
+_NEAR = CameraSpec(position_m=(0.45, -1.7, 1.35), target_m=(0.45, 0.15, 0.0), hfov_deg=62.0)
+
+
+def _lab_arc() -> Scenario:
+    return _short("lab_arc", "lab_floor", "synthetic: lab floor, left arc (left side 0.12 m/s, right 0.36 m/s)",
+                  ramps((0.4, 0, 0), (0.5, 0.12, 0.36), (2.6, 0.12, 0.36), (0.5, 0, 0)), 4.6,
+                  _NEAR, seed=21, log=LogSpec(kind="csv_rad", rate_hz=50.0, t0_log_s=210.5))
+
+
+def _lab_pivot() -> Scenario:
+    return _short("lab_pivot", "lab_floor",
+                  "synthetic: lab floor, forward, pivot turn on the spot (sides -0.25/+0.25 m/s), forward",
+                  ramps((0.4, 0, 0), (0.3, 0.25, 0.25), (0.7, 0.25, 0.25), (0.3, 0, 0), (0.3, -0.25, 0.25),
+                        (1.4, -0.25, 0.25), (0.3, 0, 0), (0.3, 0.25, 0.25), (0.7, 0.25, 0.25), (0.3, 0, 0)),
+                  5.6, _NEAR, seed=22,
+                  log=LogSpec(kind="ros2", rate_hz=20.0, jitter_s=0.003, t0_log_s=3305.0))
+
+
+def _lab_s_curve() -> Scenario:
+    return _short("lab_s_curve", "lab_floor", "synthetic: lab floor, S-curve (right bend, then left bend)",
+                  ramps((0.4, 0, 0), (0.5, 0.36, 0.14), (1.1, 0.36, 0.14), (0.6, 0.14, 0.36), (1.1, 0.14, 0.36),
+                        (0.5, 0, 0)), 4.7, _NEAR, seed=23,
+                  log=LogSpec(kind="csv_ticks", rate_hz=100.0, jitter_s=0.0008, t0_log_s=77.25, start_s=0.1))
+
+
+def _slippery_arc() -> Scenario:
+    return _short("slippery_arc", "slippery_floor",
+                  "synthetic: slippery floor (the paper's), gentle left arc (0.16 / 0.30 m/s)",
+                  ramps((0.4, 0, 0), (1.0, 0.16, 0.30), (2.4, 0.16, 0.30), (1.0, 0, 0)), 5.2, _NEAR, seed=24,
+                  log=LogSpec(kind="csv_rad", rate_hz=50.0, t0_log_s=12.0))
+
+
+def _slippery_s_curve() -> Scenario:
+    return _short("slippery_s_curve", "slippery_floor",
+                  "synthetic: slippery floor (the paper's), S-curve with gentle ramps",
+                  ramps((0.4, 0, 0), (1.0, 0.29, 0.15), (0.9, 0.29, 0.15), (0.8, 0.15, 0.29), (0.9, 0.15, 0.29),
+                        (1.0, 0, 0)), 5.4, _NEAR, seed=25,
+                  log=LogSpec(kind="csv_rad", rate_hz=50.0, t0_log_s=640.0))
 
 
 SCENARIOS = {f().drive_id: f for f in (_paper_straight, _skid_turn, _low_friction, _occluded_distorted,
-                                       _tags_straight, _tags_turn)}
+                                       _tags_straight, _tags_turn, _lab_arc, _lab_pivot, _lab_s_curve,
+                                       _slippery_arc, _slippery_s_curve)}
 
 
 def scenario(name: str) -> Scenario:

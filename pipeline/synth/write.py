@@ -363,7 +363,7 @@ def _generate_into(folder: Path, sc: Scenario, still_png) -> dict:
     radius_px = float(np.round(np.mean(np.linalg.norm(ring_uv - uv[0], axis=1)), 1))
     click = uv[0] + click_errors(clicks, 1, sc.click_error_px)[0]
     points = {"image_points": cal_img.tolist(), "world_points": cal_world.tolist()}
-    meta = {"robot": "leo_rover", "description": sc.description,
+    meta = {"robot": "leo_rover", "description": sc.description, "surface": sc.surface,
             "calibration": dict(points),
             "marker": {"frame": 0, "center_px": [round(float(click[0]), 1), round(float(click[1]), 1)],
                        "radius_px": radius_px},
@@ -412,7 +412,7 @@ def _generate_into(folder: Path, sc: Scenario, still_png) -> dict:
         "peak_speed_mps": float(fig["v_track"].max()),
         "max_abs_slip_kappa": float(np.abs(q["kappa"]).max()),
         "nominal_wheel_radius_m": r_nom, "rolling_radius_m": sc.vehicle.rolling_radius_m,
-        "mu": sc.vehicle.mu,
+        "mu": sc.vehicle.mu, "surface": sc.surface,
         "marker_truth": ("u_px, v_px = exact projection (with lens distortion) of the marker centre at "
                          "the frame's mid-exposure time t_video_s (= container timestamp); pixel "
                          "centres at integer coordinates (OpenCV); x_m, y_m in the calibration's world "

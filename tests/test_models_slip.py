@@ -1,0 +1,84 @@
+"""The dynamic slip model: physics of its kernel, its joint fit, and what it says where it cannot fit."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline.models import MODELS, Pose, Settings, drive_data
+from pipeline.models.rk4 import STABILITY_HK
+from pipeline.models.slip import Geometry, Slip, pack, stable_floor
+
+ROBOT = dict(wheel_radius_m=0.064, weight_N=61.0, wheelbase_m=0.305, track_m=0.358, body_length_m=0.414,
+             body_width_m=0.438, name="leo_rover")
+SETTINGS = Settings(max_nfev=60)
+TRUE = {"mu": 0.6, "pacejka_B": 12.0, "pacejka_C": 1.6, "effective_radius_m": 0.0615,
+        "rolling_resistance": 0.03, "point_x_m": -0.04, "point_y_m": 0.0}
+
+
+def wheel_commanded(left_mps, right_mps, duration_s):
+    t_log = np.arange(0.0, duration_s, 0.02)
+    left = np.interp(t_log, np.linspace(0, duration_s, len(left_mps)), left_mps)
+    right = np.interp(t_log, np.linspace(0, duration_s, len(right_mps)), right_mps)
+    speeds = np.column_stack([left, right, left, right])
+    wheel_m = np.vstack([np.zeros(4), np.cumsum(0.5 * (speeds[1:] + speeds[:-1]) * 0.02, axis=0)])
+    return pd.DataFrame({"t_s": t_log, **{f"{w}_m": wheel_m[:, i] for i, w in enumerate(("FL", "FR", "RL", "RR"))}})
+
+
+def slip_drive(drive_id, left_mps, right_mps, *, values=TRUE, yaw0=0.4, duration_s=4.0):
+    """A drive whose tracked point moves exactly as the slip model says with ``values``."""
+    commanded = wheel_commanded(left_mps, right_mps, duration_s)
+    t = np.arange(0.1, duration_s - 0.1, 1 / 30)
+    zeros = pd.DataFrame({"t_s": t, "x_m": 0 * t, "y_m": 0 * t, "s_m": 0 * t, "v_mps": 0 * t})
+    d0 = drive_data(drive_id, zeros, commanded)
+    out = type("O", (), {"values": values})
+    p = Slip().simulate(out, d0.wheels, Pose(0.3, 0.2, yaw0), t, ROBOT, SETTINGS)
+    s = np.r_[0.0, np.cumsum(np.hypot(np.diff(p.x_m), np.diff(p.y_m)))]
+    traj = pd.DataFrame({"t_s": t, "x_m": p.x_m, "y_m": p.y_m, "s_m": s, "v_mps": p.v_mps})
+    return drive_data(drive_id, traj, commanded)
+
+
+def test_equal_wheels_drive_straight_at_the_effective_radius():
+    d = slip_drive("straight", [0, 0.3, 0.3, 0.3], [0, 0.3, 0.3, 0.3], yaw0=0.0)
+    # no yaw, no sideways motion; cruise speed = (r_e / r_nominal) * wheel speed, less the slip that
+    # carries the rolling resistance (f / slip stiffness = 0.03 / (B C mu) = 0.26 %)
+    assert np.allclose(d.tracked.y_m, 0.2, atol=1e-9)
+    v_end = d.tracked.v_mps[-5]
+    assert v_end == pytest.approx(0.3 * 0.0615 / 0.064 * (1 - 0.03 / (12 * 1.6 * 0.6)), rel=2e-3)
+
+
+def test_stable_floor_keeps_rk4_stable():
+    g = Geometry(ROBOT)
+    v0 = stable_floor(0.7, 10.0, 1.9, g, 0.001, 0.001)
+    assert 0.7 * 10 * 1.9 * g.stiffness_coef() * 0.001 / v0 == pytest.approx(STABILITY_HK)
+    assert stable_floor(0.05, 10, 1.5, g, 0.001, 0.05) == 0.05
+    assert pack(TRUE, g, SETTINGS).shape == (20,)
+
+
+def test_joint_fit_recovers_the_surface_and_predicts_a_held_out_turn():
+    from pipeline.predict import predict_drive
+
+    drives = [slip_drive("arc", [0, 0.15, 0.15, 0.15, 0], [0, 0.4, 0.4, 0.4, 0]),
+              slip_drive("s", [0, 0.35, 0.12, 0.35, 0], [0, 0.12, 0.35, 0.12, 0], yaw0=-0.8),
+              slip_drive("pivot", [0, -0.3, -0.3, 0], [0, 0.3, 0.3, 0], yaw0=1.0, duration_s=3.0)]
+    out = MODELS["slip"].fit(drives, ROBOT, SETTINGS)
+    assert out.ok, out.message
+    # exact data from the model itself: the effective radius comes back to 0.1 %, the point to 1 mm
+    assert out.values["effective_radius_m"] == pytest.approx(0.0615, rel=1e-3)
+    assert out.values["point_x_m"] == pytest.approx(-0.04, abs=1e-3)
+    assert out.residual_rms_m < 1e-3
+    _, summary = predict_drive(drives[2], drives[:2], ROBOT, SETTINGS)
+    # the pivot predicted from an arc and an S-curve: within 1 % of its path (the issue's goal)
+    assert summary["slip"]["ok"] and summary["slip"]["path_rmse_pct"] < 1.0
+
+
+def test_mecanum_robot_is_not_applicable():
+    d = slip_drive("arc", [0, 0.15, 0.15, 0], [0, 0.4, 0.4, 0])
+    out = MODELS["slip"].fit([d], dict(ROBOT, kinematics="mecanum"), SETTINGS)
+    assert not out.ok and out.message.startswith("does not apply")
+
+
+def test_a_drive_that_never_moves_is_reported_not_raised():
+    still = slip_drive("still", [0, 0], [0, 0])
+    out = MODELS["slip"].fit([still], ROBOT, SETTINGS)
+    assert not out.ok and "never moves" in out.message
