@@ -10,10 +10,10 @@ import sys
 
 
 def main() -> None:
-    from pipeline import bench_model, bench_scale, bench_tracking
+    from pipeline import bench_model, bench_scale, bench_slip, bench_tracking
 
     failures = 0
-    for family in (bench_tracking, bench_model, bench_scale):
+    for family in (bench_tracking, bench_model, bench_slip, bench_scale):
         try:
             records = family.run()
         except Exception as exc:  # report and go on: one broken family must not hide the others

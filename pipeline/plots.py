@@ -26,6 +26,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from pipeline.cli import run_stage, stage_parser  # noqa: E402
 from pipeline.errors import PipelineError  # noqa: E402
 from pipeline.io import partial_prefix, read_csv_table, read_json_object  # noqa: E402
+from pipeline.plots_prediction import MODEL_STYLE, fig_prediction, model_paths  # noqa: E402
 
 WHEELS = ("FL", "FR", "RL", "RR")
 PHASES = ("rest", "accelerate", "cruise", "brake")
@@ -41,10 +42,13 @@ FIGURES: dict[str, str] = {
     "fig08_velocity_last_phase": "Velocity of each wheel vs tracked, last (brake) phase (paper Fig. 8)",
     "fig09_trajectory": "Trajectory in the plane: tracked point, simulated point and wheel tracks (paper Fig. 9)",
     "fig10_torque": "Fitted effective drive torque course, left and right side, ±1 standard error (paper Fig. 10)",
-    "fig11_velocity_sim": "Velocity tracked vs simulated (paper Fig. 11)",
-    "fig12_distance_sim": "Distance tracked vs simulated (paper Fig. 12)",
+    "fig11_velocity_sim": "Goodness of fit: velocity tracked vs simulated with the torque fitted to this drive (paper Fig. 11)",
+    "fig12_distance_sim": "Goodness of fit: distance tracked vs simulated with the torque fitted to this drive (paper Fig. 12)",
     "slip_ratio": "Slip ratio over time, background shaded by phase",
     "wheel_forces": "Per-wheel longitudinal ground forces of the simulation, with the friction limit",
+    "prediction": "The drive predicted from its wheel log and initial pose by each model (parameters fitted "
+                  "on the other drives of its robot/surface) against the tracked point, and the distance "
+                  "between them over time",
 }
 
 
@@ -79,6 +83,9 @@ class DriveData:
         fit.json (``knots_t_s``, ``torque_left_Nm``, ``torque_right_Nm``, their ``*_stderr_Nm``, ...).
     simulation : DataFrame
         simulation.csv: ``t_s, x_m, y_m, beta_rad, ..., s_m, v_mps, Fx_FL_N, ..., Fx_RR_N``.
+    prediction : DataFrame, optional
+        prediction.csv: ``t_s, model, x_m, y_m, v_mps, yaw_rad`` (Fig. 9's corrected odometry, the
+        prediction figure).
     robot : dict
         The robot's config (``wheel_radius_m``, ``weight_N``, ``effective_torque_Nm``,
         ``mu_longitudinal``, ``wheelbase_m``, ``track_m``).
@@ -92,6 +99,7 @@ class DriveData:
     fit: dict
     simulation: pd.DataFrame
     robot: dict
+    prediction: pd.DataFrame | None = None
 
 
 REQUIRED_COLUMNS = {
@@ -328,7 +336,11 @@ def fig_trajectory(d: DriveData, style: PlotStyle) -> Figure:
                         t_ref_s=float(d.trajectory["t_s"].iloc[0]))
     t_lo, t_hi = d.trajectory["t_s"].iloc[0], d.trajectory["t_s"].iloc[-1]
     dr = dr[(dr["t_s"] >= t_lo) & (dr["t_s"] <= t_hi)]
-    ax.plot(dr["x_m"], dr["y_m"], color=C_CMD, lw=1.5, ls=":", label="from wheels (odometry)")
+    ax.plot(dr["x_m"], dr["y_m"], color=C_CMD, lw=1.5, ls=":", label="from wheels (plain odometry)")
+    corrected = model_paths(d.prediction).get("kinematic")
+    if corrected is not None:
+        ax.plot(corrected["x_m"], corrected["y_m"], color=MODEL_STYLE["kinematic"]["color"], lw=1.5, ls="-.",
+                label="corrected odometry (fitted on the other drives)")
     ax.plot(d.trajectory["x_m"], d.trajectory["y_m"], color=C_TRACK, lw=2.8, label="tracked point")
     ax.plot(d.simulation["x_m"], d.simulation["y_m"], color=C_SIM, lw=1.6, ls="--",
             label="simulated point")
@@ -378,7 +390,7 @@ def fig_velocity_sim(d: DriveData, style: PlotStyle) -> Figure:
     """Paper Fig. 11: tracked against simulated speed."""
     rms = d.fit.get("residual_rms_mps")
     note = f" — fit residual RMS {rms:.4f} m/s" if isinstance(rms, (int, float)) else ""
-    fig, ax = _new_figure(style, f"{d.drive_id}: velocity, tracked vs simulated{note}")
+    fig, ax = _new_figure(style, f"{d.drive_id}: goodness of fit, velocity tracked vs simulated{note}")
     ax.plot(d.trajectory["t_s"], d.trajectory["v_mps"], color=C_TRACK, lw=2, label="tracked (experiment)")
     ax.plot(d.simulation["t_s"], d.simulation["v_mps"], color=C_SIM, lw=2, ls="--",
             label="simulated (RK4 model)")
@@ -390,7 +402,7 @@ def fig_velocity_sim(d: DriveData, style: PlotStyle) -> Figure:
 
 def fig_distance_sim(d: DriveData, style: PlotStyle) -> Figure:
     """Paper Fig. 12: tracked against simulated distance."""
-    fig, ax = _new_figure(style, f"{d.drive_id}: distance, tracked vs simulated")
+    fig, ax = _new_figure(style, f"{d.drive_id}: goodness of fit, distance tracked vs simulated")
     ax.plot(d.trajectory["t_s"], d.trajectory["s_m"], color=C_TRACK, lw=2, label="tracked (experiment)")
     ax.plot(d.simulation["t_s"], d.simulation["s_m"], color=C_SIM, lw=2, ls="--",
             label="simulated (RK4 model)")
@@ -444,6 +456,7 @@ DRAW: dict[str, Callable[[DriveData, PlotStyle], Figure]] = {
     "fig12_distance_sim": fig_distance_sim,
     "slip_ratio": fig_slip_ratio,
     "wheel_forces": fig_wheel_forces,
+    "prediction": lambda d, style: fig_prediction(d.drive_id, d.trajectory, d.prediction, style),
 }
 assert DRAW.keys() == FIGURES.keys()
 
@@ -522,7 +535,7 @@ def check_fit(fit: dict, *, drive: str, path: str | Path) -> None:
 
 def load_drive_data(*, drive: str, trajectory: str | Path, commanded: str | Path, slip_csv: str | Path,
                     slip_json: str | Path, fit: str | Path, simulation: str | Path,
-                    robot: dict) -> DriveData:
+                    robot: dict, prediction: str | Path | None = None) -> DriveData:
     """Read and check the inputs of the figures of one drive."""
     fit_data = read_json_object(fit, drive=drive)
     check_fit(fit_data, drive=drive, path=fit)
@@ -532,7 +545,9 @@ def load_drive_data(*, drive: str, trajectory: str | Path, commanded: str | Path
                      slip=read_table(slip_csv, "slip", drive=drive),
                      slip_summary=read_json_object(slip_json, drive=drive), fit=fit_data,
                      simulation=read_table(simulation, "simulation", drive=drive),
-                     robot=dict(robot))
+                     robot=dict(robot),
+                     prediction=(read_csv_table(prediction, columns=("t_s", "model", "x_m", "y_m"), drive=drive)
+                                 if prediction is not None else None))
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -543,11 +558,13 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--slip-json", required=True)
     parser.add_argument("--fit", required=True)
     parser.add_argument("--simulation", required=True)
+    parser.add_argument("--prediction", help="prediction.csv (corrected odometry, prediction figure)")
     parser.add_argument("--out-dir", required=True)
     args = parser.parse_args(argv)
     data = load_drive_data(drive=args.drive, trajectory=args.trajectory, commanded=args.commanded,
                            slip_csv=args.slip_csv, slip_json=args.slip_json, fit=args.fit,
-                           simulation=args.simulation, robot=args.params.get("robot", {}))
+                           simulation=args.simulation, robot=args.params.get("robot", {}),
+                           prediction=args.prediction)
     write_plots(data, args.out_dir)
 
 

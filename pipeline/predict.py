@@ -51,6 +51,19 @@ def prediction_metrics(path: pd.DataFrame, tracked) -> dict:
             "distance_m": s_track}
 
 
+def prediction_errors(prediction: pd.DataFrame, trajectory: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    """``model -> DataFrame t_s, error_m``: distance between each model's predicted point and the
+    tracked one (trajectory interpolated linearly onto the prediction's times)."""
+    out = {}
+    t_tr = trajectory["t_s"].to_numpy(float)
+    for name, g in prediction.groupby("model", sort=False):
+        t = g["t_s"].to_numpy(float)
+        dx = g["x_m"].to_numpy(float) - np.interp(t, t_tr, trajectory["x_m"].to_numpy(float))
+        dy = g["y_m"].to_numpy(float) - np.interp(t, t_tr, trajectory["y_m"].to_numpy(float))
+        out[str(name)] = pd.DataFrame({"t_s": t, "error_m": np.hypot(dx, dy)})
+    return out
+
+
 def predict_drive(target, others: Sequence, robot: Mapping, settings) -> tuple[pd.DataFrame, dict]:
     """Predict ``target`` (DriveData) with parameters fitted on ``others`` (or on itself if none).
 

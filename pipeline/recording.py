@@ -10,8 +10,11 @@ and on ``t_motion_s``, the same time counted from the start of motion: the first
   when the frame is lost); ``video/trail`` the last ``trail_s`` seconds of the tracked point.
 - ``plane/...``: the paths in the world plane (metres, z = 0): ``plane/tracked``,
   ``plane/commanded`` (wheel odometry from the commanded wheel displacements),
-  ``plane/simulated``, ``plane/wheels/<wheel>`` (simulated wheel tracks), each a static
-  ``LineStrips3D`` ``path`` with a moving ``position`` point.
+  ``plane/simulated``, ``plane/wheels/<wheel>`` (simulated wheel tracks), and the drive predicted from
+  its wheel log by each model fitted on the other drives of its surface: ``plane/corrected_odometry``
+  (the kinematic model), ``plane/predicted/<model>``; each a static ``LineStrips3D`` ``path`` with a
+  moving ``position`` point.
+- ``prediction``: a markdown ``TextDocument``, the table of ``prediction.json``.
 - ``series/...``: speeds, slip ratio, fitted torque, per-wheel forces, tracking score, as
   ``Scalars`` sent column-wise with ``send_columns`` and styled once with static ``SeriesLines``.
 - a blueprint (video, plane, four time-series views) sent with the recording, so the viewer opens
@@ -45,6 +48,7 @@ from pipeline.errors import PipelineError
 from pipeline.io import atomic_path, read_csv_table, read_json_object, read_yaml_object
 from pipeline.plots import (WHEELS, check_fit, dead_reckoning, initial_heading_rad,
                             read_table, torque_course, wheel_tracks)
+from pipeline.plots_prediction import model_paths
 
 TIMELINE = "t_s"
 MOTION_TIMELINE = "t_motion_s"   # t_s from the start of motion
@@ -56,7 +60,9 @@ COLOURS = {"v_track": (20, 20, 20), "v_cmd": (214, 39, 40), "v_sim": (31, 119, 1
            "tracked": (255, 255, 255), "commanded": (214, 39, 40), "simulated": (31, 119, 180),
            "left": (44, 160, 44), "right": (148, 103, 189), "paper": (128, 128, 128),
            "FL": (27, 158, 119), "FR": (217, 95, 2), "RL": (117, 112, 179), "RR": (231, 41, 138),
-           "slip": (240, 240, 240), "score": (200, 200, 60)}
+           "slip": (240, 240, 240), "score": (200, 200, 60),
+           "corrected_odometry": (148, 103, 189), "predicted/odometry": (214, 39, 40),
+           "predicted/slip": (23, 190, 207)}
 TRACK_COLUMNS = ("frame", "t_video_s", "u_px", "v_px", "score", "lost")
 
 
@@ -85,6 +91,8 @@ class DriveRecordingData:
     fit: dict
     simulation: pd.DataFrame   # t_s, x_m, y_m, beta_rad, ..., v_mps, Fx_*_N
     robot: dict
+    prediction: pd.DataFrame | None = None     # prediction.csv: t_s, model, x_m, y_m, v_mps, yaw_rad
+    prediction_summary: dict | None = None     # prediction.json
 
 
 def motion_start_s(slip: pd.DataFrame) -> float:
@@ -178,25 +186,48 @@ def plane_paths(data: DriveRecordingData) -> dict[str, pd.DataFrame]:
                         x0_m=float(traj["x_m"].iloc[0]), y0_m=float(traj["y_m"].iloc[0]),
                         heading0_rad=initial_heading_rad(traj, data.fit), t_ref_s=float(traj["t_s"].iloc[0]))
     dr = dr[(dr["t_s"] >= traj["t_s"].iloc[0]) & (dr["t_s"] <= traj["t_s"].iloc[-1])]
-    return {"tracked": traj[["t_s", "x_m", "y_m"]],
-            "commanded": dr[["t_s", "x_m", "y_m"]],
-            "simulated": data.simulation[["t_s", "x_m", "y_m"]]}
+    paths = {"tracked": traj[["t_s", "x_m", "y_m"]],
+             "commanded": dr[["t_s", "x_m", "y_m"]],
+             "simulated": data.simulation[["t_s", "x_m", "y_m"]]}
+    for model, path in model_paths(data.prediction).items():
+        name = "corrected_odometry" if model == "kinematic" else f"predicted/{model}"
+        paths[name] = path[["t_s", "x_m", "y_m"]]
+    return paths
+
+
+def prediction_markdown(summary: dict | None) -> str:
+    """prediction.json as a markdown table (one row per model)."""
+    if not summary:
+        return "No prediction."
+    lines = ["Predicted from the wheel log and initial pose, parameters fitted on the other drives of the surface.",
+             "", "| model | path RMSE [% of distance] | final position error [% of distance] | path RMSE [m] | "
+             "fitted on |", "| --- | --- | --- | --- | --- |"]
+    for model, e in summary.items():
+        if not isinstance(e, dict):
+            continue
+        if not e.get("ok"):
+            lines.append(f"| {model} | - | - | - | {e.get('message', '')} |")
+            continue
+        lines.append(f"| {model} | {e['path_rmse_pct']:.2f} | {e['final_position_error_pct']:.2f} | "
+                     f"{e['path_rmse_m']:.4f} | {', '.join(e.get('fitted_on') or [])} |")
+    return "\n".join(lines)
 
 
 def log_plane(rec: rr.RecordingStream, data: DriveRecordingData) -> None:
     """Static paths and wheel tracks, and a moving point per path on ``t_s``."""
     rec.log("plane", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    widths = {"tracked": 0.008, "commanded": 0.005, "simulated": 0.005}
+    widths = {"tracked": 0.008}
     for name, path in plane_paths(data).items():
         if len(path) == 0:
             continue
         xyz = _xyz(path["x_m"], path["y_m"])
-        rec.log(f"plane/{name}/path", rr.LineStrips3D([xyz], colors=[COLOURS[name]],
-                                                      radii=[widths[name]]), static=True)
+        colour = COLOURS.get(name, (127, 127, 127))
+        rec.log(f"plane/{name}/path", rr.LineStrips3D([xyz], colors=[colour],
+                                                      radii=[widths.get(name, 0.005)]), static=True)
         rec.send_columns(f"plane/{name}/position",
                          indexes=_time_columns(path["t_s"].to_numpy(float), motion_start_s(data.slip)),
                          columns=rr.Points3D.columns(positions=xyz))
-        rec.log(f"plane/{name}/position", rr.Points3D.from_fields(colors=[COLOURS[name]], radii=[0.02]),
+        rec.log(f"plane/{name}/position", rr.Points3D.from_fields(colors=[colour], radii=[0.02]),
                 static=True)
     traj = data.trajectory
     if "yaw_rad" in traj.columns and len(traj):   # a tag measured the heading: the robot's outline
@@ -280,7 +311,8 @@ def make_blueprint(data: DriveRecordingData) -> rrb.Blueprint:
                 rrb.Spatial2DView(origin="video", name="video with tracked point"),
                 rrb.Spatial3DView(origin="plane", name="plane, seen from above (x, y in m)",
                                   eye_controls=eye, line_grid=rrb.LineGrid3D(visible=True)),
-                row_shares=[3, 2]),
+                rrb.TextDocumentView(origin="prediction", name="prediction from the other drives"),
+                row_shares=[3, 2, 1]),
             rrb.Vertical(
                 rrb.TimeSeriesView(origin="series/speed", name="speed [m/s]"),
                 rrb.TimeSeriesView(origin="series/slip_ratio", name="slip ratio [-]"),
@@ -311,6 +343,8 @@ def write_recording(path: str | Path, data: DriveRecordingData,
         rec.send_recording_name(f"slipstudy {data.drive_id}")
         rec.send_blueprint(make_blueprint(data), make_active=True, make_default=True)
         log_plane(rec, data)
+        rec.log("prediction", rr.TextDocument(prediction_markdown(data.prediction_summary),
+                                              media_type=rr.MediaType.MARKDOWN), static=True)
         entities = log_series(rec, data)
         n_frames = log_video(rec, data, params)
         rec.flush()
@@ -341,6 +375,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--slip-csv", required=True)
     parser.add_argument("--fit", required=True)
     parser.add_argument("--simulation", required=True)
+    parser.add_argument("--prediction-csv", help="prediction.csv (corrected odometry, predicted paths)")
+    parser.add_argument("--prediction-json", help="prediction.json (the table)")
     parser.add_argument("--out-recording", required=True)
     args = parser.parse_args(argv)
     d = args.drive
@@ -355,7 +391,10 @@ def main(argv: Sequence[str] | None = None) -> None:
         commanded=read_table(args.commanded, "commanded", drive=d),
         slip=read_table(args.slip_csv, "slip", drive=d), fit=fit,
         simulation=read_table(args.simulation, "simulation", drive=d),
-        robot=args.params.get("robot", {}))
+        robot=args.params.get("robot", {}),
+        prediction=(read_csv_table(args.prediction_csv, columns=("t_s", "model", "x_m", "y_m"), drive=d)
+                    if args.prediction_csv else None),
+        prediction_summary=read_json_object(args.prediction_json, drive=d) if args.prediction_json else None)
     try:
         write_recording(args.out_recording, data)
     except PipelineError as exc:

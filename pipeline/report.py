@@ -34,10 +34,28 @@ HEADLINES = (
     ("slip", "velocity_difference_pct", "wheel vs tracked speed, cruise", "paper: < 1 %"),
     ("fit", "mean_torque_total_Nm", "mean fitted effective torque, all four wheels", "paper: 0.133 N·m"),
     # the paper's < 1 % is wheels vs tracked in cruise (the card above), not a model error
-    ("comparison", "velocity_rel_diff_pct", "simulated vs tracked speed (RMS / max)",
+    ("comparison", "velocity_rel_diff_pct", "goodness of fit: simulated vs tracked speed (RMS / max)",
      "no paper value (its < 1 % is wheels vs tracked, above)"),
-    ("comparison", "position_rmse_m", "simulated vs tracked position RMSE", None),
+    ("comparison", "position_rmse_m", "goodness of fit: simulated vs tracked position RMSE", None),
 )
+
+# prediction.json columns shown per model: (key, header)
+PREDICTION_COLUMNS = (("path_rmse_m", "path RMSE [m]"), ("path_rmse_pct", "path RMSE [% of distance]"),
+                      ("final_position_error_m", "final position error [m]"),
+                      ("final_position_error_pct", "final position error [% of distance]"),
+                      ("distance_error_pct", "distance error [%]"), ("speed_rmse_mps", "speed RMSE [m/s]"))
+
+
+def prediction_table(prediction: dict) -> str:
+    """One row per model of ``prediction.json``: its errors, what it was fitted on, or why it has none."""
+    rows = []
+    for name, e in prediction.items():
+        if not isinstance(e, dict):
+            continue
+        fitted = ", ".join(map(str, e.get("fitted_on") or [])) + (" (in sample)" if e.get("in_sample") else "")
+        rows.append([name, *[e.get(k) for k, _ in PREDICTION_COLUMNS], fitted,
+                     "" if e.get("ok") else e.get("message", "")])
+    return html_table(["model", *[h for _, h in PREDICTION_COLUMNS], "fitted on", "not available because"], rows)
 
 CSS = """
 body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 0; color: #1d1d1f;
@@ -275,7 +293,8 @@ def png_data_uri(png: bytes) -> str:
 def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit: dict, comparison: dict,
                       figures: dict[str, bytes], captions: dict[str, str] | None = None,
                       validation: dict | None = None, tracker_comparison: dict | None = None,
-                      track: dict | None = None, trajectory: dict | None = None) -> str:
+                      track: dict | None = None, trajectory: dict | None = None,
+                      prediction: dict | None = None) -> str:
     """The report page of one drive as one HTML string.
 
     Parameters
@@ -293,6 +312,8 @@ def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit:
         validation.json and tracker_comparison.json, when the drive has them.
     track, trajectory : dict, optional
         track.json and trajectory.json.
+    prediction : dict, optional
+        prediction.json.
 
     The page starts with every stage's ``checks`` (worst first).
     """
@@ -333,8 +354,16 @@ def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit:
     sections.append(("fit", "Fitted effective drive torque (fit.json)",
                      key_value_table(fit, skip=list_keys) + "<h3>Torque at the knots</h3>"
                      + knot_table(fit)))
-    sections.append(("comparison", "Simulation vs tracked motion (comparison.json)",
-                     key_value_table(comparison, skip={"checks"})))
+    sections.append(("comparison", "Goodness of fit: the paper's model fitted to this drive, simulated "
+                     "against its own tracked motion (comparison.json)",
+                     '<p class="note">A goodness of fit, not a validation: the torque course was fitted to '
+                     "this drive. The prediction below is made without it.</p>"
+                     + key_value_table(comparison, skip={"checks"})))
+    if prediction is not None:
+        sections.append(("prediction", "Prediction from the other drives of the surface (prediction.json)",
+                         '<p class="note">Each model fitted on the other drives of this robot/surface, then '
+                         "run from this drive's wheel log and initial pose alone.</p>"
+                         + prediction_table(prediction)))
     if validation is not None:
         sections.append(("validation", "Accuracy against the synthetic truth (validation.json)",
                          key_value_table(validation)))
@@ -396,6 +425,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--tracker-comparison")
     parser.add_argument("--track-json")
     parser.add_argument("--trajectory-json")
+    parser.add_argument("--prediction-json")
     args = parser.parse_args(argv)
     d = args.drive
     meta = read_yaml_object(args.meta, drive=d)
@@ -408,7 +438,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         tracker_comparison=(_read_json(args.tracker_comparison, drive=d)
                             if args.tracker_comparison else None),
         track=_read_json(args.track_json, drive=d) if args.track_json else None,
-        trajectory=_read_json(args.trajectory_json, drive=d) if args.trajectory_json else None)
+        trajectory=_read_json(args.trajectory_json, drive=d) if args.trajectory_json else None,
+        prediction=_read_json(args.prediction_json, drive=d) if args.prediction_json else None)
     with atomic_path(args.out_report) as tmp:
         tmp.write_text(page, encoding="utf-8")
 

@@ -139,6 +139,59 @@ def build_summary(results_dir: str | Path, drives: Sequence[str], *, partial: bo
     return frame
 
 
+#: study/prediction.csv: one row per drive and model with the numbers of its prediction.json
+PREDICTION_ROW_KEYS = ("ok", "path_rmse_m", "path_rmse_pct", "final_position_error_m", "final_position_error_pct",
+                       "distance_error_pct", "speed_rmse_mps", "distance_m", "in_sample")
+
+
+def build_prediction_table(results_dir: str | Path, drives: Sequence[str], *, partial: bool = False) -> pd.DataFrame:
+    """``study/prediction.csv``: per drive and model the errors of its prediction, ``fitted_on``
+    (drive ids joined by ``;``) and ``message``. A missing prediction.json is an error unless ``partial``
+    (then the drive has no rows)."""
+    rows = []
+    for d in sorted(drives):
+        pred = _read(Path(results_dir) / d / "prediction.json", drive=d, required=not partial)
+        for model, e in (pred or {}).items():
+            if not isinstance(e, dict):
+                continue
+            row = {"drive_id": d, "model": model}
+            row.update({k: e.get(k) for k in PREDICTION_ROW_KEYS})
+            row["fitted_on"] = ";".join(map(str, e.get("fitted_on") or []))
+            row["message"] = e.get("message") or ""
+            rows.append(row)
+    return pd.DataFrame(rows, columns=["drive_id", "model", *PREDICTION_ROW_KEYS, "fitted_on", "message"])
+
+
+def prediction_section(table: pd.DataFrame, odometry: dict | None) -> str:
+    """The study page's section on prediction: the firmware settings and the per-drive table."""
+    esc = html.escape
+    parts = ['<section id="prediction"><h2>Prediction from the other drives of each surface</h2>'
+             '<p class="note">Every model is fitted on the other drives of the robot/surface and predicts the '
+             "drive from its wheel log and initial pose alone (study/prediction.csv). The paper model's "
+             "per-drive numbers in the table above are a goodness of fit.</p>"]
+    if odometry:
+        from pipeline.surfaces import firmware_lines
+
+        parts.append("<h3>Odometry calibration (study/odometry.json)</h3><ul>"
+                     + "".join(f"<li>{esc(line)}</li>" for line in firmware_lines(odometry)) + "</ul>")
+    cols = ["drive_id", "model", "path_rmse_pct", "final_position_error_pct", "path_rmse_m",
+            "final_position_error_m", "distance_error_pct", "speed_rmse_mps", "fitted_on", "message"]
+    head = "<tr>" + "".join(f"<th>{esc(c).replace('_', '_<wbr>')}"
+                            + (f" [{esc(unit_of(c))}]" if unit_of(c) else "") + "</th>" for c in cols) + "</tr>"
+    body = []
+    for rec in table.to_dict(orient="records"):
+        cells = []
+        for c in cols:
+            v = rec.get(c)
+            v = None if isinstance(v, float) and np.isnan(v) else v
+            cls = ' class="num"' if isinstance(v, (int, float)) and not isinstance(v, bool) else ""
+            cells.append(f"<td{cls}>{esc(format_value(v))}</td>")
+        body.append("<tr>" + "".join(cells) + "</tr>")
+    parts.append('<div style="overflow-x: auto">\n<table>\n' + head + "\n" + "\n".join(body)
+                 + "\n</table>\n</div></section>\n")
+    return "".join(parts)
+
+
 def study_figure(summary: pd.DataFrame) -> bytes:
     """PNG: per drive, the wheel-vs-tracked distance difference and the model's speed error, and the
     fitted mean torque, with the paper's values dashed."""
@@ -151,7 +204,7 @@ def study_figure(summary: pd.DataFrame) -> bytes:
     ax1.bar(x - w / 2, summary["displacement_difference_pct"], w, color="#d62728",
             label="wheels vs tracked distance at the end [%]")
     ax1.bar(x + w / 2, summary["velocity_rel_diff_pct"], w, color="#1f77b4",
-            label="simulated vs tracked speed, RMS/max [%]")
+            label="goodness of fit: simulated vs tracked speed, RMS/max [%]")
     ax1.axhline(PAPER["displacement_difference_pct"], color="#d62728", ls="--", lw=1,
                 label="paper: 6.58 % distance difference")
     ax1.axhline(0, color="k", lw=0.6)
@@ -194,8 +247,8 @@ def failed_note(summary: pd.DataFrame) -> str:
             f"pages are not linked (any left from an earlier run would be stale).</p><ul>{items}</ul>\n")
 
 
-def build_study_html(summary: pd.DataFrame, figure_png: bytes) -> str:
-    """The study page: the summary table with a link per drive, and the figure."""
+def build_study_html(summary: pd.DataFrame, figure_png: bytes, prediction_html: str = "") -> str:
+    """The study page: the summary table with a link per drive, the figure, and the prediction section."""
     esc = html.escape
     cols = [c for c in summary.columns if c != "drive_id"]
     head = "<tr><th>drive</th>" + "".join(
@@ -228,6 +281,7 @@ def build_study_html(summary: pd.DataFrame, figure_png: bytes) -> str:
             'alt="per-drive slip, model error and fitted torque"><figcaption>Left: distance difference '
             "wheels vs tracked at the end of each drive (red) and the model's speed error (blue); right: "
             "the fitted mean effective torque. Dashed: the paper's values.</figcaption></figure></section>\n"
+            f"{prediction_html}"
             "</main>\n</body>\n</html>\n")
 
 
@@ -237,6 +291,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--out-summary", required=True)
     parser.add_argument("--out-report", required=True)
     parser.add_argument("--drives", nargs="*", default=[])
+    parser.add_argument("--out-prediction", help="study/prediction.csv")
+    parser.add_argument("--odometry", help="study/odometry.json (firmware settings on the page)")
     parser.add_argument("--partial", action="store_true",
                         help="after a failed run: mark drives with a failed stage or missing "
                              "results instead of refusing (the workflow's onerror handler)")
@@ -244,8 +300,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     if not args.drives:
         raise PipelineError("no drives given (expected --drives <id> ...)", drive=args.drive)
     summary = build_summary(args.results_dir, args.drives, partial=args.partial)
-    page = build_study_html(summary, study_figure(summary))
+    # the prediction table is required when it is asked for (the workflow's study rule)
+    predictions = build_prediction_table(args.results_dir, args.drives,
+                                         partial=args.partial or not args.out_prediction)
+    odometry = _read(Path(args.odometry), drive="study", required=not args.partial) if args.odometry else None
+    page = build_study_html(summary, study_figure(summary), prediction_section(predictions, odometry))
     write_csv(args.out_summary, summary)
+    if args.out_prediction:
+        write_csv(args.out_prediction, predictions)
     with atomic_path(args.out_report) as tmp:
         tmp.write_text(page, encoding="utf-8")
 

@@ -119,10 +119,11 @@ PLOTS = {
     "fig08_velocity_last_phase": "Velocity from the wheels vs tracked, last phase (paper Fig. 8)",
     "fig09_trajectory": "Trajectory in the plane: tracked point, wheel tracks (paper Fig. 9)",
     "fig10_torque": "Fitted effective drive torque course (paper Fig. 10)",
-    "fig11_velocity_sim": "Velocity tracked vs simulated (paper Fig. 11)",
-    "fig12_distance_sim": "Distance tracked vs simulated (paper Fig. 12)",
+    "fig11_velocity_sim": "Goodness of fit: velocity tracked vs simulated (paper Fig. 11)",
+    "fig12_distance_sim": "Goodness of fit: distance tracked vs simulated (paper Fig. 12)",
     "slip_ratio": "Slip ratio over time, coloured by phase",
     "wheel_forces": "Per-wheel longitudinal forces of the simulation",
+    "prediction": "The drive predicted by each model from its wheel log (fitted on the other drives)",
 }
 
 
@@ -143,7 +144,8 @@ def all_targets():
     targets = [t for d in DRIVE_IDS for t in drive_targets(d)]
     if DRIVE_IDS:
         targets += [f"{RES}/study/summary.csv", f"{RES}/study/report.html",
-                    f"{RES}/study/odometry.json", f"{RES}/study/surfaces.json"]
+                    f"{RES}/study/odometry.json", f"{RES}/study/surfaces.json",
+                    f"{RES}/study/prediction.csv"]
     return targets
 
 
@@ -192,7 +194,7 @@ def study_inputs(wildcards):
     files = {}
     for d in DRIVE_IDS:
         for name in ("sync.json", "trajectory.json", "slip.json", "fit.json", "comparison.json",
-                     "report.html"):
+                     "prediction.json", "report.html"):
             files[f"{d}/{name}"] = f"{RES}/{d}/{name}"
         if getattr(DRIVES[d], "video", None) is not None:
             files[f"{d}/track.json"] = f"{RES}/{d}/track.json"

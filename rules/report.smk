@@ -42,6 +42,7 @@ rule plots:
         slip_json=rules.slip.output.slip_json,
         fit=rules.fit.output.fit,
         simulation=rules.simulate.output.simulation,
+        prediction=rules.predict.output.prediction_csv,
     output:
         **{
             name: report(
@@ -67,7 +68,8 @@ rule plots:
         "python -m pipeline.plots --drive {wildcards.drive} --params {params.p:q} "
         "--trajectory {input.trajectory:q} --commanded {input.commanded:q} "
         "--slip-csv {input.slip_csv:q} --slip-json {input.slip_json:q} --fit {input.fit:q} "
-        "--simulation {input.simulation:q} --out-dir {params.plots_dir:q} 2> {log:q}"
+        "--simulation {input.simulation:q} --prediction {input.prediction:q} "
+        "--out-dir {params.plots_dir:q} 2> {log:q}"
 
 
 rule drive_report:
@@ -79,6 +81,7 @@ rule drive_report:
         slip_json=rules.slip.output.slip_json,
         fit=rules.fit.output.fit,
         comparison=rules.compare.output.comparison,
+        prediction_json=rules.predict.output.prediction_json,
         trajectory_json=rules.trajectory.output.trajectory_json,
     output:
         report=report(
@@ -103,7 +106,7 @@ rule drive_report:
         "python -m pipeline.report --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} --plots-dir {params.plots_dir:q} --sync {input.sync:q} "
         "--slip-json {input.slip_json:q} --fit {input.fit:q} --comparison {input.comparison:q} "
-        "--trajectory-json {input.trajectory_json:q} "
+        "--trajectory-json {input.trajectory_json:q} --prediction-json {input.prediction_json:q} "
         "{params.optional} --out-report {output.report:q} 2> {log:q}"
 
 
@@ -118,6 +121,8 @@ rule recording:
         slip_csv=rules.slip.output.slip_csv,
         fit=rules.fit.output.fit,
         simulation=rules.simulate.output.simulation,
+        prediction_csv=rules.predict.output.prediction_csv,
+        prediction_json=rules.predict.output.prediction_json,
     output:
         recording=out("recording.rrd"),
     params:
@@ -135,12 +140,14 @@ rule recording:
         "--meta {input.meta:q} --video {input.video:q} --track {input.track:q} "
         "--sync {input.sync:q} --trajectory {input.trajectory:q} --commanded {input.commanded:q} "
         "--slip-csv {input.slip_csv:q} --fit {input.fit:q} --simulation {input.simulation:q} "
+        "--prediction-csv {input.prediction_csv:q} --prediction-json {input.prediction_json:q} "
         "--out-recording {output.recording:q} 2> {log:q}"
 
 
 rule study:
     input:
         study_inputs,
+        odometry=rules.surfaces.output.odometry,
     output:
         summary=report(
             f"{RES}/study/summary.csv",
@@ -148,6 +155,7 @@ rule study:
             category="study",
         ),
         report=f"{RES}/study/report.html",
+        prediction=f"{RES}/study/prediction.csv",
     params:
         drives=DRIVE_IDS,
         results_dir=lambda wc, output: os.path.dirname(os.path.dirname(output.summary)),
@@ -162,7 +170,8 @@ rule study:
     shell:
         "python -m pipeline.study --drive study --results-dir {params.results_dir:q} "
         "--drives {params.drives:q} --out-summary {output.summary:q} "
-        "--out-report {output.report:q} 2> {log:q}"
+        "--out-report {output.report:q} --out-prediction {output.prediction:q} "
+        "--odometry {input.odometry:q} 2> {log:q}"
 
 
 # A drive failed (with --keep-going the others finished, the study rule did not run): the study page

@@ -76,7 +76,7 @@ def test_every_spec_output_exists_with_its_columns(full_run):
         assert set(keys) <= set(data), name
     for name in ("fit.json", "report.html", "recording.rrd", "track_tracker.txt"):
         assert (out / name).stat().st_size > 0
-    assert len(list((out / "plots").glob("*.png"))) == 10
+    assert len(list((out / "plots").glob("*.png"))) == 11
     for rule in ("track", "commanded", "sync", "trajectory", "slip", "fit", "simulate", "compare",
                  "plots", "report", "recording", "validate", "predict"):
         assert (out / "logs" / f"{rule}.log").exists(), rule

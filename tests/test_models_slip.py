@@ -82,3 +82,20 @@ def test_a_drive_that_never_moves_is_reported_not_raised():
     still = slip_drive("still", [0, 0], [0, 0])
     out = MODELS["slip"].fit([still], ROBOT, SETTINGS)
     assert not out.ok and "never moves" in out.message
+
+
+def test_compiled_kernel_agrees_with_the_numpy_rhs():
+    from scipy.integrate import solve_ivp
+
+    from pipeline.models.slip import rhs_numpy
+
+    d = slip_drive("arc", [0, 0.15, 0.15, 0.15, 0], [0, 0.4, 0.4, 0.4, 0], yaw0=0.0)
+    w = d.wheels
+    rhs = rhs_numpy(TRUE, ROBOT, SETTINGS, w.t_s, w.speed_mps / 0.064)
+    t = d.tracked.t_s
+    y0 = np.array([0.3 - TRUE["point_x_m"], 0.2, 0.0, 0.0, 0.0, 0.0])
+    sol = solve_ivp(rhs, (t[0], t[-1]), y0, t_eval=t, rtol=1e-9, atol=1e-11, max_step=0.02)
+    x = sol.y[0] + np.cos(sol.y[2]) * TRUE["point_x_m"]
+    y = sol.y[1] + np.sin(sol.y[2]) * TRUE["point_x_m"]
+    # two independent implementations of the same model, RK4 at 1 ms against a tight RK45: < 0.1 mm
+    assert np.max(np.hypot(x - d.tracked.x_m, y - d.tracked.y_m)) < 1e-4

@@ -14,6 +14,7 @@ import pandas as pd
 import pytest
 
 from pipeline import study
+from pipeline.errors import PipelineError
 from test_report import assert_self_contained, parse
 from test_report_inputs import write_drive_results
 
@@ -119,3 +120,28 @@ def test_checks_are_counted_per_drive(tmp_path):
     assert (row["status"], row["checks_error"], row["checks_warning"], row["checks_info"]) == ("ok", 1, 1, 1)
     assert row["checks"] == ("calibration_point_order(error) marker_lost_run(warning) "
                              "sync_candidates_disagree(info)")
+
+
+def test_prediction_table_and_section(tmp_path):
+    import json as _json
+
+    from pipeline.study import build_prediction_table, prediction_section
+
+    for d in ("a", "b"):
+        (tmp_path / d).mkdir()
+        (tmp_path / d / "prediction.json").write_text(_json.dumps({
+            "odometry": {"ok": True, "path_rmse_m": 0.05, "path_rmse_pct": 5.0, "final_position_error_m": 0.1,
+                         "final_position_error_pct": 10.0, "distance_error_pct": 3.0, "speed_rmse_mps": 0.01,
+                         "distance_m": 1.0, "in_sample": False, "fitted_on": ["b" if d == "a" else "a"]},
+            "slip": {"ok": False, "message": "does not apply: mecanum", "fitted_on": [], "in_sample": False}}))
+    table = build_prediction_table(tmp_path, ["b", "a"])
+    assert list(table["drive_id"]) == ["a", "a", "b", "b"] and list(table["model"][:2]) == ["odometry", "slip"]
+    assert table.loc[0, "fitted_on"] == "b" and table.loc[1, "message"] == "does not apply: mecanum"
+    html = prediction_section(table, {"leo_rover/lab": {"ok": True, "effective_radius_m": 0.0613,
+                                                         "firmware": {"angular_velocity_multiplier": 1.84,
+                                                                      "angular_velocity_multiplier_stderr": 0.01,
+                                                                      "firmware_default": 1.76,
+                                                                      "with_wheel_radius_m": 0.064}}})
+    assert "angular_velocity_multiplier to 1.840" in html and "does not apply: mecanum" in html
+    with pytest.raises(PipelineError, match="prediction.json"):
+        build_prediction_table(tmp_path, ["a", "missing"])

@@ -334,3 +334,34 @@ class Slip(Model):
         p = simulate_batch(P, point, wheels, t_s, (pose0.x_m, pose0.y_m), pose0.yaw_rad, v0_mps,
                            settings.rk4_step_s, geom)[0]
         return path_frame(t_s, p[:, 0], p[:, 1], p[:, 2])
+
+
+def rhs_numpy(values: Mapping, robot: Mapping, settings: Settings, t_u: np.ndarray, omega_rads: np.ndarray):
+    """The same model as a pure numpy ``rhs(t, y)`` vectorised over the wheels (no numba).
+
+    Written independently of the compiled kernel: the peer for ``scipy.integrate.solve_ivp`` in the
+    benchmark and a cross-check in the tests. ``omega_rads``: (n_u, 4) wheel speeds at ``t_u``.
+    """
+    g = Geometry(robot)
+    mu, B, C = values["mu"], values["pacejka_B"], values["pacejka_C"]
+    r_e, f = values["effective_radius_m"], values["rolling_resistance"]
+    v0 = stable_floor(mu, B, C, g, settings.rk4_step_s, settings.slip_speed_floor_mps)
+    a, b, n = g.a_m, g.b_m, g.normal_N
+    m, iz = g.mass_kg, g.yaw_inertia_kgm2
+
+    def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        w = r_e * np.array([np.interp(t, t_u, omega_rads[:, i]) for i in range(4)])
+        vx = y[3] - y[5] * b
+        vy = y[4] + y[5] * a
+        vref = np.sqrt(np.maximum(w * w, vx * vx) + v0 * v0)
+        kx, ky = (w - vx) / vref, -vy / vref
+        sm = np.hypot(kx, ky)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            gain = np.where(sm > 1e-12, mu * n * np.sin(C * np.arctan(B * sm)) / sm, mu * n * C * B)
+        fx = gain * kx - f * n * np.tanh(vx / ROLLING_SPEED_MPS)
+        fy = gain * ky
+        c, s = np.cos(y[2]), np.sin(y[2])
+        return np.array([c * y[3] - s * y[4], s * y[3] + c * y[4], y[5],
+                         fx.sum() / m + y[5] * y[4], fy.sum() / m - y[5] * y[3], np.sum(a * fy - b * fx) / iz])
+
+    return rhs

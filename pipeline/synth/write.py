@@ -413,6 +413,8 @@ def _generate_into(folder: Path, sc: Scenario, still_png) -> dict:
         "max_abs_slip_kappa": float(np.abs(q["kappa"]).max()),
         "nominal_wheel_radius_m": r_nom, "rolling_radius_m": sc.vehicle.rolling_radius_m,
         "mu": sc.vehicle.mu, "surface": sc.surface,
+        "straight_effective_radius_m": straight_effective_radius_m(sc.vehicle),
+        "prediction_goal_pct": {"path_rmse": 1.0, "final_position_error_turning": 2.0},
         "marker_truth": ("u_px, v_px = exact projection (with lens distortion) of the marker centre at "
                          "the frame's mid-exposure time t_video_s (= container timestamp); pixel "
                          "centres at integer coordinates (OpenCV); x_m, y_m in the calibration's world "
@@ -439,6 +441,26 @@ def _generate_into(folder: Path, sc: Scenario, still_png) -> dict:
             "velocity_difference_pct": fig["velocity_difference_pct"], "offset_s": offset_s,
             "frames": int(t_frames.size), "video_bytes": (folder / "video.mp4").stat().st_size,
             "simulate_s": t_sim, "render_s": t_render, "frames_occluded": int((visible < 1.0).sum())}
+
+
+def straight_effective_radius_m(vehicle) -> float:
+    """The kinematic effective radius of the truth on a straight cruise: body speed / wheel speed.
+
+    Cruising, each tyre carries its rolling resistance ``f N``: the longitudinal slip ``kappa`` solving
+    ``mu sin(C atan(B kappa - E (B kappa - atan(B kappa)))) = f``, with the truth's slip definition
+    ``kappa = (w - x) / sqrt((w^2 + x^2) / 2)`` (rolling speed ``w = r_e omega``, body speed ``x``; its
+    low-speed floor neglected), gives ``x / (omega)``: what a kinematic model's radius should come to.
+    """
+    from scipy.optimize import brentq
+
+    from pipeline.synth.truth import magic_formula
+
+    v = vehicle
+    kappa = brentq(lambda k: v.mu * magic_formula(k, v.pacejka_B, v.pacejka_C, v.pacejka_E) - v.rolling_resistance,
+                   0.0, 0.5)
+    # kappa = (w - x) / sqrt((w^2 + x^2) / 2) with x = body speed / wheel rolling speed w: solve for x
+    ratio = brentq(lambda x: (1 - x) / np.sqrt(0.5 * (1 + x * x)) - kappa, 0.0, 1.0)
+    return float(v.rolling_radius_m * ratio)
 
 
 def _ring(pose, sc: Scenario) -> np.ndarray:

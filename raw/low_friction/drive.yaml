@@ -1,6 +1,7 @@
 robot: leo_rover
 description: 'synthetic: very low friction (mu 0.045), abrupt start: strong wheel
   spin-up, then sliding at the stop; wrapping 16-bit encoder counters'
+surface: wet_ice
 calibration:
   image_points:
   - [107.31, 293.1]

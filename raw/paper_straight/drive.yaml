@@ -2,6 +2,7 @@ robot: leo_rover
 description: 'synthetic: the paper''s straight run (Table 1 torque limit, peak ~0.4
   m/s, 9.141 s of commanded motion): abrupt start with wheel spin-up on a slippery
   floor, body ahead while braking'
+surface: slippery_floor
 calibration:
   image_points:
   - [193.18, 298.07]

@@ -1,6 +1,7 @@
 robot: leo_rover
 description: 'synthetic: skid-steer left turn (left side 0.10 m/s, right 0.42 m/s),
   wheel log as a ROS 2 bag'
+surface: lab_floor
 calibration:
   image_points:
   - [131.29, 388.05]
