@@ -546,7 +546,8 @@ def load_drive_data(*, drive: str, trajectory: str | Path, commanded: str | Path
                      slip_summary=read_json_object(slip_json, drive=drive), fit=fit_data,
                      simulation=read_table(simulation, "simulation", drive=drive),
                      robot=dict(robot),
-                     prediction=(read_csv_table(prediction, columns=("t_s", "model", "x_m", "y_m"), drive=drive)
+                     prediction=(read_csv_table(prediction, columns=("t_s", "model", "x_m", "y_m"), drive=drive,
+                                                text_columns=("model",))
                                  if prediction is not None else None))
 
 

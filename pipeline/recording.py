@@ -392,7 +392,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         slip=read_table(args.slip_csv, "slip", drive=d), fit=fit,
         simulation=read_table(args.simulation, "simulation", drive=d),
         robot=args.params.get("robot", {}),
-        prediction=(read_csv_table(args.prediction_csv, columns=("t_s", "model", "x_m", "y_m"), drive=d)
+        prediction=(read_csv_table(args.prediction_csv, columns=("t_s", "model", "x_m", "y_m"), drive=d,
+                                   text_columns=("model",))
                     if args.prediction_csv else None),
         prediction_summary=read_json_object(args.prediction_json, drive=d) if args.prediction_json else None)
     try:

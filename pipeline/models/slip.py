@@ -313,14 +313,15 @@ class Slip(Model):
                              settings.slip_speed_floor_mps)
         at_bound = [k for k, v, a, b in zip(PARAM_NAMES, theta, lo, hi) if np.isclose(v, a) or np.isclose(v, b)]
         return FitOutcome(
-            model=self.name, ok=bool(res.status > 0), values=values,
+            model=self.name, ok=bool(res.status >= 0), values=values,
             stderr={k: float(v) for k, v in zip(PARAM_NAMES, se)}, units=dict(UNITS), drives=ids,
             n_samples=n_samples, residual_rms_m=float(np.sqrt(np.sum(data_res ** 2) / max(n_samples, 1))),
             message=str(res.message),
             extra={"tyre_law": "simplified Pacejka on the combined slip: |F| = mu N sin(C atan(B s))",
                    "residual_rms_m_per_drive": per_drive, "initial_yaw_rad": dict(zip(ids, map(float, yaws))),
                    "speed_floor_effective_mps": floor, "parameters_at_bounds": at_bound,
-                   "optimizer_status": int(res.status), "nfev": int(res.nfev), "njev": int(res.njev or 0),
+                   "converged": bool(res.status > 0), "optimizer_status": int(res.status), "nfev": int(res.nfev),
+                   "njev": int(res.njev or 0),
                    "rk4_step_s": h})
 
     # --- simulate ----------------------------------------------------------------------------------
