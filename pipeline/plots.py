@@ -337,11 +337,11 @@ def fig_trajectory(d: DriveData, style: PlotStyle) -> Figure:
     t_lo, t_hi = d.trajectory["t_s"].iloc[0], d.trajectory["t_s"].iloc[-1]
     dr = dr[(dr["t_s"] >= t_lo) & (dr["t_s"] <= t_hi)]
     ax.plot(dr["x_m"], dr["y_m"], color=C_CMD, lw=1.5, ls=":", label="from wheels (plain odometry)")
-    corrected = model_paths(d.prediction).get("kinematic")
-    if corrected is not None:
-        ax.plot(corrected["x_m"], corrected["y_m"], color=MODEL_STYLE["kinematic"]["color"], lw=1.5, ls="-.",
-                label="corrected odometry (fitted on the other drives)")
     ax.plot(d.trajectory["x_m"], d.trajectory["y_m"], color=C_TRACK, lw=2.8, label="tracked point")
+    corrected = model_paths(d.prediction).get("kinematic")
+    if corrected is not None:   # drawn over the tracked point, which it follows closely
+        ax.plot(corrected["x_m"], corrected["y_m"], color=MODEL_STYLE["kinematic"]["color"], lw=1.6, ls="-.",
+                label="corrected odometry (fitted on the other drives)")
     ax.plot(d.simulation["x_m"], d.simulation["y_m"], color=C_SIM, lw=1.6, ls="--",
             label="simulated point")
     ax.plot(d.trajectory["x_m"].iloc[:1], d.trajectory["y_m"].iloc[:1], "o", color=C_TRACK, ms=6)
