@@ -1,6 +1,7 @@
 robot: leo_rover
 description: 'synthetic: straight run with an ArUco tag on the robot and four on the
   floor (calibration from the floor tags, no clicks)'
+surface: lab_floor
 calibration:
   aruco:
     dictionary: DICT_4X4_50

@@ -1,6 +1,7 @@
 robot: leo_rover
 description: 'synthetic: left turn (about 75 degrees) with an ArUco tag on the robot
   (heading measured) and four on the floor'
+surface: lab_floor
 calibration:
   aruco:
     dictionary: DICT_4X4_50
