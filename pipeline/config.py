@@ -102,7 +102,8 @@ def read_yaml(path: Path) -> Any:
     Raises
     ------
     PipelineError
-        Naming the file, with the line where the parser knows it.
+        Naming the file, with the line where the parser knows it, or the keys holding NaN or an
+        infinity.
     """
     stat = Path(path).stat()
     key = (str(path), stat.st_ino, stat.st_mtime_ns, stat.st_size)
@@ -111,7 +112,12 @@ def read_yaml(path: Path) -> Any:
 
 @lru_cache(maxsize=256)
 def _read_yaml_once(key: tuple) -> Any:
-    return read_yaml_file(key[0])
+    document = read_yaml_file(key[0])
+    # No NaN or infinity gets past reading, whoever reads (a stage CLI run by hand too).
+    bad = non_finite_numbers(document)
+    if bad:
+        raise PipelineError("; ".join(f"key '{k}': {msg}" for k, msg in bad), file=key[0])
+    return document
 
 
 def _fill_defaults(document: dict, schema: dict) -> dict:

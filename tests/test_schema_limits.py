@@ -199,3 +199,20 @@ def test_marker_larger_than_the_image_is_refused_by_the_track_stage(tmp_path, ti
     assert proc.returncode == 1
     assert "marker.radius_px" in proc.stderr and "320x240" in proc.stderr
     assert not (tmp_path / "track.csv").exists()
+
+
+@pytest.mark.parametrize("value", [".nan", ".inf", "-.inf"])
+def test_a_stage_run_by_hand_refuses_nan_in_drive_yaml_in_one_line(tmp_path, tiny_drive_source, value):
+    """Discovery refuses it before a run; a stage CLI run by hand must too (it was a traceback)."""
+    text = (tiny_drive_source / "drive.yaml").read_text()
+    meta = tmp_path / "drive.yaml"
+    meta.write_text(text.replace("radius_px: ", f"radius_px: {value} # was ", 1))
+    proc = subprocess.run(
+        [str(VENV_BIN / "python"), "-m", "pipeline.track", "--drive", TINY_DRIVE, "--params", "{}",
+         "--meta", str(meta), "--video", str(tiny_drive_source / "video.mp4"),
+         "--out-track", str(tmp_path / "track.csv"), "--out-tracker-text", str(tmp_path / "t.txt")],
+        cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr[-2000:]
+    line = proc.stderr.strip().splitlines()[-1]
+    assert f"file {meta}: key 'marker.radius_px': expected a finite number" in line, line
+    assert not (tmp_path / "track.csv").exists()
