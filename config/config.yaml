@@ -19,6 +19,14 @@ robots:
     body_length_m: 0.414
     body_width_m: 0.438
     max_speed_mps: 0.4        # the LEO Rover's top speed (checks: speed_beyond_limit)
+  polimi_omni:
+    # Politecnico di Milano Robotics course 2022, project 1 (four mecanum wheels, rollers at
+    # 45 degrees in an X); the course's nominal values, "could be a bit off" for r and N
+    kinematics: mecanum
+    wheel_radius_m: 0.07
+    wheelbase_m: 0.400        # 2 l, l = 0.200 m (wheel position along x)
+    track_m: 0.338            # 2 w, w = 0.169 m (wheel position along y)
+    ticks_per_rev: 210        # N = 42 counts per motor revolution x gear ratio T = 5
 
 tracking:
   search_radius_px: 24        # half-size of the search window around the predicted position

@@ -27,7 +27,8 @@ def stage_parser(description: str) -> argparse.ArgumentParser:
 
 
 # Top-level keys of drive.yaml: an error about one of them is an error in the drive's metadata file.
-DRIVE_YAML_KEYS = ("robot", "description", "surface", "video", "calibration", "marker", "encoder", "sync")
+DRIVE_YAML_KEYS = ("robot", "description", "surface", "video", "calibration", "marker", "encoder", "sync",
+                  "motion", "wheels")
 
 
 def _argument(argv: Sequence[str], name: str) -> str | None:

@@ -17,6 +17,7 @@ VIDEO_NAMES = ("video.mp4", "video.avi", "video.mov", "video.mkv")
 VIDEO_FOLDER = "video"   # an image sequence: numbered .jpg/.png/.tif frames, needs video.fps
 WHEEL_LOG_NAMES = ("wheels.csv", "wheels.bag", "wheels.mcap", "wheels")
 TRACKER_NAMES = ("tracker.txt", "tracker.trk", "tracker.trz")
+MOTION_NAME = "motion.csv"   # motion capture: t_s, x_m, y_m [, yaw_rad]
 # results_dir/study/ holds the study-level outputs, so no drive may be called that.
 STUDY_DIR = "study"
 
@@ -28,17 +29,36 @@ class Drive:
     drive_id: str
     folder: Path
     meta_path: Path
-    video: Path          # a movie file, a ``video/`` folder of images, or the Tracker project
-    wheel_log: Path
+    video: Path | None   # a movie file, a ``video/`` folder of images, the Tracker project; None
+    wheel_log: Path      # (a motion-capture drive without a video)
     tracker_file: Path | None
     truth_dir: Path | None
     robot: str = ""
     surface: str = "default"
+    motion_file: Path | None = None   # motion.csv (motion capture), if the drive has one
+    motion_topic: str | None = None   # drive.yaml motion.topic: a pose topic in the wheel bag
 
     @property
     def group(self) -> str:
         """``robot/surface``: drives of one group share the physical parameters of floor and tyres."""
         return f"{self.robot}/{self.surface}"
+
+    @property
+    def motion_source(self) -> str:
+        """Where the measured motion comes from: ``capture`` (motion.csv or a pose topic) or
+        ``video`` (the marker's track)."""
+        return "capture" if (self.motion_file or self.motion_topic) else "video"
+
+    @property
+    def motion_has_heading(self) -> bool:
+        """The motion capture measures the heading (a pose topic, or ``yaw_rad`` in motion.csv)."""
+        if self.motion_topic:
+            return True
+        if self.motion_file is None:
+            return False
+        with open(self.motion_file, encoding="utf-8", errors="replace") as fh:
+            header = fh.readline()
+        return "yaw_rad" in [c.strip() for c in header.split(",")]
 
     @property
     def wheel_log_kind(self) -> str:
@@ -110,11 +130,36 @@ def inspect_drive(folder: Path, robots: dict | None) -> tuple[Drive | None, list
         problems += validate_drive_metadata(meta, path=meta_path, drive=folder.name, robots=robots)
     except PipelineError as exc:
         problems.append(exc.describe())
+    readable = isinstance(meta, dict)      # else its problem is already listed
+    meta = meta if readable else {}
+    motion_file = folder / MOTION_NAME if (folder / MOTION_NAME).is_file() else None
+    motion = meta.get("motion")
+    motion_topic = motion.get("topic") if isinstance(motion, dict) else None
+    has_motion = motion_file is not None or bool(motion_topic)
     trackers = [folder / n for n in TRACKER_NAMES if (folder / n).is_file()]
-    videos, video_problem = _videos(folder, meta if isinstance(meta, dict) else None, trackers)
-    if video_problem:
-        problems.append(video_problem)
+    videos, video_problem = _videos(folder, meta if readable else None, trackers)
+    if video_problem and not (has_motion and not videos):
+        problems.append(video_problem if videos or not readable else
+                        video_problem + f", and no motion source ({MOTION_NAME} or motion.topic "
+                        f"in drive.yaml)")
     logs = _wheel_logs(folder)
+    if motion_file is not None and motion_topic:
+        problems.append(f"{meta_path}: key 'motion.topic': the drive has {MOTION_NAME} too; "
+                        f"give one motion source (remove motion.topic or {MOTION_NAME})")
+    if motion_topic and len(logs) == 1 and logs[0].name == "wheels.csv":
+        problems.append(f"{meta_path}: key 'motion.topic': a pose topic is read from the drive's "
+                        f"ROS bag, but its wheel log is wheels.csv (use {MOTION_NAME} instead)")
+    if "wheels" in meta and len(logs) == 1 and logs[0].name == "wheels.csv":
+        problems.append(f"{meta_path}: key 'wheels': selects messages of a ROS bag, but the "
+                        f"drive's wheel log is wheels.csv (remove the key)")
+    if len(videos) == 1 and readable:
+        problems += [f"{meta_path}: key '{k}': missing required key (a drive with a video needs "
+                     f"calibration and marker)" for k in ("calibration", "marker")
+                     if k not in meta]
+    elif not videos and has_motion:
+        problems += [f"{meta_path}: key '{k}': not used without a video (the motion source "
+                     f"gives metres directly); remove it" for k in ("calibration", "marker")
+                     if k in meta]
     if len(logs) != 1:
         got = ", ".join(p.name for p in logs) or "none"
         problems.append(f"{folder}: expected exactly one wheel log (wheels.csv, wheels.bag, "
@@ -122,10 +167,12 @@ def inspect_drive(folder: Path, robots: dict | None) -> tuple[Drive | None, list
     truth = folder / "truth"
     if problems:
         return None, problems
-    return Drive(drive_id=folder.name, folder=folder, meta_path=meta_path, video=videos[0],
+    return Drive(drive_id=folder.name, folder=folder, meta_path=meta_path,
+                 video=videos[0] if videos else None,
                  wheel_log=logs[0], tracker_file=trackers[0] if trackers else None,
                  truth_dir=truth if truth.is_dir() else None, robot=str(meta["robot"]),
-                 surface=str(meta.get("surface") or "default")), []
+                 surface=str(meta.get("surface") or "default"), motion_file=motion_file,
+                 motion_topic=motion_topic or None), []
 
 
 def not_a_drive(folder: Path) -> list[str]:

@@ -527,6 +527,19 @@ def _torque_means(profile: mdl.TorqueProfile, segments, free_idx, n_free, n_par)
     return w, mean_drive, peak
 
 
+def not_applicable_fit(robot: Mapping) -> dict:
+    """fit.json for a robot the paper's skid-steer model does not describe (``applies: false``,
+    the reason, no numbers)."""
+    kind = robot.get("kinematics")
+    return {"model": "paper_skid_steer", "applies": False, "robot": robot.get("name"),
+            "kinematics": kind,
+            "reason": (f"the paper's skid-steer model (wheels rolling straight ahead, Coulomb "
+                       f"side friction) does not apply to a {kind} robot: its rollers let the "
+                       f"body move sideways with no side force; no torque fit, simulation or "
+                       f"comparison is made (the kinematic calibration in kinematic.json "
+                       f"applies)")}
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = stage_parser(__doc__)
     parser.add_argument("--trajectory", required=True)
@@ -540,6 +553,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     from pipeline.io import read_csv_table, write_json
 
     params = args.params
+    robot = params.get("robot", {})
+    if robot.get("kinematics", "skid_steer") != "skid_steer":
+        # the paper's model drives each wheel straight ahead with Coulomb side friction: it
+        # has no rollers, so it has no numbers to give for a mecanum robot
+        write_json(args.out_fit, not_applicable_fit(robot))
+        return
     settings = FitSettings.from_params(params.get("fit", {}), params.get("model", {}))
     trajectory = read_csv_table(args.trajectory, columns=("t_s", "x_m", "y_m", "v_mps"), drive=args.drive)
     slip = read_csv_table(args.slip_csv, columns=("t_s", "phase"), drive=args.drive)

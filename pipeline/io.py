@@ -78,8 +78,12 @@ def write_json(path: str | Path, data: dict) -> None:
                        encoding="utf-8")
 
 
-def write_csv(path: str | Path, frame: pd.DataFrame, *, float_format: str = "%.9g") -> None:
-    """Write ``frame`` as comma-separated CSV with a header row, atomically."""
+def write_csv(path: str | Path, frame: pd.DataFrame, *, float_format: str = "%.15g") -> None:
+    """Write ``frame`` as comma-separated CSV with a header row, atomically.
+
+    15 significant digits: a log clock in Unix seconds (a ROS bag's stamps, ~1.7e9 s) keeps
+    10 microseconds (9 digits would round it to whole seconds).
+    """
     with atomic_path(path) as tmp:
         frame.to_csv(tmp, index=False, float_format=float_format)
 

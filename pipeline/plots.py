@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import textwrap
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -97,9 +98,13 @@ class DriveData:
     slip: pd.DataFrame
     slip_summary: dict
     fit: dict
-    simulation: pd.DataFrame
+    simulation: pd.DataFrame | None   # None where the model does not apply (fit.json applies: false)
     robot: dict
     prediction: pd.DataFrame | None = None
+
+    @property
+    def model_applies(self) -> bool:
+        return self.simulation is not None and self.fit.get("applies", True) is not False
 
 
 REQUIRED_COLUMNS = {
@@ -170,13 +175,19 @@ def wheel_speeds_mps(commanded: pd.DataFrame, *, window_s: float) -> pd.DataFram
     return out
 
 
-def initial_heading_rad(trajectory: pd.DataFrame, fit: dict | None = None) -> float:
+def initial_heading_rad(trajectory: pd.DataFrame, fit: dict | None = None,
+                        robot: dict | None = None) -> float:
     """Direction of travel at the start of the tracked path (rad, from +x towards +y).
+
+    A mecanum robot need not drive where it faces: its measured yaw (``yaw_rad``) at the start
+    when the trajectory has one.
 
     The fit's initial heading (``fit.json`` ``beta0_rad``) when given, so that the wheels'
     dead reckoning starts where the simulation starts; otherwise from the start to the first point
     at least 10 % of the largest distance from the start away (jitter at rest does not decide it).
     """
+    if robot is not None and robot.get("kinematics") == "mecanum" and "yaw_rad" in trajectory:
+        return float(trajectory["yaw_rad"].iloc[0])
     if fit is not None and isinstance(fit.get("beta0_rad"), (int, float)):
         return float(fit["beta0_rad"])
     x = trajectory["x_m"].to_numpy(float)
@@ -189,7 +200,7 @@ def initial_heading_rad(trajectory: pd.DataFrame, fit: dict | None = None) -> fl
 
 
 def dead_reckoning(commanded: pd.DataFrame, *, track_m: float, x0_m: float, y0_m: float,
-                   heading0_rad: float, t_ref_s: float) -> pd.DataFrame:
+                   heading0_rad: float, t_ref_s: float, robot: dict | None = None) -> pd.DataFrame:
     """Planar path of the robot's centre from the wheel displacements alone (skid-steer odometry).
 
     Each step advances by the mean of the four wheel increments and turns by
@@ -198,9 +209,23 @@ def dead_reckoning(commanded: pd.DataFrame, *, track_m: float, x0_m: float, y0_m
 
     Returns
     -------
-    DataFrame ``t_s, x_m, y_m, heading_rad``, one row per commanded sample.
+    DataFrame ``t_s, x_m, y_m, heading_rad``, one row per commanded sample. With a mecanum
+    ``robot``, the wheels' increments are its body-frame increments
+    (:func:`pipeline.kinematics.body_from_wheels`) and ``heading0_rad`` the body's yaw.
     """
     t = commanded["t_s"].to_numpy(float)
+    if robot is not None and robot.get("kinematics") == "mecanum":
+        from pipeline.kinematics import body_from_wheels, integrate_body, yaw_lever_m
+
+        inc = [np.diff(commanded[f"{w}_m"].to_numpy(float), prepend=commanded[f"{w}_m"].iloc[0])
+               for w in WHEELS]
+        dx, dy, dyaw = body_from_wheels(*inc, kinematics="mecanum", lever_m=yaw_lever_m(robot))
+        x, y, yaw = integrate_body(t, dx, dy, dyaw)
+        i = min(int(np.searchsorted(t, t_ref_s)), len(t) - 1)
+        rot = heading0_rad - yaw[i]
+        c, s_ = np.cos(rot), np.sin(rot)
+        xr, yr = c * (x - x[i]) - s_ * (y - y[i]), s_ * (x - x[i]) + c * (y - y[i])
+        return pd.DataFrame({"t_s": t, "x_m": xr + x0_m, "y_m": yr + y0_m, "heading_rad": yaw + rot})
     left = 0.5 * (commanded["FL_m"].to_numpy(float) + commanded["RL_m"].to_numpy(float))
     right = 0.5 * (commanded["FR_m"].to_numpy(float) + commanded["RR_m"].to_numpy(float))
     ds = np.diff(0.5 * (left + right), prepend=0.5 * (left[0] + right[0]))
@@ -326,14 +351,14 @@ def fig_trajectory(d: DriveData, style: PlotStyle) -> Figure:
     """Paper Fig. 9: the plane, with the tracked point, the simulated point and the wheel tracks."""
     fig, ax = _new_figure(style, f"{d.drive_id}: trajectory in the plane")
     tracks = wheel_tracks(d.simulation, wheelbase_m=float(d.robot.get("wheelbase_m", 0.305)),
-                          track_m=float(d.robot.get("track_m", 0.358)))
+                          track_m=float(d.robot.get("track_m", 0.358))) if d.model_applies else {}
     for w, tr in tracks.items():
         ax.plot(tr["x_m"], tr["y_m"], color=WHEEL_COLOURS[w], lw=1.2, alpha=0.9,
                 ls="-" if w.startswith("F") else "--", label=f"wheel {w} (simulated)")
     dr = dead_reckoning(d.commanded, track_m=float(d.robot.get("track_m", 0.358)),
                         x0_m=float(d.trajectory["x_m"].iloc[0]), y0_m=float(d.trajectory["y_m"].iloc[0]),
-                        heading0_rad=initial_heading_rad(d.trajectory, d.fit),
-                        t_ref_s=float(d.trajectory["t_s"].iloc[0]))
+                        heading0_rad=initial_heading_rad(d.trajectory, d.fit, d.robot),
+                        t_ref_s=float(d.trajectory["t_s"].iloc[0]), robot=d.robot)
     t_lo, t_hi = d.trajectory["t_s"].iloc[0], d.trajectory["t_s"].iloc[-1]
     dr = dr[(dr["t_s"] >= t_lo) & (dr["t_s"] <= t_hi)]
     ax.plot(dr["x_m"], dr["y_m"], color=C_CMD, lw=1.5, ls=":", label="from wheels (plain odometry)")
@@ -342,8 +367,9 @@ def fig_trajectory(d: DriveData, style: PlotStyle) -> Figure:
     if corrected is not None:   # drawn over the tracked point, which it follows closely
         ax.plot(corrected["x_m"], corrected["y_m"], color=MODEL_STYLE["kinematic"]["color"], lw=1.6, ls="-.",
                 label="corrected odometry (fitted on the other drives)")
-    ax.plot(d.simulation["x_m"], d.simulation["y_m"], color=C_SIM, lw=1.6, ls="--",
-            label="simulated point")
+    if d.model_applies:
+        ax.plot(d.simulation["x_m"], d.simulation["y_m"], color=C_SIM, lw=1.6, ls="--",
+                label="simulated point")
     ax.plot(d.trajectory["x_m"].iloc[:1], d.trajectory["y_m"].iloc[:1], "o", color=C_TRACK, ms=6)
     ax.plot(d.trajectory["x_m"].iloc[-1:], d.trajectory["y_m"].iloc[-1:], "s", color=C_TRACK, ms=6)
     ax.set_aspect("equal", adjustable="datalim")
@@ -353,6 +379,29 @@ def fig_trajectory(d: DriveData, style: PlotStyle) -> Figure:
     return fig
 
 
+def fig_not_applicable(d: DriveData, style: PlotStyle, what: str) -> Figure:
+    """A figure of the paper's model for a drive it does not apply to: says so, draws nothing."""
+    fig, ax = _new_figure(style, f"{d.drive_id}: {what}")
+    reason = d.fit.get("reason") or "the paper's model was not fitted to this drive"
+    ax.text(0.5, 0.5, "\n".join(textwrap.wrap(f"Not drawn: {reason}", 70)), ha="center",
+            va="center", transform=ax.transAxes, fontsize=style.font_pt + 1)
+    ax.set_axis_off()
+    return fig
+
+
+def not_applicable(what: str):
+    """Decorator: draw :func:`fig_not_applicable` instead where the model does not apply."""
+    def wrap(draw):
+        def drawer(d: DriveData, style: PlotStyle) -> Figure:
+            if not d.model_applies:
+                return fig_not_applicable(d, style, what)
+            return draw(d, style)
+        drawer.__doc__ = draw.__doc__
+        return drawer
+    return wrap
+
+
+@not_applicable("fitted effective drive torque")
 def fig_torque(d: DriveData, style: PlotStyle) -> Figure:
     """Paper Fig. 10: the fitted effective drive torque per side with a ±1 standard-error band."""
     fit = d.fit
@@ -386,6 +435,7 @@ def fig_torque(d: DriveData, style: PlotStyle) -> Figure:
     return fig
 
 
+@not_applicable("velocity, tracked vs simulated")
 def fig_velocity_sim(d: DriveData, style: PlotStyle) -> Figure:
     """Paper Fig. 11: tracked against simulated speed."""
     rms = d.fit.get("residual_rms_mps")
@@ -400,6 +450,7 @@ def fig_velocity_sim(d: DriveData, style: PlotStyle) -> Figure:
     return fig
 
 
+@not_applicable("distance, tracked vs simulated")
 def fig_distance_sim(d: DriveData, style: PlotStyle) -> Figure:
     """Paper Fig. 12: tracked against simulated distance."""
     fig, ax = _new_figure(style, f"{d.drive_id}: goodness of fit, distance tracked vs simulated")
@@ -424,6 +475,7 @@ def fig_slip_ratio(d: DriveData, style: PlotStyle) -> Figure:
     return fig
 
 
+@not_applicable("simulated wheel forces")
 def fig_wheel_forces(d: DriveData, style: PlotStyle) -> Figure:
     """Per-wheel longitudinal ground forces of the simulation, with the friction limit μ·G/4."""
     fig, ax = _new_figure(style, f"{d.drive_id}: simulated longitudinal wheel forces")
@@ -514,9 +566,16 @@ def read_table(path: str | Path, kind: str, *, drive: str) -> pd.DataFrame:
 
 def check_fit(fit: dict, *, drive: str, path: str | Path) -> None:
     """The torque keys of fit.json, equally long lists of numbers (``null`` = unknown), and the
-    optional ``t_start_s`` / ``t_end_s`` numbers (PipelineError naming the key)."""
+    optional ``t_start_s`` / ``t_end_s`` numbers (PipelineError naming the key). A fit.json with
+    ``applies: false`` (the model does not apply to the robot) needs its ``reason`` only."""
     def number(v) -> bool:
         return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    if fit.get("applies", True) is False:
+        if not isinstance(fit.get("reason"), str):
+            raise PipelineError("expected a reason why the model does not apply", drive=drive,
+                                file=path, key="reason")
+        return
 
     for key in REQUIRED_FIT_KEYS:
         if not isinstance(fit.get(key), list) or not fit[key]:
@@ -534,7 +593,7 @@ def check_fit(fit: dict, *, drive: str, path: str | Path) -> None:
 
 
 def load_drive_data(*, drive: str, trajectory: str | Path, commanded: str | Path, slip_csv: str | Path,
-                    slip_json: str | Path, fit: str | Path, simulation: str | Path,
+                    slip_json: str | Path, fit: str | Path, simulation: str | Path | None,
                     robot: dict, prediction: str | Path | None = None) -> DriveData:
     """Read and check the inputs of the figures of one drive."""
     fit_data = read_json_object(fit, drive=drive)
@@ -544,7 +603,8 @@ def load_drive_data(*, drive: str, trajectory: str | Path, commanded: str | Path
                      commanded=read_table(commanded, "commanded", drive=drive),
                      slip=read_table(slip_csv, "slip", drive=drive),
                      slip_summary=read_json_object(slip_json, drive=drive), fit=fit_data,
-                     simulation=read_table(simulation, "simulation", drive=drive),
+                     simulation=(read_table(simulation, "simulation", drive=drive)
+                                 if simulation is not None else None),
                      robot=dict(robot),
                      prediction=(read_csv_table(prediction, columns=("t_s", "model", "x_m", "y_m"), drive=drive,
                                                 text_columns=("model",))
@@ -558,7 +618,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--slip-csv", required=True)
     parser.add_argument("--slip-json", required=True)
     parser.add_argument("--fit", required=True)
-    parser.add_argument("--simulation", required=True)
+    parser.add_argument("--simulation", help="absent where the model does not apply")
     parser.add_argument("--prediction", help="prediction.csv (corrected odometry, prediction figure)")
     parser.add_argument("--out-dir", required=True)
     args = parser.parse_args(argv)

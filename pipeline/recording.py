@@ -81,18 +81,22 @@ class DriveRecordingData:
     """Inputs of one drive's recording (tables as in SPEC section 3)."""
 
     drive_id: str
-    video: Path
+    video: Path | None         # None: a motion-capture drive without a video
     fps_override: float | None
     offset_s: float
-    track: pd.DataFrame        # frame, t_video_s, u_px, v_px, score, lost
+    track: pd.DataFrame | None  # frame, t_video_s, u_px, v_px, score, lost (None without video)
     trajectory: pd.DataFrame   # t_s, x_m, y_m, s_m, v_mps, ...
     commanded: pd.DataFrame    # t_s, FL_m .. RR_m, s_cmd_m, v_cmd_mps
     slip: pd.DataFrame         # t_s, ..., v_track_mps, v_cmd_mps, slip_ratio, phase
     fit: dict
-    simulation: pd.DataFrame   # t_s, x_m, y_m, beta_rad, ..., v_mps, Fx_*_N
+    simulation: pd.DataFrame | None   # t_s, x_m, ..., Fx_*_N; None where the model does not apply
     robot: dict
     prediction: pd.DataFrame | None = None     # prediction.csv: t_s, model, x_m, y_m, v_mps, yaw_rad
     prediction_summary: dict | None = None     # prediction.json
+
+    @property
+    def model_applies(self) -> bool:
+        return self.simulation is not None and self.fit.get("applies", True) is not False
 
 
 def motion_start_s(slip: pd.DataFrame) -> float:
@@ -128,6 +132,8 @@ def encode_jpeg(bgr: np.ndarray, *, max_width_px: int, quality: int) -> tuple[by
 
 def log_video(rec: rr.RecordingStream, data: DriveRecordingData, params: RecordingParams) -> int:
     """Log the frames with the tracked point, its trail and lost-frame markers; return frames logged."""
+    if data.video is None or data.track is None:
+        return 0
     track = data.track.set_index("frame")
     visible = track[~track["lost"]]
     vis_frames = visible.index.to_numpy()
@@ -184,11 +190,12 @@ def plane_paths(data: DriveRecordingData) -> dict[str, pd.DataFrame]:
     traj = data.trajectory
     dr = dead_reckoning(data.commanded, track_m=float(data.robot.get("track_m", 0.358)),
                         x0_m=float(traj["x_m"].iloc[0]), y0_m=float(traj["y_m"].iloc[0]),
-                        heading0_rad=initial_heading_rad(traj, data.fit), t_ref_s=float(traj["t_s"].iloc[0]))
+                        heading0_rad=initial_heading_rad(traj, data.fit, data.robot),
+                        t_ref_s=float(traj["t_s"].iloc[0]), robot=data.robot)
     dr = dr[(dr["t_s"] >= traj["t_s"].iloc[0]) & (dr["t_s"] <= traj["t_s"].iloc[-1])]
-    paths = {"tracked": traj[["t_s", "x_m", "y_m"]],
-             "commanded": dr[["t_s", "x_m", "y_m"]],
-             "simulated": data.simulation[["t_s", "x_m", "y_m"]]}
+    paths = {"tracked": traj[["t_s", "x_m", "y_m"]], "commanded": dr[["t_s", "x_m", "y_m"]]}
+    if data.model_applies:
+        paths["simulated"] = data.simulation[["t_s", "x_m", "y_m"]]
     for model, path in model_paths(data.prediction).items():
         name = "corrected_odometry" if model == "kinematic" else f"predicted/{model}"
         paths[name] = path[["t_s", "x_m", "y_m"]]
@@ -241,6 +248,8 @@ def log_plane(rec: rr.RecordingStream, data: DriveRecordingData) -> None:
                          indexes=[rr.TimeColumn(TIMELINE, duration=traj["t_s"].to_numpy(float))],
                          columns=rr.Boxes3D.columns(centers=_xyz(traj["x_m"], traj["y_m"]),
                                                     quaternions=quats))
+    if not data.model_applies:
+        return
     tracks = wheel_tracks(data.simulation, wheelbase_m=float(data.robot.get("wheelbase_m", 0.305)),
                           track_m=float(data.robot.get("track_m", 0.358)))
     for w, tr in tracks.items():
@@ -274,8 +283,23 @@ def log_series(rec: rr.RecordingStream, data: DriveRecordingData) -> list[str]:
 
     add("series/speed/v_track", s["t_s"], s["v_track_mps"], "v_track [m/s] (tracked)", COLOURS["v_track"], 2.5)
     add("series/speed/v_cmd", s["t_s"], s["v_cmd_mps"], "v_cmd [m/s] (wheels)", COLOURS["v_cmd"])
-    add("series/speed/v_sim", sim["t_s"], sim["v_mps"], "v_sim [m/s] (simulated)", COLOURS["v_sim"])
     add("series/slip_ratio", s["t_s"], s["slip_ratio"], "slip ratio [-]", COLOURS["slip"])
+    if "omega_rads" in data.trajectory.columns:
+        tj = data.trajectory
+        add("series/yaw_rate/measured", tj["t_s"], tj["omega_rads"], "yaw rate [rad/s] (measured)",
+            COLOURS["v_track"], 2.0)
+    if "omega_rads" in data.trajectory.columns and "omega_cmd_rads" in data.commanded.columns:
+        cm = data.commanded
+        add("series/yaw_rate/wheels", cm["t_s"], cm["omega_cmd_rads"], "yaw rate [rad/s] (wheels)",
+            COLOURS["v_cmd"])
+    if data.track is not None:
+        tr = data.track
+        score = np.where(tr["lost"].to_numpy(bool), 0.0, tr["score"].to_numpy(float))
+        add("series/tracking/score", tr["t_video_s"].to_numpy(float) + data.offset_s, score,
+            "tracking score (0 = lost)", COLOURS["score"])
+    if not data.model_applies:
+        return entities
+    add("series/speed/v_sim", sim["t_s"], sim["v_mps"], "v_sim [m/s] (simulated)", COLOURS["v_sim"])
     knots = np.asarray(fit["knots_t_s"], float)
     t0 = float(fit.get("t_start_s", knots.min()))
     t1 = float(fit.get("t_end_s", knots.max()))
@@ -290,10 +314,6 @@ def log_series(rec: rr.RecordingStream, data: DriveRecordingData) -> list[str]:
             f"paper {float(paper):.3f} N·m / 4 wheels", COLOURS["paper"], 1)
     for w in WHEELS:
         add(f"series/forces/{w}", sim["t_s"], sim[f"Fx_{w}_N"], f"Fx {w} [N]", COLOURS[w])
-    tr = data.track
-    score = np.where(tr["lost"].to_numpy(bool), 0.0, tr["score"].to_numpy(float))
-    add("series/tracking/score", tr["t_video_s"].to_numpy(float) + data.offset_s, score,
-        "tracking score (0 = lost)", COLOURS["score"])
     return entities
 
 
@@ -305,22 +325,27 @@ def make_blueprint(data: DriveRecordingData) -> rrb.Blueprint:
     cx, cy = float(traj["x_m"].mean()), float(traj["y_m"].mean())
     extent = float(max(np.ptp(traj["x_m"]), np.ptp(traj["y_m"]), 0.5))
     eye = rrb.EyeControls3D(position=(cx, cy, 1.1 * extent), look_target=(cx, cy, 0.0), eye_up=(0.0, 1.0, 0.0))
+    plane = rrb.Spatial3DView(origin="plane", name="plane, seen from above (x, y in m)",
+                              eye_controls=eye, line_grid=rrb.LineGrid3D(visible=True))
+    text = rrb.TextDocumentView(origin="prediction", name="prediction from the other drives")
+    left = (rrb.Vertical(rrb.Spatial2DView(origin="video", name="video with tracked point"),
+                         plane, text, row_shares=[3, 2, 1]) if data.video is not None
+            else rrb.Vertical(plane, text, row_shares=[4, 1]))
+    series = [rrb.TimeSeriesView(origin="series/speed", name="speed [m/s]"),
+              rrb.TimeSeriesView(origin="series/slip_ratio", name="slip ratio [-]")]
+    shares = [3, 2]
+    if data.model_applies:
+        series += [rrb.TimeSeriesView(origin="series/torque", name="effective torque [N·m]"),
+                   rrb.TimeSeriesView(origin="series/forces", name="wheel forces Fx [N]")]
+        shares += [2, 2]
+    if "omega_rads" in data.trajectory.columns:
+        series.append(rrb.TimeSeriesView(origin="series/yaw_rate", name="yaw rate [rad/s]"))
+        shares.append(2)
+    if data.track is not None:
+        series.append(rrb.TimeSeriesView(origin="series/tracking", name="tracking score"))
+        shares.append(1)
     return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(
-                rrb.Spatial2DView(origin="video", name="video with tracked point"),
-                rrb.Spatial3DView(origin="plane", name="plane, seen from above (x, y in m)",
-                                  eye_controls=eye, line_grid=rrb.LineGrid3D(visible=True)),
-                rrb.TextDocumentView(origin="prediction", name="prediction from the other drives"),
-                row_shares=[3, 2, 1]),
-            rrb.Vertical(
-                rrb.TimeSeriesView(origin="series/speed", name="speed [m/s]"),
-                rrb.TimeSeriesView(origin="series/slip_ratio", name="slip ratio [-]"),
-                rrb.TimeSeriesView(origin="series/torque", name="effective torque [N·m]"),
-                rrb.TimeSeriesView(origin="series/forces", name="wheel forces Fx [N]"),
-                rrb.TimeSeriesView(origin="series/tracking", name="tracking score"),
-                row_shares=[3, 2, 2, 2, 1]),
-            column_shares=[1, 1]),
+        rrb.Horizontal(left, rrb.Vertical(*series, row_shares=shares), column_shares=[1, 1]),
         rrb.TimePanel(timeline=TIMELINE, state="expanded"),
         collapse_panels=False,
     )
@@ -367,14 +392,14 @@ def read_track(path: str | Path, *, drive: str) -> pd.DataFrame:
 def main(argv: Sequence[str] | None = None) -> None:
     parser = stage_parser(__doc__)
     parser.add_argument("--meta", required=True)
-    parser.add_argument("--video", required=True)
-    parser.add_argument("--track", required=True)
+    parser.add_argument("--video", help="absent for a motion-capture drive without a video")
+    parser.add_argument("--track", help="with --video")
     parser.add_argument("--sync", required=True)
     parser.add_argument("--trajectory", required=True)
     parser.add_argument("--commanded", required=True)
     parser.add_argument("--slip-csv", required=True)
     parser.add_argument("--fit", required=True)
-    parser.add_argument("--simulation", required=True)
+    parser.add_argument("--simulation", help="absent where the model does not apply")
     parser.add_argument("--prediction-csv", help="prediction.csv (corrected odometry, predicted paths)")
     parser.add_argument("--prediction-json", help="prediction.json (the table)")
     parser.add_argument("--out-recording", required=True)
@@ -384,13 +409,17 @@ def main(argv: Sequence[str] | None = None) -> None:
     sync = read_json_object(args.sync, drive=d, numbers=("offset_s",))  # t_log - t_video in s
     fit = read_json_object(args.fit, drive=d)
     check_fit(fit, drive=d, path=args.fit)
+    if bool(args.video) != bool(args.track):
+        raise PipelineError("--video and --track go together", drive=d)
     data = DriveRecordingData(
-        drive_id=d, video=Path(args.video), fps_override=(meta.get("video") or {}).get("fps"),
-        offset_s=float(sync["offset_s"]), track=read_track(args.track, drive=d),
+        drive_id=d, video=Path(args.video) if args.video else None,
+        fps_override=(meta.get("video") or {}).get("fps"), offset_s=float(sync["offset_s"]),
+        track=read_track(args.track, drive=d) if args.track else None,
         trajectory=read_table(args.trajectory, "trajectory", drive=d),
         commanded=read_table(args.commanded, "commanded", drive=d),
         slip=read_table(args.slip_csv, "slip", drive=d), fit=fit,
-        simulation=read_table(args.simulation, "simulation", drive=d),
+        simulation=(read_table(args.simulation, "simulation", drive=d) if args.simulation
+                    else None),
         robot=args.params.get("robot", {}),
         prediction=(read_csv_table(args.prediction_csv, columns=("t_s", "model", "x_m", "y_m"), drive=d,
                                    text_columns=("model",))
@@ -399,7 +428,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     try:
         write_recording(args.out_recording, data)
     except PipelineError as exc:
-        raise exc.with_context(drive=d, file=args.video) from None
+        raise exc.with_context(drive=d, file=args.video or args.trajectory) from None
 
 
 if __name__ == "__main__":

@@ -290,11 +290,12 @@ def png_data_uri(png: bytes) -> str:
     return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
 
 
-def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit: dict, comparison: dict,
+def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit: dict,
+                      comparison: dict | None,
                       figures: dict[str, bytes], captions: dict[str, str] | None = None,
                       validation: dict | None = None, tracker_comparison: dict | None = None,
                       track: dict | None = None, trajectory: dict | None = None,
-                      prediction: dict | None = None) -> str:
+                      prediction: dict | None = None, kinematic: dict | None = None) -> str:
     """The report page of one drive as one HTML string.
 
     Parameters
@@ -303,13 +304,14 @@ def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit:
     meta : dict
         drive.yaml.
     sync, slip, fit, comparison : dict
-        sync.json, slip.json, fit.json, comparison.json.
+        sync.json, slip.json, fit.json, comparison.json (None where the model does not apply:
+        fit.json ``applies: false`` and its reason are shown instead).
     figures : dict
         ``{figure name: PNG bytes}``, shown in this order.
     captions : dict, optional
         ``{figure name: caption}`` (default: :data:`pipeline.plots.FIGURES`).
-    validation, tracker_comparison : dict, optional
-        validation.json and tracker_comparison.json, when the drive has them.
+    validation, tracker_comparison, kinematic : dict, optional
+        validation.json, tracker_comparison.json and kinematic.json, when the drive has them.
     track, trajectory : dict, optional
         track.json and trajectory.json.
     prediction : dict, optional
@@ -325,7 +327,7 @@ def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit:
     sections.append(("checks", "Checks", checks_section(checks)))
 
     sections.append(("summary", "Headline numbers",
-                     headline_cards({"slip": slip, "fit": fit, "comparison": comparison})
+                     headline_cards({"slip": slip, "fit": fit, "comparison": comparison or {}})
                      + ('<p class="note">The fit did <span class="bad">not converge</span>.</p>'
                         if fit.get("converged") is False else "")))
     sections.append(("metadata", "Drive metadata (drive.yaml)", key_value_table(meta)))
@@ -333,7 +335,8 @@ def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit:
         sections.append(("track", "Marker track and calibration (track.json)",
                          key_value_table(track, skip={"checks"})))
     sections.append(("sync", "Clock synchronisation (sync.json)",
-                     '<p class="note">t_log = t_video + offset_s</p>'
+                     '<p class="note">t_log = t_video + offset_s (t_video: the video\'s or the '
+                     'motion capture\'s clock)</p>'
                      + key_value_table(sync, skip={"checks"})))
     if trajectory is not None:
         sections.append(("trajectory", "Tracked motion (trajectory.json)",
@@ -351,14 +354,20 @@ def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit:
                         if intervals else "")))
     list_keys = {"checks", "knots_t_s", "torque_left_Nm", "torque_right_Nm", "torque_left_stderr_Nm",
                  "torque_right_stderr_Nm"}
-    sections.append(("fit", "Fitted effective drive torque (fit.json)",
-                     key_value_table(fit, skip=list_keys) + "<h3>Torque at the knots</h3>"
-                     + knot_table(fit)))
-    sections.append(("comparison", "Goodness of fit: the paper's model fitted to this drive, simulated "
-                     "against its own tracked motion (comparison.json)",
-                     '<p class="note">A goodness of fit, not a validation: the torque course was fitted to '
-                     "this drive. The prediction below is made without it.</p>"
-                     + key_value_table(comparison, skip={"checks"})))
+    if fit.get("applies", True) is False:
+        sections.append(("fit", "The paper's model does not apply (fit.json)",
+                         f'<p class="note">{_esc(fit.get("reason", ""))}</p>'
+                         + key_value_table(fit, skip=["reason"])))
+    else:
+        sections.append(("fit", "Fitted effective drive torque (fit.json)",
+                         key_value_table(fit, skip=list_keys) + "<h3>Torque at the knots</h3>"
+                         + knot_table(fit)))
+    if comparison is not None:
+        sections.append(("comparison", "Goodness of fit: the paper's model fitted to this drive, simulated "
+                         "against its own tracked motion (comparison.json)",
+                         '<p class="note">A goodness of fit, not a validation: the torque course was fitted to '
+                         "this drive. The prediction below is made without it.</p>"
+                         + key_value_table(comparison, skip={"checks"})))
     if prediction is not None:
         sections.append(("prediction", "Prediction from the other drives of the surface (prediction.json)",
                          '<p class="note">Each model fitted on the other drives of this robot/surface, then '
@@ -367,6 +376,12 @@ def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit:
     if validation is not None:
         sections.append(("validation", "Accuracy against the synthetic truth (validation.json)",
                          key_value_table(validation)))
+    if kinematic is not None:
+        sections.append(("kinematic", "Kinematic calibration and wheel odometry (kinematic.json)",
+                         '<p class="note">Effective wheel radius and yaw lever (mecanum: l + w) '
+                         'fitted against the measured motion; odometry over the whole drive from '
+                         'the measured start pose, with the nominal and the fitted values.</p>'
+                         + key_value_table(kinematic)))
     if tracker_comparison is not None:
         sections.append(("tracker", "Pipeline track vs the Tracker export (tracker_comparison.json)",
                          key_value_table(tracker_comparison)))
@@ -419,27 +434,29 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--sync", required=True)
     parser.add_argument("--slip-json", required=True)
     parser.add_argument("--fit", required=True)
-    parser.add_argument("--comparison", required=True)
+    parser.add_argument("--comparison", help="absent where the model does not apply")
     parser.add_argument("--out-report", required=True)
     parser.add_argument("--validation")
     parser.add_argument("--tracker-comparison")
     parser.add_argument("--track-json")
     parser.add_argument("--trajectory-json")
     parser.add_argument("--prediction-json")
+    parser.add_argument("--kinematic")
     args = parser.parse_args(argv)
     d = args.drive
     meta = read_yaml_object(args.meta, drive=d)
     page = build_report_html(
         drive_id=d, meta=meta, sync=_read_json(args.sync, drive=d),
         slip=_read_json(args.slip_json, drive=d), fit=_read_json(args.fit, drive=d),
-        comparison=_read_json(args.comparison, drive=d),
+        comparison=_read_json(args.comparison, drive=d) if args.comparison else None,
         figures=read_figures(args.plots_dir, drive=d),
         validation=_read_json(args.validation, drive=d) if args.validation else None,
         tracker_comparison=(_read_json(args.tracker_comparison, drive=d)
                             if args.tracker_comparison else None),
         track=_read_json(args.track_json, drive=d) if args.track_json else None,
         trajectory=_read_json(args.trajectory_json, drive=d) if args.trajectory_json else None,
-        prediction=_read_json(args.prediction_json, drive=d) if args.prediction_json else None)
+        prediction=_read_json(args.prediction_json, drive=d) if args.prediction_json else None,
+        kinematic=_read_json(args.kinematic, drive=d) if args.kinematic else None)
     with atomic_path(args.out_report) as tmp:
         tmp.write_text(page, encoding="utf-8")
 

@@ -173,6 +173,41 @@ def slip_ratio(v_cmd_mps: np.ndarray, v_track_mps: np.ndarray, rest_speed_mps: f
     return np.where(moving, (vc - vt) / np.where(moving, den, 1.0), 0.0)
 
 
+def along_path_commanded(trajectory: pd.DataFrame, commanded: pd.DataFrame,
+                         params: SlipParams) -> np.ndarray | None:
+    """The commanded velocity's component along the measured path, at the trajectory's samples.
+
+    For a robot that can drive sideways (``commanded.csv`` ``vy_cmd_mps`` not all 0: mecanum)
+    and a motion source with a heading (``trajectory.csv`` ``yaw_rad``): the commanded body
+    velocity turned into the world at the measured heading, projected on the measured direction
+    of travel (where the body moves faster than ``rest_speed_mps``; elsewhere the commanded
+    speed). Slip is then measured on the velocity vector: a body that drifts off the commanded
+    direction is slower *along its path* than the wheels drive it. ``None`` for a robot that
+    only drives ahead or a source without a heading (the commanded speed is used as it is).
+    """
+    need = ("vx_cmd_mps", "vy_cmd_mps")
+    if "yaw_rad" not in trajectory.columns or not all(c in commanded.columns for c in need):
+        return None
+    if not np.any(commanded["vy_cmd_mps"].to_numpy(float) != 0.0):
+        return None
+    t = trajectory["t_s"].to_numpy(float)
+    t_log = commanded["t_s"].to_numpy(float)
+    vx_b = np.interp(t, t_log, commanded["vx_cmd_mps"].to_numpy(float))
+    vy_b = np.interp(t, t_log, commanded["vy_cmd_mps"].to_numpy(float))
+    yaw = trajectory["yaw_rad"].to_numpy(float)
+    c, s_ = np.cos(yaw), np.sin(yaw)
+    vx_w, vy_w = c * vx_b - s_ * vy_b, s_ * vx_b + c * vy_b
+    mx = rate_of(t, trajectory["x_m"].to_numpy(float), window_s=params.accel_window_s)
+    my = rate_of(t, trajectory["y_m"].to_numpy(float), window_s=params.accel_window_s)
+    speed = np.hypot(mx, my)
+    moving = speed > params.rest_speed_mps
+    out = np.hypot(vx_w, vy_w)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        proj = (vx_w * mx + vy_w * my) / speed
+    out[moving] = proj[moving]
+    return out
+
+
 def slip_table(trajectory: pd.DataFrame, commanded: pd.DataFrame,
                params: SlipParams = SlipParams(), *, drive: str | None = None) -> pd.DataFrame:
     """Tracked and commanded motion side by side on the trajectory's samples (slip.csv).
@@ -213,6 +248,10 @@ def slip_table(trajectory: pd.DataFrame, commanded: pd.DataFrame,
     v_cmd = np.interp(t, t_log, v_log)
     s_track = tr["s_m"].to_numpy(dtype=float)
     s_cmd = s_spline(t)
+    along = along_path_commanded(tr, commanded, params)
+    if along is not None:       # a sideways-driving robot with a measured heading
+        v_cmd = along
+        s_cmd = np.concatenate([[0.0], np.cumsum(0.5 * (along[1:] + along[:-1]) * np.diff(t))])
     # rate of the commanded speed magnitude, on the log grid, for the phase rule
     dv_log = rate_of(t_log, np.abs(v_log), window_s=params.accel_window_s)
     dv_cmd = np.interp(t, t_log, dv_log)

@@ -108,7 +108,10 @@ def summary_row(results_dir: str | Path, drive_id: str, *, partial: bool = False
         if missing:
             return failed_row(drive_id, "incomplete", None, f"missing {', '.join(missing)}")
     files = {name: _read(folder / name, drive=drive_id)
-             for name in ("slip.json", "fit.json", "comparison.json")}
+             for name in ("slip.json", "fit.json")}
+    # no comparison where the paper's model does not apply to the robot (fit.json applies: false)
+    files["comparison.json"] = (_read(folder / "comparison.json", drive=drive_id)
+                                if files["fit.json"].get("applies", True) is not False else {})
     row: dict = {"drive_id": drive_id, "status": "ok", "failed_stage": None, "error": None}
     for col, (fname, key) in HEADLINE_COLUMNS.items():
         value = files[fname].get(key)

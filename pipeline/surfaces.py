@@ -81,7 +81,7 @@ def odometry_entry(robot_name: str, surface: str, outcome) -> dict:
     for name, value in outcome.values.items():
         entry[name] = value
         entry[f"{name}_stderr"] = outcome.stderr.get(name)
-    for key in ("kinematics", "firmware", "initial_yaw_rad"):
+    for key in ("kinematics", "firmware", "lever", "initial_yaw_rad"):
         if key in outcome.extra:
             entry[key] = outcome.extra[key]
     return entry
@@ -107,6 +107,12 @@ def firmware_lines(odometry: Mapping) -> list[str]:
     lines = []
     for key, e in odometry.items():
         fw = e.get("firmware")
+        if e.get("ok") and e.get("lever"):      # a mecanum robot: no LEO firmware key to set
+            lv = e["lever"]
+            lines.append(f"{key}: effective wheel radius {e['effective_radius_m']:.5f} m, "
+                         f"effective l + w {lv['effective_lever_m']:.4f} m (nominal "
+                         f"{lv['nominal_lever_m']:.4f} m)")
+            continue
         if not e.get("ok") or not fw:
             lines.append(f"{key}: no kinematic fit ({e.get('message')})")
             continue

@@ -27,12 +27,16 @@ estimated from the data by aligning the commanded speed (log clock) with the tra
    turning. :func:`onset_offset` matches the two starts (fits of the displacements' start with
    the acceleration rising linearly over a rise time: fitted for the wheels, whose motor
    controller builds its torque over tens of ms; the wheels' scaled by the grip for the body);
-   when it and the slip fit differ by more than ``edge_tolerance_s`` it is used instead
-   (method ``xcorr+onset``, the spread in ``uncertainty_s``), but only if the shift is one a
-   spin-up can cause: the start of motion later than the slip fit by at most the body's
-   catch-up time (:func:`catch_up_time`) plus ``edge_tolerance_s``. Otherwise it is a spurious
-   start (a nudge in one recording) and the slip fit stays, with a ``warning``. Both estimates,
-   their spread and the catch-up time go into ``sync.json``.
+   when it and the slip fit disagree (by more than three standard errors of the start of
+   motion, and at least 5 ms) the physics of a spin-up decides, not which fit is tighter: a
+   spin-up puts the slip fit early and the start of motion later, by at most the body's
+   catch-up time (:func:`catch_up_time`) plus ``edge_tolerance_s``. A start of motion later
+   than the slip fit within that reach is used (method ``xcorr+onset``, the spread in
+   ``uncertainty_s`` unless its own error is larger); one earlier than the slip fit (the body cannot start
+   before the wheels) or beyond the reach is a spurious start (a nudge in one recording) and
+   the slip fit stays, with a ``warning``. Every estimate goes into ``sync.json``
+   (``candidates``: coarse cross-correlation, slip fit, start of motion, each with its
+   uncertainty), with the ``decision`` and why, the spread and the catch-up time.
 
 The uncertainty of the slip fit is the profile-likelihood standard error from the cost's curvature,
 ``sqrt(2 sigma^2 / SSR'')``, with ``sigma^2`` the residual variance and the sample count
@@ -43,7 +47,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -109,6 +113,8 @@ class SyncResult:
     edge_spread_s: float | None = None       # |slip fit - start-of-motion match|
     catch_up_s: float | None = None          # wheels' start until the body is at their speed
     warning: str | None = None               # why an estimate was not used, if one was not
+    candidates: list | None = None           # every estimate: method, offset_s, uncertainty_s
+    decision: str | None = None              # which candidate was chosen and why
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -395,6 +401,7 @@ def onset_offset(t_video_s, x_m, y_m, t_log_s, s_cmd_m, *, reach_body_m: float =
     return wheels.t_s - body.t_s, math.hypot(wheels.stderr_s, body.stderr_s), wheels.t_s
 
 
+AGREE_FLOOR_S = 0.005    # slip fit and start of motion closer than this always agree
 CATCH_UP_FRACTION = 0.9   # the body is "at the wheels' speed" at this share of g |v_cmd|
 
 
@@ -595,6 +602,11 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
                   coarse_offset_s=o_coarse, correlation=corr, speed_gain=float(coef[0]),
                   slip_accel_coef_s=float(coef[1]), n_samples=int(n), slip_fit_offset_s=o_best,
                   slip_fit_uncertainty_s=float(uncertainty))
+    candidates = [{"method": "xcorr", "offset_s": float(o_coarse),
+                   "uncertainty_s": float(coarse_step_s)},
+                  {"method": "slip-fit", "offset_s": float(o_best),
+                   "uncertainty_s": float(uncertainty)}]
+    decision = "no start of motion found in both recordings: slip fit"
     # 3. the start of motion: a pure timing feature, whatever the slip
     onset = (onset_offset(tv, xs, ys, tl, s_log, reach_body_m=onset_reach_body_m,
                           reach_wheels_m=onset_reach_wheels_m, max_rise_s=onset_max_rise_s)
@@ -610,18 +622,32 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
         # a spin-up delays the body's speed curve behind the wheels' (the slip fit then lands
         # early, the start of motion later), by at most the time the body needs to catch up
         upper = (catch_up if catch_up is not None else 0.0) + edge_tolerance_s
-        if spread <= edge_tolerance_s:
-            pass
-        elif -edge_tolerance_s <= shift <= upper:
-            log.warning("slip fit (%.4f s) and start of motion (%.4f s) disagree by %.3f s: "
-                        "the slip model cannot explain the start; using the start of motion",
-                        o_best, o_on, spread)
+        # The two agree when the start of motion is within its own noise of the slip fit
+        # (3 standard errors, never less than AGREE_FLOOR_S). The slip fit's own uncertainty
+        # does not widen this: under a spin-up its misfit grows with the very bias in question,
+        # so a loose slip fit would "agree" with anything.
+        agree = max(3.0 * se_on, AGREE_FLOOR_S)
+        candidates.append({"method": "start-of-motion", "offset_s": float(o_on),
+                           "uncertainty_s": float(se_on)})
+        if spread <= agree:
+            decision = (f"slip fit and start of motion agree ({shift:+.4f} s, within "
+                        f"{agree:.4f} s): slip fit")
+        elif 0 < shift <= upper:
+            # the start of motion later than the slip fit by up to the catch-up time is what a
+            # spin-up does to the slip fit (it lands early); which fit is tighter does not decide
+            decision = (f"start of motion {shift:+.4f} s from the slip fit: within the "
+                        f"spin-up's reach (0, {upper:+.3f}] s (the body starts with the wheels, "
+                        f"then lags them until it catches up): start of motion")
+            if spread > edge_tolerance_s:
+                log.warning("slip fit (%.4f s) and start of motion (%.4f s) disagree by %.3f s: "
+                            "the slip model cannot explain the start; using the start of motion",
+                            o_best, o_on, spread)
             result.update(offset_s=float(o_on), method="xcorr+onset",
                           uncertainty_s=float(max(se_on, spread)))
         else:
             why = (f"start of motion ({o_on:.4f} s) is {shift:+.3f} s from the slip fit "
                    f"({o_best:.4f} s), outside the physically possible "
-                   f"[{-edge_tolerance_s:.3f}, {upper:+.3f}] s (the body starts with the wheels "
+                   f"(0, {upper:+.3f}] s (the body starts with the wheels "
                    f"and catches up with them within "
                    + (f"{catch_up:.3f} s" if catch_up is not None else "the edge tolerance")
                    + "): a spurious start (robot moved by hand? wheels turned before the "
@@ -629,7 +655,86 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
                    "sync.offset_s in drive.yaml")
             log.warning(why)
             result.update(warning=why)
+            decision = why
+    result.update(candidates=candidates, decision=decision)
     return SyncResult(**result)
+
+
+VECTOR_GRID_S = 0.01     # grid of the velocity-vector match (s)
+
+
+def vector_offset(t_source_s, x_m, y_m, yaw_rad, t_log_s, vx_cmd, vy_cmd, omega_cmd, *,
+                  around_s: float, half_range_s: float = 0.1, window_s: float = 0.25,
+                  max_gap_s: float = 0.05) -> tuple[float, float] | None:
+    """Offset matching the measured body velocity *vector* with the wheels' commanded one.
+
+    For a motion source with a heading (motion capture): the measured world velocity turned
+    into the body frame at the measured yaw, and the measured yaw rate, against the commanded
+    ``vx, vy, omega`` of ``commanded.csv`` (one scale for the translation, one for the yaw rate,
+    solved linearly at each shift: the match is free of the radius and lever errors). Every
+    change of direction or of turning times it, not only the starts, and it needs no slip
+    model. Both are smoothed by the same Savitzky-Golay window on a ``VECTOR_GRID_S`` grid;
+    grid points within ``window_s`` of a measured gap longer than ``max_gap_s`` are left out.
+    The offset is scanned in 1 ms steps over ``around_s +- half_range_s``; the uncertainty is
+    the profile-likelihood error with the residuals' autocorrelation counted.
+
+    Returns
+    -------
+    (offset_s, uncertainty_s) or None when the data do not allow it.
+    """
+    t = np.asarray(t_source_s, float)
+    if t.size < 20:
+        return None
+    step = VECTOR_GRID_S
+    grid = np.arange(t[0] + window_s, t[-1] - window_s, step)
+    if grid.size < 50:
+        return None
+    ok = np.ones(grid.size, dtype=bool)
+    for i in np.flatnonzero(np.diff(t) > max_gap_s):
+        ok &= ~((grid > t[i] - window_s) & (grid < t[i + 1] + window_s))
+    win = int(round(window_s / step)) | 1
+
+    def smooth(v, deriv=0):
+        return savgol_filter(np.interp(grid, t, v), win, 2, deriv=deriv, delta=step)
+
+    yaw = np.unwrap(np.asarray(yaw_rad, float))
+    vxw, vyw = smooth(np.asarray(x_m, float), 1), smooth(np.asarray(y_m, float), 1)
+    heading = np.interp(grid, t, yaw)
+    c, s_ = np.cos(heading), np.sin(heading)
+    meas = (c * vxw + s_ * vyw, -s_ * vxw + c * vyw, smooth(yaw, 1))
+    tl = np.asarray(t_log_s, float)
+    cmd_cols = [np.asarray(a, float) for a in (vx_cmd, vy_cmd, omega_cmd)]
+
+    def solve(o):
+        tq = grid + o
+        inside = ok & (tq >= tl[0]) & (tq <= tl[-1])
+        cm = [savgol_filter(np.interp(tq, tl, a), win, 2) for a in cmd_cols]
+        a_xy, m_xy = np.concatenate([cm[0], cm[1]]), np.concatenate([meas[0], meas[1]])
+        sel = np.concatenate([inside, inside])
+        res = []
+        for a, m, w in ((a_xy, m_xy, sel), (cm[2], meas[2], inside)):
+            den = float(np.dot(a[w], a[w]))
+            if den <= 0:
+                continue
+            res.append(m[w] - (float(np.dot(a[w], m[w])) / den) * a[w])
+        r = np.concatenate(res) if res else np.zeros(0)
+        return float(np.dot(r, r)), r
+
+    scan = around_s + np.arange(-half_range_s, half_range_s + 0.5 * FINE_STEP_S, FINE_STEP_S)
+    cost = np.array([solve(o)[0] for o in scan])
+    i = int(np.argmin(cost))
+    if not 0 < i < scan.size - 1:
+        return None
+    c0, c1, c2 = cost[i - 1], cost[i], cost[i + 1]
+    denom = c0 - 2 * c1 + c2
+    if denom <= 0:
+        return None
+    o = float(scan[i] + 0.5 * FINE_STEP_S * (c0 - c2) / denom)
+    ssr, r = solve(o)
+    n_eff = max(4.0, r.size * _effective_fraction(r))
+    sigma2 = ssr / max(n_eff - 2.0, 1.0)
+    curvature = denom / FINE_STEP_S ** 2
+    return o, math.sqrt(2.0 * sigma2 / curvature)
 
 
 def sync_from_meta(meta: Mapping) -> SyncResult | None:
@@ -640,54 +745,50 @@ def sync_from_meta(meta: Mapping) -> SyncResult | None:
     return SyncResult(offset_s=float(given), method="given", uncertainty_s=0.0)
 
 
-def tracked_speed(meta: Mapping, track: pd.DataFrame, *, window_s: float, polyorder: int,
-                  max_gap_s: float | None = None, meta_path=None
+def tracked_speed(measured: pd.DataFrame, *, window_s: float, polyorder: int,
+                  max_gap_s: float | None = None
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Tracked speed on the video clock, as the trajectory stage computes it (the
+    """Measured speed on the source's clock, as the trajectory stage computes it (the
     ``trajectory:`` section's ``savgol_window_s``, ``savgol_polyorder`` and ``max_gap_s``).
 
-    Returns ``(t_video_s, v_mps, x_m, y_m)``, visible frames only (positions unsmoothed, in
-    the calibration's world frame).
-    """
-    from pipeline.calibration import calibration_from_meta
-    from pipeline.trajectory import smooth_trajectory, track_to_world
+    Parameters
+    ----------
+    measured : DataFrame
+        ``measured.csv`` (``t_source_s, x_m, y_m``), from any motion source.
 
-    world = track_to_world(track, calibration_from_meta(meta, file=meta_path))
-    smooth = smooth_trajectory(world["t_video_s"].to_numpy(float), world["x_m"].to_numpy(float),
-                               world["y_m"].to_numpy(float), window_s=window_s,
-                               polyorder=polyorder, max_gap_s=max_gap_s)
-    return (world["t_video_s"].to_numpy(float), smooth["v_mps"].to_numpy(float),
-            world["x_m"].to_numpy(float), world["y_m"].to_numpy(float))
+    Returns ``(t_source_s, v_mps, x_m, y_m)``, measured samples only (positions unsmoothed).
+    """
+    from pipeline.trajectory import smooth_trajectory
+
+    t, x, y = (measured[c].to_numpy(float) for c in ("t_source_s", "x_m", "y_m"))
+    smooth = smooth_trajectory(t, x, y, window_s=window_s, polyorder=polyorder,
+                               max_gap_s=max_gap_s)
+    return t, smooth["v_mps"].to_numpy(float), x, y
 
 
 def main(argv: Sequence[str] | None = None) -> None:
     from pipeline.checks import CheckParams, checks_json, log_checks
-    from pipeline.config import read_yaml
-    from pipeline.io import write_json
+    from pipeline.io import read_csv_table, read_yaml_object, write_json
     from pipeline.motion_checks import sync_checks
 
     parser = stage_parser(__doc__)
     parser.add_argument("--meta", required=True)
-    parser.add_argument("--track", required=True)
+    parser.add_argument("--measured", required=True)
     parser.add_argument("--commanded", required=True)
     parser.add_argument("--out-sync", required=True)
     args = parser.parse_args(argv)
-    meta = read_yaml(Path(args.meta)) or {}
+    meta = read_yaml_object(args.meta, drive=args.drive)
     result = sync_from_meta(meta)
     extent = wheel_distance = None
     if result is None:
         p = SyncParams.from_config(args.params)
-        track = pd.read_csv(args.track)
-        commanded = pd.read_csv(args.commanded)
-        for col in ("t_s", "v_cmd_mps"):
-            if col not in commanded.columns:
-                raise PipelineError("missing column", drive=args.drive, file=args.commanded,
-                                    key=col)
-        t_video, v_track, x_m, y_m = tracked_speed(meta, track,
-                                                   window_s=p.smooth_window_s or 0.25,
+        measured = read_csv_table(args.measured, columns=("t_source_s", "x_m", "y_m"),
+                                  drive=args.drive)
+        commanded = read_csv_table(args.commanded, columns=("t_s", "v_cmd_mps"),
+                                   drive=args.drive)
+        t_video, v_track, x_m, y_m = tracked_speed(measured, window_s=p.smooth_window_s or 0.25,
                                                    polyorder=p.smooth_polyorder,
-                                                   max_gap_s=p.smooth_max_gap_s,
-                                                   meta_path=args.meta)
+                                                   max_gap_s=p.smooth_max_gap_s)
         if len(x_m):
             extent = float(np.max(np.hypot(x_m - x_m[0], y_m - y_m[0])))
         if "s_cmd_m" in commanded.columns:
@@ -710,6 +811,15 @@ def main(argv: Sequence[str] | None = None) -> None:
             about_log = exc.key == "FL_rad"          # the wheels show no motion: their log is wrong
             raise exc.with_context(drive=args.drive,
                                    file=args.commanded if about_log else args.meta) from None
+        body = ("vx_cmd_mps", "vy_cmd_mps", "omega_cmd_rads")
+        if "yaw_rad" in measured.columns and all(c in commanded.columns for c in body):
+            # motion capture: the velocity vector too, reported as a candidate beside the others
+            vec = vector_offset(measured["t_source_s"], measured["x_m"], measured["y_m"],
+                                measured["yaw_rad"], commanded["t_s"],
+                                *(commanded[c] for c in body), around_s=result.offset_s)
+            if vec is not None:
+                result = replace(result, candidates=list(result.candidates or []) + [
+                    {"method": "velocity-vector", "offset_s": vec[0], "uncertainty_s": vec[1]}])
     log.info("%s: offset %.4f s (%s, +- %.4f s)", args.drive, result.offset_s, result.method,
              result.uncertainty_s)
     out = result.to_json()

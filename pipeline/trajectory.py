@@ -98,38 +98,44 @@ def _interp_linear_ends(t_new: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.n
     return out
 
 
-def _smooth_segment(t: np.ndarray, x: np.ndarray, y: np.ndarray, window_s: float,
-                    polyorder: int) -> tuple[np.ndarray, ...]:
-    """Smooth one segment; returns x, y, vx, vy, ax, ay at the segment's samples."""
+def _smooth_channels(t: np.ndarray, channels: Sequence[np.ndarray], window_s: float,
+                     polyorder: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Smooth each channel of one segment; returns (value, rate, second rate) per channel at
+    the segment's samples."""
     from scipy.signal import savgol_filter
 
     n = len(t)
     if n == 1:
         z = np.zeros(1)
-        return x.copy(), y.copy(), z, z, z, z
+        return [(c.copy(), z, z) for c in channels]
     dts = np.diff(t)
     dt = float(np.median(dts))
     # Uniform grid through the segment (bridges short gaps for the filter only).
     n_grid = int(np.ceil((t[-1] - t[0]) / dt - 1e-9)) + 1    # the grid covers every sample
     grid_t = t[0] + np.arange(n_grid) * dt
-    gx = _interp_linear_ends(grid_t, t, x)
-    gy = _interp_linear_ends(grid_t, t, y)
     m = len(grid_t)
     win = _odd_window(int(round(window_s / dt)) | 1, polyorder, m)
     order = min(polyorder, win - 1)
-    if win < 3:  # two or three samples: finite differences
-        vx = np.gradient(gx, dt)
-        vy = np.gradient(gy, dt)
-        res = gx, gy, vx, vy, np.zeros(m), np.zeros(m)
-    else:
-        kw = dict(window_length=win, polyorder=order, delta=dt, mode="interp")
-        res = (savgol_filter(gx, deriv=0, **kw), savgol_filter(gy, deriv=0, **kw),
-               savgol_filter(gx, deriv=1, **kw), savgol_filter(gy, deriv=1, **kw),
-               savgol_filter(gx, deriv=2, **kw) if order >= 2 else np.zeros(m),
-               savgol_filter(gy, deriv=2, **kw) if order >= 2 else np.zeros(m))
-    # back to the visible samples' own times (jittered or variable-rate timestamps fall
-    # between grid points)
-    return tuple(np.interp(t, grid_t, r) for r in res)
+    out = []
+    for c in channels:
+        g = _interp_linear_ends(grid_t, t, c)
+        if win < 3:  # two or three samples: finite differences
+            res = g, np.gradient(g, dt), np.zeros(m)
+        else:
+            kw = dict(window_length=win, polyorder=order, delta=dt, mode="interp")
+            res = (savgol_filter(g, deriv=0, **kw), savgol_filter(g, deriv=1, **kw),
+                   savgol_filter(g, deriv=2, **kw) if order >= 2 else np.zeros(m))
+        # back to the visible samples' own times (jittered or variable-rate timestamps fall
+        # between grid points)
+        out.append(tuple(np.interp(t, grid_t, r) for r in res))
+    return out
+
+
+def _smooth_segment(t: np.ndarray, x: np.ndarray, y: np.ndarray, window_s: float,
+                    polyorder: int) -> tuple[np.ndarray, ...]:
+    """Smooth one segment; returns x, y, vx, vy, ax, ay at the segment's samples."""
+    (sx, vx, ax), (sy, vy, ay) = _smooth_channels(t, [x, y], window_s, polyorder)
+    return sx, sy, vx, vy, ax, ay
 
 
 def smooth_trajectory(t_s, x_m, y_m, *, window_s: float, polyorder: int,
@@ -190,8 +196,7 @@ def smooth_trajectory(t_s, x_m, y_m, *, window_s: float, polyorder: int,
         part = pd.DataFrame({"t_s": t[a:b], "x_m": sx, "y_m": sy, "s_m": s,
                              "v_mps": speed, "a_mps2": a_t})
         if yaw is not None:
-            syaw, _, omega, _, _, _ = _smooth_segment(t[a:b], yaw[a:b], np.zeros(b - a),
-                                                      window_s, polyorder)
+            ((syaw, omega, _),) = _smooth_channels(t[a:b], [yaw[a:b]], window_s, polyorder)
             part["yaw_rad"], part["omega_rads"] = syaw, omega
         parts.append(part)
         s_prev_end, last_xy = float(s[-1]), (sx[-1], sy[-1])
@@ -202,44 +207,33 @@ def smooth_trajectory(t_s, x_m, y_m, *, window_s: float, polyorder: int,
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    from pipeline.calibration import calibration_from_meta
-    from pipeline.io import read_csv_table, read_json_object, read_yaml_object, write_csv
+    from pipeline.io import read_csv_table, read_json_object, write_csv
 
     parser = stage_parser(__doc__)
-    parser.add_argument("--meta", required=True)
-    parser.add_argument("--track", required=True)
+    parser.add_argument("--measured", required=True)
     parser.add_argument("--sync", required=True)
     parser.add_argument("--out-trajectory", required=True)
     parser.add_argument("--out-trajectory-json", help="trajectory.json: path length, peak speed "
                         "and acceleration, and their checks against the robot's limits")
     args = parser.parse_args(argv)
     params = TrajectoryParams.from_config(args.params.get("trajectory"))
-    meta = read_yaml_object(args.meta, drive=args.drive)
-    calibration = calibration_from_meta(meta, drive=args.drive, file=args.meta)
-    track = read_csv_table(args.track, columns=("t_video_s", "u_px", "v_px", "lost"), drive=args.drive)
-    try:
-        world = track_to_world(track, calibration)
-    except PipelineError as exc:
-        raise exc.with_context(drive=args.drive, file=args.track) from None
-    # offset_s = t_log - t_video
+    measured = read_csv_table(args.measured, columns=("t_source_s", "x_m", "y_m"),
+                              drive=args.drive)
+    # offset_s = t_log - t_source (the video's or the motion capture's clock)
     offset = read_json_object(args.sync, drive=args.drive, numbers=("offset_s",))["offset_s"]
-    if len(world) < 2:
-        raise PipelineError(f"only {len(world)} visible frames: the marker was lost in "
-                            f"(nearly) all of the video", drive=args.drive, file=args.track,
-                            key="lost")
-    yaw = None
-    if "yaw_rad" in track.columns and "frame" in world.columns:   # a tag measured the heading
-        yaw = track.set_index("frame")["yaw_rad"].reindex(world["frame"]).to_numpy(float)
-        if not np.all(np.isfinite(yaw)):
-            raise PipelineError("yaw_rad is empty in a frame that is not lost", drive=args.drive,
-                                file=args.track, key="yaw_rad")
-    traj = smooth_trajectory(world["t_video_s"].to_numpy() + float(offset), world["x_m"],
-                             world["y_m"], window_s=params.savgol_window_s,
-                             polyorder=params.savgol_polyorder, max_gap_s=params.max_gap_s,
-                             yaw_rad=yaw)
+    if len(measured) < 2:
+        raise PipelineError(f"only {len(measured)} measured samples: the marker was lost in "
+                            f"(nearly) all of the drive", drive=args.drive, file=args.measured,
+                            key="t_source_s")
+    yaw = measured["yaw_rad"].to_numpy(float) if "yaw_rad" in measured.columns else None
+    traj = smooth_trajectory(measured["t_source_s"].to_numpy(float) + float(offset),
+                             measured["x_m"].to_numpy(float), measured["y_m"].to_numpy(float),
+                             window_s=params.savgol_window_s, polyorder=params.savgol_polyorder,
+                             max_gap_s=params.max_gap_s, yaw_rad=yaw)
     log.info("trajectory: %d samples, path %.3f m, max speed %.3f m/s", len(traj),
              float(traj["s_m"].iloc[-1]), float(traj["v_mps"].max()))
-    write_csv(args.out_trajectory, traj[TRAJECTORY_COLUMNS + (YAW_COLUMNS if yaw is not None else [])])
+    columns = TRAJECTORY_COLUMNS + (YAW_COLUMNS if yaw is not None else [])
+    write_csv(args.out_trajectory, traj[columns], float_format=None)  # shortest exact repr
     if args.out_trajectory_json:
         from pipeline.checks import CheckParams, checks_json, log_checks
         from pipeline.io import write_json

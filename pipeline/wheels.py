@@ -40,7 +40,8 @@ OPTIONAL_SUFFIXES = ("vel_rads", "torque_Nm", "cmd_rads")
 # Window of the local quadratic fit giving v_cmd (s). At 20 Hz it spans the two neighbours.
 DERIVATIVE_WINDOW_S = 0.1
 
-COMMANDED_COLUMNS = ["t_s", "FL_m", "FR_m", "RL_m", "RR_m", "s_cmd_m", "v_cmd_mps"]
+COMMANDED_COLUMNS = ["t_s", "FL_m", "FR_m", "RL_m", "RR_m", "s_cmd_m", "v_cmd_mps", "vx_cmd_mps",
+                     "vy_cmd_mps", "omega_cmd_rads"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -677,7 +678,8 @@ def _local_quadratic_slopes(t: np.ndarray, y: np.ndarray, lo: np.ndarray, hi: np
 
 
 def commanded_from_angles(log_df: pd.DataFrame, wheel_radius_m: float | Mapping[str, float], *,
-                          window_s: float = DERIVATIVE_WINDOW_S) -> pd.DataFrame:
+                          window_s: float = DERIVATIVE_WINDOW_S, kinematics: str = "skid_steer",
+                          lever_m: float | None = None) -> pd.DataFrame:
     """Wheel angles to commanded displacement and speed (commanded.csv).
 
     Parameters
@@ -688,16 +690,27 @@ def commanded_from_angles(log_df: pd.DataFrame, wheel_radius_m: float | Mapping[
         Wheel radius r_k (m), one for all wheels or one per wheel.
     window_s : float
         Window of the local quadratic fit for ``v_cmd_mps`` (see :func:`rate_of`).
+    kinematics : ``skid_steer`` (default) or ``mecanum``
+        How the wheels move the body (:mod:`pipeline.kinematics`).
+    lever_m : float, optional
+        ``L`` of :mod:`pipeline.kinematics` (mecanum ``l + w``, skid-steer ``track / 2``);
+        without it ``omega_cmd_rads`` is NaN.
 
     Returns
     -------
     DataFrame
-        ``t_s, FL_m, FR_m, RL_m, RR_m, s_cmd_m, v_cmd_mps`` (SPEC section 3): per-wheel
-        displacement ``r_k * (angle - angle at the first sample)`` (m), their mean (m) and its
-        rate (m/s); followed by the optional ``*_vel_rads``, ``*_torque_Nm``, ``*_cmd_rads``
-        columns of the log, unchanged, and, when ``*_vel_rads`` is present, ``v_wheels_mps``
-        (mean of ``r_k * *_vel_rads``, the controller's own speed).
+        ``t_s, FL_m, FR_m, RL_m, RR_m, s_cmd_m, v_cmd_mps, vx_cmd_mps, vy_cmd_mps,
+        omega_cmd_rads`` (SPEC sections 3, 7): per-wheel displacement ``r_k * (angle - angle
+        at the first sample)`` (m); the commanded body velocity in the body frame; for
+        skid-steer ``s_cmd_m`` is the wheels' mean displacement and ``v_cmd_mps`` its rate, for
+        mecanum ``v_cmd_mps = |(vx, vy)|`` (the commanded speed over the ground, whatever the
+        direction) and ``s_cmd_m`` its integral (the commanded path length); followed by the
+        optional ``*_vel_rads``, ``*_torque_Nm``, ``*_cmd_rads`` columns of the log, unchanged,
+        and, when ``*_vel_rads`` is present, ``v_wheels_mps`` (mean of ``r_k * *_vel_rads``,
+        the controller's own speed).
     """
+    from pipeline.kinematics import body_from_wheels
+
     radius = ({w: float(wheel_radius_m[w]) for w in WHEELS} if isinstance(wheel_radius_m, Mapping)
               else {w: float(wheel_radius_m) for w in WHEELS})
     t = log_df["t_s"].to_numpy(dtype=float)
@@ -705,9 +718,20 @@ def commanded_from_angles(log_df: pd.DataFrame, wheel_radius_m: float | Mapping[
     for w in WHEELS:
         angle = log_df[f"{w}_rad"].to_numpy(dtype=float)
         out[f"{w}_m"] = radius[w] * (angle - angle[0]) if angle.size else angle
-    s_cmd = (out["FL_m"] + out["FR_m"] + out["RL_m"] + out["RR_m"]) / 4.0
+    bx, by, byaw = body_from_wheels(out["FL_m"], out["FR_m"], out["RL_m"], out["RR_m"],
+                                    kinematics=kinematics, lever_m=lever_m or 1.0)
+    vx = rate_of(t, bx, window_s=window_s)
+    vy = rate_of(t, by, window_s=window_s) if kinematics == "mecanum" else np.zeros_like(vx)
+    omega = rate_of(t, byaw, window_s=window_s) if lever_m else np.full(vx.shape, np.nan)
+    if kinematics == "mecanum":
+        v_cmd = np.hypot(vx, vy)
+        s_cmd = np.concatenate([[0.0], np.cumsum(0.5 * (v_cmd[1:] + v_cmd[:-1]) * np.diff(t))])
+    else:
+        s_cmd = (out["FL_m"] + out["FR_m"] + out["RL_m"] + out["RR_m"]) / 4.0
+        v_cmd = rate_of(t, s_cmd, window_s=window_s)
     out["s_cmd_m"] = s_cmd
-    out["v_cmd_mps"] = rate_of(t, s_cmd, window_s=window_s)
+    out["v_cmd_mps"] = v_cmd
+    out["vx_cmd_mps"], out["vy_cmd_mps"], out["omega_cmd_rads"] = vx, vy, omega
     frame = pd.DataFrame(out)
     extra = [c for c in log_df.columns if c not in frame.columns and not c.endswith("_rad")]
     for c in extra:
@@ -732,8 +756,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     if "wheel_radius_m" not in robot:
         raise PipelineError("no robot wheel radius in the stage parameters",
                             drive=args.drive, key="robots.<robot>.wheel_radius_m")
+    from pipeline.kinematics import kinematics_of, yaw_lever_m
+
     log_df = read_wheel_log(args.wheel_log, meta, drive=args.drive)
-    commanded = commanded_from_angles(log_df, robot["wheel_radius_m"])
+    lever = yaw_lever_m(robot) if "track_m" in robot else None
+    commanded = commanded_from_angles(log_df, robot["wheel_radius_m"],
+                                      kinematics=kinematics_of(robot), lever_m=lever)
     log.info("%s: %d samples over %.3f s, s_cmd(end) = %.4f m", args.drive, len(commanded),
              commanded["t_s"].iloc[-1] - commanded["t_s"].iloc[0], commanded["s_cmd_m"].iloc[-1])
     write_csv(args.out_commanded, commanded, float_format=None)  # shortest exact repr

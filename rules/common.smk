@@ -86,6 +86,57 @@ def video_of(wildcards):
     return str(drive_of(wildcards).video)
 
 
+def robot_of(drive_id):
+    """The config entry of a drive's robot (drive.yaml ``robot``)."""
+    return config["robots"][DRIVES[drive_id].robot]
+
+
+def model_applies(drive_id):
+    """The paper's skid-steer model (fit, simulate, compare) applies to the drive's robot."""
+    return robot_of(drive_id).get("kinematics", "skid_steer") == "skid_steer"
+
+
+def measured_inputs(wildcards):
+    """The motion source of a drive (pipeline.motion): the video track, motion.csv or the bag."""
+    d = drive_of(wildcards)
+    if d.motion_file is not None:
+        return {"motion_file": str(d.motion_file)}
+    if d.motion_topic:
+        return {"bag": str(d.wheel_log)}
+    return {"track": f"{RES}/{wildcards.drive}/track.csv"}
+
+
+def measured_args(wildcards, input):
+    key = next(k for k in ("motion_file", "bag", "track") if k in input.keys())
+    return f"--{key.replace('_', '-')} {shlex.quote(str(input[key]))}"
+
+
+def video_inputs(wildcards):
+    """The video and its track, for a drive that has a video."""
+    d = drive_of(wildcards)
+    if d.video is None:
+        return {}
+    return {"video": str(d.video), "track": f"{RES}/{wildcards.drive}/track.csv"}
+
+
+def paper_model_inputs(wildcards):
+    """simulation.csv and comparison.json where the paper's model applies."""
+    if not model_applies(wildcards.drive):
+        return {}
+    return {"simulation": f"{RES}/{wildcards.drive}/simulation.csv",
+            "comparison": f"{RES}/{wildcards.drive}/comparison.json"}
+
+
+def optional_file_args(*keys):
+    """A params function: ``--key path`` for each of ``keys`` among the rule's inputs."""
+
+    def build(wildcards, input):
+        return " ".join(f"--{k.replace('_', '-')} {shlex.quote(str(input[k]))}"
+                        for k in keys if k in input.keys())
+
+    return build
+
+
 def wheel_log_of(wildcards):
     return str(drive_of(wildcards).wheel_log)
 
@@ -129,9 +180,15 @@ PLOTS = {
 
 def drive_targets(drive_id):
     d = DRIVES[drive_id]
-    names = ["track.csv", "track.json", "trajectory.csv", "trajectory.json", "commanded.csv",
-             "sync.json", "slip.csv", "slip.json", "fit.json", "simulation.csv", "comparison.json",
-             "prediction.csv", "prediction.json", "report.html", "recording.rrd"]
+    names = ["measured.csv", "trajectory.csv", "trajectory.json", "commanded.csv", "sync.json",
+             "slip.csv", "slip.json", "fit.json", "report.html", "recording.rrd"]
+    if d.video is not None:
+        names += ["track.csv", "track.json"]
+    names += ["prediction.csv", "prediction.json"]
+    if model_applies(drive_id):
+        names += ["simulation.csv", "comparison.json"]
+    if d.motion_has_heading:   # motion capture with a heading: the kinematic calibration
+        names.append("kinematic.json")
     names += [f"plots/{p}.png" for p in PLOTS]
     if d.tracker_file is not None:
         names.append("tracker_comparison.json")
@@ -170,10 +227,12 @@ def optional_inputs(wildcards):
         extra["tracker_comparison"] = f"{RES}/{wildcards.drive}/tracker_comparison.json"
     if getattr(d, "video", None) is not None:
         extra["track_json"] = f"{RES}/{wildcards.drive}/track.json"
+    if d.motion_has_heading:
+        extra["kinematic"] = f"{RES}/{wildcards.drive}/kinematic.json"
     return extra
 
 
-def optional_args(wildcards, input, keys=("validation", "tracker_comparison", "track_json")):
+def optional_args(wildcards, input, keys=("validation", "tracker_comparison", "track_json", "kinematic")):
     """Shell arguments for the optional inputs, every path quoted (it goes into a shell command)."""
     return " ".join(
         f"--{k.replace('_', '-')} {shlex.quote(str(input[k]))}"
@@ -193,8 +252,9 @@ def uncertainty_inputs(wildcards):
 def study_inputs(wildcards):
     files = {}
     for d in DRIVE_IDS:
-        for name in ("sync.json", "trajectory.json", "slip.json", "fit.json", "comparison.json",
-                     "prediction.json", "report.html"):
+        names = ("sync.json", "trajectory.json", "slip.json", "fit.json", "prediction.json", "report.html")
+        names += ("comparison.json",) if model_applies(d) else ()
+        for name in names:
             files[f"{d}/{name}"] = f"{RES}/{d}/{name}"
         if getattr(DRIVES[d], "video", None) is not None:
             files[f"{d}/track.json"] = f"{RES}/{d}/track.json"

@@ -1,4 +1,5 @@
-# Measurement: the marker's track in the video, the wheels' commanded displacement, the clock offset.
+# Measurement: the marker's track in the video, the measured motion from the drive's motion source
+# (video track or motion capture), the wheels' commanded motion, the clock offset.
 
 
 rule track:
@@ -26,6 +27,28 @@ rule track:
         "--out-track-json {output.track_json:q} 2> {log:q}"
 
 
+rule measured:
+    input:
+        unpack(measured_inputs),
+        meta=meta_of,
+    output:
+        measured=out("measured.csv"),
+    params:
+        p=params_of(),
+        source=measured_args,
+    log:
+        log_of("measured"),
+    benchmark:
+        bench_of("measured")
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=10,
+    shell:
+        "python -m pipeline.measured --drive {wildcards.drive} --params {params.p:q} "
+        "--meta {input.meta:q} {params.source} --out-measured {output.measured:q} 2> {log:q}"
+
+
 rule commanded:
     input:
         meta=meta_of,
@@ -51,7 +74,7 @@ rule commanded:
 rule sync:
     input:
         meta=meta_of,
-        track=rules.track.output.track,
+        measured=rules.measured.output.measured,
         commanded=rules.commanded.output.commanded,
     output:
         sync=out("sync.json"),
@@ -67,14 +90,13 @@ rule sync:
         runtime=10,
     shell:
         "python -m pipeline.sync --drive {wildcards.drive} --params {params.p:q} "
-        "--meta {input.meta:q} --track {input.track:q} --commanded {input.commanded:q} "
+        "--meta {input.meta:q} --measured {input.measured:q} --commanded {input.commanded:q} "
         "--out-sync {output.sync:q} 2> {log:q}"
 
 
 rule trajectory:
     input:
-        meta=meta_of,
-        track=rules.track.output.track,
+        measured=rules.measured.output.measured,
         sync=rules.sync.output.sync,
     output:
         trajectory=out("trajectory.csv"),
@@ -91,7 +113,7 @@ rule trajectory:
         runtime=10,
     shell:
         "python -m pipeline.trajectory --drive {wildcards.drive} --params {params.p:q} "
-        "--meta {input.meta:q} --track {input.track:q} --sync {input.sync:q} "
+        "--measured {input.measured:q} --sync {input.sync:q} "
         "--out-trajectory {output.trajectory:q} --out-trajectory-json {output.trajectory_json:q} "
         "2> {log:q}"
 

@@ -68,3 +68,25 @@ rule compare:
         "python -m pipeline.compare --drive {wildcards.drive} --params {params.p:q} "
         "--simulation {input.simulation:q} --trajectory {input.trajectory:q} "
         "--out-comparison {output.comparison:q} 2> {log:q}"
+
+
+rule kinematic:
+    input:
+        trajectory=rules.trajectory.output.trajectory,
+        commanded=rules.commanded.output.commanded,
+    output:
+        kinematic=out("kinematic.json"),
+    params:
+        p=params_of(robot=True),
+    log:
+        log_of("kinematic"),
+    benchmark:
+        bench_of("kinematic")
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=10,
+    shell:
+        "python -m pipeline.odometry --drive {wildcards.drive} --params {params.p:q} "
+        "--trajectory {input.trajectory:q} --commanded {input.commanded:q} "
+        "--out-kinematic {output.kinematic:q} 2> {log:q}"

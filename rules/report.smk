@@ -36,12 +36,12 @@ rule validate:
 
 rule plots:
     input:
+        unpack(paper_model_inputs),
         trajectory=rules.trajectory.output.trajectory,
         commanded=rules.commanded.output.commanded,
         slip_csv=rules.slip.output.slip_csv,
         slip_json=rules.slip.output.slip_json,
         fit=rules.fit.output.fit,
-        simulation=rules.simulate.output.simulation,
         prediction=rules.predict.output.prediction_csv,
     output:
         **{
@@ -56,6 +56,7 @@ rule plots:
     params:
         p=params_of(robot=True),
         plots_dir=lambda wc, output: os.path.dirname(output[0]),
+        model=optional_file_args("simulation"),
     log:
         log_of("plots"),
     benchmark:
@@ -68,19 +69,19 @@ rule plots:
         "python -m pipeline.plots --drive {wildcards.drive} --params {params.p:q} "
         "--trajectory {input.trajectory:q} --commanded {input.commanded:q} "
         "--slip-csv {input.slip_csv:q} --slip-json {input.slip_json:q} --fit {input.fit:q} "
-        "--simulation {input.simulation:q} --prediction {input.prediction:q} "
+        "{params.model} --prediction {input.prediction:q} "
         "--out-dir {params.plots_dir:q} 2> {log:q}"
 
 
 rule drive_report:
     input:
         unpack(optional_inputs),
+        unpack(paper_model_inputs),
         meta=meta_of,
         plots=rules.plots.output,
         sync=rules.sync.output.sync,
         slip_json=rules.slip.output.slip_json,
         fit=rules.fit.output.fit,
-        comparison=rules.compare.output.comparison,
         prediction_json=rules.predict.output.prediction_json,
         trajectory_json=rules.trajectory.output.trajectory_json,
     output:
@@ -94,6 +95,7 @@ rule drive_report:
         p=params_of(),
         plots_dir=lambda wc, input: os.path.dirname(input.plots[0]),
         optional=optional_args,
+        model=optional_file_args("comparison"),
     log:
         log_of("report"),
     benchmark:
@@ -105,28 +107,28 @@ rule drive_report:
     shell:
         "python -m pipeline.report --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} --plots-dir {params.plots_dir:q} --sync {input.sync:q} "
-        "--slip-json {input.slip_json:q} --fit {input.fit:q} --comparison {input.comparison:q} "
+        "--slip-json {input.slip_json:q} --fit {input.fit:q} {params.model} "
         "--trajectory-json {input.trajectory_json:q} --prediction-json {input.prediction_json:q} "
         "{params.optional} --out-report {output.report:q} 2> {log:q}"
 
 
 rule recording:
     input:
+        unpack(video_inputs),
+        unpack(paper_model_inputs),
         meta=meta_of,
-        video=video_of,
-        track=rules.track.output.track,
         sync=rules.sync.output.sync,
         trajectory=rules.trajectory.output.trajectory,
         commanded=rules.commanded.output.commanded,
         slip_csv=rules.slip.output.slip_csv,
         fit=rules.fit.output.fit,
-        simulation=rules.simulate.output.simulation,
         prediction_csv=rules.predict.output.prediction_csv,
         prediction_json=rules.predict.output.prediction_json,
     output:
         recording=out("recording.rrd"),
     params:
         p=params_of(robot=True),
+        optional=optional_file_args("video", "track", "simulation"),
     log:
         log_of("recording"),
     benchmark:
@@ -137,9 +139,9 @@ rule recording:
         runtime=30,
     shell:
         "python -m pipeline.recording --drive {wildcards.drive} --params {params.p:q} "
-        "--meta {input.meta:q} --video {input.video:q} --track {input.track:q} "
+        "--meta {input.meta:q} {params.optional} "
         "--sync {input.sync:q} --trajectory {input.trajectory:q} --commanded {input.commanded:q} "
-        "--slip-csv {input.slip_csv:q} --fit {input.fit:q} --simulation {input.simulation:q} "
+        "--slip-csv {input.slip_csv:q} --fit {input.fit:q} "
         "--prediction-csv {input.prediction_csv:q} --prediction-json {input.prediction_json:q} "
         "--out-recording {output.recording:q} 2> {log:q}"
 

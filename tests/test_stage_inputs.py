@@ -38,10 +38,14 @@ DRIVE = TINY_DRIVE
 # its outputs, and the inputs to break ("<argument>" or "<argument>/<file inside that folder>").
 # The first input listed is the one run as a subprocess. Argument names as in rules/*.smk.
 STAGES = {
+    "measured": {"params": (), "robot": False,
+                 "args": {"meta": "raw:drive.yaml", "track": "track.csv"},
+                 "outputs": {"out-measured": "measured.csv"},
+                 "bad": ["track", "meta"]},
     "trajectory": {"params": ("trajectory",), "robot": False,
-                   "args": {"meta": "raw:drive.yaml", "track": "track.csv", "sync": "sync.json"},
+                   "args": {"measured": "measured.csv", "sync": "sync.json"},
                    "outputs": {"out-trajectory": "trajectory.csv"},
-                   "bad": ["track", "sync", "meta"]},
+                   "bad": ["measured", "sync"]},
     "tracker_io": {"params": (), "robot": False,
                    "args": {"meta": "raw:drive.yaml", "track": "track.csv",
                             "tracker": "track_tracker.txt"},
@@ -140,8 +144,10 @@ def valid(tmp_path_factory, tiny_drive_source, config) -> dict[str, Path]:
 
     _run_main("wheels", common(robot=True) + [
         "--meta", meta, "--wheel-log", str(raw / "wheels.csv"), "--out-commanded", r("commanded.csv")])
+    _run_main("measured", common() + [
+        "--meta", meta, "--track", r("track.csv"), "--out-measured", r("measured.csv")])
     _run_main("sync", common("sync", "trajectory") + [
-        "--meta", meta, "--track", r("track.csv"), "--commanded", r("commanded.csv"),
+        "--meta", meta, "--measured", r("measured.csv"), "--commanded", r("commanded.csv"),
         "--out-sync", r("sync.json")])
     for stage in ("trajectory", "slip", "fit", "simulate", "compare", "tracker_io", "validate",
                   "plots", "report"):

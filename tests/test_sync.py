@@ -160,14 +160,14 @@ def test_cli_given_offset(tmp_path):
     meta = tmp_path / "drive.yaml"
     meta.write_text("robot: leo_rover\nsync:\n  offset_s: -0.5\n")
     out = tmp_path / "sync.json"
-    main(["--drive", "d", "--meta", str(meta), "--track", str(tmp_path / "none.csv"),
+    main(["--drive", "d", "--meta", str(meta), "--measured", str(tmp_path / "none.csv"),
           "--commanded", str(tmp_path / "none.csv"), "--out-sync", str(out)])
     assert json.loads(out.read_text()) == {
         "offset_s": -0.5, "method": "given", "uncertainty_s": 0.0, "coarse_offset_s": None,
         "correlation": None, "speed_gain": None, "slip_accel_coef_s": None, "n_samples": None,
         "slip_fit_offset_s": None, "slip_fit_uncertainty_s": None, "onset_offset_s": None,
         "onset_uncertainty_s": None, "edge_spread_s": None, "catch_up_s": None,
-        "warning": None, "checks": []}
+        "warning": None, "candidates": None, "decision": None, "checks": []}
 
 
 def test_truth_simulator_drive():
@@ -226,9 +226,13 @@ def test_cli_estimates_offset_from_track_and_commanded(tmp_path):
         "radius_px: 8}\n")
     params = {"sync": {"max_offset_s": 10.0, "motion_threshold_mps": 0.03},
               "trajectory": {"savgol_window_s": 0.25, "savgol_polyorder": 3}}
+    from pipeline.measured import main as measured_main
+
+    measured_main(["--drive", "d", "--meta", str(tmp_path / "drive.yaml"), "--track",
+                   str(tmp_path / "track.csv"), "--out-measured", str(tmp_path / "measured.csv")])
     main(["--drive", "d", "--params", json.dumps(params), "--meta", str(tmp_path / "drive.yaml"),
-          "--track", str(tmp_path / "track.csv"), "--commanded", str(tmp_path / "commanded.csv"),
-          "--out-sync", str(tmp_path / "sync.json")])
+          "--measured", str(tmp_path / "measured.csv"),
+          "--commanded", str(tmp_path / "commanded.csv"), "--out-sync", str(tmp_path / "sync.json")])
     out = json.loads((tmp_path / "sync.json").read_text())
     assert out["method"] == "xcorr+slip-lsq"
     assert abs(out["offset_s"] - offset) < 0.005
@@ -391,7 +395,10 @@ def test_tracked_speed_splits_at_the_trajectory_gap():
                           "v_px": np.where(lost, np.nan, 300.0), "score": 0.9, "lost": lost})
     meta = {"calibration": {"image_points": [[0, 0], [500, 0]],
                             "world_points": [[0, 0], [1.0, 0]]}}
-    tv, v, _, _ = tracked_speed(meta, track, window_s=0.25, polyorder=3, max_gap_s=0.2)
+    from pipeline.motion.video import measured_from_track
+
+    tv, v, _, _ = tracked_speed(measured_from_track(track, meta), window_s=0.25, polyorder=3,
+                                max_gap_s=0.2)
     world = track_to_world(track, calibration_from_meta(meta))
     stage = smooth_trajectory(world["t_video_s"], world["x_m"], world["y_m"], window_s=0.25,
                               polyorder=3, max_gap_s=0.2)
@@ -400,3 +407,26 @@ def test_tracked_speed_splits_at_the_trajectory_gap():
     assert np.array_equal(tv, stage["t_s"].to_numpy())
     assert np.array_equal(v, stage["v_mps"].to_numpy())
     assert not np.allclose(v, bridged["v_mps"].to_numpy(), atol=1e-4)   # the rule matters
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_moderate_spin_up_inside_the_edge_tolerance(seed):
+    """mu 0.08: the slip fit lands 23-36 ms early (inside the 40 ms edge tolerance, which used
+    to keep it), the start of motion 4-6 ms off. The physics decides: a start of motion later
+    than the slip fit, within the catch-up time, is what a spin-up does, so it is used; every
+    candidate is reported."""
+    rng = np.random.default_rng(500 + seed)
+    v = rng.uniform(0.3, 0.45)
+    sol = slipping_drive(ramp_s=0.1, cruise_s=4.0, brake_s=0.6, v_mps=v, t_end_s=8.0,
+                         mu=0.08, torque_limit_Nm=0.5)
+    offset = 1_700_000_000.0 + rng.uniform(-1.5, 1.5)
+    tv, vt, com, x, y = signals(sol, offset_s=offset, noise_m=0.0003, seed=seed, t_end_s=8.0,
+                                return_xy=True)
+    res = estimate_offset(tv, vt, com["t_s"], com["v_cmd_mps"], s_cmd_m=com["s_cmd_m"],
+                          x_m=x, y_m=y)
+    assert 0.015 < offset - res.slip_fit_offset_s < 0.04     # the failure guarded against
+    assert res.method == "xcorr+onset"
+    assert abs(res.offset_s - offset) < 0.012                # measured 6.0 and 4.4 ms
+    methods = [c["method"] for c in res.candidates]
+    assert methods == ["xcorr", "slip-fit", "start-of-motion"]
+    assert "start of motion" in res.decision

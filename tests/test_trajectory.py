@@ -73,8 +73,12 @@ def test_cli_applies_sync_offset(tmp_path):
     (tmp_path / "sync.json").write_text(json.dumps({"offset_s": 2.5, "method": "x",
                                                     "uncertainty_s": 0.01}))
     out = tmp_path / "trajectory.csv"
+    from pipeline.measured import main as measured_main
+
+    measured_main(["--drive", "d", "--meta", str(tmp_path / "drive.yaml"), "--track",
+                   str(tmp_path / "track.csv"), "--out-measured", str(tmp_path / "measured.csv")])
     traj_main(["--drive", "d", "--params", json.dumps({"trajectory": {"savgol_window_s": 0.3}}),
-               "--meta", str(tmp_path / "drive.yaml"), "--track", str(tmp_path / "track.csv"),
+               "--measured", str(tmp_path / "measured.csv"),
                "--sync", str(tmp_path / "sync.json"), "--out-trajectory", str(out)])
     tr = pd.read_csv(out)
     assert list(tr.columns) == ["t_s", "x_m", "y_m", "s_m", "v_mps", "a_mps2"]

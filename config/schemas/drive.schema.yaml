@@ -2,7 +2,8 @@ $schema: "https://json-schema.org/draft/2020-12/schema"
 title: metadata of one test drive (raw_dir/<drive_id>/drive.yaml), SPEC section 2
 type: object
 additionalProperties: false
-required: [robot, calibration, marker]
+# calibration and marker are required with a video, refused without one (pipeline.drives)
+required: [robot]
 $defs:
   point2: {type: array, items: {type: number, minimum: -100000, maximum: 100000}, minItems: 2, maxItems: 2}
   aruco_dictionary:
@@ -78,6 +79,13 @@ properties:
       frame: {type: integer, minimum: 0, maximum: 10000000, description: frame index where the marker is identified}
       center_px: {$ref: "#/$defs/point2", description: "marker centre [u, v] in that frame"}
       radius_px: {type: number, exclusiveMinimum: 0, maximum: 5000, description: approximate marker radius}
+  motion:
+    type: object
+    additionalProperties: false
+    description: "measured motion from motion capture: a pose topic in the drive's bag (or motion.csv in the drive folder)"
+    properties:
+      topic: {type: string, minLength: 1, maxLength: 500, description: "pose topic in wheels.bag / wheels.mcap / wheels/ (geometry_msgs/msg/PoseStamped, geometry_msgs/msg/TransformStamped, nav_msgs/msg/Odometry)"}
+      point_m: {$ref: "#/$defs/point2", description: "the tracked point [x, y] in the body frame of the pose (m); default its origin"}
   wheels:
     type: object
     additionalProperties: false

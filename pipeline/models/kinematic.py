@@ -49,6 +49,9 @@ LEO_FIRMWARE_MULTIPLIER = 1.76
 POINT_PRIOR_M = 0.3
 POINT_PRIOR_WEIGHT_M = 0.002
 POINT_KEYS = ("point_x_m", "point_y_m")
+#: commanded heading change (sum over the drives, rad) below which a mecanum fit keeps the nominal
+#: yaw factor and the point at the centre (Mecanum.turns)
+MIN_TURN_RAD = 2.0
 #: the tracked point lies on the robot: within this distance of the centre along each axis, m
 POINT_BOUND_M = 0.25
 
@@ -136,8 +139,66 @@ class SkidSteer:
         }
 
 
+class Mecanum:
+    """Mecanum kinematics (rollers at 45 degrees in an X, :mod:`pipeline.kinematics`) with an
+    effective wheel radius and a yaw factor.
+
+    With the wheel ground speeds ``v_k`` at the nominal radius and ``k = r_eff / r_n``:
+    ``vx = k (FL + FR + RL + RR) / 4``, ``vy = k (-FL + FR + RL - RR) / 4``,
+    ``omega = k (-FL + FR - RL + RR) / (4 L_n icr_expansion)``: the yaw factor
+    ``icr_expansion`` = effective / nominal ``l + w`` (``L_n = (wheelbase + track) / 2``); the
+    effective ``l + w`` is reported with it (``extra["lever"]``).
+    """
+
+    name = "mecanum"
+    param_names = ("effective_radius_m", "icr_expansion")
+    units = {"effective_radius_m": "m", "icr_expansion": ""}
+
+    def nominal(self, robot: Mapping) -> np.ndarray:
+        return np.array([float(robot["wheel_radius_m"]), 1.0])
+
+    def start(self, robot: Mapping) -> np.ndarray:
+        return np.array([float(robot["wheel_radius_m"]), 1.0])
+
+    def bounds(self, robot: Mapping) -> tuple[np.ndarray, np.ndarray]:
+        r = float(robot["wheel_radius_m"])
+        return np.array([0.7 * r, 0.5]), np.array([1.3 * r, 2.0])
+
+    def twist(self, values: np.ndarray, wheels: WheelLog, robot: Mapping) -> np.ndarray:
+        from pipeline.kinematics import body_from_wheels, yaw_lever_m
+
+        k = float(values[0]) / float(robot["wheel_radius_m"])
+        v = wheels.speed_mps
+        vx, vy, omega = body_from_wheels(v[:, 0], v[:, 1], v[:, 2], v[:, 3], kinematics="mecanum",
+                                         lever_m=yaw_lever_m(robot) * float(values[1]))
+        return np.column_stack([k * vx, k * vy, k * omega])
+
+    def turns(self, drives: Sequence[DriveData], robot: Mapping) -> bool:
+        """Whether the drives turn enough to identify the yaw factor and the point's place: the
+        wheels command at least ``MIN_TURN_RAD`` of heading change in all (a drive of linear
+        motions only leaves both unidentified, and a fit would chase noise to its bounds)."""
+        from pipeline.kinematics import body_from_wheels, yaw_lever_m
+
+        total = 0.0
+        for d in drives:
+            inc = np.diff(d.wheels.wheel_m, axis=0)
+            _, _, dyaw = body_from_wheels(*inc.T, kinematics="mecanum", lever_m=yaw_lever_m(robot))
+            total += float(np.abs(dyaw).sum())
+        return total >= MIN_TURN_RAD
+
+    def lever(self, values: dict, stderr: dict, robot: Mapping) -> dict:
+        """The effective ``l + w`` (m) and its standard error."""
+        from pipeline.kinematics import yaw_lever_m
+
+        nominal = yaw_lever_m(robot)
+        se = stderr.get("icr_expansion")
+        return {"nominal_lever_m": nominal,
+                "effective_lever_m": nominal * float(values["icr_expansion"]),
+                "effective_lever_m_stderr": None if se is None else nominal * float(se)}
+
+
 #: body kinematics by the robot's ``kinematics:`` key
-BODY_KINEMATICS = {"skid_steer": SkidSteer()}
+BODY_KINEMATICS = {"skid_steer": SkidSteer(), "mecanum": Mecanum()}
 
 
 def body_kinematics(robot: Mapping):
@@ -238,6 +299,11 @@ class Kinematic(Model):
         big = np.full(len(drives), np.inf)
         lower = np.concatenate([lo_k, [-POINT_BOUND_M, -POINT_BOUND_M], -big])
         upper = np.concatenate([hi_k, [POINT_BOUND_M, POINT_BOUND_M], big])
+        fixed = hasattr(kin, "turns") and not kin.turns(drives, robot)
+        if fixed:   # no turn: the yaw factor and the point's place are not identified; keep nominal
+            theta0[1:n_k + 2] = np.concatenate([kin.nominal(robot)[1:], point0])
+            lower[1:n_k + 2] = theta0[1:n_k + 2] - 1e-9
+            upper[1:n_k + 2] = theta0[1:n_k + 2] + 1e-9
         try:
             res = least_squares(fun, theta0, bounds=(lower, upper), x_scale="jac", max_nfev=settings.max_nfev)
         except (ValueError, PipelineError) as exc:
@@ -257,10 +323,15 @@ class Kinematic(Model):
         units = dict(kin.units, point_x_m="m", point_y_m="m")
         data_res = res.fun[:-2]
         rms = float(np.sqrt(np.sum(data_res ** 2) / max(n_samples, 1)))   # RMS point distance
+        if fixed:
+            for k in all_names[1:]:
+                ses[k] = float("nan")     # fixed, not fitted
         extra = {"kinematics": kin.name, "initial_yaw_rad": dict(zip(ids, [float(y) for y in yaws])),
                  "optimizer_status": int(res.status), "nfev": int(res.nfev)}
         if hasattr(kin, "firmware"):
             extra["firmware"] = kin.firmware(vals, ses, robot)
+        if hasattr(kin, "lever"):
+            extra["lever"] = kin.lever(vals, ses, robot)
         return FitOutcome(model=self.name, ok=True, values=vals, stderr=ses, units=units, drives=ids,
                           n_samples=n_samples, residual_rms_m=rms, message=str(res.message), extra=extra)
 
