@@ -186,6 +186,11 @@ def test_motion_model_turns_and_bridges_gaps():
         m.lost(k)
     assert not m.knows_motion(7 + p.motion_memory_frames, p)
     assert m.predict(7 + p.motion_memory_frames, p)[2] == math.inf   # whole-frame re-detection
+    # ... still bounded by the motion gate, which keeps growing (a bounded speed since the
+    # loss): a look-alike elsewhere must score far_match_score (the occluded e2e drive)
+    late = 7 + p.motion_memory_frames
+    assert m.gate_px(late - 1, p) < m.gate_px(late, p) < m.gate_px(late + 10, p) < math.inf
+    assert MotionModel(0, 10.0, 10.0, 5.0).gate_px(3, p) == math.inf   # no motion ever measured
 
 
 def test_track_stage_counts_lost_reasons_in_its_checks(tmp_path):

@@ -122,12 +122,24 @@ class MotionModel:
                          params.search_speed_frac * self.speed_px(frame, params))
 
     def gate_px(self, frame: int, params: TrackingParams) -> float:
-        """Largest plausible distance (px) of the target from the prediction at ``frame``."""
-        if not self.knows_motion(frame, params):
+        """Largest plausible distance (px) of the target from the prediction at ``frame``.
+
+        It grows with the frames missed since the last found one, also once the motion is
+        forgotten (``motion_memory_frames``): the search then covers the whole frame, but the
+        target can only have gone so far at a bounded speed from where it was last seen, so a
+        match beyond the gate is taken only if it reaches ``far_match_score``. Without that
+        bound a look-alike anywhere in the frame scoring ``reacquire_score`` took the track
+        after a few hidden frames, and the real marker, reappearing, was then out of the
+        gate around the look-alike (the occluded drive: a 3 px marker moving 0.65 px per
+        frame handed to a look-alike 60 px away after 6 hidden frames). Only with no motion
+        ever measured (lost in the first frame after the key frame) is there no bound.
+        """
+        if self.vel is None:
             return math.inf          # no motion known: the widened search decides
         n_missed = self.missed(frame)
+        speed = math.hypot(*self.vel)   # the last measured speed, also once forgotten
         return (self.radius_px * (params.jump_gate_radii + params.jump_gate_growth_radii * n_missed)
-                + params.gate_speed_frac * self.speed_px(frame, params) * (1 + n_missed))
+                + params.gate_speed_frac * speed * (1 + n_missed))
 
     def last_position(self) -> tuple[int, float, float]:
         return self.frame, self.u, self.v

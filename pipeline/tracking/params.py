@@ -102,7 +102,8 @@ class TrackingParams:
     motion_memory_frames : int
         After this many frames without a found one the recent motion is forgotten: the
         target is searched as at the start (whole frame, ``reacquire_score``), without the
-        motion-based tests.
+        motion-based tests; the motion gate, still growing with the frames missed, bounds
+        where a match below ``far_match_score`` may be.
     candidates : int
         The search window's best-scoring separate peaks tested in turn by the lost-target
         tests; 1 tests the best peak only.
