@@ -146,6 +146,22 @@ def test_left_behind_on_a_look_alike_is_stopped():
     assert track.attrs["lost_reason_counts"]["stopped"] >= 2
 
 
+def test_redetection_keeps_a_far_look_alike_out():
+    # The target moves 2 px/frame, is hidden for 8 frames (longer than motion_memory_frames)
+    # and comes back where it was going; from its loss on a slightly smaller disc (score 0.84)
+    # lies 100 px away. The whole-frame re-detection must not hand it the track (it once did
+    # when the motion was forgotten, and then lost the real target for good): beyond the
+    # still-growing motion gate a match needs far_match_score.
+    pos = [(40.0 + 2 * k, 60.0) for k in range(5)] + [None] * 8 + [
+        (40.0 + 2 * k, 60.0) for k in range(13, 18)]
+    extra = [[] for _ in range(5)] + [[(150.0, 60.0, 5.5)] for _ in range(13)]
+    track = track_frames(iter(_frames(pos, extra=extra)), Marker(0, *pos[0], R), TrackingParams())
+    lost = track["lost"].to_numpy()
+    assert lost[5:13].all() and not lost[:5].any() and not lost[13:].any()
+    assert np.abs(track["u_px"][13:] - [p[0] for p in pos[13:]]).max() < 0.5
+    assert "motion_gate" in set(track.attrs["lost_reasons"].values())
+
+
 def test_look_alikes_without_motion_are_ambiguous():
     # Two identical discs 30 px apart, marked on the left one; in the next frame both moved
     # 15 px to the left: the left one is 15 px from the key position, the right one too. No
