@@ -775,6 +775,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--meta", required=True)
     parser.add_argument("--measured", required=True)
     parser.add_argument("--commanded", required=True)
+    parser.add_argument("--wheel-log", help="the drive's raw wheel log, named when it shows no motion")
     parser.add_argument("--out-sync", required=True)
     args = parser.parse_args(argv)
     meta = read_yaml_object(args.meta, drive=args.drive)
@@ -809,8 +810,9 @@ def main(argv: Sequence[str] | None = None) -> None:
                 drive=args.drive)
         except PipelineError as exc:
             about_log = exc.key == "FL_rad"          # the wheels show no motion: their log is wrong
+            log_file = args.wheel_log or args.commanded
             raise exc.with_context(drive=args.drive,
-                                   file=args.commanded if about_log else args.meta) from None
+                                   file=log_file if about_log else args.meta) from None
         body = ("vx_cmd_mps", "vy_cmd_mps", "omega_cmd_rads")
         if "yaw_rad" in measured.columns and all(c in commanded.columns for c in body):
             # motion capture: the velocity vector too, reported as a candidate beside the others

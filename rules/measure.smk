@@ -76,6 +76,7 @@ rule sync:
         meta=meta_of,
         measured=rules.measured.output.measured,
         commanded=rules.commanded.output.commanded,
+        wheel_log=wheel_log_of,
     output:
         sync=out("sync.json"),
     params:
@@ -91,7 +92,7 @@ rule sync:
     shell:
         "python -m pipeline.sync --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} --measured {input.measured:q} --commanded {input.commanded:q} "
-        "--out-sync {output.sync:q} 2> {log:q}"
+        "--wheel-log {input.wheel_log:q} --out-sync {output.sync:q} 2> {log:q}"
 
 
 rule trajectory:

@@ -95,7 +95,7 @@ def collinear_calibration(folder: Path) -> None:
 
 
 def no_motion_in_log(folder: Path) -> None:
-    """Wheels that never turn: the clocks cannot be aligned from the data."""
+    """Wheels that never turn while the marker moves: the sync stage names the wheel log."""
     def edit(log):
         for col in log.columns:
             if col != "t_s":
@@ -129,7 +129,7 @@ DATA_CASES = {
     "marker_outside_image": (marker_outside_image, "track", "drive.yaml", "marker.center_px"),
     "marker_never_visible": (marker_never_visible, "track", "drive.yaml", "marker.center_px"),
     "collinear_calibration": (collinear_calibration, "track", "drive.yaml", "calibration.image_points"),
-    "no_motion_in_log": (no_motion_in_log, "sync", "drive.yaml", "sync.offset_s"),
+    "no_motion_in_log": (no_motion_in_log, "sync", "wheels.csv", "the wheel log shows no motion"),
 }
 GOOD_CASES = {"wrapping_ticks": wrapping_ticks}
 
