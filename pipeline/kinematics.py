@@ -19,6 +19,7 @@ from __future__ import annotations
 from typing import Mapping
 
 import numpy as np
+from pipeline.stats import effective_sample_fraction
 
 KINEMATICS = ("skid_steer", "mecanum")
 
@@ -95,19 +96,6 @@ def integrate_body(t_s, dx_b, dy_b, dyaw, *, x0_m=0.0, y0_m=0.0, yaw0_rad=0.0):
 # Kinematic calibration against a measured motion with heading (motion capture)
 
 
-def _effective_fraction(residual: np.ndarray) -> float:
-    """N_eff / N from the residuals' autocorrelation (Bartlett sum up to the first zero)."""
-    r = residual - residual.mean()
-    denom = float(np.dot(r, r))
-    if denom == 0.0 or r.size < 4:
-        return 1.0
-    total = 0.0
-    for lag in range(1, r.size // 2):
-        rho = float(np.dot(r[:-lag], r[lag:])) / denom
-        if rho <= 0.0:
-            break
-        total += rho
-    return 1.0 / (1.0 + 2.0 * total)
 
 
 def _ratio_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, int]:
@@ -118,7 +106,7 @@ def _ratio_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, int]:
         return float("nan"), float("nan"), int(x.size)
     c = float(np.dot(x, y)) / sxx
     resid = y - c * x
-    n_eff = max(2.0, x.size * _effective_fraction(resid))
+    n_eff = max(2.0, x.size * effective_sample_fraction(resid))
     sigma2 = float(np.dot(resid, resid)) / max(x.size - 1, 1)
     # var(c) = sigma^2 / sxx for independent residuals; N / N_eff times that for correlated
     return c, float(np.sqrt(sigma2 / sxx * x.size / n_eff)), int(x.size)

@@ -60,6 +60,7 @@ from scipy.signal import correlate, correlation_lags, savgol_filter
 from pipeline.cli import run_stage, stage_parser
 from pipeline.config import params_from_section
 from pipeline.errors import PipelineError
+from pipeline.stats import effective_sample_fraction
 
 log = logging.getLogger("slipstudy")
 
@@ -182,19 +183,6 @@ def coarse_offset(t_video_s: np.ndarray, v_track_mps: np.ndarray, t_log_s: np.nd
     return float(offsets[i]), float(c[i])
 
 
-def _effective_fraction(residual: np.ndarray) -> float:
-    """N_eff / N from the residuals' autocorrelation (Bartlett sum up to the first zero)."""
-    r = residual - residual.mean()
-    denom = float(np.dot(r, r))
-    if denom == 0.0 or r.size < 4:
-        return 1.0
-    total = 0.0
-    for lag in range(1, r.size // 2):
-        rho = float(np.dot(r[:-lag], r[lag:])) / denom
-        if rho <= 0.0:
-            break
-        total += rho
-    return 1.0 / (1.0 + 2.0 * total)
 
 
 ONSET_PRE_S = 1.5   # rest before the start of motion that enters the onset fit (s)
@@ -591,7 +579,7 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
         log.warning("fine sync scan hit its edge (coarse %.4f s, fine %.4f s)", o_coarse, o_best)
     ssr, coef, resid = solve(o_best)
     n = resid.size
-    n_eff = max(4.0, n * _effective_fraction(resid))
+    n_eff = max(4.0, n * effective_sample_fraction(resid))
     sigma2 = ssr / max(n_eff - 3.0, 1.0)
     if curvature is None or curvature <= 0:
         uncertainty = refine_range_s
@@ -731,7 +719,7 @@ def vector_offset(t_source_s, x_m, y_m, yaw_rad, t_log_s, vx_cmd, vy_cmd, omega_
         return None
     o = float(scan[i] + 0.5 * FINE_STEP_S * (c0 - c2) / denom)
     ssr, r = solve(o)
-    n_eff = max(4.0, r.size * _effective_fraction(r))
+    n_eff = max(4.0, r.size * effective_sample_fraction(r))
     sigma2 = ssr / max(n_eff - 2.0, 1.0)
     curvature = denom / FINE_STEP_S ** 2
     return o, math.sqrt(2.0 * sigma2 / curvature)
