@@ -86,6 +86,7 @@ def _rule_seconds(results: Path, rule: str) -> float:
 def run_study(raw: Path, results: Path, *, cores: int, stage_server: str) -> dict:
     """One study run; its wall time, CPU time (every process) and joint-fit time."""
     stats = results.parent / f"{results.name}.server.jsonl"
+    stats.unlink(missing_ok=True)                 # this run's server only (a kept folder is reused)
     env = dict(os.environ, SLIPSTUDY_STAGE_SERVER_STATS=str(stats))
     env["PATH"] = os.pathsep.join((str(Path(sys.executable).parent), env.get("PATH", "")))
     if stage_server == "off":
