@@ -6,9 +6,10 @@ from pipeline.synth.scenarios import SCENARIOS
 
 
 def test_drive_plan_cycles_the_scenarios_with_own_seeds():
-    plan = bench_scale.drive_plan(9)
+    n = len(SCENARIOS)   # one cycle: every example scenario once
+    plan = bench_scale.drive_plan(n)
     assert [p[0] for p in plan] == sorted(p[0] for p in plan), "drive ids sort in plan order"
-    assert len({p[0] for p in plan}) == 9 and len({p[2] for p in plan}) == 9
+    assert len({p[0] for p in plan}) == n and len({p[2] for p in plan}) == n
     assert {p[1] for p in plan} == set(SCENARIOS)
     assert bench_scale.drive_plan(4) == plan[:4], "a smaller N is a prefix of a larger one"
 

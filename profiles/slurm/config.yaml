@@ -17,7 +17,9 @@ default-resources:
 # several drives per submission.
 groups:
   - track=drive
+  - measured=drive
   - commanded=drive
+  - kinematic=drive
   - sync=drive
   - trajectory=drive
   - tracker_comparison=drive
