@@ -2,7 +2,7 @@
 two tiny drives run with ``--executor slurm`` through profiles/slurm, results equal to a local run.
 
 Opt-in (it installs Debian's slurm-wlm + munge when missing and starts daemons): ``make test-slurm``,
-which sets SLIPSTUDY_SLURM_TEST=1. Each drive is one group job (one submission), the study one more.
+which sets SLIPSTUDY_SLURM_TEST=1. Each drive is three group jobs (measurement + fit, figures + page, recording), the study fits and the summary one each.
 """
 from __future__ import annotations
 
@@ -115,8 +115,9 @@ def test_slurm_run_equals_local_run(cluster, two_drives, tmp_path):
     assert run.returncode == 0, log[-4000:]
 
     job_ids = SUBMITTED.findall(log)
-    # one group job per drive and the study: three submissions, not one per stage (28)
-    assert len(job_ids) == 3, log[-4000:]
+    # per drive: its measurement + fit group, its figures + page, its recording (the report group's
+    # two connected parts); then the study fits and the summary: 3 * 2 + 2 submissions, not one per stage
+    assert len(job_ids) == 3 * 2 + 2, log[-4000:]
     states = subprocess.run(["squeue", "--states=all", "--noheader", "--format=%i|%T",
                              "--jobs", ",".join(job_ids)], env=env, capture_output=True, text=True)
     seen = dict(line.split("|") for line in states.stdout.split())

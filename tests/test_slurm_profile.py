@@ -21,8 +21,9 @@ def test_every_rule_is_grouped():
     assert listed.returncode == 0, listed.stderr[-2000:]
     rules = {line.strip() for line in listed.stdout.splitlines() if line.strip()} - LOCAL_RULES
     assert rules and rules == set(groups), f"not grouped: {rules - set(groups)}; unknown: {set(groups) - rules}"
-    assert set(groups.values()) == {"drive", "study"}
+    assert set(groups.values()) == {"drive", "study", "report", "summary"}
     components = dict(item.split("=") for item in profile["group-components"])
-    assert components["drive"] == "1" and int(components["study"]) >= 10_000
+    assert components["drive"] == components["report"] == "1"
+    assert int(components["study"]) >= 10_000 and int(components["summary"]) >= 10_000
     assert profile["executor"] == "slurm"
     assert {"slurm_account", "slurm_partition"} <= set(profile["default-resources"])

@@ -9,12 +9,16 @@ default-resources:
   slurm_partition: "FILL-IN-YOUR-PARTITION"
   mem_mb: 1000
   runtime: 10
-# One submission per drive: every per-drive stage joins the group `drive`; a drive's jobs form one
-# connected part of the job graph, so Snakemake submits each drive as one group job (the stages still
-# run as their own rules inside it, with their own logs and benchmarks). The study-level work (the
-# joint fits per robot/surface, each drive's leave-one-out prediction from its peers, the summary)
-# needs every drive and is one more submission, group `study`. Raise drive's group-components to pack
-# several drives per submission.
+# Four kinds of submission, in the order the job graph needs them:
+# - `drive`: a drive's measurement, slip and paper-model fit (one group job per drive; the stages still
+#   run as their own rules inside it, with their own logs and benchmarks);
+# - `study`: the joint fits per robot/surface and each drive's leave-one-out prediction from its peers
+#   (needs every drive's `drive` job), one submission;
+# - `report`: a drive's figures, page and recording (they show the prediction, so they follow `study`),
+#   one group job per drive;
+# - `summary`: the study page over every drive's report, one submission.
+# A group must not depend on itself through another group, which is why the reports are not in
+# `drive`. Raise the group-components of `drive` or `report` to pack several drives per submission.
 groups:
   - track=drive
   - measured=drive
@@ -28,12 +32,14 @@ groups:
   - simulate=drive
   - compare=drive
   - validate=drive
-  - plots=drive
-  - drive_report=drive
-  - recording=drive
   - surfaces=study
   - predict=study
-  - study=study
+  - plots=report
+  - drive_report=report
+  - recording=report
+  - study=summary
 group-components:
   - drive=1
   - study=100000
+  - report=1
+  - summary=100000
