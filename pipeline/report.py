@@ -19,14 +19,13 @@ from pipeline.cli import run_stage, stage_parser
 from pipeline.errors import PipelineError
 from pipeline.io import atomic_path, read_json_object, read_yaml_object
 from pipeline.plots import FIGURES
+from pipeline.report_tables import (cell_html, esc as _esc, flatten, folded, format_pm, format_value,  # noqa: F401
+                                    html_table, is_num as _is_num, is_records as _is_records, key_html,
+                                    key_value_table, label_of, records_table, unit_of)
 
 PHASES = ("rest", "accelerate", "cruise", "brake")
 PHASE_METRICS = ("duration_s", "mean_slip_ratio", "displacement_difference_m")
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-
-# unit of a key, from the suffix of its name (SPEC: units in the names)
-UNIT_SUFFIXES = (("_pct", "%"), ("_Nm", "N·m"), ("_mps2", "m/s²"), ("_mps", "m/s"), ("_rads", "rad/s"),
-                 ("_rad", "rad"), ("_px", "px"), ("_m", "m"), ("_s", "s"), ("_N", "N"))
 
 # headline numbers: (file key, key, label, paper value or None)
 HEADLINES = (
@@ -39,150 +38,139 @@ HEADLINES = (
     ("comparison", "position_rmse_m", "goodness of fit: simulated vs tracked position RMSE", None),
 )
 
+#: the issue's goals for a prediction (% of the drive's distance); the final error counts on turning drives
+GOAL_PATH_RMSE_PCT = 1.0
+GOAL_FINAL_ERROR_PCT = 2.0
+#: a drive turns when fit.json's course change exceeds this (the fit's default ``turn_min_rad``)
+TURN_MIN_RAD = 0.1
+
 # prediction.json columns shown per model: (key, header)
-PREDICTION_COLUMNS = (("path_rmse_m", "path RMSE [m]"), ("path_rmse_pct", "path RMSE [% of distance]"),
-                      ("final_position_error_m", "final position error [m]"),
+PREDICTION_COLUMNS = (("path_rmse_pct", "path RMSE [% of distance]"), ("path_rmse_m", "path RMSE [m]"),
                       ("final_position_error_pct", "final position error [% of distance]"),
+                      ("final_position_error_m", "final position error [m]"),
                       ("distance_error_pct", "distance error [%]"), ("speed_rmse_mps", "speed RMSE [m/s]"))
 
+# the figures of the page in groups: (anchor, title, note, figure names); others follow in "More figures"
+FIGURE_GROUPS = (
+    ("fig-slip", "Wheels against the tracked point (paper Figs. 5–9)",
+     "What the wheels report against what the camera or motion capture saw: the slip.",
+     ("fig05_distance", "fig06_velocity", "fig07_velocity_first_phase", "fig08_velocity_last_phase",
+      "fig09_trajectory", "slip_ratio")),
+    ("fig-model", "The paper's model fitted to this drive (paper Figs. 10–12): goodness of fit",
+     "The torque course is fitted to this very drive, so Figs. 11 and 12 show how well the model can "
+     "follow it (a goodness of fit), not how well it predicts; the prediction below does that.",
+     ("fig10_torque", "fig11_velocity_sim", "fig12_distance_sim", "wheel_forces")),
+)
 
-def prediction_table(prediction: dict) -> str:
-    """One row per model of ``prediction.json``: its errors, what it was fitted on, or why it has none."""
-    rows = []
+
+def turns(fit: dict) -> bool | None:
+    """Whether the drive turns (fit.json ``course_change_rad`` > :data:`TURN_MIN_RAD`), None if unknown."""
+    cc = fit.get("course_change_rad")
+    return None if not _is_num(cc) else bool(cc > TURN_MIN_RAD)
+
+
+def goal_html(value: Any, goal: float, applies: bool = True) -> str:
+    """A cell: the rounded value and whether it meets the goal (``<=``)."""
+    if not _is_num(value):
+        return _esc(format_value(value))
+    if not applies:
+        return f'{_esc(format_value(value))} <span class="note">(straight: no goal)</span>'
+    met = value <= goal
+    return (f'{_esc(format_value(value))} <span class="{"ok" if met else "bad"}">'
+            f'{"met" if met else "missed"}</span>')
+
+
+def fitted_on_html(names: Sequence[str], in_sample: bool) -> str:
+    """``fitted_on`` shortened: the count, the drive ids folded (complete) and on hover."""
+    names = [str(n) for n in names or []]
+    if not names:
+        return "—"
+    tag = ' <span class="warn">in sample</span>' if in_sample else ""
+    if len(names) == 1:
+        return f"{_esc(names[0])}{tag}"
+    return (f'<details><summary title="{_esc(", ".join(names))}">{len(names)} drives</summary>'
+            f'{_esc(", ".join(names))}</details>{tag}')
+
+
+def prediction_table(prediction: dict, *, drive_turns: bool | None = None) -> str:
+    """One row per model of ``prediction.json``: its errors against the goals, what it was fitted on,
+    or why it has none; the fitted parameters folded."""
+    head = ["model", *[h for _, h in PREDICTION_COLUMNS], "fitted on", "parameters"]
+    out = ['<table class="pred">', "<tr>" + "".join(f"<th>{_esc(h)}</th>" for h in head) + "</tr>"]
     for name, e in prediction.items():
         if not isinstance(e, dict):
             continue
-        fitted = ", ".join(map(str, e.get("fitted_on") or [])) + (" (in sample)" if e.get("in_sample") else "")
-        rows.append([name, *[e.get(k) for k, _ in PREDICTION_COLUMNS], fitted,
-                     "" if e.get("ok") else e.get("message", "")])
-    return html_table(["model", *[h for _, h in PREDICTION_COLUMNS], "fitted on", "not available because"], rows)
+        if not e.get("ok", True):
+            out.append(f"<tr><td><b>{_esc(name)}</b></td><td colspan=\"{len(head) - 1}\" class=\"note\">"
+                       f"not available: {_esc(e.get('message', ''))}</td></tr>")
+            continue
+        cells = []
+        for key, _ in PREDICTION_COLUMNS:
+            v = e.get(key)
+            if key == "path_rmse_pct":
+                text = goal_html(v, GOAL_PATH_RMSE_PCT)
+            elif key == "final_position_error_pct":
+                text = goal_html(v, GOAL_FINAL_ERROR_PCT, applies=drive_turns is not False)
+            else:
+                text = _esc(format_value(v))
+            cells.append(f'<td class="num">{text}</td>' if _is_num(v) else f"<td>{text}</td>")
+        params = e.get("parameters") or {}
+        ptab = ("<details><summary>" + f"{len(params)} values</summary>"
+                + "<br>".join(f"{key_html(k)} = {_esc(format_value(v))}"
+                              + (f" {_esc(unit_of(k))}" if unit_of(k) else "") for k, v in params.items())
+                + "</details>") if params else "—"
+        out.append(f"<tr><td><b>{_esc(name)}</b></td>{''.join(cells)}"
+                   f"<td>{fitted_on_html(e.get('fitted_on') or [], bool(e.get('in_sample')))}</td>"
+                   f"<td>{ptab}</td></tr>")
+    out.append("</table>")
+    return "\n".join(out)
 
 CSS = """
 body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 0; color: #1d1d1f;
-       background: #f6f7f9; line-height: 1.45; }
+       background: #f6f7f9; line-height: 1.45; font-size: 15px; }
 header { background: #24313f; color: #fff; padding: 18px 32px; }
 header h1 { margin: 0 0 4px 0; font-size: 1.6em; }
 header p { margin: 0; opacity: 0.85; }
 main { max-width: 1100px; margin: 0 auto; padding: 16px 32px 48px 32px; }
 nav { margin: 12px 0 8px 0; font-size: 0.95em; }
-nav a { margin-right: 14px; color: #24518f; }
+nav a { margin-right: 14px; color: #24518f; white-space: nowrap; }
+nav .group { color: #666; margin-right: 6px; }
 section { background: #fff; border: 1px solid #dde1e6; border-radius: 6px; padding: 8px 20px 16px 20px;
           margin: 16px 0; }
 h2 { font-size: 1.25em; border-bottom: 1px solid #e4e7eb; padding-bottom: 4px; }
 h3 { font-size: 1.05em; margin-bottom: 6px; }
-table { border-collapse: collapse; margin: 6px 0 10px 0; font-size: 0.93em; }
-th, td { border: 1px solid #dde1e6; padding: 4px 10px; text-align: left; vertical-align: top; }
-th { background: #eef1f4; }
-td.num { text-align: right; font-variant-numeric: tabular-nums; font-family: ui-monospace, monospace; }
+table { border-collapse: collapse; margin: 6px 0 10px 0; font-size: 0.92em; max-width: 100%; }
+th, td { border: 1px solid #dde1e6; padding: 4px 8px; text-align: left; vertical-align: top;
+         overflow-wrap: break-word; }
+th { background: #eef1f4; font-weight: 600; }
+td.num { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
+table.kv { width: 100%; }
+table.kv td:nth-child(1) { width: 30%; }
+table.kv td:nth-child(2) { width: 26%; color: #555; font-size: 0.92em; }
+table.kv td:nth-child(4), table.kv th:nth-child(4) { width: 3.5em; white-space: nowrap; }
+table.pred { width: 100%; }
+table.checks { width: 100%; }
+table.checks td:nth-child(-n+3) { white-space: nowrap; }
+table.pred td:first-child { white-space: nowrap; }
+code { font-family: ui-monospace, "SFMono-Regular", Menlo, monospace; font-size: 0.92em; }
+code.key { overflow-wrap: anywhere; }
+details > summary { cursor: pointer; color: #24518f; }
+details .list { font-family: ui-monospace, monospace; font-size: 0.88em; max-width: 60em; white-space: normal; }
+section > details { margin: 8px 0; }
 .cards { display: flex; flex-wrap: wrap; gap: 12px; margin: 8px 0; }
 .card { flex: 1 1 180px; border: 1px solid #dde1e6; border-radius: 6px; padding: 10px 14px; background: #fafbfc; }
-.card .value { font-size: 1.5em; font-weight: 600; font-variant-numeric: tabular-nums; }
+.card .value { font-size: 1.45em; font-weight: 600; font-variant-numeric: tabular-nums; }
 .card .label { font-size: 0.88em; color: #555; }
 .card .ref { font-size: 0.8em; color: #888; }
-figure { margin: 14px 0 22px 0; }
-figure img { max-width: 100%; height: auto; border: 1px solid #e4e7eb; }
-figcaption { font-size: 0.9em; color: #444; margin-top: 4px; }
-.note { color: #666; font-size: 0.9em; }
+.facts { font-size: 0.95em; color: #333; }
+figure { margin: 14px 0 26px 0; }
+figure img { display: block; width: 960px; max-width: 100%; height: auto; border: 1px solid #e4e7eb; }
+figcaption { font-size: 0.92em; color: #333; margin-top: 4px; max-width: 960px; }
+.note { color: #666; font-size: 0.92em; }
+.ok { color: #1b7f3b; font-weight: 600; }
 .bad { color: #b00020; font-weight: 600; }
 .warn { color: #9a5b00; font-weight: 600; }
 """
-
-
-# ----------------------------------------------------------------------------- formatting
-
-def unit_of(key: str) -> str:
-    """The unit of a key from its suffix (``velocity_rmse_mps`` -> ``m/s``), or ``''``."""
-    for suffix, unit in UNIT_SUFFIXES:
-        if key.endswith(suffix):
-            return unit
-    return ""
-
-
-def format_value(value: Any) -> str:
-    """A cell's text: floats to 4 significant digits (thousands kept), lists compactly, None as —."""
-    if value is None:
-        return "—"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            return str(value)
-        if value == 0 or abs(value) < 1.0:
-            return f"{value:.4g}"
-        digits = max(4, int(math.log10(abs(value))) + 3)  # keep two decimals of large numbers (times)
-        return f"{value:.{digits}g}"
-    if isinstance(value, (list, tuple, dict)):
-        text = json.dumps(value, separators=(", ", ": "), default=str)
-        return text if len(text) <= 160 else text[:157] + "…"
-    return str(value)
-
-
-def flatten(data: Any, prefix: str = "") -> list[tuple[str, Any]]:
-    """Nested dicts as ``(dotted.key, value)`` rows; lists stay values."""
-    rows: list[tuple[str, Any]] = []
-    if isinstance(data, dict):
-        for k, v in data.items():
-            key = f"{prefix}.{k}" if prefix else str(k)
-            if isinstance(v, dict) and v:
-                rows += flatten(v, key)
-            else:
-                rows.append((key, v))
-    else:
-        rows.append((prefix, data))
-    return rows
-
-
-def _esc(text: Any) -> str:
-    return html.escape(str(text), quote=True)
-
-
-def _is_num(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-def html_table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
-    """An HTML table; numeric cells right-aligned."""
-    out = ["<table>", "<tr>" + "".join(f"<th>{_esc(h)}</th>" for h in header) + "</tr>"]
-    for row in rows:
-        cells = []
-        for v in row:
-            cls = ' class="num"' if _is_num(v) else ""
-            cells.append(f"<td{cls}>{_esc(format_value(v))}</td>")
-        out.append("<tr>" + "".join(cells) + "</tr>")
-    out.append("</table>")
-    return "\n".join(out)
-
-
-def _is_records(value: Any) -> bool:
-    return isinstance(value, list) and bool(value) and all(isinstance(v, dict) for v in value)
-
-
-def records_table(records: list[dict]) -> str:
-    """A list of JSON objects (``phase_intervals``) as a table, one column per key."""
-    cols: list[str] = []
-    for r in records:
-        cols += [k for k in r if k not in cols]
-    header = [f"{c} [{unit_of(c)}]" if unit_of(c) else c for c in cols]
-    return html_table(header, [[r.get(c) for c in cols] for r in records])
-
-
-def key_value_table(data: dict, *, skip: Iterable[str] = ()) -> str:
-    """A ``key | value | unit`` table of a (flattened) JSON object.
-
-    Values that are lists of objects (e.g. ``phase_intervals``) follow as tables of their own.
-    """
-    skip = set(skip)
-    rows, extra = [], []
-    for k, v in flatten(data):
-        if k.split(".")[0] in skip:
-            continue
-        if _is_records(v):
-            extra.append(f"<h3>{_esc(k)}</h3>\n" + records_table(v))
-        else:
-            rows.append((k, v, unit_of(k)))
-    return html_table(("key", "value", "unit"), rows) + "\n".join(extra)
 
 
 # ----------------------------------------------------------------------------- content
@@ -221,25 +209,44 @@ def phase_table(slip: dict) -> str:
         return '<p class="note">slip.json has no per-phase figures.</p>'
     metrics = list(PHASE_METRICS) + sorted({k for r in rows for k in r if k != "phase"} - set(PHASE_METRICS))
     header = ["phase"] + [f"{m} [{unit_of(m)}]" if unit_of(m) else m for m in metrics]
-    return html_table(header, [[r["phase"]] + [r.get(m) for m in metrics] for r in rows])
+    return html_table(header, [[r["phase"]] + [r.get(m) for m in metrics] for r in rows],
+                      units=[""] + [unit_of(m) for m in metrics])
 
 
-def knot_table(fit: dict) -> str:
-    """The fitted torque at its knots: time, left and right torque with standard errors."""
+def knot_table(fit: dict, t0: float | None = None) -> str:
+    """The fitted torque at its knots: time (log clock and from the start of motion), whether the
+    knot is fitted, left and right torque with standard errors."""
     knots = fit.get("knots_t_s") or []
-    cols = [("torque_left_Nm", "left [N·m]"), ("torque_left_stderr_Nm", "left std. error [N·m]"),
-            ("torque_right_Nm", "right [N·m]"), ("torque_right_stderr_Nm", "right std. error [N·m]")]
+    cols = [("knot_fitted", "fitted"), ("torque_left_Nm", "left [N·m]"),
+            ("torque_left_stderr_Nm", "left std. error [N·m]"), ("torque_right_Nm", "right [N·m]"),
+            ("torque_right_stderr_Nm", "right std. error [N·m]")]
+    cols = [c for c in cols if c[0] != "knot_fitted" or fit.get("knot_fitted")]
     rows = []
     for i, t in enumerate(knots):
-        row = [t]
+        row = [t] + ([t - t0] if t0 is not None and _is_num(t) else [])
         for key, _ in cols:
             vals = fit.get(key) or []
             row.append(vals[i] if i < len(vals) else None)
         rows.append(row)
-    return html_table(["knot t [s]"] + [c[1] for c in cols], rows)
+    head = ["knot t [s]"] + (["from start of motion [s]"] if t0 is not None else []) + [c[1] for c in cols]
+    units = ["s"] + (["s"] if t0 is not None else []) + [unit_of(c[0]) for c in cols]
+    return html_table(head, rows, units=units)
 
 
-def headline_cards(files: dict[str, dict]) -> str:
+def card_number(value: Any) -> str:
+    """A headline number: 3 significant digits (the tables below hold 4)."""
+    return f"{value:.3g}" if isinstance(value, float) and math.isfinite(value) else format_value(value)
+
+
+def _card(value_text: str, label: str, key: str | None = None, ref: str | None = None) -> str:
+    return (f'<div class="card"><div class="value">{_esc(value_text)}</div>'
+            f'<div class="label">{_esc(label)}' + (f" {key_html(key)}" if key else "") + "</div>"
+            + (f'<div class="ref">{_esc(ref)}</div>' if ref else "") + "</div>")
+
+
+def headline_cards(files: dict[str, dict], prediction: dict | None = None) -> str:
+    """The headline numbers as cards, each with its key; values with their uncertainty (2 significant
+    digits) where the file has one; the prediction's path RMSE of every model that has one."""
     out = ['<div class="cards">']
     for source, key, label, ref in HEADLINES:
         value = files.get(source, {}).get(key)
@@ -247,13 +254,64 @@ def headline_cards(files: dict[str, dict]) -> str:
             continue
         unit = unit_of(key)
         unc = ((files.get(source, {}).get("uncertainty") or {}).get(key) or {}).get("total")
-        text = format_value(value) + (f" ± {format_value(unc)}" if unc is not None else "") \
+        text = (format_pm(value, unc) if _is_num(value) and _is_num(unc) else card_number(value)) \
             + (f" {unit}" if unit else "")
-        out.append(f'<div class="card"><div class="value">{_esc(text)}</div>'
-                   f'<div class="label">{_esc(label)} <code>{_esc(key)}</code></div>'
-                   + (f'<div class="ref">{_esc(ref)}</div>' if ref else "") + "</div>")
+        out.append(_card(text, label, key, ref))
+    models = {m: e for m, e in (prediction or {}).items()
+              if isinstance(e, dict) and e.get("ok") and _is_num(e.get("path_rmse_pct"))}
+    if models:
+        text = " · ".join(f"{m} {card_number(e['path_rmse_pct'])}" for m, e in models.items())
+        in_sample = any(e.get("in_sample") for e in models.values())
+        out.append(_card(text + " %", "prediction from the wheel log alone: path RMSE, % of distance",
+                         "path_rmse_pct", ("in sample: fitted on this drive too (no other drive of its "
+                                           "surface), not a validation" if in_sample else
+                                           f"validation on a drive not fitted; goal ≤ {GOAL_PATH_RMSE_PCT:g} %")))
     out.append("</div>")
     return "\n".join(out)
+
+
+def facts_line(meta: dict, slip: dict, sync: dict, trajectory: dict | None, fit: dict) -> str:
+    """One line of what the drive is: robot, surface, duration, distance, turn, clock offset."""
+    parts = []
+    for key in ("robot", "surface"):
+        if meta.get(key):
+            parts.append(f"{key} <b>{_esc(meta[key])}</b>")
+    traj = trajectory or {}
+    if _is_num(traj.get("duration_s")):
+        parts.append(f"{_esc(format_value(traj['duration_s']))} s tracked")
+    dist = traj.get("path_length_m", slip.get("s_track_m"))
+    if _is_num(dist):
+        parts.append(f"{_esc(format_value(dist))} m driven")
+    if _is_num(fit.get("course_change_rad")):
+        cc = float(fit["course_change_rad"])
+        parts.append(f"course change {math.degrees(cc):.0f}° ({'turning' if turns(fit) else 'straight'})")
+    if _is_num(sync.get("offset_s")):
+        unc = sync.get("uncertainty_s")
+        offset = format_pm(sync["offset_s"], unc) if _is_num(unc) else format_value(sync["offset_s"])
+        parts.append(f"clock offset {_esc(offset)} s" + (f" ({_esc(sync['method'])})" if sync.get("method") else ""))
+    return f'<p class="facts">{" · ".join(parts)}</p>' if parts else ""
+
+
+def figure_html(name: str, png: bytes, caption: str) -> str:
+    return (f'<figure id="{_esc(name)}"><img src="{png_data_uri(png)}" alt="{_esc(caption)}">'
+            f"<figcaption><b>{_esc(name)}</b>: {_esc(caption)}</figcaption></figure>")
+
+
+def figure_sections(figures: dict[str, bytes], captions: dict[str, str]) -> list[tuple[str, str, str]]:
+    """The figure sections of :data:`FIGURE_GROUPS` (figures the drive has), then the rest but the
+    prediction figure (it goes with the prediction table) under "More figures"."""
+    out, used = [], {"prediction"}
+    for anchor, title, note, names in FIGURE_GROUPS:
+        have = [n for n in names if n in figures]
+        used |= set(names)
+        if have:
+            out.append((anchor, title, f'<p class="note">{_esc(note)}</p>'
+                        + "\n".join(figure_html(n, figures[n], captions.get(n, n)) for n in have)))
+    rest = [n for n in figures if n not in used]
+    if rest:
+        out.append(("fig-more", "More figures",
+                    "\n".join(figure_html(n, figures[n], captions.get(n, n)) for n in rest)))
+    return out
 
 
 SEVERITY_STYLE = {"error": "bad", "warning": "warn", "info": "note"}
@@ -274,11 +332,11 @@ def checks_section(checks: Sequence[Check]) -> str:
                 'results (docs/formats.md lists the checks).</p>')
     counts = count_by_severity(checks)
     lead = ", ".join(f"{n} {s}{'s' if n != 1 else ''}" for s, n in counts.items() if n)
-    rows = ["<table>", "<tr><th>severity</th><th>check</th><th>stage</th><th>what was seen</th>"
+    rows = ['<table class="checks">', "<tr><th>severity</th><th>check</th><th>stage</th><th>what was seen</th>"
             "<th>fix</th></tr>"]
     for c in sort_checks(checks):
         rows.append(f'<tr><td class="{SEVERITY_STYLE.get(c.severity, "")}">{_esc(c.severity)}</td>'
-                    f"<td><code>{_esc(c.name)}</code></td><td>{_esc(c.stage)}</td>"
+                    f"<td>{key_html(c.name)}</td><td>{_esc(c.stage)}</td>"
                     f"<td>{_esc(c.message)}</td><td>{_esc(c.hint)}</td></tr>")
     rows.append("</table>")
     worst_text = ("Fix the set-up before reading the numbers below." if counts["error"]
@@ -317,83 +375,118 @@ def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit:
     prediction : dict, optional
         prediction.json.
 
-    The page starts with every stage's ``checks`` (worst first).
+    The page shows the headline numbers, every stage's ``checks`` (worst first), the figures with
+    the prediction, then the tables of every file (long lists and tables folded, complete).
     """
     captions = FIGURES if captions is None else captions
-    sections: list[tuple[str, str, str]] = []  # (anchor, title, body)
     stage_files = {"track": track, "sync": sync, "trajectory": trajectory, "slip": slip,
                    "fit": fit, "comparison": comparison}
     checks = [c for data in stage_files.values() if data for c in read_checks(data)]
-    sections.append(("checks", "Checks", checks_section(checks)))
-
-    sections.append(("summary", "Headline numbers",
-                     headline_cards({"slip": slip, "fit": fit, "comparison": comparison or {}})
-                     + ('<p class="note">The fit did <span class="bad">not converge</span>.</p>'
-                        if fit.get("converged") is False else "")))
-    sections.append(("metadata", "Drive metadata (drive.yaml)", key_value_table(meta)))
-    if track is not None:
-        sections.append(("track", "Marker track and calibration (track.json)",
-                         key_value_table(track, skip={"checks"})))
-    sections.append(("sync", "Clock synchronisation (sync.json)",
-                     '<p class="note">t_log = t_video + offset_s (t_video: the video\'s or the '
-                     'motion capture\'s clock)</p>'
-                     + key_value_table(sync, skip={"checks"})))
-    if trajectory is not None:
-        sections.append(("trajectory", "Tracked motion (trajectory.json)",
-                         key_value_table(trajectory, skip={"checks"})))
-    phase_keys = {"phases", "per_phase", "checks", "phase_intervals", *PHASES}
     t0 = motion_start(slip)
+    model_applies = fit.get("applies", True) is not False
+
+    # 1. what a reader wants first: the headline numbers, the checks, the figures, the prediction
+    summary: list[tuple[str, str, str]] = [
+        ("summary", "Headline numbers",
+         facts_line(meta, slip, sync, trajectory, fit)
+         + headline_cards({"slip": slip, "fit": fit, "comparison": comparison or {}}, prediction)
+         + ('<p class="note">The fit did <span class="bad">not converge</span>.</p>'
+            if fit.get("converged") is False else "")
+         + (f'<p class="note">The paper\'s model does not apply to this robot: {_esc(fit.get("reason", ""))}</p>'
+            if not model_applies else "")),
+        ("checks", "Checks", checks_section(checks))]
+    figure_secs = figure_sections(figures, captions)
+    if prediction is not None:
+        in_sample = any(isinstance(e, dict) and e.get("in_sample") for e in prediction.values())
+        note = ("A validation on a drive not fitted: every model is fitted on the <b>other</b> drives of this "
+                "robot/surface, then run from this drive's wheel log and initial pose alone and compared "
+                "with its tracked motion. Goals: path RMSE ≤ "
+                f"{GOAL_PATH_RMSE_PCT:g} % of the distance, final position error ≤ {GOAL_FINAL_ERROR_PCT:g} % "
+                "on turning drives.")
+        if in_sample:
+            note += (' <span class="warn">In sample:</span> this surface has no other drive, so the models '
+                     "marked <i>in sample</i> were fitted on this drive itself: for them this is a goodness of "
+                     "fit, not a validation.")
+        body = f"<p>{note}</p>" + (figure_html("prediction", figures["prediction"],
+                                                captions.get("prediction", "prediction"))
+                                    if "prediction" in figures else "")
+        body += "<h3>Errors per model (prediction.json)</h3>" + prediction_table(prediction, drive_turns=turns(fit))
+        title = ("Prediction of this drive from the other drives: a validation" if not in_sample else
+                 "Prediction of this drive from its wheel log (in sample: no other drive of its surface)")
+        figure_secs.append(("prediction", title, body))
+    elif "prediction" in figures:
+        figure_secs.append(("prediction", "Prediction", figure_html("prediction", figures["prediction"],
+                                                                     captions.get("prediction", "prediction"))))
+
+    # 2. the tables of every file, folded where long
+    tables: list[tuple[str, str, str]] = []
+    phase_keys = {"phases", "per_phase", "checks", "phase_intervals", *PHASES}
     intervals = [dict(iv, **{"t_start_from_motion_s": iv["t_start_s"] - t0,
                              "t_end_from_motion_s": iv["t_end_s"] - t0})
                  for iv in slip.get("phase_intervals") or [] if t0 is not None]
-    sections.append(("slip", "Slip (slip.json)",
-                     key_value_table(slip, skip=phase_keys) + "<h3>Per phase</h3>" + phase_table(slip)
-                     + (f"<h3>phase_intervals</h3><p class=\"note\">Start of motion (the first phase "
-                        f"that is not rest) at t_s = {_esc(format_value(t0))} s on the log clock; the "
-                        f"*_from_motion_s columns count from there.</p>" + records_table(intervals)
-                        if intervals else "")))
+    tables.append(("slip", "Slip (slip.json)",
+                   key_value_table(slip, skip=phase_keys) + "<h3>Per phase</h3>" + phase_table(slip)
+                   + (f"<h3>{key_html('phase_intervals')}: phases in time order</h3><p class=\"note\">Start of "
+                      f"motion (the first phase that is not rest) at t_s = {_esc(format_value(t0, 's'))} s on the log "
+                      f"clock; the *_from_motion_s columns count from there.</p>"
+                      + folded(f"{len(intervals)} phase intervals", records_table(intervals),
+                               open_=len(intervals) <= 6) if intervals else "")))
     list_keys = {"checks", "knots_t_s", "torque_left_Nm", "torque_right_Nm", "torque_left_stderr_Nm",
-                 "torque_right_stderr_Nm"}
-    if fit.get("applies", True) is False:
-        sections.append(("fit", "The paper's model does not apply (fit.json)",
-                         f'<p class="note">{_esc(fit.get("reason", ""))}</p>'
-                         + key_value_table(fit, skip=["reason"])))
+                 "torque_right_stderr_Nm", "knot_fitted"}
+    if not model_applies:
+        tables.append(("fit", "The paper's model does not apply (fit.json)",
+                       f'<p class="note">{_esc(fit.get("reason", ""))}</p>'
+                       + key_value_table(fit, skip=["reason"])))
     else:
-        sections.append(("fit", "Fitted effective drive torque (fit.json)",
-                         key_value_table(fit, skip=list_keys) + "<h3>Torque at the knots</h3>"
-                         + knot_table(fit)))
+        n_knots = len(fit.get("knots_t_s") or [])
+        tables.append(("fit", "Fitted effective drive torque (fit.json)",
+                       key_value_table(fit, skip=list_keys)
+                       + (f"<h3>Torque at the knots ({key_html('knots_t_s')}, {key_html('torque_left_Nm')}, "
+                          f"…)</h3>" + folded(f"{n_knots} knots: time, fitted, left and right torque with "
+                                              "standard errors", knot_table(fit, t0)) if n_knots else "")))
     if comparison is not None:
-        sections.append(("comparison", "Goodness of fit: the paper's model fitted to this drive, simulated "
-                         "against its own tracked motion (comparison.json)",
-                         '<p class="note">A goodness of fit, not a validation: the torque course was fitted to '
-                         "this drive. The prediction below is made without it.</p>"
-                         + key_value_table(comparison, skip={"checks"})))
-    if prediction is not None:
-        sections.append(("prediction", "Prediction from the other drives of the surface (prediction.json)",
-                         '<p class="note">Each model fitted on the other drives of this robot/surface, then '
-                         "run from this drive's wheel log and initial pose alone.</p>"
-                         + prediction_table(prediction)))
+        tables.append(("comparison", "Goodness of fit: the paper's model fitted to this drive, simulated "
+                       "against its own tracked motion (comparison.json)",
+                       '<p class="note">A goodness of fit, not a validation: the torque course was fitted to '
+                       "this drive. The prediction above is made without it.</p>"
+                       + key_value_table(comparison, skip={"checks"})))
+    tables.append(("sync", "Clock synchronisation (sync.json)",
+                   '<p class="note">t_log = t_video + offset_s (t_video: the video\'s or the '
+                   'motion capture\'s clock)</p>' + key_value_table(sync, skip={"checks"})))
+    if trajectory is not None:
+        tables.append(("trajectory", "Tracked motion (trajectory.json)",
+                       key_value_table(trajectory, skip={"checks"})))
+    if track is not None:
+        tables.append(("track", "Marker track and calibration (track.json)",
+                       key_value_table(track, skip={"checks"})))
     if validation is not None:
-        sections.append(("validation", "Accuracy against the synthetic truth (validation.json)",
-                         key_value_table(validation)))
+        tables.append(("validation", "Accuracy against the synthetic truth (validation.json)",
+                       key_value_table(validation)))
     if kinematic is not None:
-        sections.append(("kinematic", "Kinematic calibration and wheel odometry (kinematic.json)",
-                         '<p class="note">Effective wheel radius and yaw lever (mecanum: l + w) '
-                         'fitted against the measured motion; odometry over the whole drive from '
-                         'the measured start pose, with the nominal and the fitted values.</p>'
-                         + key_value_table(kinematic)))
+        tables.append(("kinematic", "Kinematic calibration and wheel odometry (kinematic.json)",
+                       '<p class="note">Effective wheel radius and yaw lever (mecanum: l + w) '
+                       'fitted against the measured motion; odometry over the whole drive from '
+                       'the measured start pose, with the nominal and the fitted values.</p>'
+                       + key_value_table(kinematic)))
     if tracker_comparison is not None:
-        sections.append(("tracker", "Pipeline track vs the Tracker export (tracker_comparison.json)",
-                         key_value_table(tracker_comparison)))
-    figs = []
-    for name, png in figures.items():
-        cap = captions.get(name, name)
-        figs.append(f'<figure id="{_esc(name)}"><img src="{png_data_uri(png)}" alt="{_esc(cap)}">'
-                    f"<figcaption><b>{_esc(name)}</b>: {_esc(cap)}</figcaption></figure>")
-    sections.append(("figures", "Figures", "\n".join(figs)))
+        tables.append(("tracker", "Pipeline track vs the Tracker export (tracker_comparison.json)",
+                       key_value_table(tracker_comparison)))
+    tables.append(("metadata", "Drive metadata (drive.yaml)", key_value_table(meta)))
 
-    nav = " ".join(f'<a href="#{a}">{_esc(t.split(" (")[0])}</a>' for a, t, _ in sections)
-    body = "\n".join(f'<section id="{a}"><h2>{_esc(t)}</h2>\n{b}\n</section>' for a, t, b in sections)
+    def short(title: str) -> str:
+        return title.split(" (")[0].split(":")[0]
+
+    nav = ('<span class="group">Results:</span>'
+           + " ".join(f'<a href="#{a}">{_esc(short(t))}</a>' for a, t, _ in summary + figure_secs)
+           + '<br><span class="group">Tables:</span>'
+           + " ".join(f'<a href="#{a}">{_esc(t.split("(")[-1].rstrip(")") if "(" in t else short(t))}</a>'
+                      for a, t, _ in tables))
+    body = "\n".join(f'<section id="{a}"><h2>{_esc(t)}</h2>\n{b}\n</section>'
+                     for a, t, b in summary + figure_secs)
+    body += ('\n<h2 id="tables">Tables: every number of the drive\'s files</h2>'
+             '<p class="note">Each quantity with its key as spelled in the file. Long lists and tables are '
+             "folded: click to open them.</p>\n"
+             + "\n".join(f'<section id="{a}"><h2>{_esc(t)}</h2>\n{b}\n</section>' for a, t, b in tables))
     desc = meta.get("description", "")
     robot = meta.get("robot", "")
     return (f'<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from pipeline import report
+from pipeline import report, report_tables
 from pipeline.plots import FIGURES
 from test_report_inputs import ROBOT, write_drive_results
 
@@ -109,13 +109,14 @@ def test_report_shows_the_numbers_of_every_table(drive, tmp_path):
     sync = json.loads(Path(drive["sync"]).read_text())
     for value in (slip["displacement_difference_pct"], slip["velocity_difference_pct"],
                   fit["mean_torque_Nm"], fit["residual_rms_mps"], comparison["position_rmse_m"],
-                  comparison["velocity_rel_diff_pct"], sync["offset_s"]):
+                  comparison["velocity_rel_diff_pct"]):
         assert report.format_value(value) in page, value
+    assert report.format_value(sync["offset_s"], "s") in page        # seconds to the millisecond
     for phase, vals in slip["phases"].items():
         assert f"<td>{phase}</td>" in page
         assert report.format_value(vals["mean_slip_ratio"]) in page
     for t, torque in zip(fit["knots_t_s"], fit["torque_left_Nm"]):
-        assert report.format_value(t) in page and report.format_value(torque) in page
+        assert report.format_value(t, "s") in page and report.format_value(torque) in page
     assert "track_rmse_px" in page and report.format_value(0.31) in page          # validation
     assert "n_common_frames" in page and "123" in page                             # tracker comparison
     assert "synthetic straight run synth_a" in page                                # drive.yaml
@@ -168,6 +169,12 @@ def test_units_and_number_format():
     assert report.unit_of("offset_s") == "s" and report.unit_of("method") == ""
     assert report.format_value(6.5812) == "6.581"
     assert report.format_value(101.25) == "101.25"
+    assert report.format_value(3305.5778624150444) == "3305.58"     # two decimals from 100 up
+    assert report.format_value(3305.5778624150444, "s") == "3305.578"   # times in s: to the ms
+    assert report.format_value(1.7e9 + 0.1234, "s") == "1700000000.123"  # a ROS bag's clock
+    assert report.format_value(1234567.891) == "1.23457e+06"        # never more than 6 digits
+    assert report.format_value([0.123456789, True]) == "[0.1235, yes]"
+    assert report_tables.format_pm(-15.958265, 2.402486) == "-16.0 ± 2.4"
     assert report.format_value(None) == "—" and report.format_value(True) == "yes"
 
 
@@ -193,13 +200,127 @@ def test_checks_come_first_worst_first_and_slip_figures_carry_their_uncertainty(
                                                         "8 of 146 triples", "swap points 1 and 2")])}
     page = report.build_report_html(drive_id="d1", meta={"robot": "r"}, sync={}, slip=slip, fit={},
                                     comparison={}, figures={}, track=track)
-    sections = re.findall(r'<section id="([a-z]+)"', page)
-    assert sections[0] == "checks"
-    checks = page[page.index('<section id="checks"'):page.index("</section>")]
+    sections = re.findall(r'<section id="([a-z-]+)"', page)
+    assert sections[:2] == ["summary", "checks"]
+    start = page.index('<section id="checks"')
+    checks = page[start:page.index("</section>", start)]
     assert "1 error, 1 warning" in checks and "Fix the set-up" in checks
     assert checks.index("calibration_point_order") < checks.index("cruise_slip_constant")
-    assert "6.45 ± 0.087 %" in page
+    assert "6.450 ± 0.087 %" in page      # the uncertainty to 2 significant digits, the value to its decimals
     assert "t_start_from_motion_s" in page and "1000.8" in page
     empty = report.build_report_html(drive_id="d1", meta={}, sync={}, slip={}, fit={}, comparison={},
                                      figures={})
     assert "No check found anything doubtful" in empty
+
+
+class _Cells(HTMLParser):
+    """The text of every table cell (nested elements included)."""
+
+    def __init__(self):
+        super().__init__()
+        self.cells: list[str] = []
+        self._depth = 0
+
+    def handle_starttag(self, tag, attrs):
+        if tag in ("td", "th"):
+            self._depth += 1
+            self.cells.append("")
+
+    def handle_endtag(self, tag):
+        if tag in ("td", "th"):
+            self._depth -= 1
+
+    def handle_data(self, data):
+        if self._depth > 0:
+            self.cells[-1] += data
+
+
+NUMBER = re.compile(r"(?<![\w.])-?(\d+\.\d+|\d+)(?:e[+-]?\d+)?")
+
+
+def significant_digits(number: str) -> int:
+    mantissa = re.split("e", number.lstrip("-"), flags=re.I)[0]
+    digits = mantissa.replace(".", "").lstrip("0")
+    return len(digits) if "." in mantissa else len(digits.rstrip("0"))
+
+
+def assert_rounded(page: str, max_digits: int = 6) -> list[str]:
+    """Every number in a table cell has at most ``max_digits`` significant digits (a float
+    written out unrounded, 3305.5778624150444, has 17), but for times to the millisecond (at most
+    3 decimals: a ROS bag's log clock 1700000000.123 s)."""
+    p = _Cells()
+    p.feed(page)
+    assert p.cells, "no table cells"
+    for cell in p.cells:
+        for m in NUMBER.finditer(cell):
+            decimals = len(m.group(1).split(".")[1]) if "." in m.group(1) else 0
+            assert significant_digits(m.group(0)) <= max_digits or decimals <= 3, f"unrounded number {m.group(0)!r} in {cell[:120]!r}"
+    return p.cells
+
+
+def test_significant_digits_counts_the_digits_that_carry():
+    assert significant_digits("3305.5778624150444") == 17
+    assert significant_digits("0.0007183") == 4 and significant_digits("-1.23457e+06") == 6
+    assert significant_digits("42") == 2 and significant_digits("12000") == 2
+
+
+def test_page_order_rounding_and_folded_lists(drive, tmp_path):
+    """Headline numbers, checks, the paper's figures, the prediction, then the tables; every number
+    rounded; long lists and the per-knot table folded but complete."""
+    out = tmp_path / "report.html"
+    assert _run(drive, out).returncode == 0
+    page = out.read_text(encoding="utf-8")
+    order = re.findall(r'<section id="([a-z-]+)"', page)
+    assert order[:2] == ["summary", "checks"]
+    assert order.index("fig-slip") < order.index("fig-model") < order.index("slip") < order.index("fit")
+    assert order.index("fig-model") < order.index("comparison")
+    for name in FIGURES:                    # every figure before the first table of a file
+        assert page.index(f'<figure id="{name}"') < page.index('<section id="slip"'), name
+    assert "goodness of fit" in page.lower()
+    fit = json.loads(Path(drive["fit"]).read_text())
+    assert_rounded(page)
+    # the knot table is folded and holds every knot
+    knots = page[page.index("Torque at the knots"):]
+    knots = knots[:knots.index("</details>")]
+    assert "<details>" in knots and knots.count("<tr>") == len(fit["knots_t_s"]) + 1
+
+
+def test_real_fit_lists_are_folded_complete_and_rounded():
+    """fit.json's long lists (knot times of a 5 s drive on a log clock at 3305 s) in a <details>, every
+    value there, rounded; dotted keys keep their exact spelling beside a human label."""
+    knots = [3305.5778624150444 + 0.1133333 * i for i in range(20)]
+    fit = {"knots_t_s": knots, "torque_left_Nm": [0.80939401362975] * 20, "knot_fitted": [False, True] * 10,
+           "side_difference_knots_t_s": knots[:15], "mean_torque_Nm": 0.04146598040493033}
+    slip = {"displacement_difference_pct": -5.710222292476511,
+            "uncertainty_sources": {"calibration_scale_rel_uncertainty": 0.0032272126128965713}}
+    page = report.build_report_html(drive_id="d1", meta={"robot": "r"}, sync={"offset_s": 3305.1978624150456},
+                                    slip=slip, fit=fit, comparison={}, figures={})
+    assert_rounded(page)
+    assert "3305.5778624150444" not in page and "[false" not in page
+    assert "15 values, 3305.578 … 3307.165" in page               # the list's summary, to the ms
+    side = page[page.index("side_difference_knots_t_s"):]
+    side = side[side.index('<div class="list">'):side.index("</details>")]
+    assert side.count(", ") == 14                                 # all 15 values, folded
+    assert "<code class=\"key\">uncertainty_sources.calibration_scale_rel_uncertainty</code>" in page
+    assert "calibration scale, relative uncertainty" in page
+
+
+def test_prediction_section_is_a_validation_with_the_goals():
+    pred = {"slip": {"ok": True, "in_sample": False, "fitted_on": ["a", "b", "c"], "path_rmse_pct": 0.6576,
+                     "final_position_error_pct": 1.2288, "path_rmse_m": 0.00346, "parameters": {"mu": 2.0}},
+            "odometry": {"ok": True, "in_sample": False, "fitted_on": ["a", "b", "c"], "path_rmse_pct": 18.19,
+                         "final_position_error_pct": 42.28},
+            "paper": {"ok": False, "message": "does not apply: mecanum"}}
+    page = report.build_report_html(drive_id="d1", meta={}, sync={}, slip={}, fit={"course_change_rad": 1.05},
+                                    comparison=None, figures={}, prediction=pred)
+    sec = page[page.index('<section id="prediction"'):]
+    sec = sec[:sec.index("</section>")]
+    assert "validation on a drive not fitted" in sec.lower() and "other" in sec
+    assert "0.6576 <span class=\"ok\">met</span>" in sec and "18.19 <span class=\"bad\">missed</span>" in sec
+    assert "1.229 <span class=\"ok\">met</span>" in sec and "does not apply: mecanum" in sec
+    assert "3 drives" in sec and "a, b, c" in sec
+    straight = report.build_report_html(drive_id="d1", meta={}, sync={}, slip={}, fit={"course_change_rad": 0.02},
+                                        comparison=None, figures={},
+                                        prediction={"slip": dict(pred["slip"], in_sample=True, fitted_on=["d1"])})
+    assert "straight: no goal" in straight and "in sample" in straight.lower()
+    assert "not a validation" in straight
