@@ -69,6 +69,14 @@ def _pose_rhs(t, y, u, p, dy):
 _NO_PARAMS = np.zeros(1)
 
 
+@njit(**_JIT)
+def _integrate_pose(t_out, y0, h_max, p, t_u, U, out):
+    """:func:`pipeline.models.rk4.integrate_inputs` bound to :func:`_pose_rhs`. The rhs is a global
+    here, not an argument: numba's on-disk cache misses on a function-typed argument (every process
+    compiled the loop again, ~4 s a job) and a cold cache could raise ``ReferenceError``."""
+    integrate_inputs(_pose_rhs, t_out, y0, h_max, p, t_u, U, out)
+
+
 def integrate_pose(t_u: np.ndarray, twist: np.ndarray, t_out: np.ndarray, pose0: np.ndarray,
                    h_max: float) -> np.ndarray:
     """Pose ``(X, Y, yaw)`` of the body at ``t_out`` from the twist samples ``(t_u, twist)``.
@@ -88,7 +96,7 @@ def integrate_pose(t_u: np.ndarray, twist: np.ndarray, t_out: np.ndarray, pose0:
     """
     t_out, y0 = check_grid(t_out, pose0, h_max, 3)
     out = np.empty((t_out.size, 3))
-    integrate_inputs(_pose_rhs, t_out, y0, float(h_max), _NO_PARAMS, np.ascontiguousarray(t_u, float),
+    _integrate_pose(t_out, y0, float(h_max), _NO_PARAMS, np.ascontiguousarray(t_u, float),
                      np.ascontiguousarray(twist, float), out)
     return out
 

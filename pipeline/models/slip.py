@@ -37,7 +37,7 @@ from scipy.optimize import least_squares
 from pipeline.errors import PipelineError
 from pipeline.models.base import (DriveData, FitOutcome, Model, Pose, Settings, WheelLog, path_frame,
                                   rotate_about)
-from pipeline.models.rk4 import _JIT, STABILITY_HK, check_grid, integrate_inputs_batch
+from pipeline.models.rk4 import _JIT, STABILITY_HK, check_grid, integrate_inputs
 
 G_MPS2 = 9.80665
 #: fitted parameters, their units, start values (or None: from the robot) and bounds
@@ -96,6 +96,16 @@ def _rhs(t, y, u, p, dy):
     dy[3] = fx * p[_INV_M] + rr * vv
     dy[4] = fy * p[_INV_M] - rr * uu
     dy[5] = mz * p[_INV_IZ]
+
+
+@njit(**_JIT)
+def _integrate_batch(t_out, Y0, h_max, P, t_u, U, out):
+    """:func:`pipeline.models.rk4.integrate_inputs` bound to :func:`_rhs`, for the parameter sets
+    ``P`` (nb, N_P) from the initial states ``Y0`` (nb, 6) into ``out`` (nb, n_out, 6). The rhs is a
+    global here, not an argument: numba's on-disk cache misses on a function-typed argument (every
+    process compiled the loop again, ~5 s a job)."""
+    for b in range(P.shape[0]):
+        integrate_inputs(_rhs, t_out, Y0[b], h_max, P[b], t_u, U, out[b])
 
 
 class Geometry:
@@ -157,15 +167,15 @@ def simulate_batch(P: np.ndarray, point: np.ndarray, wheels: WheelLog, t_s: np.n
     ``point``: (nb, 2) body-frame place of the tracked point per set. Non-finite where a run diverged.
     """
     omega = np.ascontiguousarray(wheels.speed_mps / geometry.r_nominal_m)
-    t_s = np.ascontiguousarray(t_s, float)
     nb = P.shape[0]
+    # the initial state depends on the point only through the body's start
+    Y0 = np.array([_initial_state(start_xy, point[b], yaw0, v0_mps) for b in range(nb)])
+    t_s, _ = check_grid(t_s, Y0[0], h_s, N_STATE)
+    if not np.all(np.isfinite(Y0)):
+        raise PipelineError("initial state must be finite numbers")
     out = np.empty((nb, t_s.size, N_STATE))
-    # the initial state depends on the point only through the body's start: integrate per point
-    for b in range(nb):
-        y0 = _initial_state(start_xy, point[b], yaw0, v0_mps)
-        t_chk, y0 = check_grid(t_s, y0, h_s, N_STATE)
-        integrate_inputs_batch(_rhs, t_chk, y0, float(h_s), P[b:b + 1], np.ascontiguousarray(wheels.t_s, float),
-                               omega, out[b:b + 1])
+    _integrate_batch(t_s, Y0, float(h_s), np.ascontiguousarray(P, float), np.ascontiguousarray(wheels.t_s, float),
+                     omega, out)
     yaw = out[:, :, 2]
     c, s = np.cos(yaw), np.sin(yaw)
     px, py = point[:, 0:1], point[:, 1:2]

@@ -1,0 +1,44 @@
+"""The compiled model kernels load from numba's on-disk cache in a new process (no compile per job)."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# a kinematic and a slip simulation of a short arc, as a predict job runs them
+SCRIPT = """
+import numpy as np
+from pipeline.models import MODELS, Pose, Settings
+from pipeline.models.base import FitOutcome, WheelLog
+robot = dict(wheel_radius_m=0.064, weight_N=61.0, wheelbase_m=0.305, track_m=0.358, body_length_m=0.414,
+             body_width_m=0.438)
+t = np.arange(0.0, 2.0, 0.02)
+v = np.column_stack([0.1 * t, 0.3 * t, 0.1 * t, 0.3 * t])
+wheels = WheelLog(t_s=t, wheel_m=np.cumsum(v, axis=0) * 0.02, speed_mps=v)
+slip = FitOutcome(model="slip", ok=True, values=MODELS["slip"].start(robot))
+kin = FitOutcome(model="kinematic", ok=True, values=dict(effective_radius_m=0.063, icr_expansion=1.5,
+                                                         point_x_m=0.0, point_y_m=0.0))
+for name, out in (("slip", slip), ("kinematic", kin)):
+    p = MODELS[name].simulate(out, wheels, Pose(0.0, 0.0, 0.0), t[5:], robot, Settings())
+    assert np.all(np.isfinite(p[["x_m", "y_m"]].to_numpy()))
+"""
+
+
+@pytest.mark.slow
+def test_second_process_loads_the_kernels_from_the_cache(tmp_path):
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+
+    def run():
+        subprocess.run([sys.executable, "-c", SCRIPT], cwd=ROOT, env=env, check=True)
+        return sorted(p.name for p in tmp_path.rglob("*.nb*"))
+
+    first = run()            # cold: compiles and writes the cache
+    assert any("slip._integrate_batch" in f for f in first) and any("kinematic._integrate_pose" in f for f in first)
+    # warm: every kernel found in the cache, nothing compiled or written again (a kernel taking the
+    # rhs as an argument missed the cache and added an entry every process)
+    assert run() == first
