@@ -167,11 +167,81 @@ def model_fits(src: Sources) -> str:
     return "\n".join(rows) + "\n\n" + settings_line(src.config) + "\n"
 
 
+#: models of prediction.json in the order of the table
+PREDICTION_MODELS = ("odometry", "kinematic", "slip")
+#: truth keys (truth.json ``scenario.vehicle``) of the fitted surface parameters
+SURFACE_TRUTH = {"effective_radius_m": "rolling_radius_m", "mu": "mu", "pacejka_B": "pacejka_B",
+                 "pacejka_C": "pacejka_C", "pacejka_E": "pacejka_E", "rolling_resistance": "rolling_resistance"}
+#: the issue's goal for the fitted effective radius, % of the truth
+RADIUS_GOAL_PCT = 0.5
+
+
+def predictions(src: Sources) -> str:
+    """README: every example drive predicted by every model from the other drives of its surface,
+    and the surfaces' fitted parameters against the truth."""
+    rows = ["| drive | surface | fitted on | in sample | " + " | ".join(f"{m}: path RMSE / final" for m in PREDICTION_MODELS)
+            + " |", "| --- | --- | --- | --- |" + " --- |" * len(PREDICTION_MODELS)]
+    for d in src.drives():
+        pred = src.json(d, "prediction.json")
+        if not pred:
+            continue
+        truth = src.truth(d) or {}
+        first = next((pred[m] for m in PREDICTION_MODELS if m in pred), {})
+        cells = []
+        for m in PREDICTION_MODELS:
+            e = pred.get(m) or {}
+            cells.append(f"{_num(e.get('path_rmse_pct'), 2)} % / {_num(e.get('final_position_error_pct'), 2)} %"
+                         if e.get("ok") else "not run" if not e else f"failed ({e.get('message', '')[:40]})")
+        rows.append(f"| `{d}` | {truth.get('surface', '—')} | {len(first.get('fitted_on') or [])} "
+                    f"| {'yes' if first.get('in_sample') else 'no'} | " + " | ".join(cells) + " |")
+    surf_path = src.results_dir / "study" / "surfaces.json"
+    surfaces = json.loads(surf_path.read_text(encoding="utf-8")) if surf_path.is_file() else {}
+    srows = ["| robot/surface | model | drives | fitted (truth) | effective radius off truth |",
+             "| --- | --- | --- | --- | --- |"]
+    for key, entry in sorted(surfaces.items()):
+        vehicle = {}
+        for d in entry.get("drives", []):
+            vehicle = ((src.truth(d) or {}).get("scenario") or {}).get("vehicle") or {}
+            if vehicle:
+                break
+        for name, fit in sorted((entry.get("models") or {}).items()):
+            if not fit.get("ok"):
+                srows.append(f"| `{key}` | {name} | {len(fit.get('drives') or [])} | failed: {fit.get('message', '')} | — |")
+                continue
+            params = {p["name"]: p["value"] for p in fit.get("parameters", [])}
+            shown = []
+            for k, v in params.items():
+                if k.startswith("point_"):
+                    continue
+                t = vehicle.get(SURFACE_TRUTH.get(k, ""))
+                shown.append(f"{k} {v:.4g}" + (f" ({t:.4g})" if t is not None else ""))
+            if "mu" in params and "pacejka_E" not in params and vehicle.get("pacejka_E") is not None:
+                shown.append(f"no pacejka_E ({vehicle['pacejka_E']:.4g})")
+            r, rt = params.get("effective_radius_m"), vehicle.get("rolling_radius_m")
+            off = (f"{_num(100 * (r - rt) / rt, 2, '%', signed=True)} "
+                   f"({'within' if abs(100 * (r - rt) / rt) <= RADIUS_GOAL_PCT else 'beyond'} {RADIUS_GOAL_PCT} %)"
+                   if r is not None and rt else "—")
+            srows.append(f"| `{key}` | {name} | {len(fit.get('drives') or [])} | {', '.join(shown)} | {off} |")
+    notes = ["", "Path RMSE and final position error in % of the tracked distance (`prediction.json`), each "
+             "drive predicted from its own wheel log and initial pose with parameters fitted on the other "
+             "drives of its robot/surface (`fitted on`: how many; `in sample`: no other drive shares the "
+             "surface, so the drive is fitted on itself and the figure is no prediction). The issue's goals "
+             "on drives not fitted: path RMSE <= 1 %, final error <= 2 % on turning drives.", "",
+             "Fitted on all the drives of each surface (`study/surfaces.json`), against the truth of the "
+             "synthetic floor (`truth/truth.json`), the truth in brackets; the point on the body is left out "
+             "(it differs between the drives' markers).", "",
+             settings_line(src.config) + " Prediction: `prediction.max_nfev: "
+             f"{src.config['prediction']['max_nfev']}`, `prediction.slip_speed_floor_mps: "
+             f"{src.config['prediction']['slip_speed_floor_mps']}`."]
+    return "\n".join(rows + [""] + srows + notes) + "\n"
+
+
 GENERATORS: dict[str, Callable[[Sources], str]] = {
     "example_drives": example_drives,
     "tracker_marks": tracker_marks,
     "truth_vs_measured": truth_vs_measured,
     "model_fits": model_fits,
+    "predictions": predictions,
 }
 
 

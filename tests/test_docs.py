@@ -49,6 +49,31 @@ def test_blocks_are_rewritten_from_results(tmp_path):
         render("<!-- generated: nope -->\n<!-- end generated -->", src, file="x.md")
 
 
+def test_predictions_block_from_prediction_and_surfaces(tmp_path):
+    results = _results(tmp_path, 0.117)
+    pred = {m: {"ok": True, "path_rmse_pct": r, "final_position_error_pct": f, "fitted_on": ["d2", "d3"],
+                "in_sample": False}
+            for m, r, f in (("odometry", 14.2, 25.9), ("kinematic", 1.15, 1.32), ("slip", 0.67, 0.62))}
+    pred["slip"] = {"ok": False, "message": "the slip fit failed: x", "fitted_on": ["d2", "d3"], "in_sample": False}
+    (results / "d1" / "prediction.json").write_text(json.dumps(pred))
+    (results / "study").mkdir()
+    fit = {"ok": True, "drives": ["d1", "d2", "d3"],
+           "parameters": [{"name": "effective_radius_m", "value": 0.0612}, {"name": "mu", "value": 0.43},
+                          {"name": "point_x_m", "value": -0.04}]}
+    (results / "study" / "surfaces.json").write_text(json.dumps(
+        {"leo_rover/lab_floor": {"drives": ["d1", "d2", "d3"], "models": {"slip": fit}}}))
+    truth = tmp_path / "raw" / "d1" / "truth"
+    truth.mkdir(parents=True)
+    (truth / "truth.json").write_text(json.dumps({"surface": "lab_floor", "scenario": {"vehicle": {
+        "rolling_radius_m": 0.0615, "mu": 0.7, "pacejka_E": 0.97}}}))
+    cfg = {**CONFIG, "prediction": {"max_nfev": 200, "slip_speed_floor_mps": 0.05}}
+    out = GENERATORS["predictions"](Sources(results, tmp_path / "raw", cfg))
+    assert "| `d1` | lab_floor | 2 | no | 14.20 % / 25.90 % | 1.15 % / 1.32 % | failed (the slip fit" in out
+    # 0.0612 against 0.0615: -0.49 %, inside the 0.5 %; the truth in brackets; no point
+    assert "mu 0.43 (0.7)" in out and "−0.49 % (within 0.5 %)" in out and "point_x_m" not in out
+    assert "no pacejka_E (0.97)" in out and "`prediction.max_nfev: 200`" in out
+
+
 def test_check_fails_on_stale_text_and_passes_after_writing(tmp_path, capsys):
     results = _results(tmp_path, 0.117)
     doc = tmp_path / "doc.md"
