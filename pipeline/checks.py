@@ -64,6 +64,10 @@ CATALOGUE: dict[str, tuple[str, str]] = {
                              "wheel radius error, not slip"),
     "wheels_static": ("slip", "the wheels hardly turn while the tracked body travels"),
     "wheels_backwards": ("slip", "the wheels turn backwards while the tracked body travels"),
+
+    # fit (fit.json): the paper's torque fit
+    "torque_knots_reduced": ("fit", "the torque course has fewer knots or parameters than placed: "
+                             "the drive does not determine the others"),
 }
 
 

@@ -52,6 +52,9 @@ TURNING_RATE_RADS = 0.05
 #: relative/absolute finite-difference step of the Jacobian (torque in N m, f dimensionless)
 FD_REL_STEP = 1e-6
 FD_ABS_STEP = 1e-7
+#: a fit stopped at max_nfev: parameters whose relative pivot (see weakest_parameters) is at or
+#: below this are dropped and the fit restarted; a fit without such parameters fails
+WEAK_PIVOT_RATIO = 1e-6
 
 
 @dataclass(frozen=True)
@@ -105,6 +108,7 @@ class FitResult:
     sides: str = "symmetric"
     course_change_rad: float = 0.0
     diff_knots_t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    knot_reduction: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
         d = {
@@ -142,6 +146,7 @@ class FitResult:
             "njev": self.njev,
             "sign_smoothing_effective_mps": self.sign_eps_mps,
             "rk4_step_s": self.rk4_step_s,
+            "knot_reduction": self.knot_reduction,
             "torque_definition": "per-wheel effective drive torque, left = FL,RL, right = FR,RR; "
                                  "piecewise linear between knots, constant outside",
             "mean_torque_definition": "time average of the per-wheel (left+right)/2 over the accelerate "
@@ -237,6 +242,57 @@ def drop_unsupported_knots(knots_t_s: np.ndarray, fitted: np.ndarray, t_samples_
     return knots, free
 
 
+@dataclass
+class _Solution:
+    """One least-squares solve of :func:`fit_torque` on a set of knots and parameters."""
+
+    res: object                 # scipy OptimizeResult
+    J: np.ndarray               # Jacobian at the solution, (n_residuals, n_par)
+    unpack: object              # theta -> (left_Nm, right_Nm, f)
+    n_par: int
+    d_idx: np.ndarray           # free knots (indices into free_idx) with a side difference
+    free_idx: np.ndarray        # fitted knots (indices into knots)
+    knots: np.ndarray
+    fitted: np.ndarray
+    fit_f: bool
+
+    def start_from(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """Restart values from this solution: mean torque and side difference at the free knots,
+        ``f``."""
+        x = self.res.x
+        n_free = self.free_idx.size
+        diff = np.zeros(n_free)
+        diff[self.d_idx] = x[n_free:n_free + self.d_idx.size]
+        _, _, f = self.unpack(x)
+        return x[:n_free].copy(), diff, f
+
+
+def weakest_parameters(J: np.ndarray, tol: float, *, at_least_one: bool = True) -> list[tuple[int, float]]:
+    """The parameters (columns of ``J``) the data do not determine: a rank-revealing QR.
+
+    Column-pivoted QR orders the columns by how much each adds to the span of those before it;
+    ``|R_kk| / |R_00|`` estimates the k-th singular value ratio. Columns with that ratio at or
+    below ``tol`` are returned (their effect on the residuals is, to that precision, a combination
+    of the others': they are dropped, or merged into their neighbours for a knot); with
+    ``at_least_one``, the last column is returned when none is that small.
+
+    Returns
+    -------
+    list of (column index, relative pivot), least determined last
+    """
+    from scipy.linalg import qr
+
+    if J.shape[1] == 0:
+        return []
+    _, R, perm = qr(np.nan_to_num(J), mode="economic", pivoting=True)
+    d = np.abs(np.diag(R))
+    rel = d / d[0] if d[0] > 0 else np.zeros_like(d)
+    weak = [(int(perm[k]), float(rel[k])) for k in range(d.size) if rel[k] <= tol]
+    if not weak and at_least_one:
+        weak = [(int(perm[-1]), float(rel[-1]))]
+    return weak
+
+
 def initial_state(t_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, v_mps: np.ndarray,
                   heading_distance_m: float) -> np.ndarray:
     """``[X, Y, beta, vX, vY, omega]`` at the first tracked sample (omega = 0).
@@ -318,8 +374,17 @@ def fit_torque(trajectory: pd.DataFrame, slip: pd.DataFrame, robot: Mapping, mod
         raise PipelineError("slip.csv and trajectory.csv share fewer than 2 samples", key="t_s")
     segments = phase_segments(st[inside], slip["phase"].astype(str).to_numpy()[inside])
     dt = float(np.median(np.diff(t)))
-    knots, fitted = place_knots(segments, settings.knots_per_phase, dt)
-    knots, fitted = drop_unsupported_knots(knots, fitted, t)
+    reduction: list[dict] = []
+
+    def place(kpp: int) -> tuple[np.ndarray, np.ndarray]:
+        placed, free = place_knots(segments, kpp, dt)
+        kept, kept_free = drop_unsupported_knots(placed, free, t)
+        reduction.extend({"t_s": float(k), "parameter": "torque", "reason": "unsupported",
+                          "knots_per_phase": kpp} for k in placed[free] if k not in set(kept))
+        return kept, kept_free
+
+    n_placed = int(place_knots(segments, settings.knots_per_phase, dt)[1].sum())
+    knots, fitted = place(settings.knots_per_phase)
     n_free = int(fitted.sum())
     if n_free == 0:
         raise PipelineError("no accelerate/cruise/brake phase in slip.csv: nothing to fit", key="phase")
@@ -352,25 +417,27 @@ def fit_torque(trajectory: pd.DataFrame, slip: pd.DataFrame, robot: Mapping, mod
     # started beyond that dead zone (r M_cap / track), and dropped again (fixed at 0) if their
     # Jacobian column still vanishes at the solution.
     sat = params0.saturation_torque_Nm() * 0.999
-    fit_f = bool(settings.fit_rolling_resistance)
-    free_idx = np.flatnonzero(fitted)
-    K = knots.size
+    f0 = params0.rolling_resistance
     a_track = trajectory["a_mps2"].to_numpy(float) if "a_mps2" in trajectory.columns else np.gradient(v, t)
-    a_knot = np.interp(knots[fitted], t, np.nan_to_num(a_track))
-    mean0 = np.clip(params0.mass_kg * a_knot * params0.wheel_radius_m / 4.0, -0.9 * sat, 0.9 * sat)
-    diff0 = np.zeros(n_free)
-    diff_on = np.zeros(n_free, dtype=bool)
+    dead = 0.0
     if independent:
         pv = params0.vector()
         m_cap = float(np.sum(pv[mdl._P_LIM_P:mdl._P_LIM_P + 4] *
                              np.abs(np.asarray(params0.wheel_x_m) - np.mean(params0.wheel_x_m))))
         dead = params0.wheel_radius_m * m_cap / float(robot["track_m"])
-        w_knot = np.interp(knots[fitted], t, np.where(yaw_mask, omega_track, 0.0))
-        diff_on = np.abs(w_knot) > TURNING_RATE_RADS
-        diff0 = np.where(diff_on, np.sign(w_knot) * min(1.5 * dead, 1.9 * sat), 0.0)
-    f0 = params0.rolling_resistance
 
-    def pvec(f: float) -> np.ndarray:
+    def start_values(knots_t):
+        """Start values at free knots ``knots_t``: mean torque from the tracked acceleration, side
+        difference (beyond the dead zone) where the tracked course turns."""
+        a_knot = np.interp(knots_t, t, np.nan_to_num(a_track))
+        mean_start = np.clip(params0.mass_kg * a_knot * params0.wheel_radius_m / 4.0, -0.9 * sat, 0.9 * sat)
+        if not independent:
+            return mean_start, np.zeros(knots_t.size, dtype=bool), np.zeros(knots_t.size)
+        w_knot = np.interp(knots_t, t, np.where(yaw_mask, omega_track, 0.0))
+        on = np.abs(w_knot) > TURNING_RATE_RADS
+        return mean_start, on, np.where(on, np.sign(w_knot) * min(1.5 * dead, 1.9 * sat), 0.0)
+
+    def pvec(f: float, fit_f: bool) -> np.ndarray:
         return params0.with_rolling_resistance(f).vector() if fit_f else params0.vector()
 
     def residuals_from(states: np.ndarray) -> np.ndarray:
@@ -382,7 +449,10 @@ def fit_torque(trajectory: pd.DataFrame, slip: pd.DataFrame, robot: Mapping, mod
         r_w = w_yaw * (states[..., 5][..., yaw_mask] - omega_track[yaw_mask])
         return np.concatenate([r_v, r_w], axis=-1)
 
-    def solve(diff_on, mean_start, diff_start, f_start):
+    def solve(knots, fitted, diff_on, mean_start, diff_start, f_start, fit_f) -> _Solution:
+        free_idx = np.flatnonzero(fitted)
+        n_free = free_idx.size
+        K = knots.size
         n_d = int(diff_on.sum())
         d_idx = np.flatnonzero(diff_on)
         n_par = n_free + n_d + int(fit_f)
@@ -395,7 +465,7 @@ def fit_torque(trajectory: pd.DataFrame, slip: pd.DataFrame, robot: Mapping, mod
             diff = np.zeros(K)
             mean[free_idx] = theta[:n_free]
             diff[free_idx[d_idx]] = theta[n_free:n_free + n_d]
-            f = float(theta[-1]) if fit_f else f0
+            f = float(theta[-1]) if fit_f else f_start
             return mean - 0.5 * diff, mean + 0.5 * diff, f
 
         lower = np.concatenate([np.full(n_free, -sat), np.full(n_d, -2 * sat)] + ([[0.0]] if fit_f else []))
@@ -406,7 +476,8 @@ def fit_torque(trajectory: pd.DataFrame, slip: pd.DataFrame, robot: Mapping, mod
 
         def fun(theta):
             tl, tr, f = unpack(theta)
-            return residuals_from(mdl.simulate_batch(pvec(f)[None], knots, tl[None], tr[None], t, y0, h)[0])
+            return residuals_from(mdl.simulate_batch(pvec(f, fit_f)[None], knots, tl[None], tr[None], t,
+                                                     y0, h)[0])
 
         def jac(theta):
             steps = FD_REL_STEP * np.maximum(np.abs(theta), 1.0) + FD_ABS_STEP
@@ -414,7 +485,7 @@ def fit_torque(trajectory: pd.DataFrame, slip: pd.DataFrame, robot: Mapping, mod
             P, TL, TR = [], [], []
             for th in np.vstack([theta, theta + np.diag(steps)]):
                 tl, tr, f = unpack(th)
-                P.append(pvec(f))
+                P.append(pvec(f, fit_f))
                 TL.append(tl)
                 TR.append(tr)
             r = residuals_from(mdl.simulate_batch(np.array(P), knots, np.array(TL), np.array(TR), t, y0, h))
@@ -425,36 +496,90 @@ def fit_torque(trajectory: pd.DataFrame, slip: pd.DataFrame, robot: Mapping, mod
             raise PipelineError("the model gives non-finite residuals at the start values", key="v_mps")
         res = least_squares(fun, theta0, jac=jac, bounds=(lower, upper), method="trf",
                             x_scale="jac", max_nfev=settings.max_nfev)
-        if res.status <= 0 or not np.all(np.isfinite(res.fun)):
-            raise PipelineError(f"the torque fit did not converge (status {res.status}: {res.message}; "
-                                f"{res.nfev} evaluations, max_nfev {settings.max_nfev})", key="v_mps")
-        return res, jac(res.x), unpack, n_par, d_idx
+        if not np.all(np.isfinite(res.fun)):
+            raise PipelineError("the model gives non-finite residuals during the fit", key="v_mps")
+        return _Solution(res, jac(res.x), unpack, n_par, d_idx, free_idx, knots, fitted, fit_f)
 
+    fit_f = bool(settings.fit_rolling_resistance)
+    mean0, diff_on, diff0 = start_values(knots[fitted])
     nfev = 0
     njev = 0
-    for _ in range(3):
-        res, J, unpack, n_par, d_idx = solve(diff_on, mean0, diff0, f0)
-        nfev += int(res.nfev)
-        njev += int(res.njev or 0)
-        if d_idx.size == 0:
+    kpp = int(settings.knots_per_phase)
+    for _ in range(int(fitted.sum()) + int(diff_on.sum()) + kpp + 2):
+        for _ in range(3):
+            sol = solve(knots, fitted, diff_on, mean0, diff0, f0, fit_f)
+            res, J, d_idx = sol.res, sol.J, sol.d_idx
+            nfev += int(res.nfev)
+            njev += int(res.njev or 0)
+            if d_idx.size == 0 or res.status <= 0:
+                break
+            n_free = sol.free_idx.size
+            norms = np.linalg.norm(J, axis=0)
+            dead_cols = norms[n_free:n_free + d_idx.size] <= 1e-8 * norms.max()
+            if not dead_cols.any():
+                break
+            # restart from the solution without the differences that have no effect
+            mean0, diff0, f0 = sol.start_from()
+            diff_on = diff_on.copy()
+            diff_on[d_idx[dead_cols]] = False
+            diff0[~diff_on] = 0.0
+        sv = np.linalg.svd(J, compute_uv=False)
+        ratio = float(sv[-1] / sv[0]) if np.all(np.isfinite(sv)) and sv[0] > 0 else 0.0
+        if res.status > 0 and ratio > MIN_SINGULAR_RATIO:
             break
-        norms = np.linalg.norm(J, axis=0)
-        dead_cols = norms[n_free:n_free + d_idx.size] <= 1e-8 * norms.max()
-        if not dead_cols.any():
-            break
-        # restart from the solution without the differences that have no effect
-        mean0 = res.x[:n_free]
-        diff0 = np.zeros(n_free)
-        diff0[d_idx] = res.x[n_free:n_free + d_idx.size]
-        f0 = float(res.x[-1]) if fit_f else f0
+        # the rank-revealing step: the parameters the data do not determine (pivoted QR of J)
+        weak = (weakest_parameters(J, MIN_SINGULAR_RATIO) if res.status > 0 else
+                weakest_parameters(J, WEAK_PIVOT_RATIO, at_least_one=False))
+        if res.status <= 0 and not weak:
+            if kpp <= 1:
+                break
+            # not converging with identifiable parameters: a rough course (Coulomb kinks) with
+            # too many knots; one knot per phase fewer, started from the course reached
+            kpp -= 1
+            reduction.append({"t_s": None, "parameter": "knots_per_phase", "reason": "not_converging",
+                              "knots_per_phase": kpp, "nfev": int(res.nfev)})
+            tl_now, tr_now, f0 = sol.unpack(res.x)
+            fit_f = sol.fit_f
+            knots, fitted = place(kpp)
+            mean0, diff_on, diff0 = start_values(knots[fitted])
+            diff_now = np.interp(knots[fitted], sol.knots, tr_now - tl_now)
+            mean0 = np.interp(knots[fitted], sol.knots, 0.5 * (tl_now + tr_now))
+            diff0 = np.where(diff_on & (diff_now != 0.0), diff_now, diff0)
+            continue
+        mean0, diff0, f0 = sol.start_from()
         diff_on = diff_on.copy()
-        diff_on[d_idx[dead_cols]] = False
+        keep = np.ones(knots.size, dtype=bool)
+        free_idx, n_free = sol.free_idx, sol.free_idx.size
+        for j, rel in weak:
+            if j < n_free:
+                kind, k = "torque", free_idx[j]
+                keep[k] = False
+            elif j < n_free + d_idx.size:
+                kind, k = "side_difference", free_idx[d_idx[j - n_free]]
+                diff_on[d_idx[j - n_free]] = False
+            else:
+                kind, k, fit_f = "rolling_resistance", None, False
+            reduction.append({"t_s": None if k is None else float(knots[k]), "parameter": kind,
+                              "reason": "unidentifiable", "relative_pivot": float(rel)})
         diff0[~diff_on] = 0.0
-    sv = np.linalg.svd(J, compute_uv=False)
-    if not np.all(np.isfinite(sv)) or sv[-1] <= MIN_SINGULAR_RATIO * sv[0]:
-        raise PipelineError(f"singular Jacobian (singular values {sv[0]:.3g} ... {sv[-1]:.3g}): the "
-                            "torque knots are not identifiable from this drive; use fewer knots",
-                            key="fit.knots_per_phase")
+        keep_free = keep[fitted]
+        if not keep_free.any():
+            break
+        knots, fitted = knots[keep], fitted[keep]
+        mean0, diff_on, diff0 = mean0[keep_free], diff_on[keep_free], diff0[keep_free]
+    if res.status <= 0:
+        raise PipelineError(f"the torque fit did not converge (status {res.status}: {res.message}; "
+                            f"{res.nfev} evaluations, max_nfev {settings.max_nfev})", key="v_mps")
+    if not (ratio > MIN_SINGULAR_RATIO):
+        raise PipelineError(
+            f"singular Jacobian (singular values {sv[0]:.3g} ... {sv[-1]:.3g}) even after dropping "
+            f"{len(reduction)} of the {n_placed} torque knots and their side differences that the "
+            f"data do not determine: the torque course is not identifiable from this drive; set "
+            f"fit.knots_per_phase lower (1) or fit.sides: symmetric, or check the tracked motion "
+            f"(track.json, trajectory.json checks)", key="fit.knots_per_phase")
+    knots, fitted, fit_f = sol.knots, sol.fitted, sol.fit_f
+    free_idx, n_free, d_idx, n_par, unpack = sol.free_idx, sol.free_idx.size, sol.d_idx, sol.n_par, sol.unpack
+    K = knots.size
     n_res = res.fun.size
     dof = max(n_res - n_par, 1)
     s2 = float(res.fun @ res.fun) / dof
@@ -489,7 +614,49 @@ def fit_torque(trajectory: pd.DataFrame, slip: pd.DataFrame, robot: Mapping, mod
         phases=segments, message=str(res.message), status=int(res.status), nfev=nfev,
         njev=njev, sign_eps_mps=params.sign_eps_mps, rk4_step_s=h,
         sides="independent" if independent else "symmetric", course_change_rad=course_change,
-        diff_knots_t_s=knots[free_idx[d_idx]])
+        diff_knots_t_s=knots[free_idx[d_idx]],
+        knot_reduction={"knots_per_phase": kpp, "knots_placed": n_placed, "knots_used": n_free,
+                        "side_differences_used": int(d_idx.size), "dropped": reduction,
+                        "jacobian_singular_value_ratio": ratio,
+                        "min_singular_value_ratio": MIN_SINGULAR_RATIO})
+
+
+def knot_reduction_checks(reduction: Mapping, *, knots_per_phase: int) -> list:
+    """The ``torque_knots_reduced`` check (severity info) when the fit dropped anything.
+
+    Parameters
+    ----------
+    reduction : mapping
+        ``fit.json``'s ``knot_reduction``.
+    knots_per_phase : int
+        The configured ``fit.knots_per_phase``.
+    """
+    from pipeline.checks import Check
+
+    dropped = list(reduction.get("dropped", []))
+    if not dropped:
+        return []
+    why = {}
+    for d in dropped:
+        why.setdefault(d["reason"], []).append(d)
+    parts = []
+    for reason, items in why.items():
+        if reason == "not_converging":
+            parts.append(f"knots per phase lowered from {knots_per_phase} to "
+                         f"{items[-1]['knots_per_phase']} (no convergence within fit.max_nfev with more)")
+        else:
+            times = ", ".join("rolling resistance" if d["t_s"] is None else
+                              f"{d['parameter'].replace('_', ' ')} at {d['t_s']:.2f} s" for d in items)
+            parts.append(f"{len(items)} {reason} ({times})")
+    msg = (f"{reduction['knots_used']} torque knots used ({reduction['knots_placed']} placed at "
+           f"{knots_per_phase} per phase), {reduction['side_differences_used']} side differences; "
+           "dropped: " + "; ".join(parts))
+    hint = ("nothing to fix for the fit (fewer knots, a coarser torque course); for a finer course "
+            "film a longer drive, or set fit.knots_per_phase below "
+            f"{knots_per_phase} to place fewer knots from the start")
+    return [Check("torque_knots_reduced", "info", msg, hint,
+                  figures={"knots_placed": reduction["knots_placed"], "knots_used": reduction["knots_used"],
+                           "dropped": len(dropped)})]
 
 
 def _time_grid(intervals, step_s: float = 5e-4) -> tuple[np.ndarray, np.ndarray]:
@@ -549,7 +716,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--checks-from", nargs="*", default=[],
                         help="upstream stage JSONs whose checks explain a failed fit")
     args = parser.parse_args(argv)
-    from pipeline.checks import explain, read_checks_file
+    from pipeline.checks import checks_json, explain, read_checks_file
     from pipeline.io import read_csv_table, write_json
 
     params = args.params
@@ -574,7 +741,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     # File names only: results must not depend on where the results folder lives.
     out["inputs"] = {"trajectory": Path(args.trajectory).name, "slip": Path(args.slip_csv).name,
                      "commanded": Path(args.commanded).name, "commanded_used": False}
-    out["checks"] = []
+    out["checks"] = checks_json(knot_reduction_checks(result.knot_reduction,
+                                                      knots_per_phase=settings.knots_per_phase))
     write_json(args.out_fit, out)
 
 

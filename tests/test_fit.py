@@ -163,3 +163,55 @@ def test_knots_over_a_gap_in_the_track_are_dropped():
     assert (under_hat >= 4).all()
     assert {0.0, 0.5, 1.0, 1.5, 3.0, 3.5, 4.0} <= set(kept.tolist())
     assert free.all()
+
+
+def test_weakest_parameters_finds_the_dependent_column():
+    rng = np.random.default_rng(3)
+    J = rng.normal(size=(40, 4))
+    J[:, 2] = 0.5 * J[:, 0] - 2.0 * J[:, 3] + 1e-12 * rng.normal(size=40)   # column 2: no information
+    weak = F.weakest_parameters(J, 1e-9)
+    assert len(weak) == 1 and weak[0][1] < 1e-9
+    # the dependent set is {0, 2, 3}: QR keeps the two with the largest norms, drops the third
+    assert weak[0][0] in (0, 2, 3)
+    assert F.weakest_parameters(rng.normal(size=(40, 4)), 1e-9, at_least_one=False) == []
+
+
+def test_parameters_the_drive_does_not_determine_are_dropped_and_recorded(monkeypatch):
+    # The noisy run's Jacobian has a smallest/largest singular value ratio of 3.1e-3: with the
+    # threshold raised to 1e-2 the rank-revealing step must drop the least determined knots
+    # (the phase-end knots, whose hats share most samples with their neighbours) until it passes.
+    traj, slip, *_ = noisy_run()
+    monkeypatch.setattr(F, "MIN_SINGULAR_RATIO", 1e-2)
+    res = F.fit_torque(traj, slip, ROBOT, MODEL, F.FitSettings())
+    red = res.knot_reduction
+    dropped = [d for d in red["dropped"] if d["reason"] == "unidentifiable"]
+    assert dropped and red["knots_used"] == red["knots_placed"] - len(dropped) == res.knot_fitted.sum()
+    assert red["jacobian_singular_value_ratio"] > 1e-2
+    assert not set(d["t_s"] for d in dropped) & set(res.torque.knots_t_s.tolist())
+    # the QR pivot estimates the singular value: the least determined column goes, even when its
+    # pivot (0.013 measured) is just above the threshold
+    assert all(d["relative_pivot"] < 0.05 for d in dropped)
+    # still a fit of the drive: 0.014 m/s measured (0.0088 m/s with every knot)
+    assert res.residual_rms_mps < 0.03
+    (check,) = F.knot_reduction_checks(red, knots_per_phase=2)
+    assert check.name == "torque_knots_reduced" and check.severity == "info"
+    assert f"{red['knots_used']} torque knots used ({red['knots_placed']} placed" in check.message
+
+
+def test_a_drive_that_stays_unidentifiable_fails_naming_drive_file_and_fix(tmp_path, monkeypatch):
+    import json
+    traj, slip, *_ = noisy_run()
+    traj.to_csv(tmp_path / "trajectory.csv", index=False)
+    slip.to_csv(tmp_path / "slip.csv", index=False)
+    (tmp_path / "commanded.csv").write_text("t_s,FL_m,FR_m,RL_m,RR_m,s_cmd_m,v_cmd_mps\n0,0,0,0,0,0,0\n")
+    # no Jacobian passes a threshold of 1 (not even a single column): every knot is dropped in turn
+    monkeypatch.setattr(F, "MIN_SINGULAR_RATIO", 1.0)
+    params = json.dumps({"fit": {"knots_per_phase": 2}, "model": MODEL, "robot": ROBOT})
+    with pytest.raises(PipelineError) as exc:
+        F.main(["--drive", "d7", "--params", params, "--trajectory", str(tmp_path / "trajectory.csv"),
+                "--commanded", str(tmp_path / "commanded.csv"), "--slip-csv", str(tmp_path / "slip.csv"),
+                "--out-fit", str(tmp_path / "fit.json")])
+    text = str(exc.value)
+    assert "d7" in text and "trajectory.csv" in text and "fit.knots_per_phase" in text
+    assert "not identifiable" in text and "even after dropping" in text
+    assert not (tmp_path / "fit.json").exists()
