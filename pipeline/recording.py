@@ -402,6 +402,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--simulation", help="absent where the model does not apply")
     parser.add_argument("--prediction-csv", help="prediction.csv (corrected odometry, predicted paths)")
     parser.add_argument("--prediction-json", help="prediction.json (the table)")
+    parser.add_argument("--validation", help="validation.json of a video beside a motion source "
+                        "(its video_motion_offset_s places the frames)")
     parser.add_argument("--out-recording", required=True)
     args = parser.parse_args(argv)
     d = args.drive
@@ -411,9 +413,13 @@ def main(argv: Sequence[str] | None = None) -> None:
     check_fit(fit, drive=d, path=args.fit)
     if bool(args.video) != bool(args.track):
         raise PipelineError("--video and --track go together", drive=d)
+    video_offset_s = float(sync["offset_s"])
+    if args.validation:     # sync.json is the motion source's clock; the video's is mapped onto it
+        reference = read_json_object(args.validation, drive=d, numbers=("video_motion_offset_s",))
+        video_offset_s += float(reference["video_motion_offset_s"])
     data = DriveRecordingData(
         drive_id=d, video=Path(args.video) if args.video else None,
-        fps_override=(meta.get("video") or {}).get("fps"), offset_s=float(sync["offset_s"]),
+        fps_override=(meta.get("video") or {}).get("fps"), offset_s=video_offset_s,
         track=read_track(args.track, drive=d) if args.track else None,
         trajectory=read_table(args.trajectory, "trajectory", drive=d),
         commanded=read_table(args.commanded, "commanded", drive=d),

@@ -175,6 +175,29 @@ figcaption { font-size: 0.92em; color: #333; margin-top: 4px; max-width: 960px; 
 
 # ----------------------------------------------------------------------------- content
 
+def validation_section(validation: dict) -> tuple[str, str, str]:
+    """The validation.json section: against the synthetic truth, or the video track against
+    the motion source (the reference), or both."""
+    if validation.get("reference") != "motion":
+        return ("validation", "Accuracy against the synthetic truth (validation.json)",
+                key_value_table(validation))
+    head = [("video track vs motion capture, RMS", validation.get("track_rmse_m"), "m"),
+            ("video track vs motion capture, max", validation.get("track_max_error_m"), "m"),
+            ("video frames compared", validation.get("track_samples_compared"), ""),
+            ("video clock -> motion clock", validation.get("video_motion_offset_s"), "s"),
+            ("  its uncertainty", validation.get("video_motion_offset_uncertainty_s"), "s"),
+            ("video's own sync with the wheels - reference (sync_error_s)",
+             validation.get("sync_error_s"), "s"),
+            ("calibration frame -> capture frame, rotation",
+             validation.get("video_frame_rotation_deg"), "deg")]
+    note = ('<p class="note">The motion capture is the reference: sync, trajectory, slip and '
+            "models use it; the video track is measured against it (its clock mapped onto the "
+            "capture's from the positions, its frame by the best rigid motion).</p>")
+    return ("validation", "The video track against the motion capture (validation.json)",
+            note + html_table(("figure", "value", "unit"), head)
+            + "<h3>all figures</h3>" + key_value_table(validation))
+
+
 def phase_rows(slip: dict) -> list[dict]:
     """Per-phase rows of slip.json, whatever its layout.
 
@@ -460,8 +483,7 @@ def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit:
         tables.append(("track", "Marker track and calibration (track.json)",
                        key_value_table(track, skip={"checks"})))
     if validation is not None:
-        tables.append(("validation", "Accuracy against the synthetic truth (validation.json)",
-                       key_value_table(validation)))
+        tables.append(validation_section(validation))
     if kinematic is not None:
         tables.append(("kinematic", "Kinematic calibration and wheel odometry (kinematic.json)",
                        '<p class="note">Effective wheel radius and yaw lever (mecanum: l + w) '

@@ -19,6 +19,16 @@ Figures (SPEC section 3):
 * ``sync_error_s`` = estimated ``offset_s`` - true ``offset_s``.
 * ``displacement_difference_error_pct`` = estimated - true ``displacement_difference_pct``
   (percentage points); likewise ``velocity_difference_error_pct``.
+
+A drive with a video *and* a motion source (motion capture) is validated against the motion
+source, with or without truth (:mod:`pipeline.motion.reference`): ``reference: motion``,
+``track_rmse_m`` (video track vs the capture, same instants) and ``sync_error_s`` (the video's
+own sync with the wheel log minus the reference's), with the video -> motion clock offset
+(``video_motion_offset_s``, its uncertainty), the rigid frame fit and the video's sync. With
+truth as well, the truth figures above are added; the pipeline's sync is then the motion
+source's, so its error against truth is ``reference_sync_error_s`` (truth ``motion_capture.
+motion_offset_s``), and ``video_motion_offset_error_s`` checks the measured video -> motion
+offset against the truth.
 """
 from __future__ import annotations
 
@@ -176,30 +186,131 @@ def validate(track: pd.DataFrame, trajectory: pd.DataFrame, sync: dict, slip: di
     return {**{k: out[k] for k in order}, **{k: v for k, v in out.items() if k not in order}}
 
 
+def against_motion(video: pd.DataFrame, measured: pd.DataFrame, commanded: pd.DataFrame,
+                   sync: dict, sync_params, *, drive: str | None = None) -> dict:
+    """The video track measured against the motion source (module docstring).
+
+    Parameters
+    ----------
+    video : DataFrame
+        The video's measured motion (``t_source_s, x_m, y_m``: the track through the
+        calibration, video clock).
+    measured : DataFrame
+        ``measured.csv`` of the motion source (its clock).
+    commanded : DataFrame
+        ``commanded.csv`` (``t_s, v_cmd_mps``, ``s_cmd_m``).
+    sync : dict
+        ``sync.json`` (the motion source's offset to the log clock).
+    sync_params : pipeline.sync.SyncParams
+        How the sync stage would have synchronised the video on its own.
+    """
+    from pipeline.errors import PipelineError
+    from pipeline.motion.reference import align_video_to_motion
+    from pipeline.sync import estimate_offset, tracked_speed
+
+    p = sync_params
+    speed = dict(window_s=p.smooth_window_s or 0.25, polyorder=p.smooth_polyorder,
+                 max_gap_s=p.smooth_max_gap_s)
+    tv, vv, xv, yv = tracked_speed(video, **speed)
+    tm, vm, xm, ym = tracked_speed(measured, **speed)
+    try:
+        al = align_video_to_motion(tv, xv, yv, tm, xm, ym, v_video_mps=vv, v_motion_mps=vm,
+                                   max_offset_s=p.max_offset_s)
+    except ValueError as exc:
+        raise PipelineError(f"the video track cannot be measured against the motion source: "
+                            f"{exc}", drive=drive, key="t_source_s") from None
+    out = {"reference": "motion", "track_rmse_m": al.track_rmse_m, "sync_error_s": math.nan,
+           "video_motion_offset_s": al.offset_s,
+           "video_motion_offset_uncertainty_s": al.uncertainty_s,
+           "video_motion_coarse_offset_s": al.coarse_offset_s,
+           "track_max_error_m": al.track_max_error_m, "track_samples_compared": al.samples,
+           "video_frame_rotation_deg": al.rotation_deg, "video_frame_shift_m": list(al.shift_m),
+           "reference_offset_s": None, "video_sync": None}
+    if sync.get("offset_s") is None:
+        return out
+    reference = al.offset_s + float(sync["offset_s"])      # video -> motion -> log
+    out["reference_offset_s"] = reference
+    try:          # the video on its own, as the sync stage would have synchronised it
+        own = estimate_offset(
+            tv, vv, commanded["t_s"].to_numpy(float), commanded["v_cmd_mps"].to_numpy(float),
+            s_cmd_m=(commanded["s_cmd_m"].to_numpy(float) if "s_cmd_m" in commanded.columns
+                     else None), max_offset_s=p.max_offset_s,
+            motion_threshold_mps=p.motion_threshold_mps, min_correlation=p.min_correlation,
+            coarse_step_s=p.coarse_step_s, refine_range_s=p.refine_range_s,
+            smooth_window_s=p.smooth_window_s, smooth_polyorder=p.smooth_polyorder,
+            x_m=xv, y_m=yv, onset_reach_wheels_m=p.onset_reach_wheels_m,
+            onset_max_rise_s=p.onset_max_rise_s, onset_reach_body_m=p.onset_reach_body_m,
+            edge_tolerance_s=p.edge_tolerance_s, drive=drive)
+    except PipelineError as exc:
+        out["video_sync"] = {"error": str(exc)}
+        return out
+    out["video_sync"] = {"offset_s": own.offset_s, "method": own.method,
+                         "uncertainty_s": own.uncertainty_s}
+    out["sync_error_s"] = own.offset_s - reference
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> None:
+    from pipeline.sync import SyncParams
+
     parser = stage_parser(__doc__)
     parser.add_argument("--meta", required=True)
-    parser.add_argument("--truth", required=True)
+    parser.add_argument("--truth", help="the truth/ folder of a synthetic drive")
     parser.add_argument("--track", required=True)
     parser.add_argument("--trajectory", required=True)
     parser.add_argument("--sync", required=True)
     parser.add_argument("--slip-json", required=True)
+    parser.add_argument("--measured", help="measured.csv of the motion source (with a video)")
+    parser.add_argument("--commanded", help="commanded.csv (with --measured)")
     parser.add_argument("--out-validation", required=True)
     args = parser.parse_args(argv)
     d = args.drive
-    truth_dir = Path(args.truth)
+    if not args.truth and not args.measured:
+        parser.error("give --truth, --measured (a motion source beside the video) or both")
+    if bool(args.measured) != bool(args.commanded):
+        parser.error("--measured and --commanded go together")
     p = args.params.get("validate", {}) if isinstance(args.params, dict) else {}
     params = ValidationParams(**{k: v for k, v in p.items() if k in ValidationParams.__dataclass_fields__})
-    marker = read_csv_table(truth_dir / "marker.csv", columns=MARKER_COLUMNS, drive=d)
     differences = ("displacement_difference_pct", "velocity_difference_pct")
-    truth = read_json_object(truth_dir / "truth.json", keys=("displacement_difference_pct",),
-                             numbers=("offset_s",), numbers_or_null=differences, drive=d)
     track = read_csv_table(args.track, columns=TRACK_COLUMNS, drive=d)
     trajectory = read_csv_table(args.trajectory, columns=TRAJECTORY_COLUMNS, drive=d)
     sync = read_json_object(args.sync, keys=("offset_s",), numbers_or_null=("offset_s",), drive=d)
     slip = read_json_object(args.slip_json, keys=("displacement_difference_pct",),
                             numbers_or_null=differences, drive=d)
-    write_json(args.out_validation, validate(track, trajectory, sync, slip, marker, truth, params))
+    out = {}
+    if args.measured:
+        from pipeline.io import read_yaml_object
+        from pipeline.motion.video import measured_from_track
+
+        meta = read_yaml_object(args.meta, drive=d)
+        video = measured_from_track(track.assign(lost=_as_bool(track["lost"])), meta, drive=d,
+                                    file=args.meta)
+        measured = read_csv_table(args.measured, columns=("t_source_s", "x_m", "y_m"), drive=d)
+        commanded = read_csv_table(args.commanded, columns=("t_s", "v_cmd_mps"), drive=d)
+        out = against_motion(video, measured, commanded, sync, SyncParams.from_config(args.params),
+                             drive=d)
+    if args.truth:
+        truth_dir = Path(args.truth)
+        marker = read_csv_table(truth_dir / "marker.csv", columns=MARKER_COLUMNS, drive=d)
+        truth = read_json_object(truth_dir / "truth.json", keys=("displacement_difference_pct",),
+                                 numbers=("offset_s",), numbers_or_null=differences, drive=d)
+        # with a motion source, the video frames sit on the log clock through the capture
+        video_sync = sync if not args.measured else dict(sync, offset_s=out["reference_offset_s"])
+        against_truth = validate(track, trajectory, video_sync, slip, marker, truth, params)
+        capture = truth.get("motion_capture") if isinstance(truth.get("motion_capture"), dict) else None
+        if args.measured:
+            # the pipeline's sync is the motion source's: its truth is the capture's offset
+            sync_truth = capture.get("motion_offset_s") if capture else None
+            against_truth["reference_sync_error_s"] = _difference(sync.get("offset_s"), sync_truth)
+            own = (out.get("video_sync") or {}).get("offset_s")
+            against_truth["video_sync_error_truth_s"] = _difference(own, truth["offset_s"])
+            against_truth["reference_video_sync_error_truth_s"] = against_truth["sync_error_s"]
+            against_truth["video_motion_offset_error_s"] = _difference(
+                out["video_motion_offset_s"], capture.get("video_motion_offset_s") if capture else None)
+            del against_truth["sync_error_s"]       # the top-level one is the video's (above)
+            against_truth["estimated"]["offset_s"] = sync.get("offset_s")
+        out.update(against_truth)
+    write_json(args.out_validation, out)
 
 
 if __name__ == "__main__":

@@ -111,6 +111,30 @@ def measured_args(wildcards, input):
     return f"--{key.replace('_', '-')} {shlex.quote(str(input[key]))}"
 
 
+def has_validation(d):
+    """validation.json: against truth (synthetic) or, with a video and a motion source, the video
+    against the motion source (the reference)."""
+    return d.truth_dir is not None or (d.video is not None and d.motion_source == "capture")
+
+
+def validation_inputs(wildcards):
+    """truth/ and, with a video beside a motion source, the reference and the wheels."""
+    d = drive_of(wildcards)
+    extra = {} if d.truth_dir is None else {"truth": str(d.truth_dir)}
+    if d.video is not None and d.motion_source == "capture":
+        extra["measured"] = f"{RES}/{wildcards.drive}/measured.csv"
+        extra["commanded"] = f"{RES}/{wildcards.drive}/commanded.csv"
+    return extra
+
+
+def video_reference_inputs(wildcards):
+    """A video beside a motion source: validation.json holds the video -> motion clock offset."""
+    d = drive_of(wildcards)
+    if d.video is not None and d.motion_source == "capture":
+        return {"validation": f"{RES}/{wildcards.drive}/validation.json"}
+    return {}
+
+
 def video_inputs(wildcards):
     """The video and its track, for a drive that has a video."""
     d = drive_of(wildcards)
@@ -192,7 +216,7 @@ def drive_targets(drive_id):
     names += [f"plots/{p}.png" for p in PLOTS]
     if d.tracker_file is not None:
         names.append("tracker_comparison.json")
-    if d.truth_dir is not None:
+    if has_validation(d):
         names.append("validation.json")
     return [f"{RES}/{drive_id}/{n}" for n in names]
 
@@ -221,7 +245,7 @@ def checks_inputs(wildcards, upto="slip.json"):
 def optional_inputs(wildcards):
     d = drive_of(wildcards)
     extra = {}
-    if d.truth_dir is not None:
+    if has_validation(d):
         extra["validation"] = f"{RES}/{wildcards.drive}/validation.json"
     if d.tracker_file is not None:
         extra["tracker_comparison"] = f"{RES}/{wildcards.drive}/tracker_comparison.json"
@@ -242,9 +266,10 @@ def optional_args(wildcards, input, keys=("validation", "tracker_comparison", "t
 
 
 def uncertainty_inputs(wildcards):
-    """sync.json and (with a video) track.json: the slip stage propagates their uncertainties."""
+    """sync.json and (with the video as the motion source) track.json: the slip stage propagates
+    their uncertainties."""
     extra = {"sync": f"{RES}/{wildcards.drive}/sync.json"}
-    if getattr(drive_of(wildcards), "video", None) is not None:
+    if drive_of(wildcards).motion_source == "video":
         extra["track_json"] = f"{RES}/{wildcards.drive}/track.json"
     return extra
 
@@ -258,6 +283,6 @@ def study_inputs(wildcards):
             files[f"{d}/{name}"] = f"{RES}/{d}/{name}"
         if getattr(DRIVES[d], "video", None) is not None:
             files[f"{d}/track.json"] = f"{RES}/{d}/track.json"
-        if DRIVES[d].truth_dir is not None:
+        if has_validation(DRIVES[d]):
             files[f"{d}/validation.json"] = f"{RES}/{d}/validation.json"
     return list(files.values())

@@ -4,8 +4,8 @@
 
 rule validate:
     input:
+        unpack(validation_inputs),
         meta=meta_of,
-        truth=truth_of,
         track=rules.track.output.track,
         trajectory=rules.trajectory.output.trajectory,
         sync=rules.sync.output.sync,
@@ -18,7 +18,8 @@ rule validate:
             subcategory="tables",
         ),
     params:
-        p=params_of(),
+        p=params_of("sync", "trajectory"),
+        optional=optional_file_args("truth", "measured", "commanded"),
     log:
         log_of("validate"),
     benchmark:
@@ -29,7 +30,7 @@ rule validate:
         runtime=10,
     shell:
         "python -m pipeline.validate --drive {wildcards.drive} --params {params.p:q} "
-        "--meta {input.meta:q} --truth {input.truth:q} --track {input.track:q} "
+        "--meta {input.meta:q} {params.optional} --track {input.track:q} "
         "--trajectory {input.trajectory:q} --sync {input.sync:q} --slip-json {input.slip_json:q} "
         "--out-validation {output.validation:q} 2> {log:q}"
 
@@ -116,6 +117,7 @@ rule recording:
     input:
         unpack(video_inputs),
         unpack(paper_model_inputs),
+        unpack(video_reference_inputs),
         meta=meta_of,
         sync=rules.sync.output.sync,
         trajectory=rules.trajectory.output.trajectory,
@@ -128,7 +130,7 @@ rule recording:
         recording=out("recording.rrd"),
     params:
         p=params_of(robot=True),
-        optional=optional_file_args("video", "track", "simulation"),
+        optional=optional_file_args("video", "track", "simulation", "validation"),
     log:
         log_of("recording"),
     benchmark:

@@ -39,6 +39,26 @@ class LogSpec:
 
 
 @dataclass(frozen=True)
+class MocapSpec:
+    """A motion-capture stream beside the video (``motion.csv``), from the truth.
+
+    A rigid body on the robot's geometric centre, sampled at ``rate_hz`` on its own clock
+    (``t0_motion_s`` at simulation time ``start_s``), Gaussian noise ``noise_m`` per axis and
+    ``yaw_noise_rad``; the tracked point is the marker (``motion.point_m``). A dropout (the body
+    occluded) of ``dropout_s`` starts ``dropout_at`` of the way through the motion: rows with
+    empty positions, as a capture system's export has them.
+    """
+
+    rate_hz: float = 120.0
+    noise_m: float = 0.0003
+    yaw_noise_rad: float = 0.002
+    t0_motion_s: float = 512.0431       # motion clock at simulation time ``start_s``
+    start_s: float = 0.0
+    dropout_at: float = 0.55            # fraction of the motion span
+    dropout_s: float = 0.25
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One synthetic drive: truth, filming and logging."""
 
@@ -63,6 +83,7 @@ class Scenario:
     click_error_px: tuple[float, float] = (0.5, 1.1)
     seed: int = 1
     surface: str = "default"            # drive.yaml `surface:`; its floor parameters are FLOORS[surface]
+    mocap: MocapSpec | None = None      # also write motion.csv (motion capture, the reference)
 
     def scaled_to(self, duration_s: float) -> "Scenario":
         """The same drive compressed/stretched in time to ``duration_s`` of simulation.
@@ -83,7 +104,10 @@ class Scenario:
                        video_start_s=self.video_start_s * f, video_end_s=self.video_end_s * f,
                        occlude_at_s=None if self.occlude_at_s is None else self.occlude_at_s * f,
                        log=replace(self.log, start_s=self.log.start_s * f,
-                                   end_margin_s=self.log.end_margin_s * f))
+                                   end_margin_s=self.log.end_margin_s * f),
+                       mocap=None if self.mocap is None else replace(
+                           self.mocap, start_s=self.mocap.start_s * f,
+                           dropout_s=self.mocap.dropout_s * f))
 
 
 PAPER_RUN_S = 9.141

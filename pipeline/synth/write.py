@@ -21,7 +21,7 @@ from pipeline.io import write_csv, write_json
 from pipeline.synth.render import (Camera, OccluderSpec, Scene, build_scene, leo_mesh,
                                    marker_centre_world, marker_visible_fraction, render_subframes,
                                    sensor_effects)
-from pipeline.synth.scenarios import Scenario, scenario as preset
+from pipeline.synth.scenarios import MocapSpec, Scenario, scenario as preset
 from pipeline.synth.truth import WHEELS, TruthSolution, simulate_truth
 
 log = logging.getLogger("slipstudy")
@@ -117,6 +117,39 @@ def render_video(path: Path, scene: Scene, sol: TruthSolution, t_frames_s: np.nd
 def _fps_fraction(fps: float):
     from fractions import Fraction
     return Fraction(fps).limit_denominator(1001)
+
+
+# ----------------------------------------------------------------------------- motion capture
+def motion_capture_frame(sol: TruthSolution, sc: Scenario, rng: np.random.Generator
+                         ) -> tuple[pd.DataFrame, dict]:
+    """``motion.csv`` (``t_s, x_m, y_m, yaw_rad``) of the scenario's :class:`MocapSpec`.
+
+    The rigid body is the robot's geometric centre; its pose is sampled at the capture rate on
+    the capture clock, with noise; the dropout's rows have empty values. Returns the table and
+    its truth (``motion_offset_s`` = t_log - t_motion, ``video_motion_offset_s`` = t_motion -
+    t_video, the dropout's span on the motion clock).
+    """
+    M = sc.mocap
+    t_sim = np.arange(M.start_s, sc.duration_s + 1e-12, 1.0 / M.rate_hz)
+    pose = geometric_centre_pose(sol, t_sim)
+    n = t_sim.size
+    x = pose[:, 0] + rng.normal(0.0, M.noise_m, n)
+    y = pose[:, 1] + rng.normal(0.0, M.noise_m, n)
+    yaw = pose[:, 2] + rng.normal(0.0, M.yaw_noise_rad, n)
+    m0, m1 = sc.profile.motion_span_s
+    d0 = m0 + M.dropout_at * (m1 - m0)
+    gone = (t_sim >= d0) & (t_sim < d0 + M.dropout_s)
+    t_motion = M.t0_motion_s + (t_sim - M.start_s)
+    frame = pd.DataFrame({"t_s": t_motion, "x_m": np.where(gone, np.nan, x),
+                          "y_m": np.where(gone, np.nan, y), "yaw_rad": np.where(gone, np.nan, yaw)})
+    L = sc.log
+    truth = {"motion_offset_s": float((L.t0_log_s - L.start_s) - (M.t0_motion_s - M.start_s)),
+             "video_motion_offset_s": float(M.t0_motion_s - M.start_s + sc.video_start_s),
+             "dropout_motion_s": [float(M.t0_motion_s + d0 - M.start_s),
+                                  float(M.t0_motion_s + d0 + M.dropout_s - M.start_s)],
+             "samples": int(n), "dropout_samples": int(gone.sum()), "rate_hz": M.rate_hz,
+             "noise_m": M.noise_m, "point_m": list(sc.marker.body_xy_m)}
+    return frame, truth
 
 
 # ----------------------------------------------------------------------------- wheel log
@@ -231,7 +264,7 @@ def resolve_scenario(scenario: Scenario | str, *, width: int | None = None, heig
                      fps: float | None = None, duration_s: float | None = None,
                      supersample: int | None = None, n_subframes: int | None = None,
                      clean: bool | None = None, log_kind: str | None = None,
-                     drive_id: str | None = None) -> Scenario:
+                     drive_id: str | None = None, mocap: MocapSpec | bool | None = None) -> Scenario:
     """A preset (by name) or a scenario, with the given overrides applied."""
     sc = preset(scenario) if isinstance(scenario, str) else scenario
     if duration_s is not None:
@@ -244,6 +277,8 @@ def resolve_scenario(scenario: Scenario | str, *, width: int | None = None, heig
     if log_kind is not None:
         rate = 20.0 if log_kind == "ros2" else sc.log.rate_hz      # the firmware publishes ~20 Hz
         sc = replace(sc, log=replace(sc.log, kind=log_kind, rate_hz=rate))
+    if mocap is not None and mocap is not False:
+        sc = replace(sc, mocap=MocapSpec() if mocap is True else mocap)
     return sc
 
 
@@ -252,7 +287,7 @@ def generate_drive(out_dir: str | Path, scenario: Scenario | str, *, width: int 
                    duration_s: float | None = None, supersample: int | None = None,
                    n_subframes: int | None = None, clean: bool | None = None,
                    log_kind: str | None = None, drive_id: str | None = None,
-                   still_png: str | Path | None = None) -> dict:
+                   still_png: str | Path | None = None, mocap: MocapSpec | bool | None = None) -> dict:
     """Generate one synthetic drive ``<out_dir>/<drive_id>/`` (SPEC section 2) with ``truth/``.
 
     Parameters
@@ -264,6 +299,9 @@ def generate_drive(out_dir: str | Path, scenario: Scenario | str, *, width: int 
     width, height, fps, duration_s, supersample, n_subframes, clean, log_kind, drive_id
         Overrides (e.g. ``width=160, height=120, duration_s=2.0`` for a tiny test drive;
         ``duration_s`` compresses the whole timeline). ``log_kind`` in csv_rad/csv_ticks/ros2.
+    mocap : MocapSpec or bool, optional
+        Also write ``motion.csv``, a motion-capture stream of the marker (``True``: the default
+        :class:`MocapSpec`); the drive then has a video and a motion source.
     still_png : path, optional
         Also save the frame in the middle of the motion as a PNG.
 
@@ -275,7 +313,7 @@ def generate_drive(out_dir: str | Path, scenario: Scenario | str, *, width: int 
     t_start = time.perf_counter()
     sc = resolve_scenario(scenario, width=width, height=height, fps=fps, duration_s=duration_s,
                           supersample=supersample, n_subframes=n_subframes, clean=clean,
-                          log_kind=log_kind, drive_id=drive_id)
+                          log_kind=log_kind, drive_id=drive_id, mocap=mocap)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     final = out_dir / sc.drive_id
@@ -353,6 +391,10 @@ def _generate_into(folder: Path, sc: Scenario, still_png) -> dict:
         n_msgs = len(wl)
         log_file = "wheels.csv"
     offset_s = sc.log.t0_log_s - sc.log.start_s + sc.video_start_s    # t_log - t_video
+    mocap_truth = None
+    if sc.mocap is not None:          # motion capture beside the video: the reference
+        motion, mocap_truth = motion_capture_frame(sol, sc, np.random.default_rng([sc.seed, 0x30CA]))
+        write_csv(folder / "motion.csv", motion, float_format="%.7f")
 
     # --- calibration and drive.yaml
     # The user's clicks: their own random stream, so the rest of the drive does not change
@@ -378,6 +420,8 @@ def _generate_into(folder: Path, sc: Scenario, still_png) -> dict:
         meta["calibration"] = {"aruco": {"dictionary": ft.dictionary, "size_m": ft.size_m,
                                          "tags": {int(i): [float(x), float(y)] for i, x, y, _ in ft.tags}}}
         meta["marker"]["height_m"] = sc.marker.height_m
+    if sc.mocap is not None:          # the capture's rigid body is the robot's centre
+        meta["motion"] = {"point_m": [float(v) for v in sc.marker.body_xy_m]}
     if sc.camera.give_intrinsics:
         meta["calibration"]["camera_matrix"] = cam.K.round(4).tolist()
         meta["calibration"]["dist_coeffs"] = [float(d) for d in cam.dist]
@@ -432,6 +476,8 @@ def _generate_into(folder: Path, sc: Scenario, still_png) -> dict:
         "scenario": _scenario_dict(sc),
         "timing_s": {"simulate": t_sim, "render_encode": t_render},
     }
+    if mocap_truth is not None:
+        truth["motion_capture"] = mocap_truth
     if sc.floor_tags is not None:
         # what a user clicking the calibration grid would have given (for comparisons)
         truth["clicked_calibration"] = points
