@@ -220,6 +220,25 @@ def prediction_markdown(summary: dict | None) -> str:
     return "\n".join(lines)
 
 
+def robot_outline_m(robot: dict) -> tuple[float, float]:
+    """Length and width (m) of the robot's outline in the plane, from its config entry.
+
+    ``body_length_m``/``body_width_m`` where the entry gives them; otherwise the wheels'
+    footprint: ``wheelbase_m + 2 wheel_radius_m`` long (the wheels' front and rear edges) and
+    ``track_m`` wide (wheel centre to wheel centre).
+    """
+    wheelbase = float(robot.get("wheelbase_m", 0.0))
+    radius = float(robot.get("wheel_radius_m", 0.0))
+    track = float(robot.get("track_m", 0.0))
+    length = float(robot.get("body_length_m") or wheelbase + 2.0 * radius)
+    width = float(robot.get("body_width_m") or track)
+    if length <= 0 or width <= 0:
+        raise PipelineError("the robot's config entry gives no size for its outline (expected "
+                            "body_length_m/body_width_m or wheelbase_m, wheel_radius_m, track_m)",
+                            key="robots")
+    return length, width
+
+
 def log_plane(rec: rr.RecordingStream, data: DriveRecordingData) -> None:
     """Static paths and wheel tracks, and a moving point per path on ``t_s``."""
     rec.log("plane", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -239,8 +258,8 @@ def log_plane(rec: rr.RecordingStream, data: DriveRecordingData) -> None:
     traj = data.trajectory
     if "yaw_rad" in traj.columns and len(traj):   # a tag measured the heading: the robot's outline
         yaw = traj["yaw_rad"].to_numpy(float)
-        half = [float(data.robot.get("body_length_m", 0.414)) / 2,
-                float(data.robot.get("body_width_m", 0.438)) / 2, 0.01]
+        length_m, width_m = robot_outline_m(data.robot)
+        half = [length_m / 2, width_m / 2, 0.01]
         quats = np.column_stack([np.zeros(len(yaw)), np.zeros(len(yaw)), np.sin(yaw / 2), np.cos(yaw / 2)])
         rec.log("plane/robot", rr.Boxes3D.from_fields(half_sizes=[half], colors=[COLOURS["tracked"]],
                                                       fill_mode="MajorWireframe"), static=True)

@@ -192,3 +192,16 @@ def test_robot_outline_at_the_measured_heading(tmp_path):
     assert len(quats) == len(traj)
     q = np.array([np.ravel(x) for x in quats], float)
     np.testing.assert_allclose(2 * np.arctan2(q[:, 2], q[:, 3]), yaw, atol=1e-6)
+
+
+def test_robot_outline_comes_from_the_robots_config_entry():
+    """The outline is the robot's own: its body size where given, else its wheels' footprint
+    (polimi_omni: 2 l + 2 r = 0.54 m by 2 w = 0.338 m), never another robot's."""
+    from pipeline.config import read_yaml, validate_config
+
+    robots = validate_config(read_yaml(REPO / "config" / "config.yaml"))["robots"]
+    assert recording.robot_outline_m(robots["leo_rover"]) == (0.414, 0.438)
+    length, width = recording.robot_outline_m(robots["polimi_omni"])
+    assert (length, width) == pytest.approx((0.400 + 2 * 0.07, 0.338))
+    with pytest.raises(recording.PipelineError, match="outline"):
+        recording.robot_outline_m({})
