@@ -588,6 +588,14 @@ def rate_of(t_s: np.ndarray, y: np.ndarray, *, window_s: float = DERIVATIVE_WIND
     if n == 2:
         slope = (y[1] - y[0]) / (t[1] - t[0])
         return np.array([slope, slope])
+    lo, hi = _window_bounds(t, window_s)
+    return _local_quadratic_slopes(t, y, lo, hi, window_s / 2.0)
+
+
+def _window_bounds(t: np.ndarray, window_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Sample ranges ``t[lo[i]:hi[i]]`` of :func:`rate_of`'s fitting windows (n >= 3 samples):
+    the samples within ``window_s / 2`` of ``t[i]``, always both neighbours, at least three."""
+    n = t.size
     half = window_s / 2.0
     lo = np.searchsorted(t, t - half, side="left")
     hi = np.searchsorted(t, t + half, side="right")
@@ -597,7 +605,7 @@ def rate_of(t_s: np.ndarray, y: np.ndarray, *, window_s: float = DERIVATIVE_WIND
     # At the ends, keep at least three samples for the one-sided parabola.
     hi = np.where(hi - lo < 3, np.minimum(lo + 3, n), hi)
     lo = np.where(hi - lo < 3, np.maximum(hi - 3, 0), lo)
-    return _local_quadratic_slopes(t, y, lo, hi, half)
+    return lo, hi
 
 
 # Prefix sums restart every this many half-windows (a local origin at the block's middle keeps the

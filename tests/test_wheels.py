@@ -250,16 +250,11 @@ def test_per_wheel_radius():
 
 def _rate_of_per_window(t, y, window_s):
     """The definition: one least-squares parabola per sample (the former implementation)."""
-    n, half = t.size, window_s / 2
-    lo = np.searchsorted(t, t - half, side="left")
-    hi = np.searchsorted(t, t + half, side="right")
-    idx = np.arange(n)
-    lo = np.minimum(lo, np.maximum(idx - 1, 0))
-    hi = np.maximum(hi, np.minimum(idx + 2, n))
-    hi = np.where(hi - lo < 3, np.minimum(lo + 3, n), hi)
-    lo = np.where(hi - lo < 3, np.maximum(hi - 3, 0), lo)
-    out = np.empty(n)
-    for i in range(n):
+    from pipeline.wheels import _window_bounds
+
+    lo, hi = _window_bounds(t, window_s)
+    out = np.empty(t.size)
+    for i in range(t.size):
         tau, yy = t[lo[i]:hi[i]] - t[i], y[lo[i]:hi[i]] - y[i]
         out[i] = np.linalg.lstsq(np.vander(tau, 3, increasing=True), yy, rcond=None)[0][1]
     return out

@@ -28,6 +28,31 @@ def _bilinear(img, x, y):
     return ((1 - fy) * ((1 - fx) * img[y0, x0] + fx * img[y0, x0 + 1])
             + fy * ((1 - fx) * img[y0 + 1, x0] + fx * img[y0 + 1, x0 + 1]))
 
+
+@numba.njit(cache=True)
+def _sample_warped(img, mapx, mapy, use_map, R, px, py, u, v, a11, a12, a21, a22, vals):
+    """Read the image at the warp ``W(X) = A X + (u, v)`` (``A = [[a11, a12], [a21, a22]]``) of
+    the samples' plane coordinates ``(px, py)``, through ``R`` (plane -> image canvas) and the lens
+    map when ``use_map``, into ``vals``; returns their mean and standard deviation."""
+    n = px.shape[0]
+    m = 0.0
+    for k in range(n):
+        X = u + a11 * px[k] + a12 * py[k]
+        Y = v + a21 * px[k] + a22 * py[k]
+        wz = R[2, 0] * X + R[2, 1] * Y + R[2, 2]
+        x = (R[0, 0] * X + R[0, 1] * Y + R[0, 2]) / wz
+        y = (R[1, 0] * X + R[1, 1] * Y + R[1, 2]) / wz
+        if use_map:
+            x, y = _bilinear(mapx, x, y), _bilinear(mapy, x, y)
+        vals[k] = _bilinear(img, x, y)
+        m += vals[k]
+    m /= n
+    var = 0.0
+    for k in range(n):
+        var += (vals[k] - m) ** 2
+    return m, np.sqrt(var / n)
+
+
 @numba.njit(cache=True)
 def _lk_loop(img, mapx, mapy, use_map, R, px, py, key, gx, gy, u, v, A, iterations, tol, model):
     """Inverse-compositional LK of the warp ``W(X) = A X + (u, v)`` in the plane coordinates
@@ -59,22 +84,8 @@ def _lk_loop(img, mapx, mapy, use_map, R, px, py, key, gx, gy, u, v, A, iteratio
     a11, a12, a21, a22 = A[0, 0], A[0, 1], A[1, 0], A[1, 1]
     converged = False
     for it in range(iterations):
-        m = 0.0
-        for k in range(n):   # sample the warped template footprint, normalise
-            X = u + a11 * px[k] + a12 * py[k]
-            Y = v + a21 * px[k] + a22 * py[k]
-            wz = R[2, 0] * X + R[2, 1] * Y + R[2, 2]
-            x = (R[0, 0] * X + R[0, 1] * Y + R[0, 2]) / wz
-            y = (R[1, 0] * X + R[1, 1] * Y + R[1, 2]) / wz
-            if use_map:
-                x, y = _bilinear(mapx, x, y), _bilinear(mapy, x, y)
-            vals[k] = _bilinear(img, x, y)
-            m += vals[k]
-        m /= n
-        var = 0.0
-        for k in range(n):
-            var += (vals[k] - m) ** 2
-        sd = np.sqrt(var / n)
+        # sample the warped template footprint, normalise
+        m, sd = _sample_warped(img, mapx, mapy, use_map, R, px, py, u, v, a11, a12, a21, a22, vals)
         if sd <= 0:
             break
         for k in range(n):
@@ -136,22 +147,8 @@ def _aligned_ncc(img, mapx, mapy, use_map, R, px, py, key, u, v, A):
     the warp ``W(X) = A X + (u, v)`` of their plane coordinates (as in :func:`_lk_loop`)."""
     n = px.shape[0]
     vals = np.empty(n)
-    m = 0.0
-    for k in range(n):
-        X = u + A[0, 0] * px[k] + A[0, 1] * py[k]
-        Y = v + A[1, 0] * px[k] + A[1, 1] * py[k]
-        wz = R[2, 0] * X + R[2, 1] * Y + R[2, 2]
-        x = (R[0, 0] * X + R[0, 1] * Y + R[0, 2]) / wz
-        y = (R[1, 0] * X + R[1, 1] * Y + R[1, 2]) / wz
-        if use_map:
-            x, y = _bilinear(mapx, x, y), _bilinear(mapy, x, y)
-        vals[k] = _bilinear(img, x, y)
-        m += vals[k]
-    m /= n
-    var = 0.0
-    for k in range(n):
-        var += (vals[k] - m) ** 2
-    sd = np.sqrt(var / n)
+    m, sd = _sample_warped(img, mapx, mapy, use_map, R, px, py, u, v, A[0, 0], A[0, 1], A[1, 0],
+                           A[1, 1], vals)
     if sd <= 0:
         return 0.0
     c = 0.0
