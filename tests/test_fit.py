@@ -136,16 +136,22 @@ def test_fit_that_does_not_converge_raises():
         F.fit_torque(traj, slip, ROBOT, MODEL, F.FitSettings(max_nfev=1))
 
 
-def test_cli_writes_fit_json(tmp_path):
+def run_fit_cli(folder, drive):
+    """The fit stage's CLI on the noisy run, its inputs written into ``folder``."""
     import json
     traj, slip, *_ = noisy_run()
-    traj.to_csv(tmp_path / "trajectory.csv", index=False)
-    slip.to_csv(tmp_path / "slip.csv", index=False)
-    (tmp_path / "commanded.csv").write_text("t_s,FL_m,FR_m,RL_m,RR_m,s_cmd_m,v_cmd_mps\n0,0,0,0,0,0,0\n")
+    traj.to_csv(folder / "trajectory.csv", index=False)
+    slip.to_csv(folder / "slip.csv", index=False)
+    (folder / "commanded.csv").write_text("t_s,FL_m,FR_m,RL_m,RR_m,s_cmd_m,v_cmd_mps\n0,0,0,0,0,0,0\n")
     params = json.dumps({"fit": {"knots_per_phase": 2}, "model": MODEL, "robot": ROBOT})
-    F.main(["--drive", "d1", "--params", params, "--trajectory", str(tmp_path / "trajectory.csv"),
-            "--commanded", str(tmp_path / "commanded.csv"), "--slip-csv", str(tmp_path / "slip.csv"),
-            "--out-fit", str(tmp_path / "fit.json")])
+    F.main(["--drive", drive, "--params", params, "--trajectory", str(folder / "trajectory.csv"),
+            "--commanded", str(folder / "commanded.csv"), "--slip-csv", str(folder / "slip.csv"),
+            "--out-fit", str(folder / "fit.json")])
+
+
+def test_cli_writes_fit_json(tmp_path):
+    import json
+    run_fit_cli(tmp_path, "d1")
     out = json.loads((tmp_path / "fit.json").read_text())
     assert out["converged"] is True and len(out["knots_t_s"]) == len(out["torque_left_Nm"])
 
@@ -199,18 +205,10 @@ def test_parameters_the_drive_does_not_determine_are_dropped_and_recorded(monkey
 
 
 def test_a_drive_that_stays_unidentifiable_fails_naming_drive_file_and_fix(tmp_path, monkeypatch):
-    import json
-    traj, slip, *_ = noisy_run()
-    traj.to_csv(tmp_path / "trajectory.csv", index=False)
-    slip.to_csv(tmp_path / "slip.csv", index=False)
-    (tmp_path / "commanded.csv").write_text("t_s,FL_m,FR_m,RL_m,RR_m,s_cmd_m,v_cmd_mps\n0,0,0,0,0,0,0\n")
     # no Jacobian passes a threshold of 1 (not even a single column): every knot is dropped in turn
     monkeypatch.setattr(F, "MIN_SINGULAR_RATIO", 1.0)
-    params = json.dumps({"fit": {"knots_per_phase": 2}, "model": MODEL, "robot": ROBOT})
     with pytest.raises(PipelineError) as exc:
-        F.main(["--drive", "d7", "--params", params, "--trajectory", str(tmp_path / "trajectory.csv"),
-                "--commanded", str(tmp_path / "commanded.csv"), "--slip-csv", str(tmp_path / "slip.csv"),
-                "--out-fit", str(tmp_path / "fit.json")])
+        run_fit_cli(tmp_path, "d7")
     text = str(exc.value)
     assert "d7" in text and "trajectory.csv" in text and "fit.knots_per_phase" in text
     assert "not identifiable" in text and "even after dropping" in text
