@@ -236,7 +236,59 @@ def predictions(src: Sources) -> str:
     return "\n".join(rows + [""] + srows + notes) + "\n"
 
 
+def _sig(value, digits: int = 4) -> str:
+    """A number to ``digits`` significant digits (no exponent between 1e-3 and 1e6)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return str(value)
+    v = float(value)
+    if v != 0 and not 1e-3 <= abs(v) < 1e6:
+        return f"{v:.{digits - 1}e}".replace("-", "−")
+    text = f"{v:.{digits}g}"
+    if "e" in text:
+        text = f"{v:.0f}"
+    return text.replace("-", "−")
+
+
+#: the figures of each bench block, in order (names as ``make bench`` prints them)
+BENCH_BLOCKS = {
+    "bench_tracking": ("decode_fps", "track_fps", "track_fps_over_decode_fps", "tag_decode_fps",
+                       "tag_track_fps", "tag_track_fps_over_decode_fps"),
+    "bench_model": ("rk4_realtime_factor", "scipy_rk45_realtime_factor", "rk4_vs_scipy_rk45_speedup",
+                    "scipy_rk45_compiled_rhs_realtime_factor", "rk4_vs_scipy_rk45_same_rhs_speedup",
+                    "rk4_batch_realtime_factor", "rk4_compile_s", "rk4_vs_rk45_max_speed_diff_mps",
+                    "slip_rk4_realtime_factor", "slip_scipy_rk45_realtime_factor",
+                    "slip_rk4_vs_rk45_max_position_diff_m", "slip_compile_s", "joint_fit_s",
+                    "kinematic_joint_fit_s"),
+}
+
+
+def bench_block(name: str, record_dir: Path | None = None) -> str:
+    """A docs table of one ``make bench`` family from the newest committed record
+    (``docs/bench/*.jsonl``, see :mod:`pipeline.bench_record`): machine-dependent figures that CI
+    cannot re-measure equal, so they are rendered from the record, not from results."""
+    from pipeline.bench_record import RECORD_DIR, latest_record
+
+    head, figures = latest_record(record_dir or RECORD_DIR)
+    rows = ["| figure | value | unit | note |", "| --- | --- | --- | --- |"]
+    for key in BENCH_BLOCKS[name]:
+        r = figures.get(key)
+        if r is None:
+            rows.append(f"| `{key}` | — | | not in this record |")
+        else:
+            rows.append(f"| `{key}` | {_sig(r['value'])} | {r.get('unit', '')} | {r.get('note', '')} |")
+    failed = [n for n, r in figures.items() if "error" in r]
+    notes = ["", f"One `make bench` run, recorded in `{head['file']}`: {head['date']}, commit "
+                 f"`{head['commit']}`, {head['machine']}, 1-minute load {_sig(head['load_1min'], 2)}."
+                 + (f" {head['note']}." if head.get("note") else "")
+                 + (f" Failed families: {', '.join(f'`{n}`' for n in failed)}." if failed else ""),
+             "", "Timings depend on the machine and its load: `make bench` prints today's. To record "
+                 "a run: `python -m pipeline.bench_record OUTPUT.jsonl --commit REV --machine TEXT "
+                 "--load LOAD`, then `make docs`."]
+    return "\n".join(rows + notes) + "\n"
+
+
 GENERATORS: dict[str, Callable[[Sources], str]] = {
+    **{name: (lambda src, name=name: bench_block(name)) for name in BENCH_BLOCKS},
     "example_drives": example_drives,
     "tracker_marks": tracker_marks,
     "truth_vs_measured": truth_vs_measured,
@@ -245,12 +297,14 @@ GENERATORS: dict[str, Callable[[Sources], str]] = {
 }
 
 
-def render(text: str, src: Sources, *, file: str = "") -> str:
-    """``text`` with every generated block rewritten."""
+def render(text: str, src: Sources | None, *, file: str = "", only: Sequence[str] | None = None) -> str:
+    """``text`` with every generated block rewritten (with ``only``: those blocks only)."""
     def repl(m: re.Match) -> str:
         name = m.group("name")
         if name not in GENERATORS:
             raise SystemExit(f"{file}: unknown generated block '{name}' (known: {', '.join(GENERATORS)})")
+        if only is not None and name not in only:
+            return m.group(0)
         return m.group(1) + GENERATORS[name](src) + m.group(4)
 
     return BLOCK.sub(repl, text)

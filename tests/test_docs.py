@@ -124,3 +124,35 @@ def test_committed_docs_match_the_example_drives(tmp_path_factory):
                            capture_output=True, text=True)
     assert check.returncode == 0, ("README.md/docs differ from the example drives' results; run "
                                    "`make docs`:\n" + check.stdout[-4000:] + check.stderr)
+
+
+def test_bench_blocks_equal_the_committed_bench_record():
+    """Timings cannot be re-measured equal in CI: the docs' bench blocks must be the rendering of
+    the newest committed `make bench` record (docs/bench/*.jsonl)."""
+    from pipeline.docs import BENCH_BLOCKS
+
+    seen = set()
+    for path in [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]:
+        text = path.read_text(encoding="utf-8")
+        assert render(text, None, only=BENCH_BLOCKS) == text, (
+            f"{path}: a bench block differs from docs/bench's newest record; run `make docs`")
+        seen |= {n for n in BENCH_BLOCKS if f"<!-- generated: {n} -->" in text}
+    assert seen == set(BENCH_BLOCKS)
+
+
+def test_bench_record_round_trip_and_block(tmp_path):
+    from pipeline.bench_record import latest_record, write_record
+    from pipeline.docs import bench_block
+
+    lines = ['{"name": "decode_fps", "value": 689.64, "unit": "frames/s"}',
+             '{"name": "pipeline.bench_scale", "error": "x"}']
+    write_record(lines, tmp_path, commit="abc1234", machine="2 cores", load_1min=1.2, day="2026-01-02")
+    write_record(lines[:1], tmp_path, commit="old", machine="m", load_1min=3.0, day="2025-12-31")
+    head, figures = latest_record(tmp_path)
+    assert head["commit"] == "abc1234" and figures["decode_fps"]["value"] == 689.64
+    out = bench_block("bench_tracking", tmp_path)
+    assert "| `decode_fps` | 689.6 | frames/s |" in out and "| `track_fps` | — |" in out
+    assert "commit `abc1234`" in out and "load 1.2" in out and "`pipeline.bench_scale`" in out
+    (tmp_path / "2026-02-01.jsonl").write_text('{"name": "decode_fps", "value": 1}\n')
+    with pytest.raises(Exception, match="header"):
+        latest_record(tmp_path)
