@@ -4,9 +4,14 @@
 drive's checks (every stage JSON's ``checks``) and the headline numbers of its ``slip.json``,
 ``fit.json`` and ``comparison.json`` (and, for drives with ground truth, ``validation.json`` with
 its keys prefixed ``validation_``). With ``--partial`` (after a failed run) a drive whose stage
-failed or whose results are missing is marked, not refused, and its page is not linked. ``report.html`` is self-contained like the drive reports: a
-table of the drives linking each one's page (``../<drive_id>/report.html``) and one figure
-comparing the drives, embedded as a data URI.
+failed or whose results are missing is marked, not refused, and its page is not linked.
+
+``report.html`` is self-contained like the drive reports: a table of the drives linking each one's
+page (``../<drive_id>/report.html``) with their checks and headline numbers (rounded, grouped, each
+column with its summary.csv name), one figure comparing the drives (a data URI), the odometry
+calibration of each robot/surface and the prediction table: one row per drive, the models side by
+side (path RMSE and final position error in % of the distance against the goals), what they were
+fitted on and whether that is the drive itself (in sample).
 """
 from __future__ import annotations
 
@@ -28,7 +33,7 @@ from pipeline.checks import checks_in_folder, count_by_severity, sort_checks  # 
 from pipeline.cli import run_stage, stage_parser  # noqa: E402
 from pipeline.errors import PipelineError  # noqa: E402
 from pipeline.io import atomic_path, read_json_object, write_csv  # noqa: E402
-from pipeline.report import CSS, format_value, png_data_uri, unit_of  # noqa: E402
+from pipeline.report import CSS, format_value, png_data_uri  # noqa: E402
 
 # summary column -> (source file, key)
 HEADLINE_COLUMNS: dict[str, tuple[str, str]] = {
@@ -165,33 +170,109 @@ def build_prediction_table(results_dir: str | Path, drives: Sequence[str], *, pa
     return pd.DataFrame(rows, columns=["drive_id", "model", *PREDICTION_ROW_KEYS, "fitted_on", "message"])
 
 
-def prediction_section(table: pd.DataFrame, odometry: dict | None) -> str:
-    """The study page's section on prediction: the firmware settings and the per-drive table."""
+#: the prediction table's models, in this order (others follow)
+MODEL_ORDER = ("slip", "kinematic", "odometry")
+
+
+def _clean(v):
+    """A pandas cell as a plain Python value (NaN -> None)."""
+    if isinstance(v, np.bool_):
+        return bool(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return None if np.isnan(v) else float(v)
+    return v
+
+
+def _goal_cell(value, goal: float, applies: bool = True) -> tuple[str, bool | None]:
+    """A prediction cell: the value and met/missed (``<=`` goal); ``(html, met or None)``."""
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        return "<td>—</td>", None
+    text = html.escape(format_value(value))
+    if not applies:
+        return f'<td class="num">{text} <span class="note">straight</span></td>', None
+    met = value <= goal
+    return (f'<td class="num">{text} <span class="{"ok" if met else "bad"}">{"met" if met else "missed"}</span>'
+            "</td>"), met
+
+
+def prediction_section(table: pd.DataFrame, odometry: dict | None,
+                       turning: dict[str, bool | None] | None = None) -> str:
+    """The study page's section on prediction: the odometry calibration, then one row per drive with
+    the models side by side (path RMSE and final position error in % of the distance against the
+    goals), what they were fitted on and whether that includes the drive itself (in sample).
+
+    ``turning``: ``{drive_id: whether it turns}`` (fit.json ``course_change_rad``); the final-error goal
+    counts on turning drives only.
+    """
+    from pipeline.report import GOAL_FINAL_ERROR_PCT, GOAL_PATH_RMSE_PCT, fitted_on_html
+
     esc = html.escape
+    turning = turning or {}
     parts = ['<section id="prediction"><h2>Prediction from the other drives of each surface</h2>'
-             '<p class="note">Every model is fitted on the other drives of the robot/surface and predicts the '
-             "drive from its wheel log and initial pose alone (study/prediction.csv). The paper model's "
-             "per-drive numbers in the table above are a goodness of fit.</p>"]
+             '<p>A validation on drives not fitted: every model is fitted on the <b>other</b> drives of the '
+             "robot/surface and predicts the drive from its wheel log and initial pose alone "
+             "(study/prediction.csv). The paper model's per-drive numbers in the drives table above are a "
+             "goodness of fit.</p>"]
     if odometry:
         from pipeline.surfaces import firmware_lines
 
         parts.append("<h3>Odometry calibration (study/odometry.json)</h3><ul>"
                      + "".join(f"<li>{esc(line)}</li>" for line in firmware_lines(odometry)) + "</ul>")
-    cols = ["drive_id", "model", "path_rmse_pct", "final_position_error_pct", "path_rmse_m",
-            "final_position_error_m", "distance_error_pct", "speed_rmse_mps", "fitted_on", "message"]
-    head = "<tr>" + "".join(f"<th>{esc(c).replace('_', '_<wbr>')}"
-                            + (f" [{esc(unit_of(c))}]" if unit_of(c) else "") + "</th>" for c in cols) + "</tr>"
-    body = []
-    for rec in table.to_dict(orient="records"):
-        cells = []
-        for c in cols:
-            v = rec.get(c)
-            v = None if isinstance(v, float) and np.isnan(v) else v
-            cls = ' class="num"' if isinstance(v, (int, float)) and not isinstance(v, bool) else ""
-            cells.append(f"<td{cls}>{esc(format_value(v))}</td>")
-        body.append("<tr>" + "".join(cells) + "</tr>")
-    parts.append('<div style="overflow-x: auto">\n<table>\n' + head + "\n" + "\n".join(body)
-                 + "\n</table>\n</div></section>\n")
+    records = [{k: _clean(v) for k, v in r.items()} for r in table.to_dict(orient="records")]
+    present = list(dict.fromkeys(r["model"] for r in records))
+    models = [m for m in MODEL_ORDER if m in present] + [m for m in present if m not in MODEL_ORDER]
+    by_drive: dict[str, dict[str, dict]] = {}
+    for r in records:
+        by_drive.setdefault(str(r["drive_id"]), {})[r["model"]] = r
+    parts.append(f'<p>Goals: path RMSE ≤ {GOAL_PATH_RMSE_PCT:g} % of the distance on every drive, final '
+                 f"position error ≤ {GOAL_FINAL_ERROR_PCT:g} % of the distance on turning drives "
+                 '(<span class="ok">met</span> / <span class="bad">missed</span>). Rows marked '
+                 '<span class="warn">in sample</span>: the surface has no other drive, so the model was fitted '
+                 "on the drive itself (a goodness of fit, not counted below).</p>")
+    head1 = ('<tr><th rowspan="2">drive</th><th rowspan="2">course</th><th rowspan="2">fitted on</th>'
+             + "".join(f'<th colspan="2">{esc(m)}</th>' for m in models) + "</tr>")
+    head2 = "<tr>" + "".join("<th>path RMSE [% of distance]</th><th>final error [% of distance]</th>"
+                             for _ in models) + "</tr>"
+    tally = {m: {"path": [0, 0], "final": [0, 0]} for m in models}
+    rows = []
+    for d, per_model in by_drive.items():
+        turns = turning.get(d)
+        in_sample = any(r.get("in_sample") for r in per_model.values())
+        fitted = next((r["fitted_on"] for r in per_model.values() if r.get("fitted_on")), "")
+        names = [n for n in str(fitted or "").split(";") if n]
+        cells = [f"<td><b>{esc(d)}</b></td>",
+                 f"<td>{'—' if turns is None else ('turning' if turns else 'straight')}</td>",
+                 f"<td>{fitted_on_html(names, in_sample)}</td>"]
+        for m in models:
+            r = per_model.get(m)
+            if r is None:
+                cells.append('<td colspan="2">—</td>')
+                continue
+            if not r.get("ok"):
+                cells.append(f'<td colspan="2" class="note" title="{esc(str(r.get("message") or ""), quote=True)}">'
+                             f"{esc(str(r.get('message') or 'no prediction'))}</td>")
+                continue
+            path_html, path_met = _goal_cell(r.get("path_rmse_pct"), GOAL_PATH_RMSE_PCT)
+            final_html, final_met = _goal_cell(r.get("final_position_error_pct"), GOAL_FINAL_ERROR_PCT,
+                                               applies=turns is not False)
+            cells += [path_html, final_html]
+            if not r.get("in_sample"):
+                for goal, met in (("path", path_met), ("final", final_met)):
+                    if met is not None:
+                        tally[m][goal][0] += int(met)
+                        tally[m][goal][1] += 1
+        rows.append(('<tr class="insample">' if in_sample else "<tr>") + "".join(cells) + "</tr>")
+    parts.append('<table class="pred study-pred">\n' + head1 + "\n" + head2 + "\n" + "\n".join(rows)
+                 + "\n</table>")
+    lines = [f"<li><b>{esc(m)}</b>: path RMSE goal met on {t['path'][0]} of {t['path'][1]} drives predicted "
+             f"from other drives; final-error goal met on {t['final'][0]} of {t['final'][1]} turning drives</li>"
+             for m, t in tally.items() if t["path"][1]]
+    if lines:
+        parts.append("<ul>" + "".join(lines) + "</ul>")
+    parts.append('<p class="note">The errors in metres, the distance and the speed RMSE of every drive and model '
+                 "are in study/prediction.csv and on each drive's page.</p></section>\n")
     return "".join(parts)
 
 
@@ -250,42 +331,126 @@ def failed_note(summary: pd.DataFrame) -> str:
             f"pages are not linked (any left from an earlier run would be stale).</p><ul>{items}</ul>\n")
 
 
-def build_study_html(summary: pd.DataFrame, figure_png: bytes, prediction_html: str = "") -> str:
-    """The study page: the summary table with a link per drive, the figure, and the prediction section."""
+#: the drives table's column groups: (title, [(summary column, label)])
+SUMMARY_GROUPS = (
+    ("Slip: wheels vs tracked", (("displacement_difference_pct", "distance at the end [%] (paper 6.58)"),
+                                 ("velocity_difference_pct", "speed in cruise [%] (paper < 1)"))),
+    ("The paper's model fitted to the drive: goodness of fit",
+     (("mean_torque_total_Nm", "mean torque, 4 wheels [N·m] (paper 0.133)"),
+      ("fit_converged", "converged"), ("residual_rms_mps", "speed residual [m/s]"),
+      ("velocity_rel_diff_pct", "speed RMS / max [%]"), ("displacement_rel_diff_pct", "distance at the end [%]"),
+      ("position_rmse_m", "position RMSE [m]"), ("max_position_error_m", "largest position error [m]"))),
+)
+VALIDATION_LABELS = {"track_rmse_px": "track vs true marker (RMS) [px]",
+                     "position_rmse_m": "position vs truth (RMS) [m]",
+                     "sync_error_s": "clock offset − true offset [s]",
+                     "displacement_difference_error_pct": "distance difference − true [percentage points]"}
+STUDY_CSS = """
+main { max-width: 1200px; }
+table.drives, table.study-pred { width: 100%; font-size: 0.84em; }
+table.drives td:first-child { white-space: nowrap; }
+table.drives td:nth-child(2) { min-width: 13em; font-size: 0.95em; }
+table.drives th, table.study-pred th { vertical-align: bottom; }
+th code.key { display: block; font-weight: normal; color: #666; font-size: 0.82em; }
+tr.insample td { background: #fffaf0; }
+"""
+
+
+def _header_cell(col: str, label: str) -> str:
+    col = html.escape(col, quote=True)
+    return f'<th title="{col}">{html.escape(label)}<code class="key">{col}</code></th>'
+
+
+def _num_cell(v) -> str:
+    v = _clean(v)
+    cls = ' class="num"' if isinstance(v, (int, float)) and not isinstance(v, bool) else ""
+    return f"<td{cls}>{html.escape(format_value(v))}</td>"
+
+
+def _checks_cell(rec: dict) -> str:
+    counts = [(rec.get(f"checks_{s}"), s) for s in ("error", "warning", "info")]
+    counts = [(int(n), s) for n, s in counts if _clean(n)]
+    if not counts:
+        return '<td class="note">none</td>'
+    cls = {"error": "bad", "warning": "warn", "info": "note"}
+    text = " · ".join(f'<span class="{cls[s]}">{n} {s}{"s" if n != 1 else ""}</span>' for n, s in counts)
+    names = []           # summary.csv's "name(severity) ...": each name coloured by its severity
+    for item in str(rec.get("checks") or "").split():
+        name, _, sev = item.rstrip(")").partition("(")
+        names.append(f'<br><code class="key {cls.get(sev, "")}" title="{html.escape(sev)}">{html.escape(name)}</code>')
+    return f"<td>{text}{''.join(names)}</td>"
+
+
+def drives_table(summary: pd.DataFrame) -> str:
+    """The drives table: a link to each drive's page, its checks, then its numbers by group, every
+    column with its summary.csv name."""
     esc = html.escape
-    cols = [c for c in summary.columns if c != "drive_id"]
-    head = "<tr><th>drive</th>" + "".join(
-        f"<th>{esc(c).replace('_', '_<wbr>')}" + (f" [{esc(unit_of(c))}]" if unit_of(c) else "") + "</th>" for c in cols) + "</tr>"
+    groups = [(title, [(c, lab) for c, lab in cols if c in summary.columns]) for title, cols in SUMMARY_GROUPS]
+    groups = [(t, cols) for t, cols in groups if cols]
+    show_status = "status" in summary.columns and (summary["status"] != "ok").any()
+    head1 = ('<tr><th rowspan="2">drive</th>' + ('<th rowspan="2">status</th>' if show_status else "")
+             + '<th rowspan="2">checks<code class="key">checks</code></th>'
+             + "".join(f'<th colspan="{len(cols)}">{esc(t)}</th>' for t, cols in groups) + "</tr>")
+    head2 = "<tr>" + "".join(_header_cell(c, lab) for _, cols in groups for c, lab in cols) + "</tr>"
     rows = []
     for rec in summary.to_dict(orient="records"):
         d = str(rec["drive_id"])
-        link = (f'<a href="../{esc(d, quote=True)}/report.html">{esc(d)}</a>'
-                if rec.get("status", "ok") == "ok" else f'<span class="bad">{esc(d)}</span>')
-        cells = []
-        for c in cols:
-            v = rec[c]
-            v = None if isinstance(v, float) and np.isnan(v) else v
-            v = bool(v) if isinstance(v, np.bool_) else v
-            v = float(v) if isinstance(v, np.floating) else v
-            cls = ' class="num"' if isinstance(v, (int, float)) and not isinstance(v, bool) else ""
-            cells.append(f"<td{cls}>{esc(format_value(v))}</td>")
-        rows.append(f"<tr><td>{link}</td>{''.join(cells)}</tr>")
-    table = '<div style="overflow-x: auto">\n<table>\n' + head + "\n" + "\n".join(rows) + "\n</table>\n</div>"
+        ok = rec.get("status", "ok") == "ok"
+        link = (f'<a href="../{esc(d, quote=True)}/report.html">{esc(d)}</a>' if ok
+                else f'<span class="bad">{esc(d)}</span>')
+        cells = [f"<td>{link}</td>"]
+        if show_status:
+            cells.append(f'<td class="{"" if ok else "bad"}">{esc(str(rec.get("status")))}</td>')
+        cells.append(_checks_cell(rec) if ok else "<td>—</td>")
+        cells += [_num_cell(rec.get(c)) for _, cols in groups for c, _ in cols]
+        rows.append("<tr>" + "".join(cells) + "</tr>")
+    table = '<table class="drives">\n' + head1 + "\n" + head2 + "\n" + "\n".join(rows) + "\n</table>"
+    val_cols = [c for c in summary.columns if c.startswith("validation_")]
+    if val_cols:
+        vhead = "<tr><th>drive</th>" + "".join(
+            _header_cell(c, VALIDATION_LABELS.get(c[len("validation_"):], c)) for c in val_cols) + "</tr>"
+        vrows = [f"<tr><td>{esc(str(rec['drive_id']))}</td>" + "".join(_num_cell(rec.get(c)) for c in val_cols)
+                 + "</tr>" for rec in summary.to_dict(orient="records")
+                 if any(_clean(rec.get(c)) is not None for c in val_cols)]
+        table += ("<h3>Against the synthetic truth (validation.json)</h3>"
+                  '<table class="drives">\n' + vhead + "\n" + "\n".join(vrows) + "\n</table>")
+    return table
+
+
+def build_study_html(summary: pd.DataFrame, figure_png: bytes, prediction_html: str = "") -> str:
+    """The study page: the drives table with a link per drive, the figure, and the prediction section."""
     return ('<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
             '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
-            f"<title>slipstudy — study of {len(summary)} drives</title>\n<style>{CSS}</style>\n</head>\n<body>\n"
+            f"<title>slipstudy — study of {len(summary)} drives</title>\n<style>{CSS}{STUDY_CSS}</style>\n"
+            "</head>\n<body>\n"
             f"<header><h1>slipstudy: {len(summary)} drives</h1>"
-            "<p>Slip between wheels and tracked body, fitted effective torque, RK4 model vs measurement</p>"
+            "<p>Slip between wheels and tracked body, fitted effective torque, RK4 model vs measurement, "
+            "prediction of each drive from the others</p>"
             "</header>\n<main>\n"
-            '<section><h2>Drives</h2><p class="note">Each drive id links to its report.</p>\n'
+            '<nav><a href="#drives">Drives</a> <a href="#across">Across drives</a> '
+            '<a href="#prediction">Prediction</a></nav>\n'
+            '<section id="drives"><h2>Drives</h2><p class="note">Each drive id links to its report; the numbers '
+            "are those of study/summary.csv (column names in grey); it also holds the per-wheel mean torque "
+            "(mean_torque_Nm) and the model's speed RMSE (velocity_rmse_mps).</p>\n"
             f"{failed_note(summary)}"
-            f"{table}\n</section>\n"
-            f'<section><h2>Across drives</h2><figure><img src="{png_data_uri(figure_png)}" '
+            f"{drives_table(summary)}\n</section>\n"
+            f'<section id="across"><h2>Across drives</h2><figure><img src="{png_data_uri(figure_png)}" '
             'alt="per-drive slip, model error and fitted torque"><figcaption>Left: distance difference '
             "wheels vs tracked at the end of each drive (red) and the model's speed error (blue); right: "
             "the fitted mean effective torque. Dashed: the paper's values.</figcaption></figure></section>\n"
             f"{prediction_html}"
             "</main>\n</body>\n</html>\n")
+
+
+def turning_drives(results_dir: str | Path, drives: Sequence[str]) -> dict[str, bool | None]:
+    """``{drive_id: whether it turns}`` from each drive's fit.json (None where unknown)."""
+    from pipeline.report import turns
+
+    out = {}
+    for d in drives:
+        fit = _read(Path(results_dir) / d / "fit.json", drive=d, required=False)
+        out[d] = turns(fit) if fit else None
+    return out
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -307,7 +472,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     predictions = build_prediction_table(args.results_dir, args.drives,
                                          partial=args.partial or not args.out_prediction)
     odometry = _read(Path(args.odometry), drive="study", required=not args.partial) if args.odometry else None
-    page = build_study_html(summary, study_figure(summary), prediction_section(predictions, odometry))
+    page = build_study_html(summary, study_figure(summary),
+                            prediction_section(predictions, odometry, turning_drives(args.results_dir, args.drives)))
     write_csv(args.out_summary, summary)
     if args.out_prediction:
         write_csv(args.out_prediction, predictions)

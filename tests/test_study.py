@@ -15,7 +15,7 @@ import pytest
 
 from pipeline import study
 from pipeline.errors import PipelineError
-from test_report import assert_self_contained, parse
+from test_report import assert_rounded, assert_self_contained, parse
 from test_report_inputs import write_drive_results
 
 REPO = Path(__file__).resolve().parent.parent
@@ -75,12 +75,14 @@ def test_study_page_links_every_drive_and_embeds_a_figure(results):
     assert _run(results, ["b_truth", "a-plain"]).returncode == 0
     page = (results / "study" / "report.html").read_text(encoding="utf-8")
     p = assert_self_contained(page)
-    links = [v for tag, attr, v in p.loads if tag == "a" and attr == "href"]
+    links = [v for tag, attr, v in p.loads if tag == "a" and attr == "href" and not v.startswith("#")]
     assert links == ["../a-plain/report.html", "../b_truth/report.html"]
     # the links resolve from study/ to each drive's folder
     for link in links:
         assert (results / "study" / link).resolve().parent.is_dir()
     assert len(p.images) == 1
+    assert_rounded(page)            # no cell number with more than 6 significant digits
+    assert "displacement_difference_pct" in page and "mean_torque_total_Nm" in page   # summary.csv names
     png = base64.b64decode(p.images[0].split(",", 1)[1])
     img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
     assert img is not None and img.shape[1] >= 900 and cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).std() > 5
@@ -101,7 +103,8 @@ def test_build_summary_sorts_and_keeps_missing_keys_empty(results):
     summary = study.build_summary(results, ["b_truth", "a-plain"])
     assert summary["drive_id"].tolist() == ["a-plain", "b_truth"]
     assert np.isnan(summary.loc[0, "residual_rms_mps"]) and summary.loc[1, "residual_rms_mps"] > 0
-    assert parse(study.build_study_html(summary, b"")).loads[0] == ("a", "href", "../a-plain/report.html")
+    links = [load for load in parse(study.build_study_html(summary, b"")).loads if not load[2].startswith("#")]
+    assert links[0] == ("a", "href", "../a-plain/report.html")
 
 
 def test_checks_are_counted_per_drive(tmp_path):
@@ -143,5 +146,40 @@ def test_prediction_table_and_section(tmp_path):
                                                                       "firmware_default": 1.76,
                                                                       "with_wheel_radius_m": 0.064}}})
     assert "angular_velocity_multiplier to 1.840" in html and "does not apply: mecanum" in html
+    # a surface whose drives do not turn: no multiplier to set (null, or the stderr of 0 of an older fit)
+    for fw in ({"angular_velocity_multiplier": None, "angular_velocity_multiplier_stderr": None},
+               {"angular_velocity_multiplier": 1.455, "angular_velocity_multiplier_stderr": 0.0}):
+        html = prediction_section(table, {"leo_rover/wet_ice": {
+            "ok": True, "effective_radius_m": 0.0524,
+            "firmware": dict(fw, firmware_default=1.76, with_wheel_radius_m=0.064)}})
+        assert "not identifiable from these drives (no turns" in html and "set angular" not in html
     with pytest.raises(PipelineError, match="prediction.json"):
         build_prediction_table(tmp_path, ["a", "missing"])
+
+
+def test_prediction_table_has_one_row_per_drive_with_the_models_side_by_side(tmp_path):
+    from pipeline.study import build_prediction_table, prediction_section
+
+    def entry(path_pct, final_pct, fitted_on, in_sample=False):
+        return {"ok": True, "path_rmse_pct": path_pct, "final_position_error_pct": final_pct, "path_rmse_m": 0.01,
+                "in_sample": in_sample, "fitted_on": fitted_on}
+
+    preds = {"turn": {"slip": entry(0.66, 1.23, ["b", "c", "d"]), "odometry": entry(18.19, 42.28, ["b", "c", "d"])},
+             "straight": {"slip": entry(1.5, 3.0, ["straight"], in_sample=True),
+                          "odometry": entry(15.0, 16.0, ["straight"], in_sample=True)}}
+    for d, p in preds.items():
+        (tmp_path / d).mkdir()
+        (tmp_path / d / "prediction.json").write_text(json.dumps(p))
+    table = build_prediction_table(tmp_path, list(preds))
+    html = prediction_section(table, None, {"turn": True, "straight": False})
+    body = html[html.index("<table"):html.index("</table>")]
+    assert body.count("<tr") == 2 + 2                       # two header rows, one row per drive
+    assert body.index(">slip<") < body.index(">odometry<")  # the models side by side, slip first
+    turn = body[body.index("<b>turn</b>"):]                 # drives sorted: straight, turn
+    assert '0.66 <span class="ok">met</span>' in turn and '1.23 <span class="ok">met</span>' in turn
+    assert '18.19 <span class="bad">missed</span>' in turn and "3 drives" in turn and "b, c, d" in turn
+    straight = body[body.index("<b>straight</b>"):body.index("<b>turn</b>")]
+    assert "in sample" in straight and "straight</span>" in straight      # no final-error goal
+    assert '<tr class="insample">' in body
+    # the tally counts only drives predicted from other drives
+    assert "path RMSE goal met on 1 of 1 drives" in html and "final-error goal met on 1 of 1 turning" in html
