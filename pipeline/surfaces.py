@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -109,18 +110,26 @@ def firmware_lines(odometry: Mapping) -> list[str]:
         fw = e.get("firmware")
         if e.get("ok") and e.get("lever"):      # a mecanum robot: no LEO firmware key to set
             lv = e["lever"]
+            se = lv.get("effective_lever_m_stderr")
+            lever = (f"effective l + w {lv['effective_lever_m']:.4f} m" if se is not None and math.isfinite(se)
+                     else "effective l + w not identifiable from these drives (no turns)")
             lines.append(f"{key}: effective wheel radius {e['effective_radius_m']:.5f} m, "
-                         f"effective l + w {lv['effective_lever_m']:.4f} m (nominal "
-                         f"{lv['nominal_lever_m']:.4f} m)")
+                         f"{lever} (nominal {lv['nominal_lever_m']:.4f} m)")
             continue
         if not e.get("ok") or not fw:
             lines.append(f"{key}: no kinematic fit ({e.get('message')})")
             continue
         se = fw.get("angular_velocity_multiplier_stderr")
-        lines.append(f"{key}: set angular_velocity_multiplier to {fw['angular_velocity_multiplier']:.3f}"
-                     + (f" (+- {se:.3f})" if se is not None else "")
-                     + f" (firmware default {fw['firmware_default']}); effective wheel radius "
-                     f"{e['effective_radius_m']:.5f} m (nominal {fw['with_wheel_radius_m']} m)")
+        radius = f"effective wheel radius {e['effective_radius_m']:.5f} m (nominal {fw['with_wheel_radius_m']} m)"
+        mult = fw.get("angular_velocity_multiplier")
+        # no turn in the drives: the fit keeps the nominal yaw factor (stderr null); a stderr of 0 is
+        # the same (an older fit's, the parameter had no effect on the path)
+        if mult is None or se is None or not math.isfinite(se) or se == 0:
+            lines.append(f"{key}: angular_velocity_multiplier not identifiable from these drives (no turns; "
+                         f"keep the firmware's, default {fw['firmware_default']}); {radius}")
+            continue
+        lines.append(f"{key}: set angular_velocity_multiplier to {mult:.3f} (+- {se:.3f}) "
+                     f"(firmware default {fw['firmware_default']}); {radius}")
     return lines
 
 

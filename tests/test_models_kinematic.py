@@ -83,6 +83,22 @@ def synthetic_drive(drive_id, left_mps, right_mps, *, r_eff=0.0615, chi=1.8, poi
     return drive_data(drive_id, trajectory, commanded)
 
 
+def test_straight_drives_leave_the_yaw_factor_unidentified():
+    # a straight drive (equal sides): the yaw factor has no effect on the path; the fit keeps it
+    # nominal with a NaN stderr (null in odometry.json) and names no firmware multiplier to set
+    # (a free fit returned 1.455 with a stderr of 0 for the example's one straight wet_ice drive)
+    drives = [synthetic_drive("straight", [0, 0.3, 0.3, 0.3, 0], [0, 0.3, 0.3, 0.3, 0])]
+    out = MODELS["kinematic"].fit(drives, ROBOT, SETTINGS)
+    assert out.ok, out.message
+    assert out.values["effective_radius_m"] == pytest.approx(0.0615, rel=1e-3)   # still identified
+    assert out.values["icr_expansion"] == 1.0 and np.isnan(out.stderr["icr_expansion"])
+    assert out.extra["firmware"]["angular_velocity_multiplier"] is None
+    assert out.extra["firmware"]["if_wheel_radius_set_to_effective"]["angular_velocity_multiplier"] is None
+    assert SkidSteer().turns(drives, ROBOT) is False
+    arc = [synthetic_drive("arc", [0, 0.3, 0.3, 0.3, 0], [0, 0.4, 0.4, 0.4, 0])]
+    assert SkidSteer().turns(arc, ROBOT) is True
+
+
 def test_kinematic_fit_recovers_radius_expansion_and_point():
     drives = [synthetic_drive("arc", [0, 0.3, 0.3, 0.3, 0], [0, 0.4, 0.4, 0.4, 0]),
               synthetic_drive("s", [0, 0.3, 0.15, 0.3, 0.1, 0], [0, 0.15, 0.3, 0.1, 0.3, 0], yaw0=-1.0),

@@ -133,17 +133,37 @@ class SkidSteer:
         return np.column_stack([k * 0.5 * (v_l + v_r), np.zeros_like(v_l),
                                 (v_r - v_l) / (float(robot["track_m"]) * chi)])
 
+    #: commanded heading change (sum over the drives, rad) below which the yaw factor and the point's
+    #: place are not identified (straight drives): the fit keeps them nominal (``turns``)
+    min_turn_rad = 0.2
+
+    def turns(self, drives: Sequence[DriveData], robot: Mapping) -> bool:
+        """Whether the wheels command at least ``min_turn_rad`` of heading change in all the drives (on
+        straight drives the yaw factor has no effect: a fit returned a meaningless value, stderr 0)."""
+        from pipeline.kinematics import body_from_wheels
+
+        total = 0.0
+        for d in drives:
+            inc = np.diff(d.wheels.wheel_m, axis=0)
+            _, _, dyaw = body_from_wheels(*inc.T, kinematics="skid_steer", lever_m=0.5 * float(robot["track_m"]))
+            total += float(np.abs(dyaw).sum())
+        return total >= self.min_turn_rad
+
     def firmware(self, values: dict, stderr: dict, robot: Mapping) -> dict:
-        """What to set in a LEO Rover's firmware (``diff_drive`` parameters)."""
+        """What to set in a LEO Rover's firmware (``diff_drive`` parameters); the multipliers are None
+        where the drives do not identify the yaw factor (no turns: its stderr is NaN)."""
         chi = float(values["icr_expansion"])
         r_eff, r_n = float(values["effective_radius_m"]), float(robot["wheel_radius_m"])
+        se = stderr.get("icr_expansion")
+        identified = se is not None and np.isfinite(se)
         return {
-            "angular_velocity_multiplier": chi,
-            "angular_velocity_multiplier_stderr": stderr.get("icr_expansion"),
+            "angular_velocity_multiplier": chi if identified else None,
+            "angular_velocity_multiplier_stderr": se,
             "firmware_default": LEO_FIRMWARE_MULTIPLIER,
             "with_wheel_radius_m": r_n,
             "if_wheel_radius_set_to_effective": {"wheel_radius": r_eff,
-                                                 "angular_velocity_multiplier": chi * r_eff / r_n},
+                                                 "angular_velocity_multiplier": chi * r_eff / r_n
+                                                 if identified else None},
         }
 
 
