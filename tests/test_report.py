@@ -254,7 +254,8 @@ def assert_rounded(page: str, max_digits: int = 6) -> list[str]:
     for cell in p.cells:
         for m in NUMBER.finditer(cell):
             decimals = len(m.group(1).split(".")[1]) if "." in m.group(1) else 0
-            assert significant_digits(m.group(0)) <= max_digits or decimals <= 3, f"unrounded number {m.group(0)!r} in {cell[:120]!r}"
+            assert significant_digits(m.group(0)) <= max_digits or decimals <= 3, \
+                f"unrounded number {m.group(0)!r} in {cell[:120]!r}"
     return p.cells
 
 
