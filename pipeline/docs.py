@@ -249,6 +249,31 @@ def _sig(value, digits: int = 4) -> str:
     return text.replace("-", "−")
 
 
+def sync_accuracy(src: Sources) -> str:
+    """docs/slip.md: per example drive with a truth, the clock offset and slip figures' errors."""
+    rows = ["| drive | method | sync error | `uncertainty_s` | `edge_spread_s` | `catch_up_s` | "
+            "slip fit − onset | displacement diff. error | velocity diff. error |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for d in src.drives():
+        val, sync = src.json(d, "validation.json"), src.json(d, "sync.json") or {}
+        if not val:
+            continue
+
+        def ms(x):
+            return _num(None if x is None else 1000 * x, 1, "ms", signed=True)
+
+        def s_(key):
+            return _num(sync.get(key), 3, "s")
+
+        slip_fit, onset = sync.get("slip_fit_offset_s"), sync.get("onset_offset_s")
+        diff = None if slip_fit is None or onset is None else slip_fit - onset
+        rows.append(f"| `{d}` | {sync.get('method', '—')} | {ms(val.get('sync_error_s'))} "
+                    f"| {s_('uncertainty_s')} | {s_('edge_spread_s')} | {s_('catch_up_s')} | {ms(diff)} "
+                    f"| {_num(val.get('displacement_difference_error_pct'), 3, 'pp', signed=True)} "
+                    f"| {_num(val.get('velocity_difference_error_pct'), 3, 'pp', signed=True)} |")
+    return "\n".join(rows + ["", settings_line(src.config)]) + "\n"
+
+
 #: the figures of each bench block, in order (names as ``make bench`` prints them)
 BENCH_BLOCKS = {
     "bench_tracking": ("decode_fps", "track_fps", "track_fps_over_decode_fps", "tag_decode_fps",
@@ -294,6 +319,7 @@ GENERATORS: dict[str, Callable[[Sources], str]] = {
     "truth_vs_measured": truth_vs_measured,
     "model_fits": model_fits,
     "predictions": predictions,
+    "sync_accuracy": sync_accuracy,
 }
 
 

@@ -156,3 +156,17 @@ def test_bench_record_round_trip_and_block(tmp_path):
     (tmp_path / "2026-02-01.jsonl").write_text('{"name": "decode_fps", "value": 1}\n')
     with pytest.raises(Exception, match="header"):
         latest_record(tmp_path)
+
+
+def test_sync_accuracy_block_from_validation_and_sync(tmp_path):
+    results = _results(tmp_path, 0.117)
+    (results / "d1" / "validation.json").write_text(json.dumps(
+        {"sync_error_s": 0.0031, "displacement_difference_error_pct": -0.0506,
+         "velocity_difference_error_pct": 0.052}))
+    (results / "d1" / "sync.json").write_text(json.dumps(
+        {"method": "xcorr+onset", "uncertainty_s": 0.208, "edge_spread_s": 0.208, "catch_up_s": 0.893,
+         "slip_fit_offset_s": 1000.595, "onset_offset_s": 1000.803}))
+    out = GENERATORS["sync_accuracy"](Sources(results, tmp_path / "raw", CONFIG))
+    assert ("| `d1` | xcorr+onset | +3.1 ms | 0.208 s | 0.208 s | 0.893 s | −208.0 ms | −0.051 pp "
+            "| +0.052 pp |") in out
+    assert "`tracking.lk_model: affine`" in out
