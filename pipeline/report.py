@@ -41,6 +41,8 @@ HEADLINES = (
 #: the issue's goals for a prediction (% of the drive's distance); the final error counts on turning drives
 GOAL_PATH_RMSE_PCT = 1.0
 GOAL_FINAL_ERROR_PCT = 2.0
+#: the order of the models on the pages (others follow)
+MODEL_ORDER = ("slip", "kinematic", "odometry")
 #: a drive turns when fit.json's course change exceeds this (the fit's default ``turn_min_rad``)
 TURN_MIN_RAD = 0.1
 
@@ -97,7 +99,9 @@ def prediction_table(prediction: dict, *, drive_turns: bool | None = None) -> st
     or why it has none; the fitted parameters folded."""
     head = ["model", *[h for _, h in PREDICTION_COLUMNS], "fitted on", "parameters"]
     out = ['<table class="pred">', "<tr>" + "".join(f"<th>{_esc(h)}</th>" for h in head) + "</tr>"]
-    for name, e in prediction.items():
+    names = [m for m in MODEL_ORDER if m in prediction] + [m for m in prediction if m not in MODEL_ORDER]
+    for name in names:
+        e = prediction[name]
         if not isinstance(e, dict):
             continue
         if not e.get("ok", True):
@@ -283,9 +287,10 @@ def headline_cards(files: dict[str, dict], prediction: dict | None = None) -> st
     models = {m: e for m, e in (prediction or {}).items()
               if isinstance(e, dict) and e.get("ok") and _is_num(e.get("path_rmse_pct"))}
     if models:
-        text = " · ".join(f"{m} {card_number(e['path_rmse_pct'])}" for m, e in models.items())
+        order = [m for m in MODEL_ORDER if m in models] + [m for m in models if m not in MODEL_ORDER]
+        text = " · ".join(f"{m} {card_number(models[m]['path_rmse_pct'])} %" for m in order)
         in_sample = any(e.get("in_sample") for e in models.values())
-        out.append(_card(text + " %", "prediction from the wheel log alone: path RMSE, % of distance",
+        out.append(_card(text, "prediction from the wheel log alone: path RMSE, % of distance",
                          "path_rmse_pct", ("in sample: fitted on this drive too (no other drive of its "
                                            "surface), not a validation" if in_sample else
                                            f"validation on a drive not fitted; goal ≤ {GOAL_PATH_RMSE_PCT:g} %")))

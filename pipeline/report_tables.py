@@ -212,6 +212,8 @@ def list_summary(values: Sequence, unit: str = "") -> str:
     if all(isinstance(v, str) for v in values):
         head = ", ".join(values[:3])
         return f"{n}: {head}{', …' if n > 3 else ''}"
+    if all(isinstance(v, (list, tuple)) and v and all(is_num(x) for x in v) for v in values):
+        return f"{n} points"
     return f"{n} items"
 
 

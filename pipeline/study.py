@@ -170,8 +170,6 @@ def build_prediction_table(results_dir: str | Path, drives: Sequence[str], *, pa
     return pd.DataFrame(rows, columns=["drive_id", "model", *PREDICTION_ROW_KEYS, "fitted_on", "message"])
 
 
-#: the prediction table's models, in this order (others follow)
-MODEL_ORDER = ("slip", "kinematic", "odometry")
 
 
 def _clean(v):
@@ -206,7 +204,7 @@ def prediction_section(table: pd.DataFrame, odometry: dict | None,
     ``turning``: ``{drive_id: whether it turns}`` (fit.json ``course_change_rad``); the final-error goal
     counts on turning drives only.
     """
-    from pipeline.report import GOAL_FINAL_ERROR_PCT, GOAL_PATH_RMSE_PCT, fitted_on_html
+    from pipeline.report import GOAL_FINAL_ERROR_PCT, GOAL_PATH_RMSE_PCT, MODEL_ORDER, fitted_on_html
 
     esc = html.escape
     turning = turning or {}
