@@ -254,6 +254,7 @@ def track_checks(track: pd.DataFrame, radius_px: float | None,
     if len(u) > 1:
         step = np.hypot(np.diff(u), np.diff(v)) / np.maximum(np.diff(fv), 1)
         summary["max_step_px"] = float(step.max())
+        summary["jumps"] = None          # a tag marker has no radius to measure a jump by
         if radius_px:
             big = np.flatnonzero(step > params.jump_radii * float(radius_px))
             summary["jumps"] = int(len(big))

@@ -239,3 +239,22 @@ def test_sigkill_in_every_stage_then_rerun_leaves_no_hidden_file_and_identical_r
         assert path.read_bytes() == clean[name].read_bytes(), name
     assert recording_content(results / DRIVE / "recording.rrd") == \
         recording_content(full_run / DRIVE / "recording.rrd")
+
+
+def test_formats_md_tables_match_the_outputs(full_run, tmp_path):
+    """docs/formats.md is the user's copy of the data contract: every column and key its results
+    tables name is in the real outputs, and every column and top-level key the outputs have is in
+    its table (tests/formats_tables.py)."""
+    from tests.formats_tables import disagreements, output_rows
+
+    formats = REPO / "docs" / "formats.md"
+    assert len(output_rows(formats.read_text(encoding="utf-8"))) >= 20
+    assert disagreements(formats, full_run / DRIVE, full_run / "study") == []
+    # the check can fail: a renamed column and an undocumented key are both reported
+    broken = tmp_path / "formats.md"
+    broken.write_text(formats.read_text(encoding="utf-8")
+                      .replace("`frame, t_video_s, u_px, v_px, score, lost`", "`frame, t_video_s, u_px, v_px, lost`")
+                      .replace("`velocity_rmse_mps`, `position_rmse_m`", "`position_rmse_m`"), encoding="utf-8")
+    found = disagreements(broken, full_run / DRIVE, full_run / "study")
+    assert any(x.startswith("track.csv: columns start") for x in found)
+    assert "comparison.json: key velocity_rmse_mps not in formats.md" in found
