@@ -35,8 +35,21 @@ def test_balltoss_against_tracker_hand_marks(tmp_path):
     print(f"BallToss: RMSE {res['rmse_px']:.3f} px, max {res['max_error_px']:.3f} px over "
           f"{res['n_frames']} frames")
     assert res["n_frames"] == 10
+    # the figures README.md and docs/tracking.md give are this run's
+    _docs_give(f"{res['rmse_px']:.2f} px RMS from Tracker's hand marks on frames 3–12",
+               f"{res['rmse_px']:.2f} px RMS against the hand marks of frames 3–12\n(max "
+               f"{res['max_error_px']:.2f} px")
     # measured 0.66 px RMS (tracking.centre: mark, the default); the bound is twice that
     assert res["rmse_px"] <= 1.3
+
+
+def _docs_give(readme: str, tracking_md: str) -> None:
+    """README.md and docs/tracking.md state these measured figures (line breaks as spaces)."""
+    from tests.conftest import REPO
+
+    for path, text in ((REPO / "README.md", readme), (REPO / "docs" / "tracking.md", tracking_md)):
+        doc = " ".join(path.read_text(encoding="utf-8").split())
+        assert " ".join(text.split()) in doc, f"{path.name} does not give this run's figures: {text!r}"
 
 
 def _periods(t, u):
@@ -59,5 +72,7 @@ def test_pendulum_no_lost_frames_and_steady_period():
     print(f"pendulum: {len(p)} periods, mean {p.mean():.4f} s, std {1000 * p.std(ddof=1):.1f} ms, "
           f"range {1000 * np.ptp(p):.1f} ms")
     assert len(p) >= 20
+    _docs_give(f"{len(p)} periods of {p.mean():.3f} s with {1000 * p.std(ddof=1):.1f} ms standard deviation",
+               f"{len(p)} periods of {p.mean():.3f} s, standard deviation {1000 * p.std(ddof=1):.1f} ms")
     # measured 6.3 ms (24 periods of 1.025 s); 1 % of the period (10.2 ms) is 1.6 times that
     assert p.std(ddof=1) < 0.01 * p.mean()
