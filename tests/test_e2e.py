@@ -258,3 +258,16 @@ def test_formats_md_tables_match_the_outputs(full_run, tmp_path):
     found = disagreements(broken, full_run / DRIVE, full_run / "study")
     assert any(x.startswith("track.csv: columns start") for x in found)
     assert "comparison.json: key velocity_rmse_mps not in formats.md" in found
+
+
+def test_fit_records_its_knot_reduction_and_the_report_shows_it(full_run):
+    fit = json.loads((full_run / DRIVE / "fit.json").read_text())
+    red = fit["knot_reduction"]
+    assert red["knots_used"] == sum(fit["knot_fitted"]) <= red["knots_placed"]
+    assert red["side_differences_used"] == len(fit["side_difference_knots_t_s"])
+    assert red["jacobian_singular_value_ratio"] > red["min_singular_value_ratio"]
+    assert {d["reason"] for d in red["dropped"]} <= {"unsupported", "unidentifiable", "not_converging"}
+    names = [c["name"] for c in fit["checks"]]
+    assert names == (["torque_knots_reduced"] if red["dropped"] else [])
+    report = (full_run / DRIVE / "report.html").read_text(encoding="utf-8")
+    assert ("torque_knots_reduced" in report) == bool(red["dropped"])
