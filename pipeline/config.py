@@ -9,10 +9,12 @@ import copy
 import math
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import jsonschema
 import yaml
+
+if TYPE_CHECKING:
+    import jsonschema  # imported where a schema is checked (0.2-0.5 s; most stages never need it)
 
 from pipeline.errors import PipelineError
 from pipeline.yaml_safe import read_yaml_file
@@ -87,6 +89,8 @@ def schema_violations(document: Any, schema: dict) -> list[tuple[str, str]]:
     """
     bad_numbers = non_finite_numbers(document)
     bad_keys = {k for k, _ in bad_numbers}
+    import jsonschema
+
     validator = jsonschema.Draft202012Validator(schema)
     found = [describe_violation(e) for e in validator.iter_errors(document)]
     found = [f for f in found if f[0] not in bad_keys] + bad_numbers

@@ -4,14 +4,17 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 import warnings
-from typing import Any, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Iterator, Sequence
 
-import numpy as np
-import pandas as pd
+if TYPE_CHECKING:
+    import pandas as pd
+# numpy and pandas are imported where a table is read (a stage that reads only JSON, the report,
+# starts without them: pandas alone takes 0.4-1.4 s to import)
 
 
 def _current_umask() -> int:
@@ -55,18 +58,19 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
 
 
 def _jsonable(value: Any) -> Any:
+    np = sys.modules.get("numpy")   # no numpy values can exist where numpy was never imported
     if isinstance(value, dict):
         return {str(k): _jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
+    if np is not None and isinstance(value, np.ndarray):
         return [_jsonable(v) for v in value.tolist()]
-    if isinstance(value, (np.integer,)):
+    if np is not None and isinstance(value, np.integer):
         return int(value)
-    if isinstance(value, (np.floating, float)):
+    if isinstance(value, float) or (np is not None and isinstance(value, np.floating)):
         v = float(value)
         return None if not math.isfinite(v) else v
-    if isinstance(value, np.bool_):
+    if np is not None and isinstance(value, np.bool_):
         return bool(value)
     return value
 
@@ -184,6 +188,9 @@ def read_csv_table(path: str | Path, *, columns: Sequence[str] = (), drive: str 
         has a row with more fields than the header, has no data rows, lacks a column of
         ``columns``, or a numeric column holds something that is not a number.
     """
+    import numpy as np
+    import pandas as pd
+
     from pipeline.errors import PipelineError
 
     expected = f" (expected columns {', '.join(columns)})" if columns else ""

@@ -6,8 +6,12 @@ from :func:`pipeline.predict.prediction_errors`.
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import pandas as pd
-from matplotlib.figure import Figure
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 MODEL_STYLE = {"odometry": dict(color="#d62728", ls=":", label="plain odometry"),
                "kinematic": dict(color="#9467bd", ls="-.", label="corrected odometry (kinematic model)"),
@@ -24,6 +28,8 @@ def model_paths(prediction: pd.DataFrame | None) -> dict[str, pd.DataFrame]:
 
 def fig_prediction(drive_id: str, trajectory: pd.DataFrame, prediction: pd.DataFrame | None, style) -> Figure:
     """Left: the tracked path and each model's predicted path; right: the distance between them."""
+    from matplotlib.figure import Figure
+
     from pipeline.predict import prediction_errors
 
     fig = Figure(figsize=(style.width_in, style.height_in), dpi=style.dpi, layout="constrained")

@@ -46,7 +46,7 @@ import rerun.blueprint as rrb
 from pipeline.cli import run_stage, stage_parser
 from pipeline.errors import PipelineError
 from pipeline.io import atomic_path, read_csv_table, read_json_object, read_yaml_object
-from pipeline.plots import (WHEELS, check_fit, dead_reckoning, initial_heading_rad,
+from pipeline.plot_data import (WHEELS, check_fit, dead_reckoning, initial_heading_rad,
                             read_table, torque_course, wheel_tracks)
 from pipeline.plots_prediction import model_paths
 
@@ -118,16 +118,83 @@ def _frames(video: Path, fps_override: float | None) -> Iterator[tuple[int, floa
 
 
 def encode_jpeg(bgr: np.ndarray, *, max_width_px: int, quality: int) -> tuple[bytes, float]:
-    """JPEG bytes of a frame downscaled to at most ``max_width_px`` wide, and the scale used."""
+    """JPEG bytes of a frame downscaled to at most ``max_width_px`` wide, and the scale used.
+
+    Down to half size the frame is interpolated bilinearly (each output pixel still draws on the
+    source pixels around it: no aliasing), below that averaged over its source area (``INTER_AREA``,
+    3-4 times slower at a non-integer scale such as 640 -> 480 px)."""
     h, w = bgr.shape[:2]
     scale = min(1.0, max_width_px / float(w))
     if scale < 1.0:
         bgr = cv2.resize(bgr, (max(1, round(w * scale)), max(1, round(h * scale))),
-                         interpolation=cv2.INTER_AREA)
+                         interpolation=cv2.INTER_LINEAR if scale >= 0.5 else cv2.INTER_AREA)
     ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:
         raise PipelineError("JPEG encoding of a video frame failed")
     return buf.tobytes(), scale
+
+
+class _VideoColumns:
+    """The video entities of a run of frames, gathered and then sent column-wise (one
+    ``send_columns`` call per entity for up to :attr:`BATCH` frames instead of three ``log`` calls
+    a frame). A frame without a marker or trail gets an empty batch at its time (nothing drawn)."""
+
+    BATCH = 256   # frames held before sending (bounded memory on long videos)
+
+    def __init__(self, rec: rr.RecordingStream):
+        self.rec = rec
+        self.clear()
+
+    def clear(self) -> None:
+        self.frame, self.t_s, self.t_motion_s, self.jpeg = [], [], [], []
+        self.marker = {"uv": [], "colour": [], "radius": [], "label": [], "show": [], "n": []}
+        self.trail = {"strip": [], "colour": [], "radius": [], "n": []}
+
+    def add(self, frame: int, t_s: float, t_motion_s: float, jpeg: bytes, marker: tuple | None,
+            trail: np.ndarray | None, trail_radius: float) -> None:
+        self.frame.append(frame)
+        self.t_s.append(t_s)
+        self.t_motion_s.append(t_motion_s)
+        self.jpeg.append(jpeg)
+        m = self.marker
+        if marker is None:
+            m["n"].append(0)
+        else:
+            uv, colour, radius, label, show = marker
+            m["uv"].append(uv)
+            m["colour"].append(colour)
+            m["radius"].append(radius)
+            m["label"].append(label)
+            m["show"].append(show)
+            m["n"].append(1)
+        tr = self.trail
+        if trail is None:
+            tr["n"].append(0)
+        else:
+            tr["strip"].append(trail)
+            tr["colour"].append(GREEN)
+            tr["radius"].append(trail_radius)
+            tr["n"].append(1)
+        if len(self.frame) >= self.BATCH:
+            self.send()
+
+    def send(self) -> None:
+        if not self.frame:
+            return
+        index = [rr.TimeColumn("frame", sequence=np.asarray(self.frame, np.int64)),
+                 rr.TimeColumn(TIMELINE, duration=np.asarray(self.t_s, float)),
+                 rr.TimeColumn(MOTION_TIMELINE, duration=np.asarray(self.t_motion_s, float))]
+        self.rec.send_columns("video/frame", indexes=index, columns=rr.EncodedImage.columns(
+            blob=self.jpeg, media_type=["image/jpeg"] * len(self.jpeg)))
+        m, tr = self.marker, self.trail
+        self.rec.send_columns("video/marker", indexes=index, columns=rr.Points2D.columns(
+            positions=np.asarray(m["uv"], float).reshape(-1, 2), colors=np.asarray(m["colour"], np.uint8).reshape(-1, 3),
+            radii=np.asarray(m["radius"], np.float32), labels=m["label"],
+            show_labels=np.asarray(m["show"], bool)).partition(m["n"]))
+        self.rec.send_columns("video/trail", indexes=index, columns=rr.LineStrips2D.columns(
+            strips=tr["strip"], colors=np.asarray(tr["colour"], np.uint8).reshape(-1, 3),
+            radii=np.asarray(tr["radius"], np.float32)).partition(tr["n"]))
+        self.clear()
 
 
 def log_video(rec: rr.RecordingStream, data: DriveRecordingData, params: RecordingParams) -> int:
@@ -144,6 +211,7 @@ def log_video(rec: rr.RecordingStream, data: DriveRecordingData, params: Recordi
     last_uv = None
     r_px = None
     next_t = -np.inf
+    columns = _VideoColumns(rec)
     for i, t_video, bgr in _frames(data.video, data.fps_override):
         row = track.loc[i] if i in track.index else None
         if row is not None and not bool(row["lost"]):
@@ -154,28 +222,20 @@ def log_video(rec: rr.RecordingStream, data: DriveRecordingData, params: Recordi
         jpeg, scale = encode_jpeg(bgr, max_width_px=params.max_width_px, quality=params.jpeg_quality)
         if r_px is None:   # marker size relative to the shown frame, so it is visible at any size
             r_px = max(2.0, 0.008 * bgr.shape[1] * scale)
-        rec.set_time("frame", sequence=int(i))
-        rec.set_time(TIMELINE, duration=float(t_video) + data.offset_s)
-        rec.set_time(MOTION_TIMELINE, duration=float(t_video) + data.offset_s - t_motion)
-        rec.log("video/frame", rr.EncodedImage(contents=jpeg, media_type="image/jpeg"))
         # trail: visible positions within trail_s before this frame
         in_trail = (vis_frames <= i) & (vis_t >= t_video - params.trail_s)
-        if in_trail.sum() >= 2:
-            rec.log("video/trail", rr.LineStrips2D([vis_uv[in_trail] * scale], colors=[GREEN],
-                                                   radii=[0.4 * r_px]))
-        else:
-            rec.log("video/trail", rr.Clear(recursive=False))
+        trail = vis_uv[in_trail] * scale if in_trail.sum() >= 2 else None
         lost = row is None or bool(row["lost"])
         if not lost:
-            rec.log("video/marker", rr.Points2D([last_uv * scale], colors=[GREEN], radii=[r_px],
-                                                labels=[f"score {float(row['score']):.2f}"],
-                                                show_labels=False))
+            marker = (last_uv * scale, GREEN, r_px, f"score {float(row['score']):.2f}", False)
         elif last_uv is not None:
-            rec.log("video/marker", rr.Points2D([last_uv * scale], colors=[RED], radii=[1.6 * r_px],
-                                                labels=["lost"], show_labels=True))
+            marker = (last_uv * scale, RED, 1.6 * r_px, "lost", True)
         else:
-            rec.log("video/marker", rr.Clear(recursive=False))
+            marker = None
+        columns.add(int(i), float(t_video) + data.offset_s, float(t_video) + data.offset_s - t_motion,
+                    jpeg, marker, trail, 0.4 * r_px)
         n_logged += 1
+    columns.send()
     return n_logged
 
 

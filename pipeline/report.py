@@ -18,7 +18,7 @@ from pipeline.checks import Check, count_by_severity, read_checks, sort_checks
 from pipeline.cli import run_stage, stage_parser
 from pipeline.errors import PipelineError
 from pipeline.io import atomic_path, read_json_object, read_yaml_object
-from pipeline.plots import FIGURES
+from pipeline.figures import FIGURES
 from pipeline.report_tables import (cell_html, esc as _esc, flatten, folded, format_pm, format_value,  # noqa: F401
                                     html_table, is_num as _is_num, is_records as _is_records, key_html,
                                     key_value_table, label_of, records_table, unit_of)
@@ -395,7 +395,7 @@ def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit:
     figures : dict
         ``{figure name: PNG bytes}``, shown in this order.
     captions : dict, optional
-        ``{figure name: caption}`` (default: :data:`pipeline.plots.FIGURES`).
+        ``{figure name: caption}`` (default: :data:`pipeline.figures.FIGURES`).
     validation, tracker_comparison, kinematic : dict, optional
         validation.json, tracker_comparison.json and kinematic.json, when the drive has them.
     track, trajectory : dict, optional
