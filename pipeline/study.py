@@ -347,7 +347,7 @@ STUDY_CSS = """
 main { max-width: 1200px; }
 table.drives, table.study-pred { width: 100%; font-size: 0.84em; }
 table.drives td:first-child { white-space: nowrap; }
-table.drives td:nth-child(2) { min-width: 13em; font-size: 0.95em; }
+table.drives td.checks { min-width: 13em; font-size: 0.95em; }
 table.drives th, table.study-pred th { vertical-align: bottom; }
 th code.key { display: block; font-weight: normal; color: #666; font-size: 0.82em; }
 tr.insample td { background: #fffaf0; }
@@ -369,14 +369,14 @@ def _checks_cell(rec: dict) -> str:
     counts = [(rec.get(f"checks_{s}"), s) for s in ("error", "warning", "info")]
     counts = [(int(n), s) for n, s in counts if _clean(n)]
     if not counts:
-        return '<td class="note">none</td>'
+        return '<td class="checks note">none</td>'
     cls = {"error": "bad", "warning": "warn", "info": "note"}
     text = " · ".join(f'<span class="{cls[s]}">{n} {s}{"s" if n != 1 else ""}</span>' for n, s in counts)
     names = []           # summary.csv's "name(severity) ...": each name coloured by its severity
     for item in str(rec.get("checks") or "").split():
         name, _, sev = item.rstrip(")").partition("(")
         names.append(f'<br><code class="key {cls.get(sev, "")}" title="{html.escape(sev)}">{html.escape(name)}</code>')
-    return f"<td>{text}{''.join(names)}</td>"
+    return f'<td class="checks">{text}{"".join(names)}</td>'
 
 
 def drives_table(summary: pd.DataFrame) -> str:
@@ -467,7 +467,9 @@ def main(argv: Sequence[str] | None = None) -> None:
         raise PipelineError("no drives given (expected --drives <id> ...)", drive=args.drive)
     summary = build_summary(args.results_dir, args.drives, partial=args.partial)
     # the prediction table is required when it is asked for (the workflow's study rule)
-    predictions = build_prediction_table(args.results_dir, args.drives,
+    # after a failed run, a failed drive's prediction.json may be left from an earlier run: not shown
+    ok_drives = [d for d in args.drives if d in set(summary.loc[summary["status"] == "ok", "drive_id"])]
+    predictions = build_prediction_table(args.results_dir, ok_drives if args.partial else args.drives,
                                          partial=args.partial or not args.out_prediction)
     odometry = _read(Path(args.odometry), drive="study", required=not args.partial) if args.odometry else None
     page = build_study_html(summary, study_figure(summary),

@@ -183,3 +183,24 @@ def test_prediction_table_has_one_row_per_drive_with_the_models_side_by_side(tmp
     assert '<tr class="insample">' in body
     # the tally counts only drives predicted from other drives
     assert "path RMSE goal met on 1 of 1 drives" in html and "final-error goal met on 1 of 1 turning" in html
+
+
+def test_partial_page_shows_no_prediction_of_a_failed_drive(results):
+    """After a failed run, a failed drive's prediction.json may be left from an earlier run: the page
+    marks the drive and shows no prediction row of it."""
+    for d in ("a-plain", "b_truth"):
+        (results / d / "prediction.json").write_text(json.dumps({"slip": {
+            "ok": True, "path_rmse_pct": 0.5, "final_position_error_pct": 1.0, "in_sample": False,
+            "fitted_on": ["a-plain" if d == "b_truth" else "b_truth"]}}))
+    (results / "a-plain" / "report.html").write_text("<html></html>")   # a drive that finished
+    (results / "b_truth" / "logs").mkdir(exist_ok=True)
+    (results / "b_truth" / "logs" / "track.log").write_text("slipstudy track error: marker lost\n")
+    run = subprocess.run(
+        [sys.executable, "-m", "pipeline.study", "--drive", "study", "--partial", "--results-dir", str(results),
+         "--drives", "b_truth", "a-plain", "--out-summary", str(results / "study" / "summary.csv"),
+         "--out-report", str(results / "study" / "report.html")], capture_output=True, text=True, cwd=REPO)
+    assert run.returncode == 0, run.stderr
+    page = (results / "study" / "report.html").read_text(encoding="utf-8")
+    pred = page[page.index('<section id="prediction"'):]
+    assert "<b>a-plain</b>" in pred and "<b>b_truth</b>" not in pred
+    assert "marker lost" in page and 'href="../b_truth/report.html"' not in page
