@@ -109,7 +109,7 @@ fit:
   turn_min_rad: 0.1           # auto: 5-95 % range of the tracked course angle above which the drive turns
 
 model:
-  rk4_step_s: 0.001           # fixed RK4 step; vs 0.125 ms it changes the paper run by < 5e-7 m/s (docs/model.md)
+  rk4_step_s: 0.001           # fixed RK4 step of the paper model (docs/model.md, "The step")
   sign_smoothing_mps: 0.001   # lower bound of the stick-slip band of sign(); raised with the step (fit.json: sign_smoothing_effective_mps)
 
 prediction:                   # models fitted across the drives of a robot/surface (study/odometry.json, study/surfaces.json, prediction)
