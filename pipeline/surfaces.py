@@ -82,7 +82,8 @@ def odometry_entry(robot_name: str, surface: str, outcome) -> dict:
     for name, value in outcome.values.items():
         entry[name] = value
         entry[f"{name}_stderr"] = outcome.stderr.get(name)
-    for key in ("kinematics", "firmware", "lever", "initial_yaw_rad"):
+    for key in ("kinematics", "firmware", "lever", "initial_yaw_rad", "n_effective_residuals",
+                "stderr_autocorrelation_factor"):
         if key in outcome.extra:
             entry[key] = outcome.extra[key]
     return entry

@@ -61,7 +61,7 @@ def test_skid_steer_twist_properties(v, chi, r):
 
 
 def synthetic_drive(drive_id, left_mps, right_mps, *, r_eff=0.0615, chi=1.8, point=(-0.04, 0.01),
-                    yaw0=0.3, duration_s=4.0, noise_m=0.0, seed=0):
+                    yaw0=0.3, duration_s=4.0, noise_m=0.0, seed=0, walk_m=0.0):
     """A drive whose tracked point moves exactly as the kinematic model says (known parameters)."""
     t_log = np.arange(0.0, duration_s, 0.02)
     left = np.interp(t_log, np.linspace(0, duration_s, len(left_mps)), left_mps)
@@ -77,6 +77,9 @@ def synthetic_drive(drive_id, left_mps, right_mps, *, r_eff=0.0615, chi=1.8, poi
     rng = np.random.default_rng(seed)
     x = p[:, 0] + rng.normal(0, noise_m, t_track.size) if noise_m else p[:, 0]
     y = p[:, 1] + rng.normal(0, noise_m, t_track.size) if noise_m else p[:, 1]
+    if walk_m:      # a slowly drifting error: a random walk of walk_m per sample
+        walk = np.cumsum(rng.normal(0, walk_m, (t_track.size, 2)), axis=0)
+        x, y = x + walk[:, 0], y + walk[:, 1]
     s = np.r_[0.0, np.cumsum(np.hypot(np.diff(x), np.diff(y)))]
     v = np.gradient(s, t_track)
     trajectory = pd.DataFrame({"t_s": t_track, "x_m": x, "y_m": y, "s_m": s, "v_mps": v})
@@ -157,3 +160,18 @@ def test_initial_pose_uses_measured_yaw():
                                                  yaw_rad=np.full(tr.t_s.size, 0.7)))
     out = MODELS["odometry"].fit([d2], ROBOT, SETTINGS)
     assert MODELS["odometry"].initial_pose(out, d2, ROBOT, SETTINGS) == Pose(tr.x_m[0], tr.y_m[0], 0.7)
+
+
+def test_kinematic_stderr_counts_the_residuals_autocorrelation():
+    """White tracking noise leaves the standard errors as for independent residuals (factor ~1);
+    a slowly drifting error (a random walk, as odometry drift is) makes each residual nearly its
+    neighbour's, and the standard errors widen by sqrt((n - p) / (n_eff - p))."""
+    legs = ([0, 0.3, 0.3, 0.3, 0], [0, 0.4, 0.4, 0.4, 0])
+    white = [synthetic_drive("arc", *legs, noise_m=0.002, seed=1)]
+    out_white = MODELS["kinematic"].fit(white, ROBOT, SETTINGS)
+    drift = synthetic_drive("arc", *legs, walk_m=0.0005, seed=2)
+    out_drift = MODELS["kinematic"].fit([drift], ROBOT, SETTINGS)
+    assert out_white.ok and out_drift.ok
+    assert out_white.extra["stderr_autocorrelation_factor"] < 1.5
+    assert out_drift.extra["stderr_autocorrelation_factor"] > 3.0
+    assert out_drift.extra["n_effective_residuals"] < 0.2 * 2 * out_drift.n_samples   # x and y

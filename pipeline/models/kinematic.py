@@ -26,10 +26,14 @@ The fit (``scipy.optimize.least_squares``) minimises the distance between the mo
 tracked point at every tracked sample of every drive, each drive from its first tracked sample with
 its own initial heading (a free parameter per drive); a weak prior keeps the point near the centre
 when no drive turns (:data:`POINT_PRIOR_M`). Standard errors ``sqrt(diag((J^T J)^+) s^2)``,
-``s^2 = sum(r^2) / (n - p)`` (the residuals of a path are correlated: read them as lower bounds).
+``s^2 = sum(r^2) / (n_eff - p)``: the residuals of a path are correlated (the odometry's drift), so
+``n_eff``, the effective number of independent residuals (``pipeline.stats``, per drive and axis),
+replaces the sample count; ``stderr_autocorrelation_factor`` says how much wider that made them
+than independent residuals would (``sqrt((n - p) / (n_eff - p))``).
 """
 from __future__ import annotations
 
+import math
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -38,6 +42,7 @@ from numba import njit
 from scipy.optimize import least_squares
 
 from pipeline.errors import PipelineError
+from pipeline.stats import effective_sample_fraction
 from pipeline.models.base import (DriveData, FitOutcome, Model, Pose, Settings, WheelLog, heading_alignment,
                                   path_frame)
 from pipeline.models.rk4 import _JIT, check_grid, integrate_inputs
@@ -340,9 +345,21 @@ class Kinematic(Model):
             return FitOutcome(model=self.name, ok=False, drives=ids,
                               message=f"the fit did not converge (status {res.status}: {res.message})")
         J = res.jac
-        dof = max(res.fun.size - theta0.size, 1)
+        # the residuals are positions along each path: neighbouring samples share the odometry's
+        # drift, so N samples carry the information of far fewer independent ones. The
+        # variance is scaled by N / N_eff (Bartlett, per drive and axis: pipeline.stats)
+        n_data = res.fun.size - 2
+        n_eff, start = 0.0, 0
+        for d in drives:
+            for _axis in range(2):
+                r_axis = res.fun[start:start + d.tracked.t_s.size]
+                n_eff += r_axis.size * effective_sample_fraction(r_axis)
+                start += r_axis.size
+        dof = max(n_eff - theta0.size, 1.0)          # SSR / N per sample, times N / N_eff
         s2 = float(res.fun @ res.fun) / dof
         cov = np.linalg.pinv(J.T @ J) * s2
+        # what this changed: the standard errors against independent residuals, SSR / (N - p)
+        autocorrelation_factor = math.sqrt(max(n_data - theta0.size, 1) / dof)
         se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
         values, point, yaws = unpack(res.x)
         all_names = names + list(POINT_KEYS)
@@ -355,7 +372,9 @@ class Kinematic(Model):
             for k in all_names[1:]:
                 ses[k] = float("nan")     # fixed, not fitted
         extra = {"kinematics": kin.name, "initial_yaw_rad": dict(zip(ids, [float(y) for y in yaws])),
-                 "optimizer_status": int(res.status), "nfev": int(res.nfev)}
+                 "optimizer_status": int(res.status), "nfev": int(res.nfev),
+                 "n_effective_residuals": float(n_eff),
+                 "stderr_autocorrelation_factor": float(autocorrelation_factor)}
         if hasattr(kin, "firmware"):
             extra["firmware"] = kin.firmware(vals, ses, robot)
         if hasattr(kin, "lever"):
