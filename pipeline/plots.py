@@ -30,6 +30,7 @@ from pipeline.plot_data import (FIGURES, PHASES, REQUIRED_COLUMNS, REQUIRED_FIT_
                                 WHEELS, DriveData, check_fit, dead_reckoning, initial_heading_rad,
                                 load_drive_data, phase_segments, read_table, torque_course,
                                 wheel_speeds_mps, wheel_tracks, zoom_window)
+from pipeline.plot_time import log_time_axis  # noqa: E402
 from pipeline.plots_prediction import MODEL_STYLE, fig_prediction, model_paths  # noqa: E402
 
 PHASE_COLOURS = {"rest": "#d9d9d9", "accelerate": "#fdd49e", "cruise": "#c7e9c0", "brake": "#c6dbef"}
@@ -76,7 +77,7 @@ def fig_distance(d: DriveData, style: PlotStyle) -> Figure:
     ax.plot(d.slip["t_s"], d.slip["s_cmd_m"], color=C_CMD, lw=2, label="from wheels $s_{cmd}$")
     ax.plot(d.slip["t_s"], d.slip["s_track_m"], color=C_TRACK, lw=2, ls="--",
             label="tracked point $s_{track}$")
-    ax.set_xlabel("log time t [s]")
+    log_time_axis(ax)
     ax.set_ylabel("distance s [m]")
     ax.legend(loc="upper left")
     return fig
@@ -91,7 +92,7 @@ def fig_velocity(d: DriveData, style: PlotStyle) -> Figure:
     ax.plot(d.slip["t_s"], d.slip["v_cmd_mps"], color=C_CMD, lw=2, label="from wheels $v_{cmd}$")
     ax.plot(d.slip["t_s"], d.slip["v_track_mps"], color=C_TRACK, lw=2, ls="--",
             label="tracked point $v_{track}$")
-    ax.set_xlabel("log time t [s]")
+    log_time_axis(ax)
     ax.set_ylabel("velocity v [m/s]")
     ax.legend(loc="lower center", ncols=3, fontsize=style.font_pt - 1)
     return fig
@@ -113,7 +114,7 @@ def _fig_velocity_zoom(d: DriveData, style: PlotStyle, which: str) -> Figure:
     ax.plot(d.slip["t_s"][sel], d.slip["v_track_mps"][sel], color=C_TRACK, lw=2.2, ls="--",
             label="tracked point")
     ax.set_xlim(t0, t1)
-    ax.set_xlabel("log time t [s]")
+    log_time_axis(ax)
     ax.set_ylabel("velocity v [m/s]")
     ax.legend(loc="best", ncols=2, fontsize=style.font_pt - 1)
     return fig
@@ -211,7 +212,7 @@ def fig_torque(d: DriveData, style: PlotStyle) -> Figure:
         ax.axhline(float(paper) / 4, color="k", ls="--", lw=1.2,
                    label=f"paper {float(paper):.3f} N·m / 4 wheels")
     ax.axhline(0.0, color="k", lw=0.6)
-    ax.set_xlabel("log time t [s]")
+    log_time_axis(ax)
     ax.set_ylabel("effective torque per wheel M [N·m]")
     ax.legend(loc="best", ncols=2, fontsize=style.font_pt - 1)
     return fig
@@ -226,7 +227,7 @@ def fig_velocity_sim(d: DriveData, style: PlotStyle) -> Figure:
     ax.plot(d.trajectory["t_s"], d.trajectory["v_mps"], color=C_TRACK, lw=2, label="tracked (experiment)")
     ax.plot(d.simulation["t_s"], d.simulation["v_mps"], color=C_SIM, lw=2, ls="--",
             label="simulated (RK4 model)")
-    ax.set_xlabel("log time t [s]")
+    log_time_axis(ax)
     ax.set_ylabel("velocity v [m/s]")
     ax.legend(loc="lower center")
     return fig
@@ -239,7 +240,7 @@ def fig_distance_sim(d: DriveData, style: PlotStyle) -> Figure:
     ax.plot(d.trajectory["t_s"], d.trajectory["s_m"], color=C_TRACK, lw=2, label="tracked (experiment)")
     ax.plot(d.simulation["t_s"], d.simulation["s_m"], color=C_SIM, lw=2, ls="--",
             label="simulated (RK4 model)")
-    ax.set_xlabel("log time t [s]")
+    log_time_axis(ax)
     ax.set_ylabel("distance s [m]")
     ax.legend(loc="upper left")
     return fig
@@ -251,7 +252,7 @@ def fig_slip_ratio(d: DriveData, style: PlotStyle) -> Figure:
     _shade_phases(ax, phase_segments(d.slip["t_s"], d.slip["phase"]), alpha=0.6, legend=True)
     ax.plot(d.slip["t_s"], d.slip["slip_ratio"], color="k", lw=1.6, label="slip ratio")
     ax.axhline(0.0, color="k", lw=0.6)
-    ax.set_xlabel("log time t [s]")
+    log_time_axis(ax)
     ax.set_ylabel("slip ratio [–]")
     ax.legend(loc="best", ncols=5, fontsize=style.font_pt - 1)
     return fig
@@ -273,7 +274,7 @@ def fig_wheel_forces(d: DriveData, style: PlotStyle) -> Figure:
                 ax.axhline(sign * limit, color="k", ls="--", lw=1,
                            label=f"friction limit ±μG/4 = {limit:.1f} N" if sign > 0 else None)
     ax.axhline(0.0, color="k", lw=0.6)
-    ax.set_xlabel("log time t [s]")
+    log_time_axis(ax)
     ax.set_ylabel("longitudinal force $F_x$ [N]")
     ax.legend(loc="best", ncols=3, fontsize=style.font_pt - 1)
     return fig

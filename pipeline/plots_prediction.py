@@ -13,6 +13,8 @@ import pandas as pd
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
+from pipeline.plot_time import log_time_axis
+
 MODEL_STYLE = {"odometry": dict(color="#d62728", ls=":", label="plain odometry"),
                "kinematic": dict(color="#9467bd", ls="-.", label="corrected odometry (kinematic model)"),
                "slip": dict(color="#1f77b4", ls="--", label="slip model")}
@@ -53,7 +55,7 @@ def fig_prediction(drive_id: str, trajectory: pd.DataFrame, prediction: pd.DataF
     ax.set_ylabel("y [m]")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=style.font_pt - 3)
-    ax_e.set_xlabel("t [s] (log clock)")
+    log_time_axis(ax_e)
     ax_e.set_ylabel("distance predicted - tracked [mm]")
     ax_e.set_yscale("symlog", linthresh=1.0)
     ax_e.grid(True, alpha=0.3)

@@ -174,3 +174,24 @@ def test_synthetic_odometry_follows_the_tracked_heading():
     step = dr[["x_m", "y_m"]].diff().dropna()
     moving = step[np.hypot(step["x_m"], step["y_m"]) > 1e-6]
     assert np.isclose(np.arctan2(moving["y_m"].iloc[0], moving["x_m"].iloc[0]), HEADING_RAD, atol=1e-3)
+
+
+def test_epoch_log_clock_is_shown_from_a_round_origin():
+    """A ROS clock (1.6e9 s) is not printed as small ticks plus an unreadable '+1.649e9' offset:
+    the ticks count from a round origin named in the label; a small clock stays as it is."""
+    from matplotlib.figure import Figure
+
+    from pipeline.plot_time import log_time_axis
+
+    fig = Figure()
+    ax = fig.subplots()
+    ax.plot([1649348648.76, 1649348752.1], [0, 1])
+    log_time_axis(ax)
+    assert ax.get_xlabel() == "log time t − 1649348600 s [s]"
+    labels = [ax.xaxis.get_major_formatter()(v, 0) for v in ax.get_xticks()]
+    assert all(abs(float(x)) < 1000 for x in labels), labels
+    assert ax.xaxis.get_offset_text().get_text() == ""
+    ax2 = Figure().subplots()
+    ax2.plot([0.0, 9.1], [0, 1])
+    log_time_axis(ax2)
+    assert ax2.get_xlabel() == "log time t [s]"
