@@ -12,7 +12,13 @@ and this module rewrites what is between them from the study's results (and the 
 whose committed text differs from what the results give (the CI test runs it on the example
 drives). Every block names the settings its figures were made with.
 
-``python -m pipeline.docs --results-dir results [--raw-dir raw] [--check] [FILE ...]``
+The ``real_drives`` block holds the results of the real drives (the polimi_omni ROS bags, which
+are not in the repository): it is rendered only with ``--real-results-dir`` (the results of a
+run on those drives, ``--real-raw-dir`` their drive folders) and left as committed otherwise, so
+the example check needs no real data (tests/test_real_bags.py checks it where the bags are).
+
+``python -m pipeline.docs --results-dir results [--raw-dir raw] [--real-results-dir R
+--real-raw-dir D] [--check] [FILE ...]``
 """
 from __future__ import annotations
 
@@ -312,6 +318,108 @@ def bench_block(name: str, record_dir: Path | None = None) -> str:
     return "\n".join(rows + notes) + "\n"
 
 
+def _pct_from(value, nominal) -> str:
+    if value is None or not nominal:
+        return "—"
+    return _num(100.0 * (value / nominal - 1.0), 1, "%", signed=True)
+
+
+def _pose_stamps(src: Sources, drive: str) -> dict | None:
+    """Header-stamp regularity of a real drive's pose and wheel topics (from its bag)."""
+    from pipeline.motion.capture import pose_topic_stamps, stamp_regularity
+    from pipeline.yaml_safe import read_yaml_file
+
+    folder = src.raw_dir / drive
+    bag = folder / "wheels.bag"
+    meta_path = folder / "drive.yaml"
+    if not bag.exists() or not meta_path.is_file():
+        return None
+    meta = read_yaml_file(meta_path) or {}
+    out = {}
+    for name, topic in (("pose", (meta.get("motion") or {}).get("topic")),
+                        ("wheels", (meta.get("wheels") or {}).get("topic"))):
+        if topic:
+            out[name] = stamp_regularity(*pose_topic_stamps(bag, topic))
+    return out
+
+
+def real_drives(src: Sources) -> str:
+    """README: the real motion-capture drives (polimi_omni bags): clocks, calibration, slip,
+    odometry calibrated on the other bag, and the header stamps' regularity."""
+    drives = sorted(p.parent.name for p in src.results_dir.glob("*/kinematic.json"))
+    out = []
+    rows = ["| drive | pose − wheel clock offset | method | candidates (offset ± uncertainty) |",
+            "| --- | --- | --- | --- |"]
+    for d in drives:
+        sync = src.json(d, "sync.json") or {}
+        cands = ", ".join(f"{c['method']} {_num(1e3 * c['offset_s'], 1, signed=True)} ± "
+                          f"{_num(1e3 * c['uncertainty_s'], 1, 'ms')}"
+                          for c in sync.get("candidates") or [])
+        rows.append(f"| {d} | {_num(1e3 * sync['offset_s'], 1, signed=True)} ± "
+                    f"{_num(1e3 * sync['uncertainty_s'], 1, 'ms')} | {sync.get('method')} | {cands} |")
+    out.append("\n".join(rows))
+    rows = ["| drive | effective radius (nominal 0.07 m) | effective l + w | slip per phase "
+            "(mean slip ratio: accelerate / cruise / brake) |", "| --- | --- | --- | --- |"]
+    for d in drives:
+        k, slip = src.json(d, "kinematic.json") or {}, src.json(d, "slip.json") or {}
+        ph = slip.get("phases") or {}
+        slips = " / ".join(_num((ph.get(n) or {}).get("mean_slip_ratio"), 3, signed=True)
+                           for n in ("accelerate", "cruise", "brake"))
+        lever = ("not identified (no turn)" if k.get("effective_lever_m") is None else
+                 f"{_num(k['effective_lever_m'], 4)} ± {_num(k['effective_lever_m_stderr'], 4, 'm')} "
+                 f"({_pct_from(k['effective_lever_m'], k.get('nominal_lever_m'))})")
+        rows.append(f"| {d} | {_num(k.get('effective_radius_m'), 4)} ± "
+                    f"{_num(k.get('effective_radius_m_stderr'), 4, 'm')} "
+                    f"({_pct_from(k.get('effective_radius_m'), k.get('nominal_radius_m'))}) "
+                    f"| {lever} | {slips} |")
+    out.append("\n".join(rows))
+    rows = ["| drive | calibrated on | odometry, nominal: final error / path RMSE (% of path) "
+            "| calibrated (kinematic): final error / path RMSE | path length |",
+            "| --- | --- | --- | --- | --- |"]
+    for d in drives:
+        pred = src.json(d, "prediction.json") or {}
+        nom, cal = pred.get("odometry") or {}, pred.get("kinematic") or {}
+        rows.append(f"| {d} | {', '.join(cal.get('fitted_on') or [])} "
+                    f"| {_num(nom.get('final_position_error_pct'), 2, '%')} / "
+                    f"{_num(nom.get('path_rmse_pct'), 2, '%')} "
+                    f"| {_num(cal.get('final_position_error_pct'), 2, '%')} / "
+                    f"{_num(cal.get('path_rmse_pct'), 2, '%')} | {_num(cal.get('distance_m'), 2, 'm')} |")
+    out.append("\n".join(rows))
+    joint = next(iter((json.loads((src.results_dir / "study" / "odometry.json").read_text())
+                       if (src.results_dir / "study" / "odometry.json").is_file() else {}).values()),
+                 None)
+    if joint and joint.get("ok"):
+        lever = joint.get("lever") or {}
+        out.append(f"Both bags fitted together (`study/odometry.json`): effective radius "
+                   f"{_num(joint['effective_radius_m'], 5)} ± {_num(joint['effective_radius_m_stderr'], 5, 'm')}, "
+                   f"l + w {_num(lever.get('effective_lever_m'), 4)} ± "
+                   f"{_num(lever.get('effective_lever_m_stderr'), 4, 'm')}; the standard errors count "
+                   f"the residuals' autocorrelation ({joint.get('n_effective_residuals', 0):.0f} "
+                   f"effectively independent of {2 * joint['n_samples']} position residuals: "
+                   f"×{_num(joint.get('stderr_autocorrelation_factor'), 1)} wider than for "
+                   f"independent ones).")
+    rows = ["| drive | topic | rate (from seq) | median interval | bursts (< ¼ median) "
+            "| jitter against seq (MAD) | latency envelope wander |",
+            "| --- | --- | --- | --- | --- | --- | --- |"]
+    for d in drives:
+        for name, st in (_pose_stamps(src, d) or {}).items():
+            rows.append(f"| {d} | {name} | {_num(st['rate_hz'], 1, 'Hz')} "
+                        f"| {_num(st['median_interval_ms'], 2, 'ms')} "
+                        f"| {_num(100 * st['burst_fraction'], 1, '%')} | {_num(st['jitter_mad_ms'], 1, 'ms')} "
+                        f"| {_num(st['envelope_wander_ms'], 1, 'ms')} |")
+    if len(rows) > 2:
+        out.append("Header stamps of the bags (`pipeline.motion.capture.stamp_regularity`):\n\n"
+                   + "\n".join(rows))
+    sy, tr = src.config["sync"], src.config["trajectory"]
+    return ("\n\n".join(out) + f"\n\nSettings: `config/config.yaml` as committed — "
+            f"`sync.edge_tolerance_s: {sy.get('edge_tolerance_s')}`, `sync.refine_range_s: "
+            f"{sy.get('refine_range_s')}`, `trajectory.savgol_window_s: {tr['savgol_window_s']}`; "
+            f"drive folders as tests/test_real_bags.py builds them.\n")
+
+
+#: blocks rendered only from the real drives' results (--real-results-dir)
+REAL_GENERATORS: dict[str, Callable[[Sources], str]] = {"real_drives": real_drives}
+
 GENERATORS: dict[str, Callable[[Sources], str]] = {
     **{name: (lambda src, name=name: bench_block(name)) for name in BENCH_BLOCKS},
     "example_drives": example_drives,
@@ -323,12 +431,18 @@ GENERATORS: dict[str, Callable[[Sources], str]] = {
 }
 
 
-def render(text: str, src: Sources | None, *, file: str = "", only: Sequence[str] | None = None) -> str:
-    """``text`` with every generated block rewritten (with ``only``: those blocks only)."""
+def render(text: str, src: Sources | None, *, file: str = "", only: Sequence[str] | None = None,
+           real: Sources | None = None) -> str:
+    """``text`` with every generated block rewritten (with ``only``: those blocks only): the
+    example blocks from ``src``, the real drives' from ``real`` (left as they are when ``real`` is
+    None)."""
     def repl(m: re.Match) -> str:
         name = m.group("name")
+        if name in REAL_GENERATORS:
+            return m.group(0) if real is None else m.group(1) + REAL_GENERATORS[name](real) + m.group(4)
         if name not in GENERATORS:
-            raise SystemExit(f"{file}: unknown generated block '{name}' (known: {', '.join(GENERATORS)})")
+            raise SystemExit(f"{file}: unknown generated block '{name}' (known: "
+                             f"{', '.join([*GENERATORS, *REAL_GENERATORS])})")
         if only is not None and name not in only:
             return m.group(0)
         return m.group(1) + GENERATORS[name](src) + m.group(4)
@@ -348,22 +462,32 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("files", nargs="*", default=list(DEFAULT_FILES))
-    parser.add_argument("--results-dir", default="results")
+    parser.add_argument("--results-dir", default="results",
+                        help="the example study's results (without finished drives there and with "
+                        "--real-results-dir, only the real_drives block is rendered)")
     parser.add_argument("--raw-dir", default="raw")
+    parser.add_argument("--real-results-dir", help="results of a run on the real drives (the "
+                        "real_drives block; left as committed without it)")
+    parser.add_argument("--real-raw-dir", help="the real drives' folders (with --real-results-dir)")
     parser.add_argument("--config", default=str(REPO / "config" / "config.yaml"))
     parser.add_argument("--check", action="store_true",
                         help="write nothing; exit 1 if any generated block differs from the results")
     args = parser.parse_args(argv)
     results = Path(args.results_dir)
-    if not any(results.glob("*/comparison.json")):
+    examples = any(results.glob("*/comparison.json"))
+    if not examples and not args.real_results_dir:
         print(f"slipstudy docs error: no finished drive in {results} (run `make study` first)",
               file=sys.stderr)
         return 1
-    src = Sources(results, Path(args.raw_dir), validate_config(read_yaml(Path(args.config))))
+    config = validate_config(read_yaml(Path(args.config)))
+    # only the real drives' block when there are no example results (the others are left)
+    src = Sources(results, Path(args.raw_dir), config) if examples else None
+    real = (Sources(Path(args.real_results_dir), Path(args.real_raw_dir or args.raw_dir), config)
+            if args.real_results_dir else None)
     stale = []
     for path in doc_files(args.files):
         old = path.read_text(encoding="utf-8")
-        new = render(old, src, file=str(path))
+        new = render(old, src, file=str(path), real=real, only=() if src is None else None)
         if new == old:
             continue
         if args.check:

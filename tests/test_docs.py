@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.docs import GENERATORS, main, render, Sources
+from pipeline.docs import GENERATORS, REAL_GENERATORS, main, render, Sources
 from tests.conftest import REPO, SNAKEMAKE, snakemake_env
 
 CONFIG = {"tracking": {"centre": "mark", "lk_model": "affine"}, "trajectory": {"savgol_window_s": 0.25},
@@ -91,7 +91,15 @@ def test_every_block_in_the_docs_is_known():
 
     for path in [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]:
         for name in re.findall(r"<!-- generated: ([a-z0-9_]+) -->", path.read_text(encoding="utf-8")):
-            assert name in GENERATORS, (path, name)
+            assert name in GENERATORS or name in REAL_GENERATORS, (path, name)
+
+
+def test_real_block_is_left_alone_without_the_real_results(tmp_path):
+    """The real drives' block needs the real bags' results: rendered from the example results
+    alone it stays exactly as committed (tests/test_real_bags.py checks its content)."""
+    text = "<!-- generated: real_drives -->\n| kept |\n<!-- end generated -->\n"
+    src = Sources(tmp_path, tmp_path, {})
+    assert render(text, src) == text
 
 
 DOC_INPUTS = ("track.json", "sync.json", "trajectory.json", "slip.json", "fit.json", "comparison.json")

@@ -45,14 +45,19 @@ def make_real_drives(raw):
 
 
 @pytest.fixture(scope="module")
-def real_results(tmp_path_factory):
+def real_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("real")
     raw, results = make_real_drives(tmp / "raw"), tmp / "results"
     proc = subprocess.run([SNAKEMAKE, "--cores", "2", "--config", f"raw_dir={raw}",
                            f"results_dir={results}"], cwd=REPO, capture_output=True, text=True,
                           env=snakemake_env(), timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    return results
+    return raw, results
+
+
+@pytest.fixture(scope="module")
+def real_results(real_run):
+    return real_run[1]
 
 
 def _json(results, drive, name):
@@ -108,11 +113,60 @@ def test_effective_radius_agrees_between_bags(real_results):
 
 
 def test_pose_and_wheel_clocks(real_results):
-    """One robot clock with latency: the offsets of the two bags agree within a few ms and lie
-    within the pose stream's ~30 ms of lag (measured -24 and -10 ms, +-24 and +-6 ms)."""
+    """One robot clock with latency: the offsets of the two bags lie within the pose stream's
+    ~30 ms of lag and agree within their uncertainties (measured +8.9 +- 32.8 ms, start of
+    motion, and -9.9 +- 6.4 ms, slip fit; README explains why not within a few ms)."""
     s1 = _json(real_results, "polimi_bag1", "sync.json")
     s2 = _json(real_results, "polimi_bag2", "sync.json")
     for s in (s1, s2):
         assert abs(s["offset_s"]) < 0.06
     assert abs(s1["offset_s"] - s2["offset_s"]) < 0.03 + 2 * (s1["uncertainty_s"]
                                                               + s2["uncertainty_s"])
+
+
+def test_readme_real_drives_block_is_generated_from_this_run(real_run):
+    """README's real_drives block is what pipeline.docs renders from this run's results: the
+    real figures are generated, never typed (regenerate with
+    ``python -m pipeline.docs --results-dir <examples> --real-results-dir <this run's results>
+    --real-raw-dir <its drive folders> README.md``)."""
+    from pipeline import docs
+    from pipeline.config import read_yaml, validate_config
+
+    raw, results = real_run
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    src = docs.Sources(results, raw, validate_config(read_yaml(REPO / "config" / "config.yaml")))
+    rendered = docs.render(readme, None, file="README.md", real=src)
+    block = docs.BLOCK.search(rendered[rendered.index("<!-- generated: real_drives -->"):])
+    assert "polimi_bag1" in block.group("body") and "polimi_bag2" in block.group("body")
+    assert rendered == readme, ("README.md's real_drives block differs from this run: "
+                                "regenerate it (see this test's docstring)")
+
+
+def test_stamps_bursty_poses_and_wandering_publishers():
+    """Why re-timing the poses on their sequence would not help: the pose stamps come in bursts
+    (measured 4.8 % and 3.1 % of the intervals below a quarter of the median), the wheel stamps
+    never do, yet both wander against their sequence numbers by tens of ms (measured pose 16 and
+    23 ms, wheels 23 and 43 ms): the publishers do not run at a fixed rate."""
+    from pipeline.motion.capture import pose_topic_stamps, stamp_regularity
+
+    for n in (1, 2):
+        bag = BAGS / f"bag{n}.bag"
+        pose = stamp_regularity(*pose_topic_stamps(bag, "/robot/pose"))
+        wheels = stamp_regularity(*pose_topic_stamps(bag, "/wheel_states"))
+        assert pose["burst_fraction"] > 0.015 and wheels["burst_fraction"] < 0.001
+        assert 160 < pose["rate_hz"] < 180 and 45 < wheels["rate_hz"] < 52
+        assert wheels["envelope_wander_ms"] > 10 and pose["envelope_wander_ms"] > 8
+
+
+def test_bag2_starts_with_a_turn_on_the_spot(real_results):
+    """bag2's start of motion (2.56 s off) is rejected: its first motion is a turn on the spot,
+    the wheels' mean displacement stays at tick noise while they turn."""
+    sync = _json(real_results, "polimi_bag2", "sync.json")
+    onset = next(c for c in sync["candidates"] if c["method"] == "start-of-motion")
+    assert abs(onset["offset_s"] - sync["offset_s"]) > 1.0 and sync["warning"]
+    cmd = pd.read_csv(real_results / "polimi_bag2" / "commanded.csv")
+    moving = (cmd[["FL_m", "FR_m", "RL_m", "RR_m"]] - cmd[["FL_m", "FR_m", "RL_m", "RR_m"]].iloc[0]
+              ).abs().max(axis=1) > 0.02
+    first = cmd.loc[moving.idxmax()]
+    assert first["FL_m"] - cmd["FL_m"].iloc[0] > 0 > first["FR_m"] - cmd["FR_m"].iloc[0]  # left fwd, right back
+    assert abs(first["s_cmd_m"] - cmd["s_cmd_m"].iloc[0]) < 0.01

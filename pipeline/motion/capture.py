@@ -246,3 +246,58 @@ def read_capture(meta: Mapping, *, motion_file: str | Path | None = None,
                             "bag", drive=drive, key="motion.topic")
     return read_pose_topic(bag, motion["topic"], point_m=point_m, drive=drive)[0]
 
+
+
+def stamp_regularity(stamps_s, seq=None, *, window_s: float = 2.0) -> dict:
+    """How regular a pose stream's header stamps are (a diagnostic of the clock, not used by
+    the sync).
+
+    A capture system samples at a fixed rate; stamps put on by a bridge when messages arrive
+    come in bursts (two messages microseconds apart, then a long wait). Against the message
+    sequence (``seq``, or the message index) a robust line gives the rate; its residual is the
+    stamps' jitter (MAD), and the residual's lower envelope (2nd percentile per ``window_s``
+    window, the least-delayed messages) shows whether the latency wanders.
+
+    Returns
+    -------
+    dict
+        ``messages``, ``rate_hz`` (from the line), ``median_interval_ms``,
+        ``burst_fraction`` (intervals below a quarter of the median), ``jitter_mad_ms``,
+        ``envelope_wander_ms`` (peak-to-peak of the lower envelope).
+    """
+    t = np.asarray(stamps_s, dtype=float)
+    k = np.arange(t.size, dtype=float) if seq is None else np.asarray(seq, float) - float(seq[0])
+    d = np.diff(t)
+    a = np.column_stack([np.ones_like(k), k])
+    keep = np.ones(t.size, dtype=bool)
+    for _ in range(10):     # least squares with the delayed (bursty) outliers clipped
+        coef, *_ = np.linalg.lstsq(a[keep], t[keep] - t[0], rcond=None)
+        r = t - t[0] - a @ coef
+        mad = float(np.median(np.abs(r[keep] - np.median(r[keep]))))
+        keep = np.abs(r - np.median(r)) < 5 * 1.4826 * max(mad, 1e-9)
+    lows = [np.percentile(r[(t >= e) & (t < e + window_s)], 2)
+            for e in np.arange(t[0], t[-1], window_s) if ((t >= e) & (t < e + window_s)).sum() > 20]
+    return {"messages": int(t.size), "rate_hz": float(1.0 / coef[1]) if coef[1] > 0 else None,
+            "median_interval_ms": float(np.median(d) * 1e3),
+            "burst_fraction": float(np.mean(d < 0.25 * np.median(d))),
+            "jitter_mad_ms": mad * 1e3,
+            "envelope_wander_ms": float(np.ptp(lows) * 1e3) if lows else None}
+
+
+def pose_topic_stamps(path: str | Path, topic: str) -> tuple[np.ndarray, np.ndarray]:
+    """Header stamps (s) and sequence numbers of every message on a pose topic (no decoding
+    of the poses beyond the header; ROS 2 headers have no ``seq``: the message index)."""
+    from rosbags.highlevel import AnyReader
+
+    from pipeline.leo_msgs import typestore_with_leo_msgs
+    from pipeline.wheels import _bag_kind
+
+    path = Path(path)
+    stamps, seqs = [], []
+    with AnyReader([path], default_typestore=typestore_with_leo_msgs(_bag_kind(path))) as reader:
+        conns = [c for c in reader.connections if c.topic == topic]
+        for conn, _, raw in reader.messages(connections=conns):
+            header = reader.deserialize(raw, conn.msgtype).header
+            stamps.append(float(header.stamp.sec) + float(header.stamp.nanosec) * 1e-9)
+            seqs.append(int(getattr(header, "seq", len(seqs))))
+    return np.array(stamps), np.array(seqs)
