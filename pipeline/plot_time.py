@@ -13,7 +13,7 @@ from matplotlib.axes import Axes
 from matplotlib.ticker import FuncFormatter
 
 EPOCH_LIKE_S = 1e5     # log clocks beyond this are shown from a round origin
-ORIGIN_STEP_S = 100.0  # the origin is a multiple of this (ticks stay round numbers)
+ORIGIN_STEP_S = 1000.0  # the origin is a multiple of this (round ticks, one origin for a drive)
 
 
 def log_time_axis(ax: Axes, label: str = "log time t") -> None:

@@ -58,6 +58,7 @@ def fig_prediction(drive_id: str, trajectory: pd.DataFrame, prediction: pd.DataF
     log_time_axis(ax_e)
     ax_e.set_ylabel("distance predicted - tracked [mm]")
     ax_e.set_yscale("symlog", linthresh=1.0)
+    ax_e.set_ylim(bottom=0.0)          # a distance: no negative decades
     ax_e.grid(True, alpha=0.3)
     ax_e.set_title("prediction error", fontsize=style.font_pt)
     return fig

@@ -639,7 +639,9 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
                    f"and catches up with them within "
                    + (f"{catch_up:.3f} s" if catch_up is not None else "the edge tolerance")
                    + "): a spurious start (robot moved by hand? wheels turned before the "
-                   "drive?) is not used; the slip fit is kept. If it is wrong, set "
+                   "drive? a first motion that is a turn on the spot, which the start of "
+                   "motion, following the wheels' mean travel, does not see?) is not used; "
+                   "the slip fit is kept. If it is wrong, set "
                    "sync.offset_s in drive.yaml")
             log.warning(why)
             result.update(warning=why)

@@ -187,7 +187,7 @@ def test_epoch_log_clock_is_shown_from_a_round_origin():
     ax = fig.subplots()
     ax.plot([1649348648.76, 1649348752.1], [0, 1])
     log_time_axis(ax)
-    assert ax.get_xlabel() == "log time t − 1649348600 s [s]"
+    assert ax.get_xlabel() == "log time t − 1649348000 s [s]"
     labels = [ax.xaxis.get_major_formatter()(v, 0) for v in ax.get_xticks()]
     assert all(abs(float(x)) < 1000 for x in labels), labels
     assert ax.xaxis.get_offset_text().get_text() == ""
