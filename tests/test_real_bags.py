@@ -135,7 +135,7 @@ def test_readme_real_drives_block_is_generated_from_this_run(real_run):
     raw, results = real_run
     readme = (REPO / "README.md").read_text(encoding="utf-8")
     src = docs.Sources(results, raw, validate_config(read_yaml(REPO / "config" / "config.yaml")))
-    rendered = docs.render(readme, None, file="README.md", real=src)
+    rendered = docs.render(readme, None, file="README.md", real=src, only=())
     block = docs.BLOCK.search(rendered[rendered.index("<!-- generated: real_drives -->"):])
     assert "polimi_bag1" in block.group("body") and "polimi_bag2" in block.group("body")
     assert rendered == readme, ("README.md's real_drives block differs from this run: "
