@@ -129,3 +129,14 @@ def test_recording_places_the_frames_through_the_capture_clock(mocap_run):
     # first frame at t_video + (video -> motion) + (motion -> log), not at the capture's offset
     assert t[0] == pytest.approx(track["t_video_s"].iloc[0] + v["reference_offset_s"], abs=1e-3)
     assert abs(t[0] - (track["t_video_s"].iloc[0] + summary["offset_s"])) < 0.02
+
+
+@pytest.mark.slow
+def test_formats_md_names_what_a_video_and_capture_drive_writes(mocap_run):
+    """docs/formats.md's tables against this drive's files: every key of validation.json with
+    a motion reference (and every other file of the drive) is documented."""
+    from tests.formats_tables import disagreements
+
+    _, res, _ = mocap_run
+    problems = disagreements(REPO / "docs" / "formats.md", res, res.parent / "study")
+    assert not problems, problems
