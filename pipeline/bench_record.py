@@ -8,7 +8,8 @@ lines as ``make bench`` printed them), ``pipeline.docs`` renders the ``bench_*``
 docs from the newest record, and the tests check that the docs equal that rendering.
 
 ``python -m pipeline.bench_record BENCH_OUTPUT.jsonl --commit REV --machine TEXT --load LOAD
-[--date YYYY-MM-DD] [--note TEXT]`` writes ``docs/bench/<date>.jsonl``; then ``make docs``.
+[--date YYYY-MM-DD] [--note TEXT]`` writes ``docs/bench/<date>.jsonl``; then
+``python -m pipeline.docs --only bench_model bench_tracking`` (no study needed).
 """
 from __future__ import annotations
 

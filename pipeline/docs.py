@@ -314,7 +314,7 @@ def bench_block(name: str, record_dir: Path | None = None) -> str:
                  + (f" Failed families: {', '.join(f'`{n}`' for n in failed)}." if failed else ""),
              "", "Timings depend on the machine and its load: `make bench` prints today's. To record "
                  "a run: `python -m pipeline.bench_record OUTPUT.jsonl --commit REV --machine TEXT "
-                 "--load LOAD`, then `make docs`."]
+                 "--load LOAD`, then `python -m pipeline.docs --only " + " ".join(BENCH_BLOCKS) + "`."]
     return "\n".join(rows + notes) + "\n"
 
 
@@ -472,22 +472,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--config", default=str(REPO / "config" / "config.yaml"))
     parser.add_argument("--check", action="store_true",
                         help="write nothing; exit 1 if any generated block differs from the results")
+    parser.add_argument("--only", nargs="+", metavar="BLOCK", choices=sorted(GENERATORS),
+                        help="these blocks only (the bench blocks need no results: --only "
+                             + " ".join(BENCH_BLOCKS) + ")")
     args = parser.parse_args(argv)
     results = Path(args.results_dir)
     examples = any(results.glob("*/comparison.json"))
-    if not examples and not args.real_results_dir:
+    bench_only = bool(args.only) and set(args.only) <= set(BENCH_BLOCKS)
+    if not examples and not args.real_results_dir and not bench_only:
         print(f"slipstudy docs error: no finished drive in {results} (run `make study` first)",
               file=sys.stderr)
         return 1
     config = validate_config(read_yaml(Path(args.config)))
-    # only the real drives' block when there are no example results (the others are left)
+    # without example results: the real drives' block and the bench blocks asked for (the
+    # others are left)
     src = Sources(results, Path(args.raw_dir), config) if examples else None
     real = (Sources(Path(args.real_results_dir), Path(args.real_raw_dir or args.raw_dir), config)
             if args.real_results_dir else None)
+    only = args.only if src is not None else [n for n in (args.only or ()) if n in BENCH_BLOCKS]
     stale = []
     for path in doc_files(args.files):
         old = path.read_text(encoding="utf-8")
-        new = render(old, src, file=str(path), real=real, only=() if src is None else None)
+        new = render(old, src, file=str(path), real=real, only=only)
         if new == old:
             continue
         if args.check:

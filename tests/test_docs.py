@@ -146,6 +146,7 @@ def test_bench_blocks_equal_the_committed_bench_record():
             f"{path}: a bench block differs from docs/bench's newest record; run `make docs`")
         seen |= {n for n in BENCH_BLOCKS if f"<!-- generated: {n} -->" in text}
     assert seen == set(BENCH_BLOCKS)
+    assert main(["--only", *BENCH_BLOCKS, "--check", "--results-dir", "/nonexistent"]) == 0
 
 
 def test_bench_record_round_trip_and_block(tmp_path):
