@@ -5,8 +5,8 @@ scenarios in turn with their own random seeds) into a temporary raw folder, then
 the whole study on the first N of them (a fresh results folder each, ``--cores`` as given) and
 prints, per N: the wall time, the wall time per drive, the marginal wall time of each drive added
 since the previous N, the CPU time of every process of the run, and the time of the study-level
-joint fits (rule ``surfaces``, and ``predict``, which fits each drive's model on its peers: both
-grow with the number of drives sharing a robot and surface). Nothing is written outside the
+joint fits (rule ``surfaces``, ``fold_fit``, the fit of each prediction fold on the other folds'
+drives, and ``predict``: they grow with the number of drives sharing a robot and surface). Nothing is written outside the
 temporary folders, which are removed at the end.
 
 ``python -m pipeline.bench_scale --n 1 8 32 100 [--cores 2] [--stage-server off]``; ``make bench``
@@ -31,7 +31,7 @@ from typing import Sequence
 REPO = Path(__file__).resolve().parent.parent
 #: a scaled drive: small frames and a few seconds (the tests' tiny drives are the same size)
 WIDTH, HEIGHT, DURATION_S = 320, 240, 3.0
-JOINT_RULES = ("surfaces", "predict")
+JOINT_RULES = ("surfaces", "fold_fit", "predict")
 
 
 def drive_plan(n: int) -> list[tuple[str, str, int]]:
@@ -76,7 +76,7 @@ def _children_cpu_s() -> float:
 def _rule_seconds(results: Path, rule: str) -> float:
     """Sum of the ``s`` column of a rule's benchmark files (per drive and study level)."""
     total = 0.0
-    for path in results.glob(f"*/benchmarks/{rule}.tsv"):
+    for path in [*results.glob(f"*/benchmarks/{rule}.tsv"), *results.glob(f"*/benchmarks/{rule}_*.tsv")]:
         with open(path, newline="", encoding="utf-8") as fh:
             for row in csv.DictReader(fh, delimiter="\t"):
                 total += float(row["s"])
@@ -147,12 +147,12 @@ def scale(ns: Sequence[int], *, cores: int = 2, stage_server: str = "on", jobs: 
 
 def table(rows: Sequence[dict], *, cores: int, stage_server: str) -> str:
     """The rows as a Markdown table."""
-    head = ("| N | wall s | per drive s | marginal s/drive | CPU s | joint fits s (surfaces + predict) "
+    head = ("| N | wall s | per drive s | marginal s/drive | CPU s | joint fits s (surfaces + fold_fit + predict) "
             "| load (1 min) |\n|---|---|---|---|---|---|---|\n")
     body = "".join(
         f"| {r['n_drives']} | {r['wall_s']:.1f} | {r['per_drive_s']:.2f} | "
         f"{'' if r['marginal_s'] is None else format(r['marginal_s'], '.2f')} | {r['cpu_s']:.1f} | "
-        f"{r['surfaces_s'] + r['predict_s']:.1f} | {r['load_1min']:.1f} |\n" for r in rows)
+        f"{r['surfaces_s'] + r.get('fold_fit_s', 0.0) + r['predict_s']:.1f} | {r['load_1min']:.1f} |\n" for r in rows)
     return (f"{head}{body}\n{cores} cores, stage server {stage_server}, drives {WIDTH}x{HEIGHT} px, "
             f"{DURATION_S:g} s each")
 

@@ -1,8 +1,9 @@
 """Validation by prediction: a drive predicted from its wheel log and initial pose (prediction.csv/json).
 
 For every model of :data:`pipeline.models.MODELS`, the parameters are fitted on the **other** drives of
-the drive's robot/surface (leave one out; on the drive itself, ``in_sample: true``, only when no other
-drive shares the surface), then the drive is predicted from its own wheel log (``commanded.csv``) and
+the drive's robot/surface (the drives of the other prediction folds, :mod:`pipeline.fold_fit`: leave one
+out up to ``prediction.max_folds`` drives, k-fold beyond; on the drive itself, ``in_sample: true``, only
+when no other drive shares the surface), then the drive is predicted from its own wheel log (``commanded.csv``) and
 its initial pose (the first tracked point; the heading that aligns the early predicted path with the
 tracked one, or the measured ``yaw_rad`` where ``trajectory.csv`` has it), at the tracked samples.
 
@@ -17,7 +18,9 @@ tracked one, or the measured ``yaw_rad`` where ``trajectory.csv`` has it), at th
 * ``fitted_on``, ``in_sample``; ``ok: false`` with a ``message`` where the model does not apply or
   its fit failed (then no path and no errors).
 
-The other drives are named in ``--drives-json`` as for :mod:`pipeline.surfaces`.
+The fit comes from the drive's fold (``--fits``, the JSON of :mod:`pipeline.fold_fit`, which must not
+contain the drive unless in sample); ``--drives-json`` names this drive's inputs as for
+:mod:`pipeline.surfaces`.
 """
 from __future__ import annotations
 
@@ -78,12 +81,32 @@ def predict_drive(target, others: Sequence, robot: Mapping, settings) -> tuple[p
 
     in_sample = len(others) == 0
     fit_on = [target] if in_sample else list(others)
+    fits = {}
+    for name, model in MODELS.items():
+        why = model.applies(robot)
+        fits[name] = (FitOutcome(model=name, ok=False, message=f"does not apply: {why}") if why is not None
+                      else model.fit(fit_on, robot, settings))
+    return predict_from_fits(target, fits, [d.drive_id for d in fit_on], in_sample, robot, settings)
+
+
+def predict_from_fits(target, fits: Mapping, fitted_on: Sequence[str], in_sample: bool, robot: Mapping,
+                      settings) -> tuple[pd.DataFrame, dict]:
+    """Predict ``target`` with the fitted ``fits`` (model name -> FitOutcome, on ``fitted_on``).
+
+    Raises
+    ------
+    PipelineError
+        ``fitted_on`` contains the target but the prediction is not in sample (a leak).
+    """
+    from pipeline.models import MODELS, FitOutcome
+
+    if not in_sample and target.drive_id in fitted_on:
+        raise PipelineError("the fit of a prediction contains the predicted drive", key="fitted_on",
+                            drive=target.drive_id)
     frames, summary = [], {}
     for name, model in MODELS.items():
-        entry = {"fitted_on": [d.drive_id for d in fit_on], "in_sample": in_sample}
-        why = model.applies(robot)
-        outcome = (FitOutcome(model=name, ok=False, message=f"does not apply: {why}") if why is not None
-                   else model.fit(fit_on, robot, settings))
+        entry = {"fitted_on": list(fitted_on), "in_sample": bool(in_sample)}
+        outcome = fits.get(name) or FitOutcome(model=name, ok=False, message="no fit of this model in the fold")
         if not outcome.ok:
             summary[name] = {**entry, "ok": False, "message": outcome.message,
                              **{k: None for k in METRIC_KEYS}}
@@ -109,8 +132,8 @@ def predict_drive(target, others: Sequence, robot: Mapping, settings) -> tuple[p
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = stage_parser(__doc__)
-    parser.add_argument("--drives-json", type=json.loads, required=True,
-                        help="this drive and the others of its robot/surface")
+    parser.add_argument("--drives-json", type=json.loads, required=True, help="this drive's inputs")
+    parser.add_argument("--fits", required=True, help="the fold's fit (pipeline.fold_fit)")
     parser.add_argument("--out-prediction-csv", required=True)
     parser.add_argument("--out-prediction-json", required=True)
     args = parser.parse_args(argv)
@@ -122,14 +145,21 @@ def main(argv: Sequence[str] | None = None) -> None:
     spec = args.drives_json
     if args.drive not in spec:
         raise PipelineError("--drives-json does not name this drive", key=args.drive)
-    data = load_drives(spec)
-    target = data.pop(args.drive)
+    from pipeline.models import FitOutcome
+
+    target = load_drives({args.drive: spec[args.drive]})[args.drive]
     robot = args.params.get("robot", {})
+    fold = json.loads(Path(args.fits).read_text(encoding="utf-8"))
+    if args.drive not in fold.get("held_out", []):
+        raise PipelineError(f"{args.fits} is not the fit of this drive's fold", key="held_out", file=args.fits)
+    fits = {name: FitOutcome.from_json(e) for name, e in fold["models"].items()}
     from pipeline.checks import explain_drives
 
     folders = {d: Path(f["trajectory"]).parent for d, f in spec.items()}
+    folders.update({d: Path(spec[args.drive]["trajectory"]).parent.parent / d for d in fold["fitted_on"]})
     try:
-        paths, summary = predict_drive(target, list(data.values()), robot, settings)
+        paths, summary = predict_from_fits(target, fits, fold["fitted_on"], bool(fold["in_sample"]), robot,
+                                           settings)
     except PipelineError as exc:
         raise PipelineError(explain_drives(exc.problem, folders), drive=exc.drive or args.drive,
                             file=exc.file, key=exc.key) from None

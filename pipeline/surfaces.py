@@ -32,6 +32,28 @@ def group_key(robot: str, surface: str) -> str:
     return f"{robot}/{surface}"
 
 
+def prediction_folds(drive_ids: Sequence[str], max_folds: int) -> list[list[str]]:
+    """The prediction folds of one robot/surface's drives (config ``prediction.max_folds``).
+
+    Drive ``i`` of the sorted ids is in fold ``i mod min(n, max_folds)``: up to ``max_folds`` drives
+    every fold is one drive (leave one out); beyond, ``max_folds`` folds (k-fold). A drive is predicted
+    with parameters fitted on the drives of the other folds, so a surface costs ``min(n, max_folds)``
+    fits whatever its size; a lone drive is its own fold, fitted on itself (``in_sample``).
+    """
+    ids = sorted(drive_ids)
+    k = max(1, min(len(ids), int(max_folds)))
+    return [ids[f::k] for f in range(k)]
+
+
+def fold_training(drive_ids: Sequence[str], fold: int, max_folds: int) -> tuple[list[str], list[str]]:
+    """``(held out, fitted on)`` of fold ``fold``: its drives, and the drives of the other folds (the
+    fold itself where there is no other drive)."""
+    folds = prediction_folds(drive_ids, max_folds)
+    held = folds[fold]
+    train = [d for f, ids in enumerate(folds) if f != fold for d in ids]
+    return held, train or list(held)
+
+
 def load_drives(spec: Mapping[str, Mapping]) -> dict:
     """``drive_id -> DriveData`` from the files named in ``spec`` (see the module docstring)."""
     from pipeline.io import read_csv_table

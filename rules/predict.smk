@@ -1,5 +1,6 @@
-# Study-level fits across the drives of each robot/surface, and the prediction of every drive from
-# the others of its robot/surface (leave one out).
+# Study-level fits across the drives of each robot/surface, the fit of every prediction fold, and the
+# prediction of every drive from the other folds of its robot/surface (leave one out up to
+# prediction.max_folds drives, k-fold beyond: pipeline.surfaces.prediction_folds).
 
 
 def group_peers(drive_id):
@@ -53,15 +54,79 @@ rule surfaces:
         "--out-surfaces {output.surfaces:q} 2> {log:q}"
 
 
+def fold_of(drive_id):
+    """``(robot, surface, fold index)`` of a drive's prediction fold (pipeline.surfaces.prediction_folds)."""
+    from pipeline.surfaces import prediction_folds
+
+    d = DRIVES[drive_id]
+    folds = prediction_folds(group_peers(drive_id), config["prediction"]["max_folds"])
+    k = next(i for i, ids in enumerate(folds) if drive_id in ids)
+    return d.robot, d.surface, k
+
+
+def fold_drives(wc):
+    """``(held out, fitted on)`` of the fold named by the wildcards robot, surface, fold."""
+    from pipeline.surfaces import fold_training
+
+    ids = [
+        d
+        for d in DRIVE_IDS
+        if DRIVES[d].robot == wc.robot and DRIVES[d].surface == wc.surface
+    ]
+    if not ids:
+        raise WorkflowError(f"no drive on robot {wc.robot!r}, surface {wc.surface!r}")
+    return fold_training(ids, int(wc.fold), config["prediction"]["max_folds"])
+
+
+def fold_fit_path(drive_id):
+    robot, surface, k = fold_of(drive_id)
+    return f"{RES}/study/folds/{robot}/{surface}/fold{k}.json"
+
+
+rule fold_fit:
+    input:
+        lambda wc: model_inputs(fold_drives(wc)[1]),
+    output:
+        fit=f"{RES}/study/folds/{{robot}}/{{surface}}/fold{{fold}}.json",
+    wildcard_constraints:
+        robot="[^/]+",
+        surface="[^/]+",
+        fold="[0-9]+",
+    params:
+        p=lambda wc: json.dumps(
+            {
+                "prediction": config["prediction"],
+                "model": config["model"],
+                "robot": dict(config["robots"][wc.robot], name=wc.robot),
+            },
+            sort_keys=True,
+        ),
+        spec=lambda wc: drives_spec(fold_drives(wc)[1]),
+        held=lambda wc: json.dumps(fold_drives(wc)[0]),
+    log:
+        f"{RES}/study/logs/fold_fit_{{robot}}_{{surface}}_{{fold}}.log",
+    benchmark:
+        f"{RES}/study/benchmarks/fold_fit_{{robot}}_{{surface}}_{{fold}}.tsv"
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=30,
+    shell:
+        "python -m pipeline.fold_fit --drive study --params {params.p:q} "
+        "--drives-json {params.spec:q} --held-out {params.held:q} --fold {wildcards.fold} "
+        "--out {output.fit:q} 2> {log:q}"
+
+
 rule predict:
     input:
-        lambda wc: model_inputs(group_peers(wc.drive)),
+        lambda wc: model_inputs([wc.drive]),
+        fits=lambda wc: fold_fit_path(wc.drive),
     output:
         prediction_csv=out("prediction.csv"),
         prediction_json=out("prediction.json"),
     params:
         p=params_of("prediction", "model", robot=True),
-        spec=lambda wc: drives_spec(group_peers(wc.drive)),
+        spec=lambda wc: drives_spec([wc.drive]),
     log:
         log_of("predict"),
     benchmark:
@@ -72,5 +137,6 @@ rule predict:
         runtime=30,
     shell:
         "python -m pipeline.predict --drive {wildcards.drive} --params {params.p:q} "
-        "--drives-json {params.spec:q} --out-prediction-csv {output.prediction_csv:q} "
+        "--drives-json {params.spec:q} --fits {input.fits:q} "
+        "--out-prediction-csv {output.prediction_csv:q} "
         "--out-prediction-json {output.prediction_json:q} 2> {log:q}"

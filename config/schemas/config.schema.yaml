@@ -145,4 +145,5 @@ properties:
     properties:
       heading_distance_m: {type: number, exclusiveMinimum: 0, maximum: 10, default: 0.10, description: "initial heading of a prediction: the predicted and the tracked direction from the start agree at the first sample this far away"}
       max_nfev: {type: integer, minimum: 1, maximum: 100000, default: 200, description: evaluations of a joint fit (at most)}
+      max_folds: {type: integer, minimum: 2, maximum: 100000, default: 8, description: "prediction folds of a robot/surface: up to this many drives each is predicted from all the others (leave one out); beyond it, drive i of the sorted ids is in fold i mod max_folds and predicted from the other folds (k-fold): a surface costs min(n, max_folds) fits"}
       slip_speed_floor_mps: {type: number, exclusiveMinimum: 0, maximum: 10, default: 0.05, description: "slip model: floor of the reference speed dividing the slips (regularises rest; larger = softer tyre at low speed)"}

@@ -151,6 +151,20 @@ class FitOutcome:
     message: str = ""
     extra: dict = field(default_factory=dict)
 
+    @classmethod
+    def from_json(cls, entry: Mapping) -> "FitOutcome":
+        """The outcome :meth:`to_json` wrote (``None`` stderr/residual back to ``nan``)."""
+        known = {"model", "ok", "message", "parameters", "drives", "n_samples", "residual_rms_m"}
+        nan = float("nan")
+        params = entry.get("parameters") or []
+        return cls(model=str(entry["model"]), ok=bool(entry["ok"]), message=str(entry.get("message", "")),
+                   values={p["name"]: float(p["value"]) for p in params},
+                   stderr={p["name"]: nan if p.get("stderr") is None else float(p["stderr"]) for p in params},
+                   units={p["name"]: p.get("unit", "") for p in params}, drives=list(entry.get("drives") or []),
+                   n_samples=int(entry.get("n_samples") or 0),
+                   residual_rms_m=nan if entry.get("residual_rms_m") is None else float(entry["residual_rms_m"]),
+                   extra={k: v for k, v in entry.items() if k not in known})
+
     def to_json(self) -> dict:
         params = [{"name": k, "value": float(v), "stderr": _finite_or_none(self.stderr.get(k)),
                    "unit": self.units.get(k, "")} for k, v in self.values.items()]

@@ -237,8 +237,9 @@ class Slip(Model):
         h = settings.rk4_step_s
 
         def paths0(theta, extra=None):
-            """Heading-0 paths of every drive for theta and its perturbations: list of (nb, n, 2)."""
-            thetas = [theta] if extra is None else [theta, *extra]
+            """Heading-0 paths (x, y, yaw) of every drive for theta and its perturbations, or for the
+            perturbations alone (``theta`` None): list of (nb, n, 3)."""
+            thetas = ([] if theta is None else [theta]) + ([] if extra is None else list(extra))
             vals = [dict(zip(PARAM_NAMES, th)) for th in thetas]
             P = np.array([pack(v, geom, settings) for v in vals])
             pts = np.array([[v["point_x_m"], v["point_y_m"]] for v in vals])
@@ -246,7 +247,7 @@ class Slip(Model):
             for d in drives:
                 tr = d.tracked
                 out.append(simulate_batch(P, pts, d.wheels, tr.t_s, (tr.x_m[0], tr.y_m[0]), 0.0, _start_speed(d),
-                                          h, geom)[..., :2])
+                                          h, geom))
             return out
 
         # start headings: align each drive's heading-0 path with its early tracked path
@@ -271,21 +272,33 @@ class Slip(Model):
             r = np.concatenate(res)
             return np.where(np.isfinite(r), r, 10.0)   # a diverged run: a large, finite residual
 
+        n_phys = n_p - 2          # the last two parameters: the point's place on the body
+
         def jacobian(z):
             theta, yaws = z[:n_p], z[n_p:]
             steps = FD_REL_STEP * np.maximum(np.abs(theta), 1e-2)
             steps = np.where(theta + steps > hi, -steps, steps)
-            pert = [theta + np.eye(n_p)[k] * steps[k] for k in range(n_p)]
-            pp = paths0(theta, pert)
+            # forward differences of the physical parameters only, from the base run the residuals
+            # just made at z (least_squares evaluates them first)
+            pert = [theta + np.eye(n_p)[k] * steps[k] for k in range(n_phys)]
+            hit = cache.get(z.tobytes())
+            base = hit[2] if hit is not None else paths0(theta)
+            pp = [np.concatenate([b[:1], q]) for b, q in zip(base, paths0(None, pert))]
             rows = []
             n_d = len(drives)
             for j, (d, p, yaw) in enumerate(zip(drives, pp, yaws)):
                 tr = d.tracked
                 x0, y0 = rotate_about(p[0, :, 0], p[0, :, 1], tr.x_m[0], tr.y_m[0], yaw)
                 J = np.zeros((2 * tr.t_s.size, n_p + n_d))
-                for k in range(n_p):
+                for k in range(n_phys):
                     xk, yk = rotate_about(p[k + 1, :, 0], p[k + 1, :, 1], tr.x_m[0], tr.y_m[0], yaw)
                     J[:, k] = np.concatenate([xk - x0, yk - y0]) / steps[k]
+                # the point's place, exactly: the body's motion does not depend on where it starts, so
+                # the point's heading-0 path moves by (R(yaw(t)) - I) dp, then turns with the drive's yaw
+                c_t, s_t = np.cos(p[0, :, 2]), np.sin(p[0, :, 2])
+                cy, sy = np.cos(yaw), np.sin(yaw)
+                for k, (dx, dy) in enumerate(((c_t - 1.0, s_t), (-s_t, c_t - 1.0))):
+                    J[:, n_phys + k] = np.concatenate([cy * dx - sy * dy, sy * dx + cy * dy])
                 # d/dyaw of a rotation about the start: the perpendicular of the offset
                 J[:, n_p + j] = np.concatenate([-(y0 - tr.y_m[0]), x0 - tr.x_m[0]])
                 rows.append(J)

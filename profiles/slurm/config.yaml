@@ -33,6 +33,7 @@ groups:
   - compare=drive
   - validate=drive
   - surfaces=study
+  - fold_fit=study
   - predict=study
   - plots=report
   - drive_report=report

@@ -1,0 +1,53 @@
+"""Prediction folds: leave one out up to prediction.max_folds drives, k-fold beyond; no leak."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from pipeline.errors import PipelineError
+from pipeline.models import FitOutcome
+from pipeline.predict import predict_from_fits
+from pipeline.surfaces import fold_training, prediction_folds
+
+IDS = st.lists(st.text("abcdefgh_", min_size=1, max_size=6), min_size=1, max_size=40, unique=True)
+
+
+@settings(max_examples=200, deadline=None)
+@given(ids=IDS, k=st.integers(2, 12))
+def test_every_drive_in_one_fold_and_never_fitted_on_itself(ids, k):
+    folds = prediction_folds(ids, k)
+    assert sorted(d for f in folds for d in f) == sorted(ids)
+    assert len(folds) == min(len(ids), k)
+    if len(ids) <= k:                                   # leave one out
+        assert all(len(f) == 1 for f in folds)
+    sizes = [len(f) for f in folds]
+    assert max(sizes) - min(sizes) <= 1                 # balanced folds
+    for i, f in enumerate(folds):
+        held, train = fold_training(ids, i, k)
+        assert held == f
+        if len(ids) == 1:
+            assert train == held                        # a lone drive: in sample
+        else:
+            assert not set(train) & set(held) and sorted(train + held) == sorted(ids)
+
+
+def test_folds_do_not_depend_on_the_order_given():
+    ids = [f"d{i:02d}" for i in range(11)]
+    assert prediction_folds(ids, 4) == prediction_folds(list(reversed(ids)), 4)
+    assert prediction_folds(ids, 4)[0] == ["d00", "d04", "d08"]
+
+
+def test_fit_outcome_round_trips_through_json():
+    out = FitOutcome(model="slip", ok=True, values={"mu": 0.4, "r": 0.061}, stderr={"mu": 0.01, "r": float("nan")},
+                     units={"mu": "", "r": "m"}, drives=["a", "b"], n_samples=12, residual_rms_m=0.002,
+                     message="done", extra={"nfev": 5})
+    back = FitOutcome.from_json(out.to_json())
+    assert back.values == out.values and back.drives == out.drives and back.extra == {"nfev": 5}
+    assert back.stderr["mu"] == 0.01 and np.isnan(back.stderr["r"]) and back.residual_rms_m == 0.002
+
+
+def test_a_fit_containing_the_predicted_drive_is_refused():
+    target = type("D", (), {"drive_id": "a"})()
+    with pytest.raises(PipelineError, match="contains the predicted drive"):
+        predict_from_fits(target, {}, ["a", "b"], False, {}, None)
