@@ -8,9 +8,10 @@ round origin instead, named in the axis label.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
-from matplotlib.axes import Axes
-from matplotlib.ticker import FuncFormatter
+if TYPE_CHECKING:       # matplotlib only where a figure is drawn (the recording reads the constant)
+    from matplotlib.axes import Axes
 
 EPOCH_LIKE_S = 1e5     # log clocks beyond this are shown from a round origin
 ORIGIN_STEP_S = 1000.0  # the origin is a multiple of this (round ticks, one origin for a drive)
@@ -18,6 +19,8 @@ ORIGIN_STEP_S = 1000.0  # the origin is a multiple of this (round ticks, one ori
 
 def log_time_axis(ax: Axes, label: str = "log time t") -> None:
     """Label the x axis (log clock, s); a large clock is shown from a round origin."""
+    from matplotlib.ticker import FuncFormatter
+
     lo = float(ax.get_xlim()[0])
     if abs(lo) < EPOCH_LIKE_S:
         ax.set_xlabel(f"{label} [s]")

@@ -398,8 +398,18 @@ def log_series(rec: rr.RecordingStream, data: DriveRecordingData) -> list[str]:
 
 # ----------------------------------------------------------------------------- blueprint / file
 
+def shown_timeline(data: DriveRecordingData) -> str:
+    """The timeline the viewer opens on: ``t_s``, or ``t_motion_s`` where the log clock is a ROS
+    clock (seconds since 1970: the viewer would show ``t_s`` as some 19000 days)."""
+    from pipeline.plot_time import EPOCH_LIKE_S
+
+    t = data.trajectory["t_s"]
+    return MOTION_TIMELINE if len(t) and abs(float(t.iloc[0])) >= EPOCH_LIKE_S else TIMELINE
+
+
 def make_blueprint(data: DriveRecordingData) -> rrb.Blueprint:
-    """Video and plane on the left, the time series on the right, the ``t_s`` timeline selected."""
+    """Video and plane on the left, the time series on the right, the ``t_s`` timeline selected
+    (``t_motion_s`` for a ROS clock, :func:`shown_timeline`)."""
     traj = data.trajectory
     cx, cy = float(traj["x_m"].mean()), float(traj["y_m"].mean())
     extent = float(max(np.ptp(traj["x_m"]), np.ptp(traj["y_m"]), 0.5))
@@ -425,7 +435,7 @@ def make_blueprint(data: DriveRecordingData) -> rrb.Blueprint:
         shares.append(1)
     return rrb.Blueprint(
         rrb.Horizontal(left, rrb.Vertical(*series, row_shares=shares), column_shares=[1, 1]),
-        rrb.TimePanel(timeline=TIMELINE, state="expanded"),
+        rrb.TimePanel(timeline=shown_timeline(data), state="expanded"),
         collapse_panels=False,
     )
 

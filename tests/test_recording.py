@@ -205,3 +205,14 @@ def test_robot_outline_comes_from_the_robots_config_entry():
     assert (length, width) == pytest.approx((0.400 + 2 * 0.07, 0.338))
     with pytest.raises(recording.PipelineError, match="outline"):
         recording.robot_outline_m({})
+
+
+def test_a_ros_clock_opens_on_the_motion_timeline():
+    """A ROS clock (1.6e9 s since 1970) would read as some 19000 days on ``t_s``: the blueprint
+    selects ``t_motion_s`` then; a drive-sized clock keeps ``t_s``."""
+    from types import SimpleNamespace
+
+    near = SimpleNamespace(trajectory=pd.DataFrame({"t_s": [1000.4, 1001.0]}))
+    ros = SimpleNamespace(trajectory=pd.DataFrame({"t_s": [1649348648.8, 1649348650.0]}))
+    assert recording.shown_timeline(near) == recording.TIMELINE
+    assert recording.shown_timeline(ros) == recording.MOTION_TIMELINE
