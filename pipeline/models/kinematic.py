@@ -57,6 +57,8 @@ POINT_KEYS = ("point_x_m", "point_y_m")
 #: commanded heading change (sum over the drives, rad) below which a mecanum fit keeps the nominal
 #: yaw factor and the point at the centre (Mecanum.turns)
 MIN_TURN_RAD = 2.0
+#: relative forward-difference step of the kinematic parameters' derivatives
+FD_REL_STEP = 1e-6
 #: the tracked point lies on the robot: within this distance of the centre along each axis, m
 POINT_BOUND_M = 0.25
 
@@ -317,16 +319,53 @@ class Kinematic(Model):
         def unpack(theta):
             return theta[:n_k], theta[n_k:n_k + 2], theta[n_k + 2:]
 
+        def paths(values, point, yaws):
+            return [point_path(kin, values, point, d.wheels, d.tracked.t_s, (d.tracked.x_m[0], d.tracked.y_m[0]),
+                               yaw, robot, settings.rk4_step_s) for d, yaw in zip(drives, yaws)]
+
+        cache = {}
+
         def fun(theta):
             values, point, yaws = unpack(theta)
+            pp = paths(values, point, yaws)
+            cache.clear()
+            cache[theta.tobytes()] = pp
             res = []
-            for d, yaw in zip(drives, yaws):
-                tr = d.tracked
-                p = point_path(kin, values, point, d.wheels, tr.t_s, (tr.x_m[0], tr.y_m[0]), yaw, robot,
-                               settings.rk4_step_s)
-                res += [p[:, 0] - tr.x_m, p[:, 1] - tr.y_m]
+            for d, p in zip(drives, pp):
+                res += [p[:, 0] - d.tracked.x_m, p[:, 1] - d.tracked.y_m]
             res.append(point / POINT_PRIOR_M * POINT_PRIOR_WEIGHT_M)
             return np.concatenate(res)
+
+        def jac(theta):
+            """Forward differences of the kinematic parameters only; the point's place and each
+            drive's initial heading exactly (the body's motion does not depend on where it starts,
+            and a heading turns the whole path about the start point): 2 runs per drive, not
+            ``4 + n_drives`` runs of every drive."""
+            values, point, yaws = unpack(theta)
+            base = cache.get(theta.tobytes()) or paths(values, point, yaws)
+            n_d = len(drives)
+            steps = FD_REL_STEP * np.maximum(np.abs(values), 1e-2)
+            steps = np.where(values + steps > upper[:n_k], -steps, steps)
+            pert = [paths(values + np.eye(n_k)[k] * steps[k], point, yaws) for k in range(n_k)]
+            rows = []
+            for j, (d, p, yaw) in enumerate(zip(drives, base, yaws)):
+                tr = d.tracked
+                J = np.zeros((2 * tr.t_s.size, theta.size))
+                for k in range(n_k):
+                    q = pert[k][j]
+                    J[:, k] = np.concatenate([q[:, 0] - p[:, 0], q[:, 1] - p[:, 1]]) / steps[k]
+                # point: P = start + (body motion) + (R(yaw(t)) - R(yaw0)) point
+                c, s_ = np.cos(p[:, 2]), np.sin(p[:, 2])
+                c0, s0 = np.cos(yaw), np.sin(yaw)
+                J[:, n_k] = np.concatenate([c - c0, s_ - s0])
+                J[:, n_k + 1] = np.concatenate([-(s_ - s0), c - c0])
+                J[:, n_k + 2 + j] = np.concatenate([-(p[:, 1] - tr.y_m[0]), p[:, 0] - tr.x_m[0]])
+                rows.append(J)
+            prior = np.zeros((2, theta.size))
+            prior[0, n_k] = prior[1, n_k + 1] = POINT_PRIOR_WEIGHT_M / POINT_PRIOR_M
+            J = np.vstack(rows + [prior])
+            J[:, upper - lower < 1e-6] = 0.0     # parameters held fixed (no turn): no direction to move
+            return J
 
         theta0 = np.concatenate([theta_k, point0, yaw0])
         big = np.full(len(drives), np.inf)
@@ -338,7 +377,7 @@ class Kinematic(Model):
             lower[1:n_k + 2] = theta0[1:n_k + 2] - 1e-9
             upper[1:n_k + 2] = theta0[1:n_k + 2] + 1e-9
         try:
-            res = least_squares(fun, theta0, bounds=(lower, upper), x_scale="jac", max_nfev=settings.max_nfev)
+            res = least_squares(fun, theta0, jac=jac, bounds=(lower, upper), x_scale="jac", max_nfev=settings.max_nfev)
         except (ValueError, PipelineError) as exc:
             return FitOutcome(model=self.name, ok=False, drives=ids, message=f"the fit failed: {exc}")
         if not np.all(np.isfinite(res.fun)) or res.status <= 0:
