@@ -106,7 +106,11 @@ def predict_from_fits(target, fits: Mapping, fitted_on: Sequence[str], in_sample
     frames, summary = [], {}
     for name, model in MODELS.items():
         entry = {"fitted_on": list(fitted_on), "in_sample": bool(in_sample)}
-        outcome = fits.get(name) or FitOutcome(model=name, ok=False, message="no fit of this model in the fold")
+        outcome = fits.get(name)
+        if outcome is None and not model.fitted:   # nothing to fit (plain odometry): nominal values
+            outcome = model.fit([], robot, settings)
+        if outcome is None:
+            outcome = FitOutcome(model=name, ok=False, message="no fit of this model in the fold")
         if not outcome.ok:
             summary[name] = {**entry, "ok": False, "message": outcome.message,
                              **{k: None for k in METRIC_KEYS}}

@@ -51,3 +51,16 @@ def test_a_fit_containing_the_predicted_drive_is_refused():
     target = type("D", (), {"drive_id": "a"})()
     with pytest.raises(PipelineError, match="contains the predicted drive"):
         predict_from_fits(target, {}, ["a", "b"], False, {}, None)
+
+
+def test_plain_odometry_is_predicted_without_a_fold_fit():
+    """Plain odometry fits nothing (a fold holds no entry for it): it is still predicted, with the
+    nominal parameters, not reported as 'no fit of this model in the fold'."""
+    from pipeline.models import Settings
+    from test_models_kinematic import ROBOT, synthetic_drive
+
+    target = synthetic_drive("a", [0, 0.3, 0.3, 0], [0, 0.4, 0.4, 0])
+    _, summary = predict_from_fits(target, {}, ["b"], False, ROBOT, Settings())
+    assert summary["odometry"]["ok"], summary["odometry"]
+    assert summary["odometry"]["parameters"]["effective_radius_m"] == ROBOT["wheel_radius_m"]
+    assert summary["kinematic"]["ok"] is False      # fitted models still need the fold's fit
