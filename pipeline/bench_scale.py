@@ -9,7 +9,7 @@ joint fits (rule ``surfaces``, ``fold_fit``, the fit of each prediction fold on 
 drives, and ``predict``: they grow with the number of drives sharing a robot and surface). Nothing is written outside the
 temporary folders, which are removed at the end.
 
-``python -m pipeline.bench_scale --n 1 8 32 100 [--cores 2] [--stage-server off]``; ``make bench``
+``python -m pipeline.bench_scale --n 1 8 32 100 [--cores 2]``; ``make bench``
 runs :func:`run` (N = 1 and 4) as one of its families.
 """
 from __future__ import annotations
@@ -32,6 +32,9 @@ REPO = Path(__file__).resolve().parent.parent
 #: a scaled drive: small frames and a few seconds (the tests' tiny drives are the same size)
 WIDTH, HEIGHT, DURATION_S = 320, 240, 3.0
 JOINT_RULES = ("surfaces", "fold_fit", "predict")
+#: committed run records, the source of README's scale table (pipeline.docs ``scale_runs``)
+RECORD_DIR = REPO / "docs" / "scale"
+RECORD_KEYS = ("record", "date", "commit", "machine", "note")
 
 
 def drive_plan(n: int) -> list[tuple[str, str, int]]:
@@ -83,16 +86,10 @@ def _rule_seconds(results: Path, rule: str) -> float:
     return total
 
 
-def run_study(raw: Path, results: Path, *, cores: int, stage_server: str) -> dict:
+def run_study(raw: Path, results: Path, *, cores: int) -> dict:
     """One study run; its wall time, CPU time (every process) and joint-fit time."""
-    stats = results.parent / f"{results.name}.server.jsonl"
-    stats.unlink(missing_ok=True)                 # this run's server only (a kept folder is reused)
-    env = dict(os.environ, SLIPSTUDY_STAGE_SERVER_STATS=str(stats))
+    env = dict(os.environ)
     env["PATH"] = os.pathsep.join((str(Path(sys.executable).parent), env.get("PATH", "")))
-    if stage_server == "off":
-        env["SLIPSTUDY_STAGE_SERVER"] = "off"
-    else:
-        env.pop("SLIPSTUDY_STAGE_SERVER", None)
     cmd = [str(Path(sys.executable).parent / "snakemake"), "--cores", str(cores), "--config",
            f"raw_dir={raw}", f"results_dir={results}"]
     load0 = os.getloadavg()[0]
@@ -100,9 +97,6 @@ def run_study(raw: Path, results: Path, *, cores: int, stage_server: str) -> dic
     proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     cpu = _children_cpu_s() - cpu0
-    time.sleep(1.0)                               # the server writes its figures once Snakemake ends
-    if stats.exists():
-        cpu += sum(json.loads(line)["cpu_s"] for line in stats.read_text().splitlines() if line)
     if proc.returncode != 0:
         tail = (proc.stdout + proc.stderr)[-3000:]
         raise RuntimeError(f"the study on {raw} failed (exit {proc.returncode}):\n{tail}")
@@ -110,7 +104,7 @@ def run_study(raw: Path, results: Path, *, cores: int, stage_server: str) -> dic
             **{f"{r}_s": _rule_seconds(results, r) for r in JOINT_RULES}}
 
 
-def scale(ns: Sequence[int], *, cores: int = 2, stage_server: str = "on", jobs: int = 2,
+def scale(ns: Sequence[int], *, cores: int = 2, jobs: int = 2,
           keep: str | None = None) -> list[dict]:
     """Measure the study for every N in ``ns``; one row per N."""
     ns = sorted(set(ns))
@@ -130,7 +124,7 @@ def scale(ns: Sequence[int], *, cores: int = 2, stage_server: str = "on", jobs: 
                 (raw / d).symlink_to(source / d, target_is_directory=True)
             results = work / f"results_{n}"
             shutil.rmtree(results, ignore_errors=True)
-            row = {"n_drives": n, **run_study(raw, results, cores=cores, stage_server=stage_server)}
+            row = {"n_drives": n, **run_study(raw, results, cores=cores)}
             row["per_drive_s"] = row["wall_s"] / n
             row["marginal_s"] = (None if prev is None else
                                  (row["wall_s"] - prev["wall_s"]) / (n - prev["n_drives"]))
@@ -145,7 +139,7 @@ def scale(ns: Sequence[int], *, cores: int = 2, stage_server: str = "on", jobs: 
             shutil.rmtree(work, ignore_errors=True)
 
 
-def table(rows: Sequence[dict], *, cores: int, stage_server: str) -> str:
+def table(rows: Sequence[dict], *, cores: int) -> str:
     """The rows as a Markdown table."""
     head = ("| N | wall s | per drive s | marginal s/drive | CPU s | joint fits s (surfaces + fold_fit + predict) "
             "| load (1 min) |\n|---|---|---|---|---|---|---|\n")
@@ -153,8 +147,39 @@ def table(rows: Sequence[dict], *, cores: int, stage_server: str) -> str:
         f"| {r['n_drives']} | {r['wall_s']:.1f} | {r['per_drive_s']:.2f} | "
         f"{'' if r['marginal_s'] is None else format(r['marginal_s'], '.2f')} | {r['cpu_s']:.1f} | "
         f"{r['surfaces_s'] + r.get('fold_fit_s', 0.0) + r['predict_s']:.1f} | {r['load_1min']:.1f} |\n" for r in rows)
-    return (f"{head}{body}\n{cores} cores, stage server {stage_server}, drives {WIDTH}x{HEIGHT} px, "
+    return (f"{head}{body}\n{cores} cores, drives {WIDTH}x{HEIGHT} px, "
             f"{DURATION_S:g} s each")
+
+
+def write_record(rows: Sequence[dict], path: Path, *, commit: str, machine: str, day: str,
+                 note: str = "") -> Path:
+    """A run record: a header line, then one JSON line per measured row (``label``, ``n_drives``,
+    ``wall_s``, ``cpu_s``, ``load_1min``, optionally ``others_cpu_s`` and the joint-fit times)."""
+    header = {"record": "study scale", "date": day, "commit": commit, "machine": machine, "note": note}
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text("".join(json.dumps(r) + "\n" for r in [header, *rows]), encoding="utf-8")
+    tmp.replace(path)
+    return path
+
+
+def read_records(record_dir: Path = RECORD_DIR) -> list[tuple[dict, list[dict]]]:
+    """Every record of ``record_dir`` (sorted by file name): its header and its rows."""
+    from pipeline.errors import PipelineError
+
+    out = []
+    for path in sorted(Path(record_dir).glob("*.jsonl")):
+        lines = [json.loads(x) for x in path.read_text(encoding="utf-8").splitlines() if x.strip()]
+        head = lines[0] if lines else {}
+        missing = [k for k in RECORD_KEYS if k not in head]
+        if head.get("record") != "study scale" or missing:
+            raise PipelineError(f"the first line must be the record's header with keys "
+                                f"{', '.join(RECORD_KEYS)} (missing: {', '.join(missing) or 'record'})",
+                                file=path)
+        rel = path.relative_to(REPO).as_posix() if path.is_relative_to(REPO) else str(path)
+        out.append((dict(head, file=rel), lines[1:]))
+    return out
 
 
 def run() -> list[dict]:
@@ -177,18 +202,15 @@ def main(argv: Sequence[str] | None = None) -> None:
                         help="numbers of drives to run the study on")
     parser.add_argument("--cores", type=int, default=2)
     parser.add_argument("--jobs", type=int, default=2, help="drives generated in parallel")
-    parser.add_argument("--stage-server", choices=("on", "off"), default="on",
-                        help="off: every stage imports its libraries itself (the cost it saves)")
     parser.add_argument("--keep", help="work folder to keep (and reuse) instead of a temporary one")
     args = parser.parse_args(argv)
     if min(args.n) < 1:
         parser.error("--n: every number of drives must be at least 1")
-    rows = scale(args.n, cores=args.cores, stage_server=args.stage_server, jobs=args.jobs,
-                 keep=args.keep)
+    rows = scale(args.n, cores=args.cores, jobs=args.jobs, keep=args.keep)
     for r in rows:
         print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()}),
               flush=True)
-    print(table(rows, cores=args.cores, stage_server=args.stage_server))
+    print(table(rows, cores=args.cores))
 
 
 if __name__ == "__main__":

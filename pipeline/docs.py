@@ -420,8 +420,33 @@ def real_drives(src: Sources) -> str:
 #: blocks rendered only from the real drives' results (--real-results-dir)
 REAL_GENERATORS: dict[str, Callable[[Sources], str]] = {"real_drives": real_drives}
 
+def scale_runs(record_dir: Path | None = None) -> str:
+    """The study's cost as measured, from the committed run records (``docs/scale/*.jsonl``, see
+    :mod:`pipeline.bench_scale`): one row per run, oldest record first."""
+    from pipeline.bench_scale import RECORD_DIR, read_records
+
+    rows = ["| run | commit | drives | wall s | wall s per drive | CPU s (all our processes) "
+            "| CPU s per drive | others' CPU s meanwhile | load (1 min) |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    notes = []
+    for head, runs in read_records(record_dir or RECORD_DIR):
+        for r in runs:
+            others = r.get("others_cpu_s")
+            rows.append(f"| {r['label']} | `{head['commit']}` | {r['n_drives']} | {r['wall_s']:.0f} "
+                        f"| {r['wall_s'] / r['n_drives']:.0f} | {r['cpu_s']:.0f} "
+                        f"| {r['cpu_s'] / r['n_drives']:.0f} "
+                        f"| {'—' if others is None else format(others, '.0f')} | {r['load_1min']:.1f} |")
+        notes.append(f"`{head['file']}`: {head['date']}, {head['machine']}."
+                     + (f" {head['note'].rstrip('.')}." if head.get("note") else ""))
+    return "\n".join(rows + [""] + notes) + "\n"
+
+
+#: blocks rendered from committed run records, needing no study results
+RECORD_BLOCKS = (*BENCH_BLOCKS, "scale_runs")
+
 GENERATORS: dict[str, Callable[[Sources], str]] = {
     **{name: (lambda src, name=name: bench_block(name)) for name in BENCH_BLOCKS},
+    "scale_runs": lambda src: scale_runs(),
     "example_drives": example_drives,
     "tracker_marks": tracker_marks,
     "truth_vs_measured": truth_vs_measured,
@@ -473,12 +498,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--check", action="store_true",
                         help="write nothing; exit 1 if any generated block differs from the results")
     parser.add_argument("--only", nargs="+", metavar="BLOCK", choices=sorted(GENERATORS),
-                        help="these blocks only (the bench blocks need no results: --only "
-                             + " ".join(BENCH_BLOCKS) + ")")
+                        help="these blocks only (the record blocks need no results: --only "
+                             + " ".join(RECORD_BLOCKS) + ")")
     args = parser.parse_args(argv)
     results = Path(args.results_dir)
     examples = any(results.glob("*/comparison.json"))
-    bench_only = bool(args.only) and set(args.only) <= set(BENCH_BLOCKS)
+    bench_only = bool(args.only) and set(args.only) <= set(RECORD_BLOCKS)
     if not examples and not args.real_results_dir and not bench_only:
         print(f"slipstudy docs error: no finished drive in {results} (run `make study` first)",
               file=sys.stderr)
@@ -489,7 +514,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     src = Sources(results, Path(args.raw_dir), config) if examples else None
     real = (Sources(Path(args.real_results_dir), Path(args.real_raw_dir or args.raw_dir), config)
             if args.real_results_dir else None)
-    only = args.only if src is not None else [n for n in (args.only or ()) if n in BENCH_BLOCKS]
+    only = args.only if src is not None else [n for n in (args.only or ()) if n in RECORD_BLOCKS]
     stale = []
     for path in doc_files(args.files):
         old = path.read_text(encoding="utf-8")

@@ -21,15 +21,6 @@ from pipeline.results_lock import claim_results_dir
 os.environ["PATH"] = os.pathsep.join((os.path.dirname(sys.executable), os.environ.get("PATH", "")))
 
 
-# Local runs: one stage server imports the heavy libraries once and forks every stage command
-# (pipeline/stage_server.py); SLIPSTUDY_STAGE_SERVER=off runs each stage on its own. Cluster jobs
-# run without hooks, each stage on its own.
-onstart:
-    if workflow.local_exec and os.environ.get("SLIPSTUDY_STAGE_SERVER") != "off":
-        from pipeline.stage_server import start as start_stage_server
-
-        os.environ["SLIPSTUDY_STAGE_SERVER"] = start_stage_server(os.getpid())
-
 try:
     for configfile in workflow.configfiles:  # Snakemake read them; refuse duplicate keys, alias bombs
         read_yaml(Path(configfile))

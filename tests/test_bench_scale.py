@@ -19,6 +19,25 @@ def test_table_rows():
              "surfaces_s": 1.0, "predict_s": 2.0, "load_1min": 0.5},
             {"n_drives": 8, "wall_s": 90.0, "per_drive_s": 11.25, "marginal_s": 10.0, "cpu_s": 170.0,
              "surfaces_s": 3.0, "predict_s": 9.0, "load_1min": 1.5}]
-    text = bench_scale.table(rows, cores=2, stage_server="on")
+    text = bench_scale.table(rows, cores=2)
     assert "| 8 | 90.0 | 11.25 | 10.00 | 170.0 | 12.0 | 1.5 |" in text
     assert "| 1 | 20.0 | 20.00 |  | 30.0 | 3.0 | 0.5 |" in text
+
+
+def test_record_round_trip_and_docs_table(tmp_path):
+    import pytest
+
+    from pipeline.docs import scale_runs
+    from pipeline.errors import PipelineError
+
+    rows = [{"label": "four drives", "n_drives": 4, "wall_s": 100.0, "cpu_s": 80.0, "others_cpu_s": 20.0,
+             "load_1min": 1.5}]
+    bench_scale.write_record(rows, tmp_path / "2026-01-01.jsonl", commit="abc1234", machine="2 cores",
+                             day="2026-01-01", note="a note")
+    [(head, got)] = bench_scale.read_records(tmp_path)
+    assert head["commit"] == "abc1234" and got == rows
+    table = scale_runs(tmp_path)
+    assert "| four drives | `abc1234` | 4 | 100 | 25 | 80 | 20 | 20 | 1.5 |" in table
+    (tmp_path / "2026-01-02.jsonl").write_text('{"record": "make bench"}\n')
+    with pytest.raises(PipelineError, match="header"):
+        bench_scale.read_records(tmp_path)

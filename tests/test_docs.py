@@ -136,17 +136,18 @@ def test_committed_docs_match_the_example_drives(tmp_path_factory):
 
 def test_bench_blocks_equal_the_committed_bench_record():
     """Timings cannot be re-measured equal in CI: the docs' bench blocks must be the rendering of
-    the newest committed `make bench` record (docs/bench/*.jsonl)."""
-    from pipeline.docs import BENCH_BLOCKS
+    the newest committed `make bench` record (docs/bench/*.jsonl), README's scale table that of
+    the committed scale-run records (docs/scale/*.jsonl)."""
+    from pipeline.docs import BENCH_BLOCKS, RECORD_BLOCKS
 
     seen = set()
     for path in [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]:
         text = path.read_text(encoding="utf-8")
-        assert render(text, None, only=BENCH_BLOCKS) == text, (
+        assert render(text, None, only=RECORD_BLOCKS) == text, (
             f"{path}: a bench block differs from docs/bench's newest record; run `make docs`")
-        seen |= {n for n in BENCH_BLOCKS if f"<!-- generated: {n} -->" in text}
-    assert seen == set(BENCH_BLOCKS)
-    assert main(["--only", *BENCH_BLOCKS, "--check", "--results-dir", "/nonexistent"]) == 0
+        seen |= {n for n in RECORD_BLOCKS if f"<!-- generated: {n} -->" in text}
+    assert seen == set(RECORD_BLOCKS)
+    assert main(["--only", *RECORD_BLOCKS, "--check", "--results-dir", "/nonexistent"]) == 0
 
 
 def test_bench_record_round_trip_and_block(tmp_path):
