@@ -119,9 +119,9 @@ def test_pose_and_wheel_clocks(real_results):
     s1 = _json(real_results, "polimi_bag1", "sync.json")
     s2 = _json(real_results, "polimi_bag2", "sync.json")
     for s in (s1, s2):
-        assert abs(s["offset_s"]) < 0.06
-    assert abs(s1["offset_s"] - s2["offset_s"]) < 0.03 + 2 * (s1["uncertainty_s"]
-                                                              + s2["uncertainty_s"])
+        assert abs(s["offset_s"]) < 0.02               # measured 8.9 and 9.9 ms
+    assert abs(s1["offset_s"] - s2["offset_s"]) < 0.04   # measured 18.8 ms apart
+    assert abs(s1["offset_s"] - s2["offset_s"]) < s1["uncertainty_s"] + s2["uncertainty_s"]
 
 
 def test_readme_real_drives_block_is_generated_from_this_run(real_run):
@@ -163,7 +163,7 @@ def test_bag2_starts_with_a_turn_on_the_spot(real_results):
     the wheels' mean displacement stays at tick noise while they turn."""
     sync = _json(real_results, "polimi_bag2", "sync.json")
     onset = next(c for c in sync["candidates"] if c["method"] == "start-of-motion")
-    assert abs(onset["offset_s"] - sync["offset_s"]) > 1.0 and sync["warning"]
+    assert abs(onset["offset_s"] - sync["offset_s"]) > 1.3 and sync["warning"]   # measured 2.55 s
     cmd = pd.read_csv(real_results / "polimi_bag2" / "commanded.csv")
     moving = (cmd[["FL_m", "FR_m", "RL_m", "RR_m"]] - cmd[["FL_m", "FR_m", "RL_m", "RR_m"]].iloc[0]
               ).abs().max(axis=1) > 0.02
