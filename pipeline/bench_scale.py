@@ -4,7 +4,8 @@ Generates the largest N of short synthetic drives once (small frames, a few seco
 scenarios in turn with their own random seeds) into a temporary raw folder, then for each N runs
 the whole study on the first N of them (a fresh results folder each, ``--cores`` as given) and
 prints, per N: the wall time, the wall time per drive, the marginal wall time of each drive added
-since the previous N, the CPU time of every process of the run, and the time of the study-level
+since the previous N, the CPU time of every process of the run (and what the machine's other users took
+meanwhile: the machine may be shared), and the time of the study-level
 joint fits (rule ``surfaces``, ``fold_fit``, the fit of each prediction fold on the other folds'
 drives, and ``predict``: they grow with the number of drives sharing a robot and surface). Nothing is written outside the
 temporary folders, which are removed at the end.
@@ -76,6 +77,16 @@ def _children_cpu_s() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
+def _machine_busy_s() -> float | None:
+    """CPU seconds the whole machine has spent busy since boot (every user; Linux /proc/stat)."""
+    try:
+        with open("/proc/stat", encoding="ascii") as fh:
+            fields = [int(v) for v in fh.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    return (sum(fields) - fields[3] - fields[4]) / os.sysconf("SC_CLK_TCK")   # minus idle, iowait
+
+
 def _rule_seconds(results: Path, rule: str) -> float:
     """Sum of the ``s`` column of a rule's benchmark files (per drive and study level)."""
     total = 0.0
@@ -92,15 +103,18 @@ def run_study(raw: Path, results: Path, *, cores: int) -> dict:
     env["PATH"] = os.pathsep.join((str(Path(sys.executable).parent), env.get("PATH", "")))
     cmd = [str(Path(sys.executable).parent / "snakemake"), "--cores", str(cores), "--config",
            f"raw_dir={raw}", f"results_dir={results}"]
-    load0 = os.getloadavg()[0]
+    load0, busy0 = os.getloadavg()[0], _machine_busy_s()
     cpu0, t0 = _children_cpu_s(), time.perf_counter()
     proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     cpu = _children_cpu_s() - cpu0
+    busy1, load1 = _machine_busy_s(), os.getloadavg()[0]
+    # what the machine's other users took meanwhile (a shared machine: the wall time depends on it)
+    others = None if busy0 is None or busy1 is None else max(0.0, busy1 - busy0 - cpu)
     if proc.returncode != 0:
         tail = (proc.stdout + proc.stderr)[-3000:]
         raise RuntimeError(f"the study on {raw} failed (exit {proc.returncode}):\n{tail}")
-    return {"wall_s": wall, "cpu_s": cpu, "load_1min": load0,
+    return {"wall_s": wall, "cpu_s": cpu, "load_1min": (load0 + load1) / 2, "others_cpu_s": others,
             **{f"{r}_s": _rule_seconds(results, r) for r in JOINT_RULES}}
 
 
@@ -203,7 +217,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--cores", type=int, default=2)
     parser.add_argument("--jobs", type=int, default=2, help="drives generated in parallel")
     parser.add_argument("--keep", help="work folder to keep (and reuse) instead of a temporary one")
+    parser.add_argument("--record", help="also write the rows as a run record (docs/scale/<name>.jsonl, "
+                        "README's scale table: then python -m pipeline.docs --only scale_runs)")
+    parser.add_argument("--commit", default="", help="with --record: the commit measured")
+    parser.add_argument("--machine", default="", help="with --record: cores, CPU, shared or not")
+    parser.add_argument("--note", default="", help="with --record: anything else the figures depend on")
     args = parser.parse_args(argv)
+    if args.record and not (args.commit and args.machine):
+        parser.error("--record needs --commit and --machine")
     if min(args.n) < 1:
         parser.error("--n: every number of drives must be at least 1")
     rows = scale(args.n, cores=args.cores, jobs=args.jobs, keep=args.keep)
@@ -211,6 +232,12 @@ def main(argv: Sequence[str] | None = None) -> None:
         print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()}),
               flush=True)
     print(table(rows, cores=args.cores))
+    if args.record:
+        from datetime import date
+
+        labelled = [dict(r, label=f"{r['n_drives']} scaled drive(s)") for r in rows]
+        print(write_record(labelled, Path(args.record), commit=args.commit, machine=args.machine,
+                           day=date.today().isoformat(), note=args.note))
 
 
 if __name__ == "__main__":

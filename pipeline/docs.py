@@ -438,7 +438,7 @@ def scale_runs(record_dir: Path | None = None) -> str:
                         f"| {'—' if others is None else format(others, '.0f')} | {r['load_1min']:.1f} |")
         notes.append(f"`{head['file']}`: {head['date']}, {head['machine']}."
                      + (f" {head['note'].rstrip('.')}." if head.get("note") else ""))
-    return "\n".join(rows + [""] + notes) + "\n"
+    return "\n\n".join(["\n".join(rows), *notes]) + "\n"
 
 
 #: blocks rendered from committed run records, needing no study results
