@@ -67,6 +67,10 @@ def test_joint_fit_recovers_the_surface_and_predicts_a_held_out_turn():
     assert out.values["effective_radius_m"] == pytest.approx(0.0615, rel=1e-3)
     assert out.values["point_x_m"] == pytest.approx(-0.04, abs=1e-3)
     assert out.residual_rms_m < 1e-3
+    # the multi-start: every start's cost recorded, the fit continued from the cheapest one
+    costs = {s["start"]: s["cost_m2"] for s in out.extra["starts"]}
+    assert set(costs) == {"middling", "grippy", "slippery"}
+    assert costs[out.extra["best_start"]] == min(costs.values()) >= out.extra["cost_m2"]
     _, summary = predict_drive(drives[2], drives[:2], ROBOT, SETTINGS)
     # the pivot predicted from an arc and an S-curve: within 1 % of its path (the goal)
     assert summary["slip"]["ok"] and summary["slip"]["path_rmse_pct"] < 1.0

@@ -21,7 +21,10 @@ Fitted per robot/surface on all its drives jointly (``scipy.optimize.least_squar
 ``C``, ``r_e``, ``f`` and the tracked point's place on the body, with each drive's initial heading
 (a rotation of its simulated path about the start point: the model is invariant under it, so those
 derivatives are exact and cost no simulation). Residual: the distance between the modelled and the
-tracked point at every tracked sample. A fit that fails or a simulation that diverges is reported in
+tracked point at every tracked sample. The cost has several local minima (the lab floor's drives hardly
+saturate the tyres, so ``mu`` is weakly identified): a deterministic multi-start (:data:`START_TYRES`,
+chosen a priori from the robot's configured friction, never from a drive) runs each start
+:data:`START_NFEV` evaluations, continues the best one, and records every start's cost. A fit that fails or a simulation that diverges is reported in
 the outcome, never raised. A mecanum robot's rollers do not drive straight ahead: the model does not
 apply (``kinematics: mecanum``).
 """
@@ -50,6 +53,19 @@ ROLLING_SPEED_MPS = 0.02
 #: weak prior on the tracked point's place (as in the kinematic model), m
 POINT_PRIOR_M = 0.3
 POINT_PRIOR_WEIGHT_M = 0.002
+#: the multi-start's tyre curves (the other parameters start at the nominal radius, f 0.02, the point at
+#: the centre): a middling floor (the former single start), a grippy one at the robot's configured
+#: friction ``mu_longitudinal`` (``mu`` here is a factor of it) with a sharp peak, a slippery hard one
+#: with a stiff tread. A priori, from the robot's configuration only (never from a drive).
+START_TYRES = {
+    "middling": {"mu": 5 / 7, "pacejka_B": 10.0, "pacejka_C": 1.5},
+    "grippy": {"mu": 1.0, "pacejka_B": 10.0, "pacejka_C": 1.9},
+    "slippery": {"mu": 0.1, "pacejka_B": 40.0, "pacejka_C": 1.9},
+}
+#: evaluations each start gets before the best one (lowest cost) is continued
+START_NFEV = 5
+#: configured friction when the robot names none
+DEFAULT_MU = 0.7
 #: relative finite-difference step of the Jacobian
 FD_REL_STEP = 1e-5
 
@@ -199,9 +215,16 @@ class Slip(Model):
                     "skid-steer model")
         return None
 
+    def starts(self, robot: Mapping) -> dict[str, dict]:
+        """The multi-start's start points (:data:`START_TYRES`), from the robot's configuration alone."""
+        mu_cfg = float(robot.get("mu_longitudinal") or DEFAULT_MU)
+        rest = {"effective_radius_m": float(robot["wheel_radius_m"]), "rolling_resistance": 0.02,
+                "point_x_m": 0.0, "point_y_m": 0.0}
+        return {name: {**tyre, "mu": tyre["mu"] * mu_cfg, **rest} for name, tyre in START_TYRES.items()}
+
     def start(self, robot: Mapping) -> dict:
-        return {"mu": 0.5, "pacejka_B": 10.0, "pacejka_C": 1.5, "effective_radius_m": float(robot["wheel_radius_m"]),
-                "rolling_resistance": 0.02, "point_x_m": 0.0, "point_y_m": 0.0}
+        """The first start point (a single-start fit's default)."""
+        return next(iter(self.starts(robot).values()))
 
     def bounds(self, robot: Mapping) -> tuple[np.ndarray, np.ndarray]:
         r = float(robot["wheel_radius_m"])
@@ -232,8 +255,7 @@ class Slip(Model):
         n_p = len(PARAM_NAMES)
         lo, hi = self.bounds(robot)
         # work in scaled coordinates z = theta / scale (the parameters differ by orders of magnitude)
-        theta0 = np.array([(start or self.start(robot))[k] for k in PARAM_NAMES], float)
-        theta0 = np.clip(theta0, lo, hi)
+        starts = {"given": start} if start is not None else self.starts(robot)
         h = settings.rk4_step_s
 
         def paths0(theta, extra=None):
@@ -251,9 +273,12 @@ class Slip(Model):
             return out
 
         # start headings: align each drive's heading-0 path with its early tracked path
-        base = paths0(theta0)
-        yaw0 = np.array([heading_alignment(d.tracked, p[0, :, 0], p[0, :, 1], settings.heading_distance_m)
-                         for d, p in zip(drives, base)])
+        def start_point(theta0):
+            """theta0 and each drive's start heading: its heading-0 path aligned with its early track."""
+            base = paths0(theta0)
+            return np.concatenate([theta0, [heading_alignment(d.tracked, p[0, :, 0], p[0, :, 1],
+                                                              settings.heading_distance_m)
+                                            for d, p in zip(drives, base)]])
         cache = {}
 
         def residuals(z):
@@ -308,10 +333,25 @@ class Slip(Model):
             J = np.vstack(rows)
             return np.where(np.isfinite(J), J, 0.0)
 
-        z0 = np.concatenate([theta0, yaw0])
         big = np.full(len(drives), np.inf)
-        res = least_squares(residuals, z0, jac=jacobian, bounds=(np.r_[lo, -big], np.r_[hi, big]),
-                            x_scale="jac", max_nfev=settings.max_nfev)
+
+        def solve(z0, max_nfev):
+            return least_squares(residuals, z0, jac=jacobian, bounds=(np.r_[lo, -big], np.r_[hi, big]),
+                                 x_scale="jac", max_nfev=max_nfev)
+
+        # deterministic multi-start: every start a few evaluations, then the best one to convergence
+        tried, nfev = [], 0
+        for name, st in starts.items():
+            z0 = start_point(np.clip(np.array([st[k] for k in PARAM_NAMES], float), lo, hi))
+            r = solve(z0, min(START_NFEV, settings.max_nfev) if len(starts) > 1 else settings.max_nfev)
+            nfev += r.nfev
+            tried.append((float(r.cost) if np.isfinite(r.cost) else np.inf, name, r))
+        _, best_start, res = min(tried, key=lambda c: c[0])
+        if len(starts) > 1 and res.status == 0:       # its budget used up: continue the best start
+            res = solve(res.x, max(settings.max_nfev - nfev, 1))
+            nfev += res.nfev
+        starts_json = [{"start": name, "cost_m2": c, "nfev": int(r.nfev),
+                        "values": {k: float(v) for k, v in zip(PARAM_NAMES, r.x[:n_p])}} for c, name, r in tried]
         theta, yaws = res.x[:n_p], res.x[n_p:]
         final = paths0(theta)
         if not all(np.all(np.isfinite(p)) for p in final):
@@ -343,7 +383,8 @@ class Slip(Model):
             extra={"tyre_law": "simplified Pacejka on the combined slip: |F| = mu N sin(C atan(B s))",
                    "residual_rms_m_per_drive": per_drive, "initial_yaw_rad": dict(zip(ids, map(float, yaws))),
                    "speed_floor_effective_mps": floor, "parameters_at_bounds": at_bound,
-                   "converged": bool(res.status > 0), "optimizer_status": int(res.status), "nfev": int(res.nfev),
+                   "converged": bool(res.status > 0), "optimizer_status": int(res.status), "nfev": int(nfev), "starts": starts_json, "best_start": best_start,
+                   "cost_m2": float(res.cost),
                    "njev": int(res.njev or 0),
                    "rk4_step_s": h})
 
