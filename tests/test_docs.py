@@ -102,7 +102,10 @@ def test_real_block_is_left_alone_without_the_real_results(tmp_path):
     assert render(text, src) == text
 
 
-DOC_INPUTS = ("track.json", "sync.json", "trajectory.json", "slip.json", "fit.json", "comparison.json")
+DOC_INPUTS = ("track.json", "sync.json", "trajectory.json", "slip.json", "fit.json", "comparison.json",
+              "prediction.json")
+#: study-level files the documentation reads (the README's predictions block: surfaces' fitted parameters)
+STUDY_DOC_INPUTS = ("surfaces.json",)
 
 
 @pytest.mark.slow
@@ -124,6 +127,7 @@ def test_committed_docs_match_the_example_drives(tmp_path_factory):
         if drive.tracker_file is not None:
             names.append("tracker_comparison.json")
         targets += [str(results / d / n) for n in names]
+    targets += [str(results / "study" / n) for n in STUDY_DOC_INPUTS]
     proc = subprocess.run([SNAKEMAKE, *targets, "--cores", "2", "--config", f"results_dir={results}"],
                           cwd=REPO, capture_output=True, text=True, env=snakemake_env(), timeout=1800)
     assert proc.returncode == 0, proc.stderr[-3000:]
