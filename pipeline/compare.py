@@ -1,6 +1,6 @@
 """Compare the simulation with the tracked motion (comparison.json).
 
-SPEC section 4, with the simulation interpolated (linearly) onto the trajectory's times over the
+docs/formats.md, "Definitions", with the simulation interpolated (linearly) onto the trajectory's times over the
 span both cover:
 
 * ``velocity_rel_diff_pct`` = 100 RMS(v_sim - v_track) / max(v_track), over the whole drive;

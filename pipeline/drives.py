@@ -1,4 +1,4 @@
-"""Drive discovery (SPEC section 2): every folder of ``raw_dir`` holding a ``drive.yaml``.
+"""Drive discovery (docs/formats.md, "A drive"): every folder of ``raw_dir`` holding a ``drive.yaml``.
 
 Metadata problems of all drives are collected and reported together, before any job runs.
 """

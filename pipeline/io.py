@@ -155,7 +155,7 @@ def read_json_object(path: str | Path, *, drive: str | None = None, keys: Sequen
     return data
 
 
-# SPEC section 3: every column of the pipeline's tables is a number, except track.csv `lost`
+# docs/formats.md, "Results": every column of the pipeline's tables is a number, except track.csv `lost`
 # (a boolean) and slip.csv `phase` (a phase name).
 TEXT_COLUMNS = ("lost", "phase")
 

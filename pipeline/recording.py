@@ -78,7 +78,7 @@ class RecordingParams:
 
 @dataclass(frozen=True)
 class DriveRecordingData:
-    """Inputs of one drive's recording (tables as in SPEC section 3)."""
+    """Inputs of one drive's recording (tables as in docs/formats.md, "Results")."""
 
     drive_id: str
     video: Path | None         # None: a motion-capture drive without a video

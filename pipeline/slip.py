@@ -3,15 +3,15 @@
 Everything is evaluated on the trajectory's time samples (log clock) inside the span the video
 and the log share, ``[t_start, T]``:
 
-* ``s_track_m``: the tracked path length from ``t_start``: the trajectory's ``s_m`` (SPEC
-  section 4: the path length on the smoothed positions, the one definition compare.py and the
+* ``s_track_m``: the tracked path length from ``t_start``: the trajectory's ``s_m``
+  (docs/formats.md, "Definitions": the path length on the smoothed positions, the one definition compare.py and the
   distance plot use too) minus its value at the first shared sample;
 * ``s_cmd_m``: the commanded displacement (``commanded.csv``, cubic-spline interpolated) minus its
   value at ``t_start``;
 * ``v_track_mps``: the tracked speed; ``v_cmd_mps``: the commanded speed (linear interpolation of
   ``commanded.csv``);
 * ``slip_ratio = (|v_cmd| - v_track) / max(|v_cmd|, v_track)``, 0 where both are below
-  ``rest_speed_mps`` (SPEC section 4; ``|v_cmd|`` so that reversing drives keep the sign rule:
+  ``rest_speed_mps`` (docs/formats.md, "Definitions"; ``|v_cmd|`` so that reversing drives keep the sign rule:
   positive when the wheels run ahead, negative when the body runs ahead);
 * ``phase``: see :func:`classify_phases`.
 

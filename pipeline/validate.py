@@ -4,7 +4,7 @@ Truth comes from ``raw/<drive>/truth/`` (written by :mod:`pipeline.synth`): ``ma
 (``frame, t_video_s, u_px, v_px, x_m, y_m`` and optionally ``visible_fraction``) and
 ``truth.json`` (``offset_s``, ``displacement_difference_pct``, ``velocity_difference_pct``, ...).
 
-Figures (SPEC section 3):
+Figures (docs/formats.md, "Results"):
 
 * ``track_rmse_px``: RMS distance between the pipeline's marker centre (``track.csv``) and the
   true one, over the frames where the marker is visible in truth and the tracker did not

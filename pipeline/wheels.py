@@ -2,7 +2,7 @@
 
 Two steps, both pure:
 
-1. :func:`read_wheel_log` reads ``wheels.csv`` (SPEC section 2) or a ROS bag (ROS 1 ``.bag``,
+1. :func:`read_wheel_log` reads ``wheels.csv`` (docs/formats.md, "A drive") or a ROS bag (ROS 1 ``.bag``,
    ROS 2 bag folder with sqlite3 or mcap storage, bare ``.mcap`` file) into one table of
    cumulative wheel angles on the log clock: ``t_s, FL_rad, FR_rad, RL_rad, RR_rad`` plus, when
    the log has them, ``*_vel_rads``, ``*_torque_Nm``, ``*_cmd_rads``.
@@ -192,7 +192,7 @@ def _separator_problem(text: str) -> str | None:
 
 def parse_wheel_csv(text: str, meta: Mapping | None = None, *, path: str | Path = "wheels.csv",
                     drive: str | None = None) -> pd.DataFrame:
-    """Parse the text of a ``wheels.csv`` (SPEC section 2).
+    """Parse the text of a ``wheels.csv`` (docs/formats.md, "A drive").
 
     Parameters
     ----------
@@ -708,7 +708,7 @@ def commanded_from_angles(log_df: pd.DataFrame, wheel_radius_m: float | Mapping[
     -------
     DataFrame
         ``t_s, FL_m, FR_m, RL_m, RR_m, s_cmd_m, v_cmd_mps, vx_cmd_mps, vy_cmd_mps,
-        omega_cmd_rads`` (SPEC sections 3, 7): per-wheel displacement ``r_k * (angle - angle
+        omega_cmd_rads`` (docs/formats.md, "Results" and "Motion capture, JointState logs, mecanum robots"): per-wheel displacement ``r_k * (angle - angle
         at the first sample)`` (m); the commanded body velocity in the body frame; for
         skid-steer ``s_cmd_m`` is the wheels' mean displacement and ``v_cmd_mps`` its rate, for
         mecanum ``v_cmd_mps = |(vx, vy)|`` (the commanded speed over the ground, whatever the

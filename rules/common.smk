@@ -177,7 +177,7 @@ def params_of(*sections, robot=False):
     return build
 
 
-# Figures of a drive (SPEC section 3 `plots/`), with the paper figure each reproduces.
+# Figures of a drive (`plots/` in docs/formats.md, "Results"), with the paper figure each reproduces.
 PLOTS = {
     "fig05_distance": "Distance from the wheels vs the tracked point over time (paper Fig. 5)",
     "fig06_velocity": "Velocity from the wheels vs tracked, whole run (paper Fig. 6)",

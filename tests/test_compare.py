@@ -1,4 +1,4 @@
-"""comparison.json: SPEC section 4 metrics against known differences."""
+"""comparison.json: the metrics of docs/formats.md, "Definitions", against known differences."""
 from __future__ import annotations
 
 import numpy as np

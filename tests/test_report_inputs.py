@@ -60,7 +60,7 @@ def _cumtrapz(y: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def make_tables(dt_s: float = 0.02) -> dict[str, pd.DataFrame]:
-    """trajectory, commanded, slip and simulation tables (SPEC section 3 columns) of the known motion."""
+    """trajectory, commanded, slip and simulation tables (docs/formats.md, "Results" columns) of the known motion."""
     duration = sum(d for _, d in PHASES)
     t_rel = np.arange(0.0, duration + 1e-9, dt_s)
     t = T0_S + t_rel
@@ -190,7 +190,7 @@ def write_drive_results(results: Path, drive_id: str = "synth_a", *, with_video:
     return paths
 
 
-# --- the synthetic inputs themselves follow the SPEC (so the report tests test the real contract) ---
+# --- the synthetic inputs themselves follow docs/formats.md (so the report tests test the real contract) ---
 
 def test_synthetic_tables_have_spec_columns():
     tables = make_tables()

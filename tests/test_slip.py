@@ -154,7 +154,7 @@ def test_cli_missing_column(tmp_path):
 
 
 def test_s_track_is_the_trajectory_path_length():
-    """SPEC section 4: s is the path length on the smoothed positions, i.e. trajectory.csv's
+    """docs/formats.md, "Definitions": s is the path length on the smoothed positions, i.e. trajectory.csv's
     ``s_m`` (compare.py and Fig. 12 use it too): one definition, whatever the x/y columns.
 
     Here the body creeps on at 6 mm/s for 2 s after the wheels stop, on footage with 0.3 mm

@@ -65,7 +65,7 @@ def test_low_friction_spins_up_and_slides():
 
 
 def _preset_truth_figures(name: str) -> dict:
-    """SPEC section 4 truth figures of a full-length preset over the span video and log share."""
+    """Truth figures (docs/formats.md, "Definitions") of a full-length preset over the span video and log share."""
     sc = scenario(name)
     sol = simulate_truth(sc.vehicle, sc.profile, sc.duration_s, sc.pose)
     t_frames = frame_times(sc)

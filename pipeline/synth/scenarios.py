@@ -92,7 +92,7 @@ class Scenario:
         same speeds, so every acceleration scales by ``1/f`` and with it every force and torque
         (friction and rolling-resistance coefficients, torque limit, damping, PI gains: ``kp/f``,
         ``ki/f^2``, anti-windup time ``f``), the mass and inertias unchanged. Slips, slip ratios and
-        the SPEC section 4 percentages are those of the full drive; distances scale by ``f``.
+        the percentages (docs/formats.md, "Definitions") are those of the full drive; distances scale by ``f``.
         """
         f = duration_s / self.duration_s
         v = self.vehicle

@@ -1,4 +1,4 @@
-"""Write a synthetic drive folder ``<out_dir>/<drive_id>/`` exactly per SPEC section 2, with truth.
+"""Write a synthetic drive folder ``<out_dir>/<drive_id>/`` exactly per docs/formats.md, "A drive", with truth.
 
 The drive is built in a hidden temporary folder beside the target and renamed into place, so a
 failed generation never leaves a partial drive behind.
@@ -27,7 +27,7 @@ from pipeline.synth.truth import WHEELS, TruthSolution, simulate_truth
 log = logging.getLogger("slipstudy")
 GENERATOR_VERSION = 1
 TRUTH_DT_S = 1e-3                 # sampling step of the dense truth used for path lengths
-REST_SPEED_MPS = 0.02             # SPEC/config slip.rest_speed_mps default: below = rest
+REST_SPEED_MPS = 0.02             # config slip.rest_speed_mps default: below = rest
 CRUISE_ACCEL_MPS2 = 0.08          # config slip.cruise_accel_mps2 default: below = cruise
 
 
@@ -41,7 +41,7 @@ def geometric_centre_pose(sol: TruthSolution, t_s: np.ndarray) -> np.ndarray:
 def shared_span_truth(sol: TruthSolution, t0_s: float, t1_s: float, marker_xy_m, r_nominal_m: float,
                       *, rest_speed_mps: float = REST_SPEED_MPS,
                       cruise_accel_mps2: float = CRUISE_ACCEL_MPS2) -> dict:
-    """SPEC section 4 figures from the truth over the simulation-time span ``[t0_s, t1_s]``.
+    """The slip figures (docs/formats.md, "Definitions") from the truth over the simulation-time span ``[t0_s, t1_s]``.
 
     ``s_cmd`` uses the nominal wheel radius (as the pipeline does), ``s_track`` the true path of
     the marker. Cruise = marker speed above ``rest_speed_mps`` and |tangential acceleration|
@@ -166,7 +166,7 @@ def log_times(sc: Scenario, rng: np.random.Generator) -> np.ndarray:
 
 def wheel_log_frame(sol: TruthSolution, sc: Scenario, t_sim: np.ndarray,
                     rng: np.random.Generator) -> pd.DataFrame:
-    """The wheel log (SPEC wheels.csv columns) at simulation times ``t_sim``."""
+    """The wheel log (wheels.csv columns of docs/formats.md) at simulation times ``t_sim``."""
     y = sol.state(t_sim)
     q = sol.quantities(t_sim)
     L = sc.log
@@ -288,7 +288,7 @@ def generate_drive(out_dir: str | Path, scenario: Scenario | str, *, width: int 
                    n_subframes: int | None = None, clean: bool | None = None,
                    log_kind: str | None = None, drive_id: str | None = None,
                    still_png: str | Path | None = None, mocap: MocapSpec | bool | None = None) -> dict:
-    """Generate one synthetic drive ``<out_dir>/<drive_id>/`` (SPEC section 2) with ``truth/``.
+    """Generate one synthetic drive ``<out_dir>/<drive_id>/`` (docs/formats.md, "A drive") with ``truth/``.
 
     Parameters
     ----------
