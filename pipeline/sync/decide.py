@@ -1,0 +1,185 @@
+"""The offset estimate: input checks, the candidates, and the decision between them (see
+:mod:`pipeline.sync`)."""
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from pipeline.errors import PipelineError
+from pipeline.sync.onset import catch_up_time, onset_offset
+from pipeline.sync.params import SyncResult
+from pipeline.sync.speed import coarse_offset, slip_fit_offset
+
+log = logging.getLogger("slipstudy")
+
+AGREE_FLOOR_S = 0.005    # slip fit and start of motion closer than this always agree
+
+
+def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
+                    max_offset_s: float = 10.0, motion_threshold_mps: float = 0.03,
+                    min_correlation: float = 0.5, coarse_step_s: float = 0.01,
+                    refine_range_s: float = 0.1, smooth_window_s: float | None = 0.25,
+                    smooth_polyorder: int = 3, x_m=None, y_m=None,
+                    onset_reach_wheels_m: float = 0.01, onset_max_rise_s: float = 0.08,
+                    onset_reach_body_m: float = 0.04,
+                    edge_tolerance_s: float = 0.04, drive: str | None = None) -> SyncResult:
+    """Estimate ``offset_s = t_log - t_video`` from the tracked and the commanded speed.
+
+    Parameters
+    ----------
+    t_video_s, v_track_mps : array_like, shape (n,)
+        Tracked (smoothed) speed of the marker, m/s, on the video clock; visible frames only,
+        strictly increasing times. NaN samples are ignored.
+    t_log_s, v_cmd_mps : array_like, shape (m,)
+        Commanded speed from the wheels (``commanded.csv``), m/s, on the log clock.
+    s_cmd_m : array_like, shape (m,), optional
+        Commanded displacement (m) at ``t_log_s``; the fine step interpolates it with a cubic
+        spline. Without it, the integral of ``v_cmd_mps`` is used.
+    max_offset_s : float
+        The offset is searched within ``+-max_offset_s`` of ``t_log_s[0] - t_video_s[0]``
+        (the recordings are assumed to start within that time of each other).
+    motion_threshold_mps : float
+        Speeds below this count as rest; each signal must exceed it somewhere.
+    min_correlation : float
+        Smallest coarse correlation accepted as a match.
+    coarse_step_s, refine_range_s : float
+        Coarse grid step; half-width of the fine scan around the coarse offset.
+    smooth_window_s, smooth_polyorder :
+        Savitzky-Golay smoothing the tracked speed went through; applied to the commanded speed
+        so that both have the same shape (``None``: no smoothing).
+    x_m, y_m : array_like, shape (n,), optional
+        Tracked positions (m) at ``t_video_s``; with them the start of motion is matched too
+        (:func:`onset_offset`), and it replaces the slip fit when the two differ by more than
+        ``edge_tolerance_s`` (a spin-up the slip model cannot explain) and by no more than a
+        spin-up can: ``-edge_tolerance_s <= onset - slip fit <= catch_up_s +
+        edge_tolerance_s``; outside that the slip fit stays and ``warning`` says why.
+    onset_reach_wheels_m, onset_max_rise_s, onset_reach_body_m, edge_tolerance_s : float
+        See :func:`onset_offset` and above.
+
+    Returns
+    -------
+    SyncResult
+        ``offset_s``, ``method`` (``xcorr+slip-lsq``, or ``xcorr+onset`` when the start of
+        motion decided), ``uncertainty_s`` and diagnostics (both edge estimates, their spread).
+
+    Raises
+    ------
+    PipelineError
+        When the data cannot decide the offset (no motion in one of the signals, no overlap, a
+        weak correlation); the message asks for ``sync.offset_s`` in ``drive.yaml``.
+    """
+    tv = np.asarray(t_video_s, dtype=float)
+    vt = np.asarray(v_track_mps, dtype=float)
+    ok = np.isfinite(tv) & np.isfinite(vt)
+    tv, vt = tv[ok], vt[ok]
+    have_xy = x_m is not None and y_m is not None
+    if have_xy:
+        xs = np.asarray(x_m, dtype=float)[ok]
+        ys = np.asarray(y_m, dtype=float)[ok]
+    tl = np.asarray(t_log_s, dtype=float)
+    vc = np.abs(np.asarray(v_cmd_mps, dtype=float))
+    okl = np.isfinite(tl) & np.isfinite(vc)
+    tl, vc = tl[okl], vc[okl]
+    ask = "set sync.offset_s (t_log - t_video, seconds) in drive.yaml"
+
+    def fail(why: str):
+        raise PipelineError(f"cannot estimate the clock offset: {why}; {ask}", drive=drive,
+                            key="sync.offset_s")
+
+    if tv.size < 5 or tl.size < 5:
+        fail("too few samples (tracked %d, log %d)" % (tv.size, tl.size))
+    if np.any(np.diff(tv) <= 0) or np.any(np.diff(tl) <= 0):
+        fail("times are not strictly increasing")
+    if not np.nanmax(vc) > motion_threshold_mps:
+        if np.nanmax(vt) > motion_threshold_mps:   # the body moves: the log, not the clock, is wrong
+            raise PipelineError(
+                f"the wheels never turn faster than {motion_threshold_mps} m/s (at most "
+                f"{float(np.nanmax(vc)):.3g} m/s) while the tracked marker moves at up to "
+                f"{float(np.nanmax(vt)):.3g} m/s: the wheel log shows no motion; check that it is "
+                f"this drive's log, its columns and units (rad, or ticks with "
+                f"encoder.ticks_per_rev) and wheels.joints for a bag", drive=drive, key="FL_rad")
+        fail(f"the wheels never move faster than {motion_threshold_mps} m/s")
+    if not np.nanmax(vt) > motion_threshold_mps:
+        fail(f"the tracked marker never moves faster than {motion_threshold_mps} m/s")
+
+    # 1. coarse: normalised cross-correlation on a common grid
+    o_coarse, corr = coarse_offset(tv, vt, tl, vc, max_offset_s=max_offset_s,
+                                   step_s=coarse_step_s)
+    if corr < min_correlation:
+        fail(f"the wheel and tracked speeds do not match at any offset within "
+             f"+-{max_offset_s} s (best correlation {corr:.2f} < {min_correlation})")
+
+    # 2. fine: the commanded displacement, sampled at the (shifted) frame times of a uniform
+    # frame grid and differentiated by the same Savitzky-Golay filter as the tracked positions
+    if s_cmd_m is None:
+        s_log = np.concatenate([[0.0], np.cumsum(0.5 * (vc[1:] + vc[:-1]) * np.diff(tl))])
+    else:
+        s_log = np.abs(np.asarray(s_cmd_m, dtype=float)[okl])
+    o_best, uncertainty, coef, n = slip_fit_offset(
+        tv, vt, tl, s_log, o_coarse=o_coarse, refine_range_s=refine_range_s,
+        coarse_step_s=coarse_step_s, smooth_window_s=smooth_window_s,
+        smooth_polyorder=smooth_polyorder, motion_threshold_mps=motion_threshold_mps, fail=fail)
+    result = dict(offset_s=o_best, method="xcorr+slip-lsq", uncertainty_s=float(uncertainty),
+                  coarse_offset_s=o_coarse, correlation=corr, speed_gain=float(coef[0]),
+                  slip_accel_coef_s=float(coef[1]), n_samples=int(n), slip_fit_offset_s=o_best,
+                  slip_fit_uncertainty_s=float(uncertainty))
+    candidates = [{"method": "xcorr", "offset_s": float(o_coarse),
+                   "uncertainty_s": float(coarse_step_s)},
+                  {"method": "slip-fit", "offset_s": float(o_best),
+                   "uncertainty_s": float(uncertainty)}]
+    decision = "no start of motion found in both recordings: slip fit"
+    # 3. the start of motion: a pure timing feature, whatever the slip
+    onset = (onset_offset(tv, xs, ys, tl, s_log, reach_body_m=onset_reach_body_m,
+                          reach_wheels_m=onset_reach_wheels_m, max_rise_s=onset_max_rise_s)
+             if have_xy else None)
+    if onset is not None:
+        o_on, se_on, t_wheels = onset
+        shift = o_on - o_best
+        spread = abs(shift)
+        catch_up = catch_up_time(tv, vt, tl, vc, offset_s=o_best, t_wheels_onset_s=t_wheels,
+                                 speed_gain=float(coef[0]))
+        result.update(onset_offset_s=float(o_on), onset_uncertainty_s=float(se_on),
+                      edge_spread_s=float(spread), catch_up_s=catch_up)
+        # a spin-up delays the body's speed curve behind the wheels' (the slip fit then lands
+        # early, the start of motion later), by at most the time the body needs to catch up
+        upper = (catch_up if catch_up is not None else 0.0) + edge_tolerance_s
+        # The two agree when the start of motion is within its own noise of the slip fit
+        # (3 standard errors, never less than AGREE_FLOOR_S). The slip fit's own uncertainty
+        # does not widen this: under a spin-up its misfit grows with the very bias in question,
+        # so a loose slip fit would "agree" with anything.
+        agree = max(3.0 * se_on, AGREE_FLOOR_S)
+        candidates.append({"method": "start-of-motion", "offset_s": float(o_on),
+                           "uncertainty_s": float(se_on)})
+        if spread <= agree:
+            decision = (f"slip fit and start of motion agree ({shift:+.4f} s, within "
+                        f"{agree:.4f} s): slip fit")
+        elif 0 < shift <= upper:
+            # the start of motion later than the slip fit by up to the catch-up time is what a
+            # spin-up does to the slip fit (it lands early); which fit is tighter does not decide
+            decision = (f"start of motion {shift:+.4f} s from the slip fit: within the "
+                        f"spin-up's reach (0, {upper:+.3f}] s (the body starts with the wheels, "
+                        f"then lags them until it catches up): start of motion")
+            if spread > edge_tolerance_s:
+                log.warning("slip fit (%.4f s) and start of motion (%.4f s) disagree by %.3f s: "
+                            "the slip model cannot explain the start; using the start of motion",
+                            o_best, o_on, spread)
+            result.update(offset_s=float(o_on), method="xcorr+onset",
+                          uncertainty_s=float(max(se_on, spread)))
+        else:
+            why = (f"start of motion ({o_on:.4f} s) is {shift:+.3f} s from the slip fit "
+                   f"({o_best:.4f} s), outside the physically possible "
+                   f"(0, {upper:+.3f}] s (the body starts with the wheels "
+                   f"and catches up with them within "
+                   + (f"{catch_up:.3f} s" if catch_up is not None else "the edge tolerance")
+                   + "): a spurious start (robot moved by hand? wheels turned before the "
+                   "drive? a first motion that is a turn on the spot, which the start of "
+                   "motion, following the wheels' mean travel, does not see?) is not used; "
+                   "the slip fit is kept. If it is wrong, set "
+                   "sync.offset_s in drive.yaml")
+            log.warning(why)
+            result.update(warning=why)
+            decision = why
+    result.update(candidates=candidates, decision=decision)
+    return SyncResult(**result)
+
