@@ -441,12 +441,31 @@ def scale_runs(record_dir: Path | None = None) -> str:
     return "\n\n".join(["\n".join(rows), *notes]) + "\n"
 
 
+def tracking_accuracy() -> str:
+    """The tracker against the exact truth of the small synthetic videos, measured now
+    (:mod:`pipeline.tracking_accuracy`: rendered and tracked in a temporary folder, ~15 s)."""
+    import tempfile
+
+    from pipeline.tracking_accuracy import measure
+
+    with tempfile.TemporaryDirectory(prefix="slipstudy-docs-") as tmp:
+        rows = measure(Path(tmp))
+    lines = ["| video | settings | frames lost / with < 20 % visible | RMSE px | max px |",
+             "| --- | --- | --- | --- | --- |"]
+    lines += [f"| `{r['video']}` | {r['label']} | {r['n_lost']} / {r['n_hidden']} "
+              f"| {r['rmse_px']:.3f} | {r['max_px']:.3f} |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
 #: blocks rendered from committed run records, needing no study results
 RECORD_BLOCKS = (*BENCH_BLOCKS, "scale_runs")
+#: blocks that need no study results at all: the records' and those measured on the spot
+NO_RESULTS_BLOCKS = (*RECORD_BLOCKS, "tracking_accuracy")
 
 GENERATORS: dict[str, Callable[[Sources], str]] = {
     **{name: (lambda src, name=name: bench_block(name)) for name in BENCH_BLOCKS},
     "scale_runs": lambda src: scale_runs(),
+    "tracking_accuracy": lambda src: tracking_accuracy(),
     "example_drives": example_drives,
     "tracker_marks": tracker_marks,
     "truth_vs_measured": truth_vs_measured,
@@ -498,12 +517,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--check", action="store_true",
                         help="write nothing; exit 1 if any generated block differs from the results")
     parser.add_argument("--only", nargs="+", metavar="BLOCK", choices=sorted(GENERATORS),
-                        help="these blocks only (the record blocks need no results: --only "
-                             + " ".join(RECORD_BLOCKS) + ")")
+                        help="these blocks only (these need no results: --only "
+                             + " ".join(NO_RESULTS_BLOCKS) + ")")
     args = parser.parse_args(argv)
     results = Path(args.results_dir)
     examples = any(results.glob("*/comparison.json"))
-    bench_only = bool(args.only) and set(args.only) <= set(RECORD_BLOCKS)
+    bench_only = bool(args.only) and set(args.only) <= set(NO_RESULTS_BLOCKS)
     if not examples and not args.real_results_dir and not bench_only:
         print(f"slipstudy docs error: no finished drive in {results} (run `make study` first)",
               file=sys.stderr)
@@ -514,7 +533,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     src = Sources(results, Path(args.raw_dir), config) if examples else None
     real = (Sources(Path(args.real_results_dir), Path(args.real_raw_dir or args.raw_dir), config)
             if args.real_results_dir else None)
-    only = args.only if src is not None else [n for n in (args.only or ()) if n in RECORD_BLOCKS]
+    only = args.only if src is not None else [n for n in (args.only or ()) if n in NO_RESULTS_BLOCKS]
     stale = []
     for path in doc_files(args.files):
         old = path.read_text(encoding="utf-8")

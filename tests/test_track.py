@@ -1,7 +1,7 @@
 """The marker tracker on synthetic footage with a known sub-pixel path.
 
 Videos: 160x120, 60 frames, textured floor, anti-aliased red disc in a white ring, sensor
-noise, H.264 (``pipeline.bench_tracking.render_marker_video``). Tolerances are the issue's
+noise, H.264 (``pipeline.tracking_accuracy.footage``). Tolerances are the issue's
 goals: RMSE <= 0.10 px on clean footage, <= 0.25 px with lens distortion and occlusion.
 """
 import json
@@ -12,39 +12,25 @@ import pandas as pd
 import pytest
 import yaml
 
-from pipeline.bench_tracking import Occluder, render_marker_video
 from pipeline.errors import PipelineError
 from pipeline.track import main as track_main
 from pipeline.tracking import (Marker, Template, TrackingParams, quadratic_peak, to_tracker_text,
                                track_frames, track_video, update_template)
 from pipeline.tracker_io import read_tracker_text, tracker_marks_from_text, compare_with_marks
+from pipeline.tracking_accuracy import (CAMERA_MATRIX, DIST_COEFFS, RADIUS_PX, footage,
+                                        track_error_px)
 from pipeline.video import iter_frames
 
-K = np.array([[150.0, 0, 80], [0, 150.0, 60], [0, 0, 1]])
-D = np.array([-0.25, 0.08, 0, 0, 0])
-RADIUS = 7.0
+K, D, RADIUS = CAMERA_MATRIX, DIST_COEFFS, RADIUS_PX
 
 
-def _rmse(track, truth):
-    ok = ~track["lost"].to_numpy()
-    e = np.hypot(track["u_px"].to_numpy()[ok] - truth["u_px"].to_numpy()[ok],
-                 track["v_px"].to_numpy()[ok] - truth["v_px"].to_numpy()[ok])
-    return float(np.sqrt(np.mean(e ** 2))), float(e.max())
+_rmse = track_error_px
 
 
 @pytest.fixture(scope="module")
 def videos(tmp_path_factory):
-    d = tmp_path_factory.mktemp("track")
-    out = {}
-    specs = {
-        "clean": dict(seed=3),
-        "hard": dict(seed=4, camera_matrix=K, dist_coeffs=D, occluder=Occluder(95, 6)),
-        "hidden": dict(seed=5, occluder=Occluder(88, 26)),
-    }
-    for name, kw in specs.items():
-        path = d / f"{name}.mp4"
-        out[name] = (path, render_marker_video(path, radius_px=RADIUS, **kw))
-    return out
+    # the footage docs/tracking.md's accuracy table is measured on (pipeline.tracking_accuracy)
+    return footage(tmp_path_factory.mktemp("track"))
 
 
 def _marker(truth, frame=0):
