@@ -156,6 +156,55 @@ def truth_vs_measured(src: Sources) -> str:
     return "\n".join(rows) + "\n\n" + settings_line(src.config) + "\n"
 
 
+def floors(src: Sources) -> str:
+    """docs/synth.md: each synthetic floor's truth parameters (``truth.json`` ``scenario.vehicle``)
+    and the drives on it; a floor whose drives disagree is an error of the generator."""
+    keys = ("mu", "pacejka_B", "pacejka_C", "pacejka_E", "rolling_radius_m", "rolling_resistance")
+    by_floor: dict[str, tuple[tuple, list[str]]] = {}
+    for drive in sorted(p.name for p in src.raw_dir.iterdir() if p.is_dir()):
+        truth = src.truth(drive)
+        if truth is None:
+            continue
+        vehicle = truth["scenario"]["vehicle"]
+        params = tuple(vehicle[k] for k in keys)
+        floor = truth["surface"]
+        known, drives = by_floor.setdefault(floor, (params, []))
+        if known != params:
+            raise SystemExit(f"{src.raw_dir / drive / 'truth' / 'truth.json'}: floor {floor!r} has "
+                             f"other truth parameters than {drives[0]}'s ({params} vs {known})")
+        drives.append(drive)
+    rows = ["| surface | drives | peak μ | Pacejka B, C, E | rolling radius `r_e` | rolling resistance `f` |",
+            "| --- | --- | --- | --- | --- | --- |"]
+    for floor, ((mu, b, c, e, r_e, f), drives) in sorted(by_floor.items()):
+        rows.append(f"| `{floor}` | {', '.join(f'`{d}`' for d in drives)} | {mu:g} | {b:g}, {c:g}, {e:g} "
+                    f"| {r_e:g} m | {f:g} |")
+    return "\n".join(rows) + "\n"
+
+
+def slip_truth(src: Sources) -> str:
+    """docs/synth.md: where each example drive's displacement difference comes from, split on
+    its truth (:mod:`pipeline.synth.decomposition`), with its video's size."""
+    from pipeline.synth.decomposition import read_decomposition
+
+    rows = ["| drive | truth difference | start-up | cruise | braking | wheels / body at speed "
+            "| max \\|κ\\| | video |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for drive in src.drives():
+        truth, body = src.truth(drive), src.raw_dir / drive / "truth"
+        if truth is None or not (body / "body.csv").is_file():
+            continue
+        d = read_decomposition(body)
+        video = next((p for p in sorted((src.raw_dir / drive).glob("video*")) if p.is_file()), None)
+        size = "—" if video is None else (f"{video.stat().st_size / 1000:.0f} kB, {truth['frames']} "
+                                          f"frames, {truth['width']}x{truth['height']}")
+        rows.append(f"| `{drive}` | {_num(d['difference_pct'], 2, '%')} of {d['s_track_m']:.3f} m "
+                    f"| {_num(d['start_m'], 3, 'm', signed=True)} | {_num(d['cruise_m'], 3, 'm', signed=True)} "
+                    f"| {_num(d['brake_m'], 3, 'm', signed=True)} "
+                    f"| {d['wheels_at_speed_s']:.2f} / {d['body_at_speed_s']:.2f} s | {d['max_abs_kappa']:.2f} "
+                    f"| {size} |")
+    return "\n".join(rows) + "\n"
+
+
 def model_fits(src: Sources) -> str:
     """docs/model.md: the fitted model of every drive, from its pipeline track."""
     rows = ["| drive | velocity_rel_diff_pct | displacement_rel_diff_pct | position_rmse_m | "
@@ -469,6 +518,8 @@ GENERATORS: dict[str, Callable[[Sources], str]] = {
     "example_drives": example_drives,
     "tracker_marks": tracker_marks,
     "truth_vs_measured": truth_vs_measured,
+    "slip_truth": slip_truth,
+    "floors": floors,
     "model_fits": model_fits,
     "predictions": predictions,
     "sync_accuracy": sync_accuracy,
