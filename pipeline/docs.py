@@ -205,6 +205,29 @@ def slip_truth(src: Sources) -> str:
     return "\n".join(rows) + "\n"
 
 
+#: the drive docs/reports.md sizes the recording of
+RECORDING_SIZE_DRIVE = "paper_straight"
+
+
+def recording_size(src: Sources) -> str:
+    """docs/reports.md: the size of one example drive's Rerun recording, per frame."""
+    from pipeline.recording import RecordingParams
+
+    drive = RECORDING_SIZE_DRIVE
+    rrd, truth = src.results_dir / drive / "recording.rrd", src.truth(drive)
+    if not rrd.is_file() or truth is None:
+        return f"No recording of `{drive}` in the results.\n"
+    p = RecordingParams()
+    frames = truth["frames"]
+    if truth["fps"] > p.max_fps:
+        frames = int(frames * p.max_fps / truth["fps"])
+    return (f"`{drive}` ({truth['frames']} frames, {truth['width']}×{truth['height']}, "
+            f"{truth['fps']:g} fps): `recording.rrd` {rrd.stat().st_size / 1e6:.1f} MB, "
+            f"{rrd.stat().st_size / 1e3 / frames:.0f} kB per frame (JPEG frames at most "
+            f"{p.max_width_px} px wide, quality {p.jpeg_quality}, at most {p.max_fps:g} fps; the "
+            f"tables and paths included).\n")
+
+
 def model_fits(src: Sources) -> str:
     """docs/model.md: the fitted model of every drive, from its pipeline track."""
     rows = ["| drive | velocity_rel_diff_pct | displacement_rel_diff_pct | position_rmse_m | "
@@ -520,6 +543,7 @@ GENERATORS: dict[str, Callable[[Sources], str]] = {
     "truth_vs_measured": truth_vs_measured,
     "slip_truth": slip_truth,
     "floors": floors,
+    "recording_size": recording_size,
     "model_fits": model_fits,
     "predictions": predictions,
     "sync_accuracy": sync_accuracy,

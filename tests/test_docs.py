@@ -112,6 +112,7 @@ STUDY_DOC_INPUTS = ("surfaces.json",)
 def test_committed_docs_match_the_example_drives(tmp_path_factory):
     """The CI check: what `make docs` would write from the example drives is what is committed."""
     from pipeline.config import read_yaml, validate_config
+    from pipeline.docs import RECORDING_SIZE_DRIVE
     from pipeline.drives import discover_drives
 
     cfg = validate_config(read_yaml(REPO / "config" / "config.yaml"))
@@ -128,6 +129,7 @@ def test_committed_docs_match_the_example_drives(tmp_path_factory):
             names.append("tracker_comparison.json")
         targets += [str(results / d / n) for n in names]
     targets += [str(results / "study" / n) for n in STUDY_DOC_INPUTS]
+    targets.append(str(results / RECORDING_SIZE_DRIVE / "recording.rrd"))   # docs/reports.md's size
     proc = subprocess.run([SNAKEMAKE, *targets, "--cores", "2", "--config", f"results_dir={results}"],
                           cwd=REPO, capture_output=True, text=True, env=snakemake_env(), timeout=1800)
     assert proc.returncode == 0, proc.stderr[-3000:]
