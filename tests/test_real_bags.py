@@ -113,15 +113,21 @@ def test_effective_radius_agrees_between_bags(real_results):
 
 
 def test_pose_and_wheel_clocks(real_results):
-    """One robot clock with latency: the offsets of the two bags lie within the pose stream's
-    ~30 ms of lag and agree within their uncertainties (measured +8.9 +- 32.8 ms, start of
-    motion, and -9.9 +- 6.4 ms, slip fit; README explains why not within a few ms)."""
+    """One robot clock: the two bags' offsets, each from the forward twist component (the
+    motion both bags share), agree within a few ms (measured -9.4 +- 22.7 ms and -4.9 +- 14.4
+    ms, 4.5 ms apart); the uncertainty holds the spread of the twist components, which lag
+    differently (bag1 sideways -27.2 ms, bag2 yaw rate +9.5 ms)."""
     s1 = _json(real_results, "polimi_bag1", "sync.json")
     s2 = _json(real_results, "polimi_bag2", "sync.json")
     for s in (s1, s2):
-        assert abs(s["offset_s"]) < 0.02               # measured 8.9 and 9.9 ms
-    assert abs(s1["offset_s"] - s2["offset_s"]) < 0.04   # measured 18.8 ms apart
-    assert abs(s1["offset_s"] - s2["offset_s"]) < s1["uncertainty_s"] + s2["uncertainty_s"]
+        assert s["method"] == "twist-forward"
+        assert abs(s["offset_s"]) < 0.02               # measured 9.4 and 4.9 ms
+        methods = {c["method"] for c in s["candidates"]}
+        assert {"xcorr", "slip-fit", "start-of-motion", "velocity-vector", "twist-vx"} <= methods
+        twist = [c["offset_s"] for c in s["candidates"] if c["method"].startswith("twist-")]
+        assert s["uncertainty_s"] >= max(twist) - min(twist) - 1e-9    # the spread counts
+    assert abs(s1["offset_s"] - s2["offset_s"]) < 0.01   # measured 4.5 ms apart
+    assert s1["uncertainty_s"] < 0.05 and s2["uncertainty_s"] < 0.03   # measured 22.7, 14.4 ms
 
 
 def test_readme_real_drives_block_is_generated_from_this_run(real_run):
@@ -159,11 +165,13 @@ def test_stamps_bursty_poses_and_wandering_publishers():
 
 
 def test_bag2_starts_with_a_turn_on_the_spot(real_results):
-    """bag2's start of motion (2.56 s off) is rejected: its first motion is a turn on the spot,
-    the wheels' mean displacement stays at tick noise while they turn."""
+    """bag2's first motion is a turn on the spot: the wheels' mean travel stays at tick noise
+    while they turn, so the start of motion on the mean travel matched a later start, 2.56 s
+    off. With the heading and all four wheels it sees the turn (measured +58 ms, 63 ms from
+    the offset, within its 32 ms error and fit-window spread of 2)."""
     sync = _json(real_results, "polimi_bag2", "sync.json")
     onset = next(c for c in sync["candidates"] if c["method"] == "start-of-motion")
-    assert abs(onset["offset_s"] - sync["offset_s"]) > 1.3 and sync["warning"]   # measured 2.55 s
+    assert abs(onset["offset_s"] - sync["offset_s"]) < 0.15         # measured 0.063 s
     cmd = pd.read_csv(real_results / "polimi_bag2" / "commanded.csv")
     moving = (cmd[["FL_m", "FR_m", "RL_m", "RR_m"]] - cmd[["FL_m", "FR_m", "RL_m", "RR_m"]].iloc[0]
               ).abs().max(axis=1) > 0.02

@@ -166,7 +166,8 @@ def test_cli_given_offset(tmp_path):
         "offset_s": -0.5, "method": "given", "uncertainty_s": 0.0, "coarse_offset_s": None,
         "correlation": None, "speed_gain": None, "slip_accel_coef_s": None, "n_samples": None,
         "slip_fit_offset_s": None, "slip_fit_uncertainty_s": None, "onset_offset_s": None,
-        "onset_uncertainty_s": None, "edge_spread_s": None, "catch_up_s": None,
+        "onset_uncertainty_s": None, "onset_window_spread_s": None, "edge_spread_s": None,
+        "catch_up_s": None, "twist_spread_s": None,
         "warning": None, "candidates": None, "decision": None, "checks": []}
 
 

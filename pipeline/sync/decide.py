@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import logging
+import math
+from dataclasses import replace
 
 import numpy as np
 
 from pipeline.errors import PipelineError
-from pipeline.sync.onset import catch_up_time, onset_offset
+from pipeline.sync.onset import catch_up_time, onset_offset, onset_window_spread
 from pipeline.sync.params import SyncResult
 from pipeline.sync.speed import coarse_offset, slip_fit_offset
 
@@ -20,7 +22,8 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
                     max_offset_s: float = 10.0, motion_threshold_mps: float = 0.03,
                     min_correlation: float = 0.5, coarse_step_s: float = 0.01,
                     refine_range_s: float = 0.1, smooth_window_s: float | None = 0.25,
-                    smooth_polyorder: int = 3, x_m=None, y_m=None,
+                    smooth_polyorder: int = 3, x_m=None, y_m=None, yaw_rad=None,
+                    wheels_m=None, lever_m: float | None = None,
                     onset_reach_wheels_m: float = 0.01, onset_max_rise_s: float = 0.08,
                     onset_reach_body_m: float = 0.04,
                     edge_tolerance_s: float = 0.04, drive: str | None = None) -> SyncResult:
@@ -54,6 +57,14 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
         ``edge_tolerance_s`` (a spin-up the slip model cannot explain) and by no more than a
         spin-up can: ``-edge_tolerance_s <= onset - slip fit <= catch_up_s +
         edge_tolerance_s``; outside that the slip fit stays and ``warning`` says why.
+    yaw_rad : array_like, shape (n,), optional
+        Measured heading (rad) at ``t_video_s`` (motion capture); with ``lever_m`` the body's
+        start of motion sees a turn on the spot too.
+    wheels_m : array_like, shape (m, 4), optional
+        The four wheels' travel (m) at ``t_log_s`` (``FL_m, FR_m, RL_m, RR_m``); the wheels'
+        start of motion is then that of any wheel motion, not only of their mean travel.
+    lever_m : float, optional
+        Wheel travel per radian of yaw (m/rad), see :func:`~pipeline.sync.onset.onset_offset`.
     onset_reach_wheels_m, onset_max_rise_s, onset_reach_body_m, edge_tolerance_s : float
         See :func:`onset_offset` and above.
 
@@ -77,10 +88,12 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
     if have_xy:
         xs = np.asarray(x_m, dtype=float)[ok]
         ys = np.asarray(y_m, dtype=float)[ok]
+        yaw = np.asarray(yaw_rad, dtype=float)[ok] if yaw_rad is not None else None
     tl = np.asarray(t_log_s, dtype=float)
     vc = np.abs(np.asarray(v_cmd_mps, dtype=float))
     okl = np.isfinite(tl) & np.isfinite(vc)
     tl, vc = tl[okl], vc[okl]
+    wheels = np.asarray(wheels_m, dtype=float)[okl] if wheels_m is not None else None
     ask = "set sync.offset_s (t_log - t_video, seconds) in drive.yaml"
 
     def fail(why: str):
@@ -131,10 +144,18 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
     decision = "no start of motion found in both recordings: slip fit"
     # 3. the start of motion: a pure timing feature, whatever the slip
     onset = (onset_offset(tv, xs, ys, tl, s_log, reach_body_m=onset_reach_body_m,
-                          reach_wheels_m=onset_reach_wheels_m, max_rise_s=onset_max_rise_s)
+                          reach_wheels_m=onset_reach_wheels_m, max_rise_s=onset_max_rise_s,
+                          wheels_m=wheels, yaw_rad=yaw, lever_m=lever_m)
              if have_xy else None)
     if onset is not None:
         o_on, se_on, t_wheels = onset
+        window_spread = onset_window_spread(
+            tv, xs, ys, tl, s_log, offset_s=o_on, reach_body_m=onset_reach_body_m,
+            reach_wheels_m=onset_reach_wheels_m, max_rise_s=onset_max_rise_s, wheels_m=wheels,
+            yaw_rad=yaw, lever_m=lever_m)
+        result.update(onset_window_spread_s=window_spread)
+        # the candidate's uncertainty counts how much the fit window moves it
+        se_on_total = math.hypot(se_on, window_spread or 0.0)
         shift = o_on - o_best
         spread = abs(shift)
         catch_up = catch_up_time(tv, vt, tl, vc, offset_s=o_best, t_wheels_onset_s=t_wheels,
@@ -150,7 +171,7 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
         # so a loose slip fit would "agree" with anything.
         agree = max(3.0 * se_on, AGREE_FLOOR_S)
         candidates.append({"method": "start-of-motion", "offset_s": float(o_on),
-                           "uncertainty_s": float(se_on)})
+                           "uncertainty_s": float(se_on_total)})
         if spread <= agree:
             decision = (f"slip fit and start of motion agree ({shift:+.4f} s, within "
                         f"{agree:.4f} s): slip fit")
@@ -165,7 +186,7 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
                             "the slip model cannot explain the start; using the start of motion",
                             o_best, o_on, spread)
             result.update(offset_s=float(o_on), method="xcorr+onset",
-                          uncertainty_s=float(max(se_on, spread)))
+                          uncertainty_s=float(max(se_on_total, spread)))
         else:
             why = (f"start of motion ({o_on:.4f} s) is {shift:+.3f} s from the slip fit "
                    f"({o_best:.4f} s), outside the physically possible "
@@ -183,3 +204,34 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
     result.update(candidates=candidates, decision=decision)
     return SyncResult(**result)
 
+
+
+def decide_by_twist(result: SyncResult, components: dict) -> SyncResult:
+    """The offset of a motion-capture drive from its twist components (``components``:
+    ``{"vx" | "vy" | "omega": (offset_s, uncertainty_s)}``, from
+    :func:`~pipeline.sync.twist.twist_component_offsets`).
+
+    The body follows each component of its wheels' motion with its own lag, and a lag puts a
+    curve match early (the body cannot lead its wheels). Measured on the polimi_omni bags, the
+    components disagree beyond their errors: forward -9.4 and -4.9 ms, sideways -27.2 ms
+    (bag1), yaw rate +9.5 ms (bag2), while the start of motion moves by 30 ms with its fit
+    window (a speed jump sampled at 50 Hz against a pose stream in bursts). So the offset is
+    the forward component's (``vx``): forward rolling is the motion every drive has and in
+    which the wheels drive the body most directly (a mecanum wheel's rollers stand still), so
+    its lag is the same from drive to drive and the offsets of drives of one robot compare.
+    The uncertainty is the spread of the twist components around it, at least its own error:
+    the lags are not known, the spread bounds them. Without a forward component (a robot
+    that only turns) the decision of :func:`estimate_offset` stays.
+    """
+    if "vx" not in components:
+        return result
+    o, u = components["vx"]
+    spread = max(abs(c[0] - o) for c in components.values())
+    others = ", ".join(f"{k} {1e3 * c[0]:+.1f} ms" for k, c in components.items() if k != "vx")
+    decision = (f"motion capture: the forward twist component ({1e3 * o:+.1f} +- {1e3 * u:.1f} "
+                f"ms); the other components ({others or 'none'}) lag differently, their spread "
+                f"({1e3 * spread:.1f} ms) is in the uncertainty; "
+                f"previously: {result.decision}")
+    return replace(result, offset_s=float(o), method="twist-forward",
+                   uncertainty_s=float(max(u, spread)), twist_spread_s=float(spread),
+                   decision=decision)

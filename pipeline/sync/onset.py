@@ -5,6 +5,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import median_filter
 from scipy.optimize import minimize
 
 from pipeline.sync.params import FINE_STEP_S
@@ -71,7 +72,7 @@ def _onset_costs(ts: np.ndarray, ss: np.ndarray, grid: np.ndarray, rise_s: float
 
 def motion_onset(t_s: np.ndarray, s_m: np.ndarray, *, reach_m: float, rise_s: float | None = 0.0,
                  max_rise_s: float = 0.08, pre_s: float = ONSET_PRE_S,
-                 step_s: float = FINE_STEP_S) -> Onset | None:
+                 step_s: float = FINE_STEP_S, detect_s: float = 0.0) -> Onset | None:
     """Time at which a displacement signal at rest starts to move, by a fit of the start.
 
     The samples from ``pre_s`` before until the first sample ``reach_m`` away from the rest
@@ -92,6 +93,9 @@ def motion_onset(t_s: np.ndarray, s_m: np.ndarray, *, reach_m: float, rise_s: fl
         Distance from rest that ends the fitted window.
     rise_s, max_rise_s : float
         Fixed rise time of the acceleration (s), or None to fit it up to ``max_rise_s``.
+    detect_s : float
+        With a noisy signal (a motion-capture yaw), the rest check and the end of the window
+        use the running median over this long (s); the fit itself uses the samples as they are.
 
     Returns
     -------
@@ -103,11 +107,12 @@ def motion_onset(t_s: np.ndarray, s_m: np.ndarray, *, reach_m: float, rise_s: fl
     t = np.asarray(t_s, dtype=float)
     s = np.asarray(s_m, dtype=float)
     rest = t < t[0] + 0.3
+    s_det = running_median(t, s, detect_s)
     s_rest = float(np.median(s[rest])) if rest.sum() >= 3 else float(s[0])
-    far = np.nonzero(np.abs(s - s_rest) >= reach_m)[0]
+    far = np.nonzero(np.abs(s_det - s_rest) >= reach_m)[0]
     if far.size == 0 or far[0] < 3 or t[far[0]] - t[0] < 0.3:
         return None
-    if np.ptp(s[rest]) > 0.25 * reach_m:      # not at rest at the start
+    if np.ptp(s_det[rest]) > 0.25 * reach_m:      # not at rest at the start
         return None
     i_end = int(far[0])
     sel = (t >= t[i_end] - pre_s) & (t <= t[i_end])
@@ -171,8 +176,50 @@ def along_track(x_m: np.ndarray, y_m: np.ndarray, reach_m: float) -> np.ndarray:
     return (x - x[0]) * ux + (y - y[0]) * uy
 
 
+def running_median(t_s: np.ndarray, v: np.ndarray, window_s: float) -> np.ndarray:
+    """Centred running median of ``v`` (axis 0) over about ``window_s`` (s) of samples (the
+    median sample interval sets the count); ``window_s <= 0`` returns ``v``."""
+    v = np.asarray(v, dtype=float)
+    if window_s <= 0 or v.shape[0] < 3:
+        return v
+    k = int(round(window_s / float(np.median(np.diff(t_s))))) | 1
+    if k < 3:
+        return v
+    return median_filter(v, size=(k,) + (1,) * (v.ndim - 1), mode="nearest")
+
+
+def along_path(t_s: np.ndarray, p: np.ndarray, reach_m: float, *, detect_s: float = 0.0
+               ) -> np.ndarray:
+    """Displacement of the rows of ``p`` (n, k) from their rest (the median of the first
+    0.3 s) along the direction to the first row ``reach_m`` away (m; linear in ``p``, so noise
+    keeps zero mean). The direction and that first row are taken from the running median over
+    ``detect_s`` (:func:`running_median`), so one noisy sample does not set them.
+
+    The rows are any positions in metres: the body's ``(x, y, lever * yaw)``, the four wheels'
+    travel divided by 2 (so that a translation or a turn on the spot moves the wheels' and the
+    body's signals by the same distance, whichever wheels turn which way).
+    """
+    p = np.asarray(p, dtype=float)
+    t = np.asarray(t_s, dtype=float)
+    rest = t < t[0] + 0.3
+    p = p - (np.median(p[rest], axis=0) if rest.sum() >= 3 else p[0])
+    q = running_median(t, p, detect_s)
+    d = np.linalg.norm(q, axis=1)
+    far = np.nonzero(d >= DIRECTION_REACH * reach_m)[0]
+    if far.size == 0:
+        far = np.nonzero(d >= reach_m)[0]
+    if far.size == 0:
+        return np.linalg.norm(p, axis=1)
+    return p @ (q[far[0]] / d[far[0]])
+
+
+DIRECTION_REACH = 1.0
+ONSET_DETECT_S = 0.1   # running median of the body's signal that finds its rest and reach (s)
+
+
 def onset_offset(t_video_s, x_m, y_m, t_log_s, s_cmd_m, *, reach_body_m: float = 0.04,
-                 reach_wheels_m: float = 0.01, max_rise_s: float = 0.08
+                 reach_wheels_m: float = 0.01, max_rise_s: float = 0.08, wheels_m=None,
+                 yaw_rad=None, lever_m: float | None = None
                  ) -> tuple[float, float, float] | None:
     """Offset matching the start of motion of the marker (video) with that of the wheels (log).
 
@@ -189,6 +236,14 @@ def onset_offset(t_video_s, x_m, y_m, t_log_s, s_cmd_m, *, reach_body_m: float =
     starts with the wheels' rise. That rise is fixed from the wheels' fit (the noisy positions
     could not resolve it), ``a_body`` from an abrupt fit, updated once.
 
+    A start that turns the robot on the spot leaves the wheels' mean travel (``s_cmd_m``) and
+    a marker at the centre at rest. With the body's heading ``yaw_rad``, the wheels' travel
+    ``wheels_m`` (n, 4) and ``lever_m`` (the lever of a turn: wheel travel per radian of yaw,
+    ``l + w`` of a mecanum robot, half the track of a skid-steer one) the start is that of any
+    motion: the wheels' displacement in the four-wheel space (:func:`along_path`) against the
+    body's in ``(x, y, lever * yaw)``, found through the running median (the yaw of motion
+    capture is noisy). Without all three, the marker's translation against the mean travel.
+
     Returns
     -------
     (offset_s, stderr_s, t_wheels_s) or None
@@ -196,21 +251,83 @@ def onset_offset(t_video_s, x_m, y_m, t_log_s, s_cmd_m, *, reach_body_m: float =
         recording does not start at rest or never moves far enough.
     """
     tv = np.asarray(t_video_s, dtype=float)
-    wheels = motion_onset(np.asarray(t_log_s, dtype=float), np.abs(np.asarray(s_cmd_m, float)),
-                          reach_m=reach_wheels_m, rise_s=None, max_rise_s=max_rise_s)
+    tl = np.asarray(t_log_s, dtype=float)
+    # the body's heading and the four wheels go together: a marker's translation is matched
+    # with the wheels' mean travel, the full motion (turns too) with all four wheels
+    turns = (yaw_rad is not None and wheels_m is not None and lever_m is not None
+             and np.isfinite(lever_m) and lever_m > 0)
+    detect = 0.0
+    if turns:
+        s_wheels = along_path(tl, 0.5 * dequantise_travel(wheels_m), reach_wheels_m)
+        p = np.column_stack([x_m, y_m, lever_m * np.unwrap(np.asarray(yaw_rad, dtype=float))])
+        detect = ONSET_DETECT_S
+        s_body = along_path(tv, p, reach_body_m, detect_s=detect)
+    else:
+        s_wheels = np.abs(np.asarray(s_cmd_m, float))
+        s_body = along_track(x_m, y_m, reach_body_m)
+    wheels = motion_onset(tl, s_wheels, reach_m=reach_wheels_m, rise_s=None,
+                          max_rise_s=max_rise_s)
     if wheels is None:
         return None
-    s_body = along_track(x_m, y_m, reach_body_m)
-    body = motion_onset(tv, s_body, reach_m=reach_body_m, rise_s=0.0)
+    body = motion_onset(tv, s_body, reach_m=reach_body_m, rise_s=0.0, detect_s=detect)
     for _ in range(2):
         if body is None:
             return None
         ratio = body.accel_mps2 / wheels.accel_mps2 if wheels.accel_mps2 > 0 else 1.0
-        body = motion_onset(tv, s_body, reach_m=reach_body_m,
+        body = motion_onset(tv, s_body, reach_m=reach_body_m, detect_s=detect,
                             rise_s=wheels.rise_s * float(np.clip(ratio, 0.0, 1.0)))
     if body is None:
         return None
     return wheels.t_s - body.t_s, math.hypot(wheels.stderr_s, body.stderr_s), wheels.t_s
+
+
+def dequantise_travel(w_m: np.ndarray) -> np.ndarray:
+    """Wheel travel read from an encoder's integer counts, moved to the middle of its count.
+
+    A count ``k`` means a travel in ``[k q, (k + 1) q)`` (``q`` one count; ``k < 0``
+    mirrored), so the counts trail the travel by half a count on average, and a start by the
+    time the wheel takes to turn that far: 2.2 mm at 1.5 m/s^2 is 55 ms, the first count, and
+    that delays a fitted start by ~10 ms. ``q`` is the smallest step of the series (each
+    column); series whose values are not whole multiples of it (not counts) come back as they
+    are, and so does a zero count (a wheel at rest has not moved).
+    """
+    w = np.array(w_m, dtype=float, copy=True)
+    cols = w.reshape(w.shape[0], -1)
+    for j in range(cols.shape[1]):
+        v = cols[:, j] - cols[0, j]
+        steps = np.abs(np.diff(v))
+        steps = steps[steps > 1e-12]
+        if steps.size < 3:
+            continue
+        q = float(np.min(steps))
+        k = v / q
+        if np.max(np.abs(k - np.round(k))) > 1e-6:
+            continue
+        cols[:, j] = cols[0, j] + v + 0.5 * q * np.sign(np.round(k))
+    return cols.reshape(w.shape)
+
+
+ONSET_WINDOW_SCALES = (0.75, 1.5)   # fit windows (reach factors) of the sensitivity check
+
+
+def onset_window_spread(t_video_s, x_m, y_m, t_log_s, s_cmd_m, *, offset_s: float,
+                        reach_body_m: float = 0.04, reach_wheels_m: float = 0.01,
+                        **kw) -> float | None:
+    """How much the start-of-motion offset depends on its fit windows (s): half the range of
+    ``offset_s`` and :func:`onset_offset` with both reaches scaled by ``ONSET_WINDOW_SCALES``.
+
+    The onset model (rest, then an acceleration ramp) is exact only for a start that follows
+    it; where the start is of another shape (a speed jump of a fast controller sampled at
+    50 Hz, a body that creeps), a longer window moves the fitted onset. The fit's own
+    standard error does not see that; this does (None when no scaled window gives an onset).
+    """
+    found = [offset_s]
+    for k in ONSET_WINDOW_SCALES:
+        got = onset_offset(t_video_s, x_m, y_m, t_log_s, s_cmd_m, reach_body_m=k * reach_body_m,
+                           reach_wheels_m=k * reach_wheels_m, **kw)
+        if got is not None:
+            found.append(got[0])
+    return 0.5 * float(np.ptp(found)) if len(found) > 1 else None
 
 
 CATCH_UP_FRACTION = 0.9   # the body is "at the wheels' speed" at this share of g |v_cmd|

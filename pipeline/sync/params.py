@@ -53,6 +53,8 @@ class SyncResult:
     slip_fit_uncertainty_s: float | None = None
     onset_offset_s: float | None = None      # the start-of-motion match alone
     onset_uncertainty_s: float | None = None
+    onset_window_spread_s: float | None = None  # how far the start's fit windows move it
+    twist_spread_s: float | None = None      # spread of the twist components (motion capture)
     edge_spread_s: float | None = None       # |slip fit - start-of-motion match|
     catch_up_s: float | None = None          # wheels' start until the body is at their speed
     warning: str | None = None               # why an estimate was not used, if one was not

@@ -9,12 +9,48 @@ import numpy as np
 
 from pipeline.cli import stage_parser
 from pipeline.errors import PipelineError
-from pipeline.sync.decide import estimate_offset
+from pipeline.sync.decide import decide_by_twist, estimate_offset
 from pipeline.sync.params import SyncParams, sync_from_meta
 from pipeline.sync.speed import tracked_speed
-from pipeline.sync.twist import vector_offset
+from pipeline.sync.twist import twist_component_offsets, vector_offset
 
 log = logging.getLogger("slipstudy")
+
+WHEEL_COLUMNS = ("FL_m", "FR_m", "RL_m", "RR_m")
+
+
+def is_motion_capture(meta_path, meta) -> bool:
+    """The drive's measured motion is motion capture (``motion.csv`` beside ``drive.yaml``, or
+    ``motion.topic``), not a tracked video."""
+    from pathlib import Path
+
+    from pipeline.drives import MOTION_NAME
+
+    motion = meta.get("motion") if isinstance(meta, dict) else None
+    return (Path(meta_path).parent / MOTION_NAME).is_file() or bool(
+        isinstance(motion, dict) and motion.get("topic"))
+
+
+def turn_lever_m(commanded) -> float | None:
+    """Wheel travel per radian of commanded yaw (m/rad) in ``commanded.csv``: the lever the
+    wheels' kinematics turned into ``omega_cmd_rads`` (``l + w`` of a mecanum robot, half the
+    track of a skid-steer one), the least-squares ratio of the wheels' differential travel
+    ``(-FL + FR - RL + RR) / 4`` to the integrated yaw rate; None without those columns or
+    without any turn."""
+    if "omega_cmd_rads" not in commanded.columns or not all(c in commanded.columns
+                                                             for c in WHEEL_COLUMNS):
+        return None
+    t = commanded["t_s"].to_numpy(float)
+    w = commanded[list(WHEEL_COLUMNS)].to_numpy(float)
+    turn = np.diff((-w[:, 0] + w[:, 1] - w[:, 2] + w[:, 3]) / 4.0)
+    om = commanded["omega_cmd_rads"].to_numpy(float)
+    dyaw = 0.5 * (om[1:] + om[:-1]) * np.diff(t)
+    ok = np.isfinite(turn) & np.isfinite(dyaw)
+    den = float(np.dot(dyaw[ok], dyaw[ok]))
+    if den <= 1e-12:
+        return None
+    lever = float(np.dot(turn[ok], dyaw[ok]) / den)
+    return lever if lever > 0 else None
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -58,6 +94,11 @@ def main(argv: Sequence[str] | None = None) -> None:
                 coarse_step_s=p.coarse_step_s, refine_range_s=p.refine_range_s,
                 smooth_window_s=p.smooth_window_s, smooth_polyorder=p.smooth_polyorder,
                 x_m=x_m, y_m=y_m, onset_reach_wheels_m=p.onset_reach_wheels_m,
+                yaw_rad=(measured["yaw_rad"].to_numpy(float) if "yaw_rad" in measured.columns
+                         else None),
+                wheels_m=(commanded[list(WHEEL_COLUMNS)].to_numpy(float)
+                          if all(c in commanded.columns for c in WHEEL_COLUMNS) else None),
+                lever_m=turn_lever_m(commanded),
                 onset_max_rise_s=p.onset_max_rise_s,
                 onset_reach_body_m=p.onset_reach_body_m, edge_tolerance_s=p.edge_tolerance_s,
                 drive=args.drive)
@@ -68,13 +109,20 @@ def main(argv: Sequence[str] | None = None) -> None:
                                    file=log_file if about_log else args.meta) from None
         body = ("vx_cmd_mps", "vy_cmd_mps", "omega_cmd_rads")
         if "yaw_rad" in measured.columns and all(c in commanded.columns for c in body):
-            # motion capture: the velocity vector too, reported as a candidate beside the others
-            vec = vector_offset(measured["t_source_s"], measured["x_m"], measured["y_m"],
-                                measured["yaw_rad"], commanded["t_s"],
-                                *(commanded[c] for c in body), around_s=result.offset_s)
-            if vec is not None:
-                result = replace(result, candidates=list(result.candidates or []) + [
-                    {"method": "velocity-vector", "offset_s": vec[0], "uncertainty_s": vec[1]}])
+            # with a heading: the velocity vector and each twist component too, as candidates
+            pose = [measured[c] for c in ("t_source_s", "x_m", "y_m", "yaw_rad")]
+            cmd = [commanded["t_s"]] + [commanded[c] for c in body]
+            around = (result.coarse_offset_s if result.coarse_offset_s is not None
+                      else result.offset_s)
+            vec = vector_offset(*pose, *cmd, around_s=around)
+            extra = ([{"method": "velocity-vector", "offset_s": vec[0], "uncertainty_s": vec[1]}]
+                     if vec is not None else [])
+            components = twist_component_offsets(*pose, *cmd, around_s=around)
+            extra += [{"method": f"twist-{k}", "offset_s": o, "uncertainty_s": u}
+                      for k, (o, u) in components.items()]
+            result = replace(result, candidates=list(result.candidates or []) + extra)
+            if is_motion_capture(args.meta, meta):
+                result = decide_by_twist(result, components)
     log.info("%s: offset %.4f s (%s, +- %.4f s)", args.drive, result.offset_s, result.method,
              result.uncertainty_s)
     out = result.to_json()

@@ -11,11 +11,15 @@ from pipeline.stats import effective_sample_fraction
 from pipeline.sync.params import FINE_STEP_S
 
 VECTOR_GRID_S = 0.01     # grid of the velocity-vector match (s)
+COMPONENTS = ("vx", "vy", "omega")
+#: a twist component is matched alone when its commanded RMS reaches this (m/s, m/s, rad/s)
+COMPONENT_MIN_RMS = {"vx": 0.05, "vy": 0.05, "omega": 0.1}
 
 
 def vector_offset(t_source_s, x_m, y_m, yaw_rad, t_log_s, vx_cmd, vy_cmd, omega_cmd, *,
                   around_s: float, half_range_s: float = 0.1, window_s: float = 0.25,
-                  max_gap_s: float = 0.05) -> tuple[float, float] | None:
+                  max_gap_s: float = 0.05, component: str | None = None
+                  ) -> tuple[float, float] | None:
     """Offset matching the measured body velocity *vector* with the wheels' commanded one.
 
     For a motion source with a heading (motion capture): the measured world velocity turned
@@ -28,9 +32,13 @@ def vector_offset(t_source_s, x_m, y_m, yaw_rad, t_log_s, vx_cmd, vy_cmd, omega_
     The offset is scanned in 1 ms steps over ``around_s +- half_range_s``; the uncertainty is
     the profile-likelihood error with the residuals' autocorrelation counted.
 
+    ``component`` (``"vx"``, ``"vy"`` or ``"omega"``) matches that component of the twist
+    alone, with its own scale (:func:`twist_component_offsets`).
+
     Returns
     -------
-    (offset_s, uncertainty_s) or None when the data do not allow it.
+    (offset_s, uncertainty_s) or None when the data do not allow it (or the best offset is at
+    the edge of the scan).
     """
     t = np.asarray(t_source_s, float)
     if t.size < 20:
@@ -62,7 +70,9 @@ def vector_offset(t_source_s, x_m, y_m, yaw_rad, t_log_s, vx_cmd, vy_cmd, omega_
         a_xy, m_xy = np.concatenate([cm[0], cm[1]]), np.concatenate([meas[0], meas[1]])
         sel = np.concatenate([inside, inside])
         res = []
-        for a, m, w in ((a_xy, m_xy, sel), (cm[2], meas[2], inside)):
+        pairs = (((a_xy, m_xy, sel), (cm[2], meas[2], inside)) if component is None else
+                 ((cm[COMPONENTS.index(component)], meas[COMPONENTS.index(component)], inside),))
+        for a, m, w in pairs:
             den = float(np.dot(a[w], a[w]))
             if den <= 0:
                 continue
@@ -87,3 +97,33 @@ def vector_offset(t_source_s, x_m, y_m, yaw_rad, t_log_s, vx_cmd, vy_cmd, omega_
     return o, math.sqrt(2.0 * sigma2 / curvature)
 
 
+
+
+def twist_component_offsets(t_source_s, x_m, y_m, yaw_rad, t_log_s, vx_cmd, vy_cmd, omega_cmd, *,
+                            around_s: float, half_range_s: float = 0.1) -> dict:
+    """Each component of the twist (forward ``vx``, sideways ``vy``, yaw rate ``omega``, body
+    frame) matched alone (:func:`vector_offset` with ``component``), for the components the
+    drive commands (RMS at least ``COMPONENT_MIN_RMS``).
+
+    The body follows each component of its wheels' motion with its own lag (a mecanum wheel
+    rolls forward with its rollers at rest, but moves sideways and turns through its rollers,
+    which slip), and every lag puts a curve match early; so the components can disagree by
+    more than their errors, and only a component shared by two drives compares their clocks.
+
+    Returns
+    -------
+    dict
+        ``{component: (offset_s, uncertainty_s)}`` for the components matched.
+    """
+    cmd = {"vx": np.asarray(vx_cmd, float), "vy": np.asarray(vy_cmd, float),
+           "omega": np.asarray(omega_cmd, float)}
+    out = {}
+    for name in COMPONENTS:
+        a = cmd[name][np.isfinite(cmd[name])]
+        if a.size == 0 or math.sqrt(float(np.mean(a ** 2))) < COMPONENT_MIN_RMS[name]:
+            continue
+        got = vector_offset(t_source_s, x_m, y_m, yaw_rad, t_log_s, vx_cmd, vy_cmd, omega_cmd,
+                            around_s=around_s, half_range_s=half_range_s, component=name)
+        if got is not None:
+            out[name] = got
+    return out
