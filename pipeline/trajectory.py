@@ -14,6 +14,12 @@
   never at invented ones;
 * ``v_mps`` is the speed ``|(vx, vy)|``; ``a_mps2`` the tangential acceleration
   ``(v . a) / |v|`` (0 where the speed is below 1 mm/s, where the direction is undefined);
+* stamps in bursts (a motion-capture bridge delivering a stall's poses within microseconds)
+  are left out of the fits but the last of each burst, and in a segment with bursts, samples
+  far off the smoothed path (the catch-up) are dropped and the fit repeated
+  (:func:`burst_members`, :func:`_smooth_channels`); a segment shorter than the window gets
+  the speed of a straight line through it and no acceleration (``a_mps2`` empty: not
+  measurable);
 * ``s_m`` is the path length on the *smoothed* positions (so tracking jitter, above all at
   rest, adds next to no length); across a gap between segments the straight chord between
   the segment ends is added (the least distance the marker travelled).
@@ -98,36 +104,95 @@ def _interp_linear_ends(t_new: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.n
     return out
 
 
+BURST_FRACTION = 0.25    # an interval below this share of the median one is a stamp burst
+
+
+def burst_members(t: np.ndarray) -> np.ndarray:
+    """Samples stamped in a burst, all but the last of it (bool mask).
+
+    A motion-capture bridge may deliver several poses within microseconds (bag2 of polimi_omni:
+    13 poses spanning 20 mm of travel stamped within 2 ms): their positions are right, but
+    their stamps are not their times. A sample whose next one follows within
+    ``BURST_FRACTION`` of the median interval is such a member; the last of a burst keeps its
+    stamp (the newest pose at delivery). Regular recordings (video frames) have none.
+    """
+    t = np.asarray(t, dtype=float)
+    if t.size < 3:
+        return np.zeros(t.size, dtype=bool)
+    dts = np.diff(t)
+    return np.concatenate([dts < BURST_FRACTION * float(np.median(dts)), [False]])
+
+
 def _smooth_channels(t: np.ndarray, channels: Sequence[np.ndarray], window_s: float,
                      polyorder: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Smooth each channel of one segment; returns (value, rate, second rate) per channel at
-    the segment's samples."""
-    from scipy.signal import savgol_filter
+    the segment's samples.
 
+    The samples of a stamp burst but its last (:func:`burst_members`) are left out of the fits
+    (differentiated, their bunched stamps would turn their spread of positions into speed and
+    acceleration spikes); every sample still gets the fitted values at its stamp. A segment
+    shorter than the window cannot give an acceleration (NaN there): its speed is that of a
+    straight-line fit through its samples, its position the fitted line.
+    """
     n = len(t)
     if n == 1:
         z = np.zeros(1)
-        return [(c.copy(), z, z) for c in channels]
-    dts = np.diff(t)
+        return [(c.copy(), z, np.full(1, np.nan)) for c in channels]
+    use = ~burst_members(t)
+    if use.sum() < 2:
+        use[:] = True
+    tu = t[use]
+    if tu[-1] - tu[0] < window_s:
+        # too short for the window: a straight line is all the samples can tell
+        out = []
+        for c in channels:
+            slope, icpt = np.polyfit(tu - tu[0], c[use], 1)
+            out.append((icpt + slope * (t - tu[0]), np.full(n, slope), np.full(n, np.nan)))
+        return out
+    fitted = _savgol_at(t, tu, [c[use] for c in channels], window_s, polyorder)
+    # in a segment with bursts, a pose whose stamp is off (the catch-up after a burst) lies off
+    # the smooth path: drop those beyond OUTLIER_MADS robust deviations from the fits (the 2-D
+    # distance, at most a fifth of the samples), refit once
+    dev = np.sqrt(sum((c[use] - f[0][use]) ** 2 for c, f in zip(channels, fitted)))
+    scale = 1.4826 * float(np.median(np.abs(dev - np.median(dev))))
+    off = dev > max(OUTLIER_MADS * scale, OUTLIER_FLOOR)
+    if (use.sum() < n and off.any()
+            and (~off).sum() >= max(polyorder + 2, 0.8 * off.size)):
+        keep = np.flatnonzero(use)[~off]
+        fitted = _savgol_at(t, t[keep], [c[keep] for c in channels], window_s, polyorder)
+    return fitted
+
+
+OUTLIER_MADS = 5.0        # a sample this many robust deviations off the smooth path is dropped
+OUTLIER_FLOOR = 1e-9      # (m) ... and never for less than this
+
+
+def _savgol_at(t: np.ndarray, tu: np.ndarray, channels: Sequence[np.ndarray], window_s: float,
+               polyorder: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Savitzky-Golay fits of the samples ``(tu, channels)`` on a uniform grid, read at ``t``."""
+    from scipy.signal import savgol_filter
+
+    dts = np.diff(tu)
     dt = float(np.median(dts))
     # Uniform grid through the segment (bridges short gaps for the filter only).
-    n_grid = int(np.ceil((t[-1] - t[0]) / dt - 1e-9)) + 1    # the grid covers every sample
-    grid_t = t[0] + np.arange(n_grid) * dt
+    n_grid = int(np.ceil((tu[-1] - tu[0]) / dt - 1e-9)) + 1    # the grid covers every sample
+    grid_t = tu[0] + np.arange(n_grid) * dt
     m = len(grid_t)
     win = _odd_window(int(round(window_s / dt)) | 1, polyorder, m)
     order = min(polyorder, win - 1)
     out = []
     for c in channels:
-        g = _interp_linear_ends(grid_t, t, c)
+        g = _interp_linear_ends(grid_t, tu, c)
         if win < 3:  # two or three samples: finite differences
             res = g, np.gradient(g, dt), np.zeros(m)
         else:
             kw = dict(window_length=win, polyorder=order, delta=dt, mode="interp")
             res = (savgol_filter(g, deriv=0, **kw), savgol_filter(g, deriv=1, **kw),
                    savgol_filter(g, deriv=2, **kw) if order >= 2 else np.zeros(m))
-        # back to the visible samples' own times (jittered or variable-rate timestamps fall
-        # between grid points)
-        out.append(tuple(np.interp(t, grid_t, r) for r in res))
+        # back to the samples' own times (jittered or variable-rate timestamps fall between
+        # grid points; a burst's members get the values at their stamp)
+        out.append(tuple(_interp_linear_ends(t, grid_t, r) if k == 0 else np.interp(t, grid_t, r)
+                         for k, r in enumerate(res)))
     return out
 
 
@@ -193,6 +258,7 @@ def smooth_trajectory(t_s, x_m, y_m, *, window_s: float, polyorder: int,
         speed = np.hypot(vx, vy)
         with np.errstate(invalid="ignore", divide="ignore"):
             a_t = np.where(speed > _REST_SPEED_MPS, (vx * ax + vy * ay) / speed, 0.0)
+        a_t = np.where(np.isnan(ax) | np.isnan(ay), np.nan, a_t)   # not measurable there
         part = pd.DataFrame({"t_s": t[a:b], "x_m": sx, "y_m": sy, "s_m": s,
                              "v_mps": speed, "a_mps2": a_t})
         if yaw is not None:
