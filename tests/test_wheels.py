@@ -283,24 +283,27 @@ def test_rate_of_is_exact_on_a_parabola_an_hour_into_the_log():
 
 def test_rate_of_is_linear_in_the_number_of_samples():
     """10^6 rows in 2 s (500 kHz) took ~20 min with one least-squares solve per sample. Now it is
-    prefix sums: measured ~2.5 s for 10^6 rows and ~0.25 s for 10^5 on this project's loaded
-    2-core machine. Bounds: 10x the rows may cost at most 20x the time (linear gives 10x, the old
-    per-sample solve with 10x denser windows 100x), and 10^6 rows under 8 s (twice a loaded run)."""
+    prefix sums. Timed in CPU seconds of this process, not wall seconds, so that other work on the
+    machine does not count (wall time failed this test once at load 12): measured 0.07-0.09 CPU s
+    for 10^5 rows and 0.75-1.04 CPU s for 10^6 at load 11 on this project's 2-core machine (wall
+    3.8-4.8 s). Bounds: 10x the rows may cost at most 20x the time (linear gives 10x, 10-14x with
+    the larger arrays' cache misses; the old per-sample solve with 10x denser windows 100x), and
+    10^6 rows under 2 CPU s (twice the slowest measured)."""
     import time
 
     rng = np.random.default_rng(0)
 
-    def timed(n):
+    def cpu_s(n):
         t = np.unique(rng.uniform(0.0, 2.0, n))
         y = np.cumsum(rng.normal(0, 1, t.size)) * 1e-3
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         rate_of(t, y)
-        return time.perf_counter() - t0
+        return time.process_time() - t0
 
-    small = min(timed(100_000) for _ in range(2))
-    large = timed(1_000_000)
-    assert large < 8.0, f"10^6 rows took {large:.1f} s"
-    assert large < 20 * max(small, 0.05), f"10^5: {small:.2f} s, 10^6: {large:.2f} s"
+    small = min(cpu_s(100_000) for _ in range(3))
+    large = min(cpu_s(1_000_000) for _ in range(2))
+    assert large < 2.0, f"10^6 rows took {large:.2f} CPU s"
+    assert large < 20 * max(small, 0.02), f"10^5: {small:.3f} CPU s, 10^6: {large:.3f} CPU s"
 
 
 # ----------------------------------------------------------------------------- units and separators
