@@ -17,3 +17,8 @@ FIGURES: dict[str, str] = {
                   "on the other drives of its robot/surface) against the tracked point, and the distance "
                   "between them over time",
 }
+
+#: the paper model's figures: where the model does not apply (fit.json ``applies: false``, a
+#: mecanum robot) they are not drawn, and the report says why instead of showing them
+MODEL_FIGURES: tuple[str, ...] = ("fig10_torque", "fig11_velocity_sim", "fig12_distance_sim",
+                                  "wheel_forces")

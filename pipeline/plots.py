@@ -26,6 +26,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from pipeline.cli import run_stage, stage_parser  # noqa: E402
 from pipeline.io import partial_prefix  # noqa: E402
 # the figures' data (no matplotlib there; the recording and the report import it from there)
+from pipeline.figures import MODEL_FIGURES  # noqa: E402
 from pipeline.plot_data import (FIGURES, PHASES, REQUIRED_COLUMNS, REQUIRED_FIT_KEYS,  # noqa: E402,F401
                                 WHEELS, DriveData, check_fit, dead_reckoning, initial_heading_rad,
                                 load_drive_data, phase_segments, read_table, torque_course,
@@ -180,6 +181,7 @@ def not_applicable(what: str):
                 return fig_not_applicable(d, style, what)
             return draw(d, style)
         drawer.__doc__ = draw.__doc__
+        drawer.model_figure = True
         return drawer
     return wrap
 
@@ -294,6 +296,7 @@ DRAW: dict[str, Callable[[DriveData, PlotStyle], Figure]] = {
     "prediction": lambda d, style: fig_prediction(d.drive_id, d.trajectory, d.prediction, style),
 }
 assert DRAW.keys() == FIGURES.keys()
+assert {n for n, f in DRAW.items() if getattr(f, "model_figure", False)} == set(MODEL_FIGURES)
 
 
 def _rc(style: PlotStyle) -> dict:

@@ -18,7 +18,7 @@ from pipeline.checks import Check, count_by_severity, read_checks, sort_checks
 from pipeline.cli import run_stage, stage_parser
 from pipeline.errors import PipelineError
 from pipeline.io import atomic_path, read_json_object, read_yaml_object
-from pipeline.figures import FIGURES
+from pipeline.figures import FIGURES, MODEL_FIGURES
 from pipeline.report_tables import (cell_html, esc as _esc, flatten, folded, format_pm, format_value,  # noqa: F401
                                     html_table, is_num as _is_num, is_records as _is_records, key_html,
                                     key_value_table, label_of, records_table, unit_of)
@@ -325,20 +325,35 @@ def figure_html(name: str, png: bytes, caption: str) -> str:
             f"<figcaption><b>{_esc(name)}</b>: {_esc(caption)}</figcaption></figure>")
 
 
-def figure_sections(figures: dict[str, bytes], captions: dict[str, str]) -> list[tuple[str, str, str]]:
+def not_drawn_html(name: str, caption: str, reason: str) -> str:
+    """In place of a figure of the paper's model where the model does not apply: why not."""
+    return (f'<p class="note" id="{_esc(name)}">Not drawn — {_esc(caption)}: the paper\'s model '
+            f"does not apply to this drive ({_esc(reason)}).</p>")
+
+
+def figure_sections(figures: dict[str, bytes], captions: dict[str, str], *,
+                    not_applicable: str | None = None) -> list[tuple[str, str, str]]:
     """The figure sections of :data:`FIGURE_GROUPS` (figures the drive has), then the rest but the
-    prediction figure (it goes with the prediction table) under "More figures"."""
+    prediction figure (it goes with the prediction table) under "More figures".
+
+    ``not_applicable``: why the paper's model does not apply (fit.json ``reason``); its figures
+    (:data:`pipeline.figures.MODEL_FIGURES`) are then replaced by a sentence saying so."""
+    def show(n: str) -> str:
+        if not_applicable is not None and n in MODEL_FIGURES:
+            return not_drawn_html(n, captions.get(n, n), not_applicable)
+        return figure_html(n, figures[n], captions.get(n, n))
+
     out, used = [], {"prediction"}
     for anchor, title, note, names in FIGURE_GROUPS:
         have = [n for n in names if n in figures]
         used |= set(names)
         if have:
-            out.append((anchor, title, f'<p class="note">{_esc(note)}</p>'
-                        + "\n".join(figure_html(n, figures[n], captions.get(n, n)) for n in have)))
+            drawn = not_applicable is None or any(n not in MODEL_FIGURES for n in have)
+            out.append((anchor, title, (f'<p class="note">{_esc(note)}</p>' if drawn else "")
+                        + "\n".join(show(n) for n in have)))
     rest = [n for n in figures if n not in used]
     if rest:
-        out.append(("fig-more", "More figures",
-                    "\n".join(figure_html(n, figures[n], captions.get(n, n)) for n in rest)))
+        out.append(("fig-more", "More figures", "\n".join(show(n) for n in rest)))
     return out
 
 
@@ -423,7 +438,9 @@ def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit:
          + (f'<p class="note">The paper\'s model does not apply to this robot: {_esc(fit.get("reason", ""))}</p>'
             if not model_applies else "")),
         ("checks", "Checks", checks_section(checks))]
-    figure_secs = figure_sections(figures, captions)
+    figure_secs = figure_sections(
+        figures, captions,
+        not_applicable=None if model_applies else (fit.get("reason") or "not fitted"))
     if prediction is not None:
         in_sample = any(isinstance(e, dict) and e.get("in_sample") for e in prediction.values())
         note = ("A validation on a drive not fitted: every model is fitted on the <b>other</b> drives of this "

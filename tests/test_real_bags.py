@@ -79,7 +79,11 @@ def test_outputs_of_a_motion_capture_mecanum_drive(real_results):
         assert {"yaw_rad", "omega_rads"} <= set(traj.columns)
         cmd = pd.read_csv(folder / "commanded.csv")
         assert {"vx_cmd_mps", "vy_cmd_mps", "omega_cmd_rads"} <= set(cmd.columns)
-        assert "does not apply" in (folder / "report.html").read_text()
+        html = (folder / "report.html").read_text()
+        assert "does not apply" in html
+        # the paper model's figures: a sentence saying why, no placeholder image
+        assert '<p class="note" id="fig10_torque">Not drawn' in html
+        assert '<figure id="fig10_torque"' not in html
 
 
 def test_dropouts_stay_gaps(real_results):
