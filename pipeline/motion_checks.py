@@ -128,6 +128,9 @@ def slip_checks(slip_ratio: np.ndarray, v_track_mps: np.ndarray, v_cmd_mps: np.n
     if cruise.sum() < 5:
         return summary, []
     s = np.asarray(slip_ratio, float)[cruise]
+    s = s[np.isfinite(s)]                 # a turn on the spot has no ratio
+    if s.size < 5:
+        return summary, []
     gain = float(np.mean(np.abs(np.asarray(v_track_mps, float)[cruise]))
                  / max(np.mean(np.abs(np.asarray(v_cmd_mps, float)[cruise])), 1e-12))
     mean, std = float(np.mean(s)), float(np.std(s))

@@ -208,6 +208,9 @@ def along_path_commanded(trajectory: pd.DataFrame, commanded: pd.DataFrame,
     return out
 
 
+TURN_ON_SPOT_RADS = 0.1   # commanded yaw rate of a turn on the spot (no translation): no ratio
+
+
 def slip_table(trajectory: pd.DataFrame, commanded: pd.DataFrame,
                params: SlipParams = SlipParams(), *, drive: str | None = None) -> pd.DataFrame:
     """Tracked and commanded motion side by side on the trajectory's samples (slip.csv).
@@ -258,13 +261,20 @@ def slip_table(trajectory: pd.DataFrame, commanded: pd.DataFrame,
     # rate of the tracked speed (over a longer window: the tracked speed is the noisier one)
     dv_track = rate_of(t, v_track, window_s=params.track_accel_window_s)
     phase = classify_phases(t, v_cmd, dv_cmd, v_track, params, dv_track_mps2=dv_track)
+    ratio = slip_ratio(v_cmd, v_track, params.rest_speed_mps)
+    if along is not None and "omega_cmd_rads" in commanded.columns:
+        # a turn on the spot commands no translation: the tracked point's few cm/s (off the
+        # turn's centre) made the ratio +-1 there; it is not measured (NaN), not a slip of 100 %
+        omega = np.interp(t, t_log, np.abs(commanded["omega_cmd_rads"].to_numpy(dtype=float)))
+        ratio = np.where((np.abs(v_cmd) < params.rest_speed_mps) & (omega >= TURN_ON_SPOT_RADS),
+                         np.nan, ratio)
     return pd.DataFrame({
         "t_s": t,
         "s_track_m": s_track - s_track[0],
         "s_cmd_m": s_cmd - s_cmd[0],
         "v_track_mps": v_track,
         "v_cmd_mps": v_cmd,
-        "slip_ratio": slip_ratio(v_cmd, v_track, params.rest_speed_mps),
+        "slip_ratio": ratio,
         "phase": phase.astype(str),
     })
 
@@ -307,7 +317,8 @@ def slip_summary(slip: pd.DataFrame) -> dict:
     for p, entry in phases.items():
         sel = labels == p
         entry["n_samples"] = int(sel.sum())
-        entry["mean_slip_ratio"] = float(ratios[sel].mean()) if sel.any() else None
+        measured = sel & np.isfinite(ratios)
+        entry["mean_slip_ratio"] = float(ratios[measured].mean()) if measured.any() else None
     return {
         "displacement_difference_pct": _pct(s_cmd[-1] - s_track[-1], s_track[-1]),
         "velocity_difference_pct": velocity_pct,

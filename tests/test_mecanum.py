@@ -136,3 +136,24 @@ def test_slip_along_the_measured_path():
     assert np.allclose(along[5:-5], 0.2 * np.cos(drift), atol=1e-9)
     # a robot that only drives ahead (vy all 0): the commanded speed stays as it is
     assert along_path_commanded(traj, commanded.assign(vy_cmd_mps=0.0), SlipParams()) is None
+
+
+def test_turn_on_the_spot_has_no_slip_ratio():
+    """A turn on the spot commands no translation: the slip ratio there is not measured (NaN;
+    bag2's turns gave +-1 from the pose's few cm/s off the turn's centre), the phase means
+    leave it out."""
+    from pipeline.slip import SlipParams, slip_summary, slip_table
+    from pipeline.trajectory import smooth_trajectory
+
+    commanded, traj = synthetic_drive(seed=1, t_end=28.0)
+    tr = smooth_trajectory(traj["t_s"], traj["x_m"], traj["y_m"], window_s=0.25, polyorder=3,
+                           yaw_rad=traj["yaw_rad"])
+    slip = slip_table(tr, commanded, SlipParams())
+    t = slip["t_s"].to_numpy()
+    turning = ((t // 4.0).astype(int) % 7 == 3) & ((t % 4.0) > 1.0) & ((t % 4.0) < 3.9)  # leg 4
+    assert slip["slip_ratio"][turning].isna().mean() > 0.95
+    straight = ((t // 4.0).astype(int) % 7 == 0) & ((t % 4.0) > 1.0)
+    assert slip["slip_ratio"][straight].notna().all()
+    phases = slip_summary(slip)["phases"]
+    assert all(p["mean_slip_ratio"] is None or np.isfinite(p["mean_slip_ratio"])
+               for p in phases.values())
