@@ -439,11 +439,29 @@ def real_drives(src: Sources) -> str:
                            for n in ("accelerate", "cruise", "brake"))
         lever = ("not identified (no turn)" if k.get("effective_lever_m") is None else
                  f"{_num(k['effective_lever_m'], 4)} ± {_num(k['effective_lever_m_stderr'], 4, 'm')} "
-                 f"({_pct_from(k['effective_lever_m'], k.get('nominal_lever_m'))})")
+                 f"({_pct_from(k['effective_lever_m'], k.get('nominal_lever_m'))}; yaw factor "
+                 f"{_num(k.get('yaw_ratio'), 3)} ± {_num(k.get('yaw_ratio_stderr'), 3)})")
         rows.append(f"| {d} | {_num(k.get('effective_radius_m'), 4)} ± "
                     f"{_num(k.get('effective_radius_m_stderr'), 4, 'm')} "
                     f"({_pct_from(k.get('effective_radius_m'), k.get('nominal_radius_m'))}) "
                     f"| {lever} | {slips} |")
+    out.append("\n".join(rows))
+    rows = ["| drive | peak speed | peak tangential acceleration | samples without acceleration "
+            "(segments shorter than the window) | slip ratio not measured (turns on the spot) |",
+            "| --- | --- | --- | --- | --- |"]
+    for d in drives:
+        tj = src.json(d, "trajectory.json") or {}
+        traj, slip_csv = src.results_dir / d / "trajectory.csv", src.results_dir / d / "slip.csv"
+        no_a = no_slip = None
+        if traj.is_file() and slip_csv.is_file():
+            import pandas as pd
+
+            no_a = float(pd.read_csv(traj, usecols=["a_mps2"])["a_mps2"].isna().mean())
+            no_slip = float(pd.read_csv(slip_csv, usecols=["slip_ratio"])["slip_ratio"].isna().mean())
+        rows.append(f"| {d} | {_num(tj.get('max_speed_mps'), 3, 'm/s')} "
+                    f"| {_num(tj.get('max_accel_mps2'), 2, 'm/s²')} "
+                    f"| {_num(None if no_a is None else 100 * no_a, 1, '%')} "
+                    f"| {_num(None if no_slip is None else 100 * no_slip, 1, '%')} |")
     out.append("\n".join(rows))
     rows = ["| drive | calibrated on | odometry, nominal: final error / path RMSE (% of path) "
             "| calibrated (kinematic): final error / path RMSE | path length |",
