@@ -325,10 +325,12 @@ def figure_html(name: str, png: bytes, caption: str) -> str:
             f"<figcaption><b>{_esc(name)}</b>: {_esc(caption)}</figcaption></figure>")
 
 
-def not_drawn_html(name: str, caption: str, reason: str) -> str:
-    """In place of a figure of the paper's model where the model does not apply: why not."""
-    return (f'<p class="note" id="{_esc(name)}">Not drawn — {_esc(caption)}: the paper\'s model '
-            f"does not apply to this drive ({_esc(reason)}).</p>")
+def not_drawn_html(names: Sequence[str], captions: dict[str, str], reason: str) -> str:
+    """In place of figures of the paper's model where the model does not apply: one sentence
+    naming them (each name an anchor) and why not."""
+    listed = "; ".join(f'<span id="{_esc(n)}">{_esc(captions.get(n, n))}</span>' for n in names)
+    return (f'<p class="note not-drawn">Not drawn: {listed}. The paper\'s model does not apply to '
+            f"this drive: {_esc(reason)}.</p>")
 
 
 def figure_sections(figures: dict[str, bytes], captions: dict[str, str], *,
@@ -337,11 +339,13 @@ def figure_sections(figures: dict[str, bytes], captions: dict[str, str], *,
     prediction figure (it goes with the prediction table) under "More figures".
 
     ``not_applicable``: why the paper's model does not apply (fit.json ``reason``); its figures
-    (:data:`pipeline.figures.MODEL_FIGURES`) are then replaced by a sentence saying so."""
-    def show(n: str) -> str:
-        if not_applicable is not None and n in MODEL_FIGURES:
-            return not_drawn_html(n, captions.get(n, n), not_applicable)
-        return figure_html(n, figures[n], captions.get(n, n))
+    (:data:`pipeline.figures.MODEL_FIGURES`) are then not shown: one sentence per section names
+    them and says why."""
+    def show(names: Sequence[str]) -> str:
+        drawn = [n for n in names if not_applicable is None or n not in MODEL_FIGURES]
+        skipped = [n for n in names if n not in drawn]
+        return ("\n".join(figure_html(n, figures[n], captions.get(n, n)) for n in drawn)
+                + (not_drawn_html(skipped, captions, not_applicable) if skipped else ""))
 
     out, used = [], {"prediction"}
     for anchor, title, note, names in FIGURE_GROUPS:
@@ -350,10 +354,10 @@ def figure_sections(figures: dict[str, bytes], captions: dict[str, str], *,
         if have:
             drawn = not_applicable is None or any(n not in MODEL_FIGURES for n in have)
             out.append((anchor, title, (f'<p class="note">{_esc(note)}</p>' if drawn else "")
-                        + "\n".join(show(n) for n in have)))
+                        + show(have)))
     rest = [n for n in figures if n not in used]
     if rest:
-        out.append(("fig-more", "More figures", "\n".join(show(n) for n in rest)))
+        out.append(("fig-more", "More figures", show(rest)))
     return out
 
 

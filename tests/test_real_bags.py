@@ -82,7 +82,7 @@ def test_outputs_of_a_motion_capture_mecanum_drive(real_results):
         html = (folder / "report.html").read_text()
         assert "does not apply" in html
         # the paper model's figures: a sentence saying why, no placeholder image
-        assert '<p class="note" id="fig10_torque">Not drawn' in html
+        assert '<span id="fig10_torque">' in html and html.count("Not drawn:") == 1
         assert '<figure id="fig10_torque"' not in html
 
 

@@ -14,8 +14,8 @@ def test_model_figures_are_replaced_by_a_sentence():
         figures, FIGURES, not_applicable="mecanum kinematics: the skid-steer model does not apply"))
     for name in MODEL_FIGURES:
         assert f'<figure id="{name}"' not in html            # no placeholder image
-        assert f'<p class="note" id="{name}">Not drawn' in html
-    assert html.count("mecanum kinematics") == len(MODEL_FIGURES)
+        assert f'<span id="{name}">{FIGURES[name]}</span>' in html   # named, an anchor
+    assert html.count("Not drawn") == 1 and html.count("mecanum kinematics") == 1   # said once
     for name in set(FIGURES) - set(MODEL_FIGURES) - {"prediction"}:
         assert f'<figure id="{name}"' in html                # the measured figures stay
 
