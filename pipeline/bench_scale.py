@@ -142,6 +142,9 @@ def scale(ns: Sequence[int], *, cores: int = 2, jobs: int = 2,
             row["per_drive_s"] = row["wall_s"] / n
             row["marginal_s"] = (None if prev is None else
                                  (row["wall_s"] - prev["wall_s"]) / (n - prev["n_drives"]))
+            row["cpu_per_drive_s"] = row["cpu_s"] / n
+            row["marginal_cpu_s"] = (None if prev is None else
+                                     (row["cpu_s"] - prev["cpu_s"]) / (n - prev["n_drives"]))
             row["generation_s"] = gen_s
             rows.append(row)
             prev = row
@@ -155,14 +158,38 @@ def scale(ns: Sequence[int], *, cores: int = 2, jobs: int = 2,
 
 def table(rows: Sequence[dict], *, cores: int) -> str:
     """The rows as a Markdown table."""
-    head = ("| N | wall s | per drive s | marginal s/drive | CPU s | joint fits s (surfaces + fold_fit + predict) "
-            "| load (1 min) |\n|---|---|---|---|---|---|---|\n")
+    head = ("| N | wall s | per drive s | marginal s/drive | CPU s | CPU s per drive | marginal CPU s/drive "
+            "| joint fits s (surfaces + fold_fit + predict) | load (1 min) |\n"
+            "|---|---|---|---|---|---|---|---|---|\n")
+
+    def opt(v):
+        return "" if v is None else format(v, ".2f")
+
     body = "".join(
-        f"| {r['n_drives']} | {r['wall_s']:.1f} | {r['per_drive_s']:.2f} | "
-        f"{'' if r['marginal_s'] is None else format(r['marginal_s'], '.2f')} | {r['cpu_s']:.1f} | "
-        f"{r['surfaces_s'] + r.get('fold_fit_s', 0.0) + r['predict_s']:.1f} | {r['load_1min']:.1f} |\n" for r in rows)
+        f"| {r['n_drives']} | {r['wall_s']:.1f} | {r['per_drive_s']:.2f} | {opt(r['marginal_s'])} "
+        f"| {r['cpu_s']:.1f} | {r['cpu_s'] / r['n_drives']:.2f} | {opt(r.get('marginal_cpu_s'))} | "
+        f"{r['surfaces_s'] + r.get('fold_fit_s', 0.0) + r['predict_s']:.1f} | {r['load_1min']:.1f} |\n"
+        for r in rows)
     return (f"{head}{body}\n{cores} cores, drives {WIDTH}x{HEIGHT} px, "
             f"{DURATION_S:g} s each")
+
+
+def projection(rows: Sequence[dict], n: int, *, cores: int) -> dict | None:
+    """What ``n`` drives would cost, extended from the CPU time of the two largest measured runs
+    (their CPU seconds per added drive; the CPU time, unlike the wall time, hardly depends on what
+    the machine's other users do). ``None`` when fewer than two runs were measured or ``n`` was.
+
+    The joint fits grow faster than linearly with the drives of a surface, so this is a lower
+    bound; the wall time is at least the CPU time over ``cores`` (an otherwise idle machine).
+    """
+    done = sorted(rows, key=lambda r: r["n_drives"])
+    if len(done) < 2 or any(r["n_drives"] == n for r in done):
+        return None
+    a, b = done[-2], done[-1]
+    per_added = (b["cpu_s"] - a["cpu_s"]) / (b["n_drives"] - a["n_drives"])
+    cpu = b["cpu_s"] + per_added * (n - b["n_drives"])
+    return {"n_drives": n, "cpu_s": cpu, "min_wall_s": cpu / cores, "cpu_per_added_drive_s": per_added,
+            "from_n": [a["n_drives"], b["n_drives"]]}
 
 
 def write_record(rows: Sequence[dict], path: Path, *, commit: str, machine: str, day: str,
@@ -232,6 +259,13 @@ def main(argv: Sequence[str] | None = None) -> None:
         print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()}),
               flush=True)
     print(table(rows, cores=args.cores))
+    for n in (100,):
+        p = projection(rows, n, cores=args.cores)
+        if p is not None:
+            print(f"N = {n} not measured; from N = {p['from_n'][0]} -> {p['from_n'][1]} "
+                  f"({p['cpu_per_added_drive_s']:.1f} CPU s per added drive): at least "
+                  f"{p['cpu_s']:.0f} CPU s, at least {p['min_wall_s'] / 60:.1f} min wall on "
+                  f"{args.cores} cores")
     if args.record:
         from datetime import date
 

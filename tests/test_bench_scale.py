@@ -19,9 +19,19 @@ def test_table_rows():
              "surfaces_s": 1.0, "predict_s": 2.0, "load_1min": 0.5},
             {"n_drives": 8, "wall_s": 90.0, "per_drive_s": 11.25, "marginal_s": 10.0, "cpu_s": 170.0,
              "surfaces_s": 3.0, "predict_s": 9.0, "load_1min": 1.5}]
+    rows[1]["marginal_cpu_s"] = 20.0
     text = bench_scale.table(rows, cores=2)
-    assert "| 8 | 90.0 | 11.25 | 10.00 | 170.0 | 12.0 | 1.5 |" in text
-    assert "| 1 | 20.0 | 20.00 |  | 30.0 | 3.0 | 0.5 |" in text
+    assert "| 8 | 90.0 | 11.25 | 10.00 | 170.0 | 21.25 | 20.00 | 12.0 | 1.5 |" in text
+    assert "| 1 | 20.0 | 20.00 |  | 30.0 | 30.00 |  | 3.0 | 0.5 |" in text
+
+
+def test_projection_extends_the_cpu_of_the_two_largest_runs():
+    rows = [{"n_drives": n, "cpu_s": c} for n, c in ((1, 45.0), (8, 280.0), (32, 1000.0))]
+    p = bench_scale.projection(rows, 100, cores=2)
+    assert p["from_n"] == [8, 32] and p["cpu_per_added_drive_s"] == 30.0
+    assert p["cpu_s"] == 1000.0 + 30.0 * 68 and p["min_wall_s"] == p["cpu_s"] / 2
+    assert bench_scale.projection(rows, 32, cores=2) is None, "measured: nothing to project"
+    assert bench_scale.projection(rows[:1], 100, cores=2) is None, "one run gives no growth"
 
 
 def test_record_round_trip_and_docs_table(tmp_path):
