@@ -157,3 +157,22 @@ def test_motion_capture_is_told_by_the_drive_folder(tmp_path):
     (tmp_path / "motion.csv").write_text("t_s,x_m,y_m\n")
     assert is_motion_capture(meta, {})
     assert not is_motion_capture(tmp_path / "other" / "drive.yaml", pd.Series(dtype=float).to_dict())
+
+
+def test_a_start_of_motion_well_after_the_forward_match_stays():
+    """A spin-up on a slippery floor delays the body by far more than the start of motion's
+    error (the synthetic motion-capture drive: 74 ms): the start of motion, which has no lag,
+    stays; one within three of its errors of the forward match (the real bags: 30 and 63 ms at
+    28 and 32 ms) does not resolve a lag, and the forward match decides."""
+    def result(onset_s, onset_se):
+        return SyncResult(offset_s=onset_s, method="xcorr+onset", uncertainty_s=0.02,
+                          decision="start of motion",
+                          candidates=[{"method": "start-of-motion", "offset_s": onset_s,
+                                       "uncertainty_s": onset_se}])
+    comps = {"vx": (0.0, 0.005)}
+    kept = decide_by_twist(result(0.068, 0.0062), comps)
+    assert kept.method == "xcorr+onset" and kept.offset_s == 0.068
+    assert "lag" in kept.decision and "evident" in kept.decision
+    chosen = decide_by_twist(result(0.063, 0.0325), comps)
+    assert chosen.method == "twist-forward" and chosen.offset_s == 0.0
+    assert "does not resolve a lag" in chosen.decision

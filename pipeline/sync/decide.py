@@ -209,29 +209,47 @@ def estimate_offset(t_video_s, v_track_mps, t_log_s, v_cmd_mps, *, s_cmd_m=None,
 def decide_by_twist(result: SyncResult, components: dict) -> SyncResult:
     """The offset of a motion-capture drive from its twist components (``components``:
     ``{"vx" | "vy" | "omega": (offset_s, uncertainty_s)}``, from
-    :func:`~pipeline.sync.twist.twist_component_offsets`).
+    :func:`~pipeline.sync.twist.twist_component_offsets`) and its start of motion.
 
     The body follows each component of its wheels' motion with its own lag, and a lag puts a
     curve match early (the body cannot lead its wheels). Measured on the polimi_omni bags, the
     components disagree beyond their errors: forward -9.4 and -4.9 ms, sideways -27.2 ms
-    (bag1), yaw rate +9.5 ms (bag2), while the start of motion moves by 30 ms with its fit
-    window (a speed jump sampled at 50 Hz against a pose stream in bursts). So the offset is
-    the forward component's (``vx``): forward rolling is the motion every drive has and in
-    which the wheels drive the body most directly (a mecanum wheel's rollers stand still), so
-    its lag is the same from drive to drive and the offsets of drives of one robot compare.
-    The uncertainty is the spread of the twist components around it, at least its own error:
-    the lags are not known, the spread bounds them. Without a forward component (a robot
-    that only turns) the decision of :func:`estimate_offset` stays.
+    (bag1), yaw rate +9.5 ms (bag2). The start of motion has no lag; it decides when
+    :func:`estimate_offset` chose it (within a spin-up's reach of the slip fit) and it lies
+    later than the forward match by more than ``ONSET_OVER_TWIST_SE`` of its own uncertainty
+    (the fit-window spread counted): a lag that large is evident (a spin-up on a slippery floor:
+    74 ms on the synthetic motion-capture drive). Otherwise (the real bags: their starts move by
+    ~30 ms with the fit window) the offset is the forward component's: forward rolling is the
+    motion every drive has and in which the wheels drive the body most directly (a mecanum
+    wheel's rollers stand still), so its lag is the same from drive to drive and the offsets of
+    drives of one robot compare. Its uncertainty is the spread of the twist components around
+    it, at least its own error: the lags are not known, the spread bounds them. Without a
+    forward component (a robot that only turns) the decision of :func:`estimate_offset` stays.
     """
     if "vx" not in components:
         return result
     o, u = components["vx"]
+    onset = next((c for c in result.candidates or [] if c["method"] == "start-of-motion"), None)
+    if (result.method == "xcorr+onset" and onset is not None
+            and onset["offset_s"] - o > ONSET_OVER_TWIST_SE * onset["uncertainty_s"]):
+        return replace(result, decision=(
+            f"{result.decision}; the start of motion is {1e3 * (onset['offset_s'] - o):+.1f} ms "
+            f"from the forward twist component, beyond {ONSET_OVER_TWIST_SE:g} of its "
+            f"uncertainty ({1e3 * onset['uncertainty_s']:.1f} ms): the body's lag behind its "
+            f"wheels is evident, and the start of motion, which has none, stays"))
     spread = max(abs(c[0] - o) for c in components.values())
     others = ", ".join(f"{k} {1e3 * c[0]:+.1f} ms" for k, c in components.items() if k != "vx")
     decision = (f"motion capture: the forward twist component ({1e3 * o:+.1f} +- {1e3 * u:.1f} "
                 f"ms); the other components ({others or 'none'}) lag differently, their spread "
-                f"({1e3 * spread:.1f} ms) is in the uncertainty; "
-                f"previously: {result.decision}")
+                f"({1e3 * spread:.1f} ms) is in the uncertainty"
+                + (f"; the start of motion ({1e3 * (onset['offset_s'] - o):+.1f} ms from it, "
+                   f"+- {1e3 * onset['uncertainty_s']:.1f} ms) does not resolve a lag"
+                   if onset is not None else "")
+                + f"; previously: {result.decision}")
     return replace(result, offset_s=float(o), method="twist-forward",
                    uncertainty_s=float(max(u, spread)), twist_spread_s=float(spread),
                    decision=decision)
+
+
+#: the start of motion overrides the forward twist match when later by this many of its errors
+ONSET_OVER_TWIST_SE = 3.0
