@@ -82,7 +82,11 @@ def _largest_surface_drives(robot):
         x, y = marker["x_m"].to_numpy(float), marker["y_m"].to_numpy(float)
         s = np.r_[0.0, np.cumsum(np.hypot(np.diff(x), np.diff(y)))]
         traj = pd.DataFrame({"t_s": t, "x_m": x, "y_m": y, "s_m": s, "v_mps": np.gradient(s, t)})
-        drives.append(drive_data(folder.name, traj, commanded))
+        from dataclasses import replace
+
+        from pipeline.drives import marker_kind
+
+        drives.append(replace(drive_data(folder.name, traj, commanded), marker=marker_kind(meta, True)))
     return surface, drives
 
 

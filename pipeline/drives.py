@@ -37,6 +37,7 @@ class Drive:
     surface: str = "default"
     motion_file: Path | None = None   # motion.csv (motion capture), if the drive has one
     motion_topic: str | None = None   # drive.yaml motion.topic: a pose topic in the wheel bag
+    marker: str = ""                  # the tracked marker's kind (:func:`marker_kind`)
 
     @property
     def group(self) -> str:
@@ -172,7 +173,21 @@ def inspect_drive(folder: Path, robots: dict | None) -> tuple[Drive | None, list
                  wheel_log=logs[0], tracker_file=trackers[0] if trackers else None,
                  truth_dir=truth if truth.is_dir() else None, robot=str(meta["robot"]),
                  surface=str(meta.get("surface") or "default"), motion_file=motion_file,
-                 motion_topic=motion_topic or None), []
+                 motion_topic=motion_topic or None, marker=marker_kind(meta, bool(videos))), []
+
+
+def marker_kind(meta: dict, has_video: bool) -> str:
+    """The kind of the tracked point, so that drives tracking the same marker share its place on the
+    body: ``aruco <dictionary> <id>`` for a tag on the robot, ``round`` for a round mark (one per
+    robot), ``motion`` for a motion-capture point (``motion.point_m``, default the pose's origin)."""
+    if not has_video:
+        point = (meta.get("motion") or {}).get("point_m") if isinstance(meta.get("motion"), dict) else None
+        return "motion" if not point else f"motion {float(point[0]):g} {float(point[1]):g}"
+    marker = meta.get("marker") or {}
+    tag = marker.get("aruco") if isinstance(marker, dict) else None
+    if isinstance(tag, dict):
+        return f"aruco {tag.get('dictionary')} {tag.get('id')}"
+    return "round"
 
 
 def not_a_drive(folder: Path) -> list[str]:

@@ -24,21 +24,33 @@ from pipeline.cli import run_stage, stage_parser
 from pipeline.errors import PipelineError
 
 
-def fold_fit(spec: dict, held_out: Sequence[str], robot: dict, settings) -> dict:
-    """The content of a fold's JSON (see the module docstring)."""
-    from pipeline.surfaces import fit_models, load_drives
+def fit_fold(drives: Sequence, held_out: Sequence[str], robot: dict, settings) -> dict:
+    """The content of a fold's JSON (see the module docstring) from the drives fitted on
+    (:class:`pipeline.models.DriveData`, in memory): the outcome of every model, plain odometry's
+    nominal parameters included, so that a prediction reads everything from the fold."""
+    from pipeline.surfaces import fit_models
 
-    fitted_on = sorted(spec)
+    drives = sorted(drives, key=lambda d: d.drive_id)
+    fitted_on = [d.drive_id for d in drives]
+    if not fitted_on:
+        raise PipelineError("a fold needs at least one drive to fit on", key="--drives-json")
     in_sample = set(fitted_on) == set(held_out)
     if not in_sample and set(fitted_on) & set(held_out):
         raise PipelineError("a fold's fit must not contain its held-out drives "
                             f"({', '.join(sorted(set(fitted_on) & set(held_out)))})", key="--held-out")
-    data = load_drives(spec)
-    fits = fit_models([data[i] for i in fitted_on], robot, settings)
-    first = spec[fitted_on[0]]
-    return {"robot": first["robot"], "surface": first.get("surface") or "default", "held_out": sorted(held_out),
-            "fitted_on": fitted_on, "in_sample": in_sample,
+    fits = fit_models(drives, robot, settings, nominal=True)
+    return {"held_out": sorted(held_out), "fitted_on": fitted_on, "in_sample": in_sample,
             "models": {name: f.to_json() for name, f in fits.items()}}
+
+
+def fold_fit(spec: dict, held_out: Sequence[str], robot: dict, settings) -> dict:
+    """The content of a fold's JSON from the files named in ``spec`` (the drives fitted on)."""
+    from pipeline.surfaces import load_drives
+
+    data = load_drives(spec)
+    first = spec[sorted(spec)[0]]
+    return {"robot": first["robot"], "surface": first.get("surface") or "default",
+            **fit_fold(list(data.values()), held_out, robot, settings)}
 
 
 def main(argv: Sequence[str] | None = None) -> None:

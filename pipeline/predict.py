@@ -67,8 +67,8 @@ def prediction_errors(prediction: pd.DataFrame, trajectory: pd.DataFrame) -> dic
     return out
 
 
-def predict_drive(target, others: Sequence, robot: Mapping, settings) -> tuple[pd.DataFrame, dict]:
-    """Predict ``target`` (DriveData) with parameters fitted on ``others`` (or on itself if none).
+def predict_fold(target, fold: Mapping, robot: Mapping, settings) -> tuple[pd.DataFrame, dict]:
+    """Predict ``target`` (DriveData) from its fold's fit (the JSON content of :mod:`pipeline.fold_fit`).
 
     Returns
     -------
@@ -77,16 +77,10 @@ def predict_drive(target, others: Sequence, robot: Mapping, settings) -> tuple[p
     summary : dict
         ``model -> metrics`` (the content of ``prediction.json``).
     """
-    from pipeline.models import MODELS, FitOutcome
+    from pipeline.models import FitOutcome
 
-    in_sample = len(others) == 0
-    fit_on = [target] if in_sample else list(others)
-    fits = {}
-    for name, model in MODELS.items():
-        why = model.applies(robot)
-        fits[name] = (FitOutcome(model=name, ok=False, message=f"does not apply: {why}") if why is not None
-                      else model.fit(fit_on, robot, settings))
-    return predict_from_fits(target, fits, [d.drive_id for d in fit_on], in_sample, robot, settings)
+    fits = {name: FitOutcome.from_json(e) for name, e in fold["models"].items()}
+    return predict_from_fits(target, fits, fold["fitted_on"], bool(fold["in_sample"]), robot, settings)
 
 
 def predict_from_fits(target, fits: Mapping, fitted_on: Sequence[str], in_sample: bool, robot: Mapping,
@@ -107,8 +101,6 @@ def predict_from_fits(target, fits: Mapping, fitted_on: Sequence[str], in_sample
     for name, model in MODELS.items():
         entry = {"fitted_on": list(fitted_on), "in_sample": bool(in_sample)}
         outcome = fits.get(name)
-        if outcome is None and not model.fitted:   # nothing to fit (plain odometry): nominal values
-            outcome = model.fit([], robot, settings)
         if outcome is None:
             outcome = FitOutcome(model=name, ok=False, message="no fit of this model in the fold")
         if not outcome.ok:
@@ -116,6 +108,7 @@ def predict_from_fits(target, fits: Mapping, fitted_on: Sequence[str], in_sample
                              **{k: None for k in METRIC_KEYS}}
             continue
         try:
+            outcome = model.for_drive(outcome, target)
             pose = model.initial_pose(outcome, target, robot, settings)
             path = model.simulate(outcome, target.wheels, pose, target.tracked.t_s, robot, settings)
         except PipelineError as exc:
@@ -149,21 +142,17 @@ def main(argv: Sequence[str] | None = None) -> None:
     spec = args.drives_json
     if args.drive not in spec:
         raise PipelineError("--drives-json does not name this drive", key=args.drive)
-    from pipeline.models import FitOutcome
-
     target = load_drives({args.drive: spec[args.drive]})[args.drive]
     robot = args.params.get("robot", {})
     fold = json.loads(Path(args.fits).read_text(encoding="utf-8"))
     if args.drive not in fold.get("held_out", []):
         raise PipelineError(f"{args.fits} is not the fit of this drive's fold", key="held_out", file=args.fits)
-    fits = {name: FitOutcome.from_json(e) for name, e in fold["models"].items()}
     from pipeline.checks import explain_drives
 
     folders = {d: Path(f["trajectory"]).parent for d, f in spec.items()}
     folders.update({d: Path(spec[args.drive]["trajectory"]).parent.parent / d for d in fold["fitted_on"]})
     try:
-        paths, summary = predict_from_fits(target, fits, fold["fitted_on"], bool(fold["in_sample"]), robot,
-                                           settings)
+        paths, summary = predict_fold(target, fold, robot, settings)
     except PipelineError as exc:
         raise PipelineError(explain_drives(exc.problem, folders), drive=exc.drive or args.drive,
                             file=exc.file, key=exc.key) from None

@@ -12,13 +12,17 @@ per robot/surface on all of its drives:
   to the robot or whose fit failed says so (``ok: false`` and ``message``).
 
 The inputs of each drive are named in ``--drives-json``: ``{drive_id: {"robot": ..., "surface": ...,
-"trajectory": path, "commanded": path}}``.
+"trajectory": path, "commanded": path, "track": path, "marker": kind}}``
+(``track``: the video's ``track.json``, only for a drive tracked in a video; its calibration's scale
+uncertainty is the prior width of the slip model's per-drive calibration scale; ``marker``: the tracked
+point's kind, :func:`pipeline.drives.marker_kind`, drives with the same marker share its place on the body).
 """
 from __future__ import annotations
 
 import json
 import logging
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -65,10 +69,32 @@ def load_drives(spec: Mapping[str, Mapping]) -> dict:
                                     drive=drive_id)
         commanded = read_csv_table(files["commanded"], columns=("t_s",), drive=drive_id)
         try:
-            out[drive_id] = drive_data(drive_id, trajectory, commanded)
+            d = drive_data(drive_id, trajectory, commanded)
         except PipelineError as exc:
             raise exc.with_context(drive=drive_id, file=files["trajectory"]) from None
+        out[drive_id] = replace(d, scale_rel_uncertainty=calibration_scale_uncertainty(files.get("track"), drive_id),
+                                marker=str(files.get("marker") or ""))
     return out
+
+
+def calibration_scale_uncertainty(track_json: str | None, drive_id: str) -> float | None:
+    """The relative scale uncertainty of a video drive's calibration (``track.json``
+    ``calibration.scale_rel_uncertainty``); ``None`` without a video (motion capture: an exact scale)."""
+    if not track_json:
+        return None
+    try:
+        cal = json.loads(Path(track_json).read_text(encoding="utf-8")).get("calibration") or {}
+    except (OSError, ValueError) as exc:
+        raise PipelineError(f"cannot read the calibration's scale uncertainty: {exc}", file=str(track_json),
+                            key="calibration.scale_rel_uncertainty", drive=drive_id) from None
+    value = cal.get("scale_rel_uncertainty")
+    if value is None:
+        return None
+    value = float(value)
+    if not (math.isfinite(value) and value >= 0):
+        raise PipelineError(f"calibration.scale_rel_uncertainty must be a number >= 0, got {value!r}",
+                            file=str(track_json), key="calibration.scale_rel_uncertainty", drive=drive_id)
+    return value or None
 
 
 def groups_of(spec: Mapping[str, Mapping]) -> dict[str, list[str]]:
@@ -79,13 +105,14 @@ def groups_of(spec: Mapping[str, Mapping]) -> dict[str, list[str]]:
     return groups
 
 
-def fit_models(drives: Sequence, robot: Mapping, settings) -> dict:
-    """``model name -> FitOutcome`` of every model fitted across drives, on ``drives``."""
+def fit_models(drives: Sequence, robot: Mapping, settings, nominal: bool = False) -> dict:
+    """``model name -> FitOutcome`` of every model fitted across drives, on ``drives``; with
+    ``nominal`` also the models that fit nothing (plain odometry: its nominal parameters)."""
     from pipeline.models import MODELS, FitOutcome
 
     out = {}
     for name, model in MODELS.items():
-        if not model.fitted:
+        if not model.fitted and not nominal:
             continue
         why = model.applies(robot)
         if why is not None:
@@ -145,9 +172,8 @@ def firmware_lines(odometry: Mapping) -> list[str]:
         se = fw.get("angular_velocity_multiplier_stderr")
         radius = f"effective wheel radius {e['effective_radius_m']:.5f} m (nominal {fw['with_wheel_radius_m']} m)"
         mult = fw.get("angular_velocity_multiplier")
-        # no turn in the drives: the fit keeps the nominal yaw factor (stderr null); a stderr of 0 is
-        # the same (an older fit's, the parameter had no effect on the path)
-        if mult is None or se is None or not math.isfinite(se) or se == 0:
+        # no turn in the drives: the fit keeps the nominal yaw factor (stderr null)
+        if mult is None or se is None or not math.isfinite(se):
             lines.append(f"{key}: angular_velocity_multiplier not identifiable from these drives (no turns; "
                          f"keep the firmware's, default {fw['firmware_default']}); {radius}")
             continue

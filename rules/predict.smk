@@ -9,6 +9,18 @@ def group_peers(drive_id):
     return [d for d in DRIVE_IDS if DRIVES[d].group == group]
 
 
+def model_files(d):
+    """A drive's model inputs: trajectory, wheel log and (tracked in a video) track.json, whose
+    calibration scale uncertainty the slip model's fit uses."""
+    files = {
+        "trajectory": f"{RES}/{d}/trajectory.csv",
+        "commanded": f"{RES}/{d}/commanded.csv",
+    }
+    if DRIVES[d].motion_source == "video":
+        files["track"] = f"{RES}/{d}/track.json"
+    return files
+
+
 def drives_spec(ids):
     """JSON naming each drive's robot, surface and model inputs (for --drives-json)."""
     return json.dumps(
@@ -16,8 +28,8 @@ def drives_spec(ids):
             d: {
                 "robot": DRIVES[d].robot,
                 "surface": DRIVES[d].surface,
-                "trajectory": f"{RES}/{d}/trajectory.csv",
-                "commanded": f"{RES}/{d}/commanded.csv",
+                "marker": DRIVES[d].marker,
+                **model_files(d),
             }
             for d in ids
         },
@@ -26,7 +38,7 @@ def drives_spec(ids):
 
 
 def model_inputs(ids):
-    return [f"{RES}/{d}/{name}" for d in ids for name in ("trajectory.csv", "commanded.csv")]
+    return [f for d in ids for f in model_files(d).values()]
 
 
 rule surfaces:

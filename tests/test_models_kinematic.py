@@ -119,12 +119,13 @@ def test_kinematic_fit_recovers_radius_expansion_and_point():
 
 
 def test_prediction_of_a_held_out_drive_and_heading_alignment():
-    from pipeline.predict import predict_drive
+    from pipeline.fold_fit import fit_fold
+    from pipeline.predict import predict_fold
 
     fit_on = [synthetic_drive("arc", [0, 0.3, 0.3, 0.3, 0], [0, 0.4, 0.4, 0.4, 0]),
               synthetic_drive("s", [0, 0.3, 0.15, 0.3, 0.1, 0], [0, 0.15, 0.3, 0.1, 0.3, 0], yaw0=-1.0)]
     target = synthetic_drive("pivot", [0, 0.2, 0.2, -0.2, 0.2, 0], [0, 0.2, 0.2, 0.2, 0.2, 0], yaw0=2.0)
-    paths, summary = predict_drive(target, fit_on, ROBOT, SETTINGS)
+    paths, summary = predict_fold(target, fit_fold(fit_on, [target.drive_id], ROBOT, SETTINGS), ROBOT, SETTINGS)
     k = summary["kinematic"]
     assert k["ok"] and not k["in_sample"] and k["fitted_on"] == ["arc", "s"]
     # exact data: the held-out path comes back to a fraction of a millimetre
@@ -137,19 +138,21 @@ def test_prediction_of_a_held_out_drive_and_heading_alignment():
 
 
 def test_in_sample_only_without_peers():
-    from pipeline.predict import predict_drive
+    from pipeline.fold_fit import fit_fold
+    from pipeline.predict import predict_fold
 
     target = synthetic_drive("arc", [0, 0.3, 0.3, 0.3, 0], [0, 0.4, 0.4, 0.4, 0])
-    _, summary = predict_drive(target, [], ROBOT, SETTINGS)
+    _, summary = predict_fold(target, fit_fold([target], [target.drive_id], ROBOT, SETTINGS), ROBOT, SETTINGS)
     assert summary["kinematic"]["in_sample"] and summary["kinematic"]["fitted_on"] == ["arc"]
 
 
 def test_prediction_reports_a_drive_that_never_moves():
-    from pipeline.predict import predict_drive
+    from pipeline.fold_fit import fit_fold
+    from pipeline.predict import predict_fold
 
     still = synthetic_drive("still", [0, 0], [0, 0])
     arc = synthetic_drive("arc", [0, 0.3, 0.3, 0.3, 0], [0, 0.4, 0.4, 0.4, 0])
-    _, summary = predict_drive(still, [arc], ROBOT, SETTINGS)
+    _, summary = predict_fold(still, fit_fold([arc], [still.drive_id], ROBOT, SETTINGS), ROBOT, SETTINGS)
     assert not summary["kinematic"]["ok"] and "never moves" in summary["kinematic"]["message"]
 
 

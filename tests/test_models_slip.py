@@ -6,13 +6,12 @@ import pandas as pd
 import pytest
 
 from pipeline.models import MODELS, Pose, Settings, drive_data
-from pipeline.models.rk4 import STABILITY_HK
-from pipeline.models.slip import Geometry, Slip, pack, stable_floor
+from pipeline.models.slip import Geometry, Slip, pack
 
 ROBOT = dict(wheel_radius_m=0.064, weight_N=61.0, wheelbase_m=0.305, track_m=0.358, body_length_m=0.414,
              body_width_m=0.438, name="leo_rover")
 SETTINGS = Settings(max_nfev=60)
-TRUE = {"mu": 0.6, "pacejka_B": 12.0, "pacejka_C": 1.6, "effective_radius_m": 0.0615,
+TRUE = {"mu": 0.6, "pacejka_B": 12.0, "pacejka_C": 1.85, "pacejka_E": 0.95, "effective_radius_m": 0.0615,
         "rolling_resistance": 0.03, "point_x_m": -0.04, "point_y_m": 0.0}
 
 
@@ -41,38 +40,66 @@ def slip_drive(drive_id, left_mps, right_mps, *, values=TRUE, yaw0=0.4, duration
 def test_equal_wheels_drive_straight_at_the_effective_radius():
     d = slip_drive("straight", [0, 0.3, 0.3, 0.3], [0, 0.3, 0.3, 0.3], yaw0=0.0)
     # no yaw, no sideways motion; cruise speed = (r_e / r_nominal) * wheel speed, less the slip that
-    # carries the rolling resistance (f / slip stiffness = 0.03 / (B C mu) = 0.26 %)
+    # carries the rolling resistance (f / slip stiffness = 0.03 / (B C mu) = 0.23 %)
     assert np.allclose(d.tracked.y_m, 0.2, atol=1e-9)
     v_end = d.tracked.v_mps[-5]
-    assert v_end == pytest.approx(0.3 * 0.0615 / 0.064 * (1 - 0.03 / (12 * 1.6 * 0.6)), rel=2e-3)
+    assert v_end == pytest.approx(0.3 * 0.0615 / 0.064 * (1 - 0.03 / (12 * 1.85 * 0.6)), rel=2e-3)
 
 
-def test_stable_floor_keeps_rk4_stable():
-    g = Geometry(ROBOT)
-    v0 = stable_floor(0.7, 10.0, 1.9, g, 0.001, 0.001)
-    assert 0.7 * 10 * 1.9 * g.stiffness_coef() * 0.001 / v0 == pytest.approx(STABILITY_HK)
-    assert stable_floor(0.05, 10, 1.5, g, 0.001, 0.05) == 0.05
-    assert pack(TRUE, g, SETTINGS).shape == (20,)
+def test_stiff_tyres_at_low_speed_shrink_the_step_not_the_tyre():
+    """A stiff tyre at a small speed floor (slope mu B C N / v0) would make a 1 ms RK4 step blow up;
+    the step shrinks there instead (rk4.integrate_inputs_limited): the run stays finite and agrees
+    with a run at a step 10x smaller."""
+    from dataclasses import replace
+
+    stiff = dict(TRUE, mu=0.7, pacejka_B=60.0, pacejka_C=1.9, pacejka_E=0.97)
+    fine = replace(SETTINGS, slip_speed_floor_mps=0.001)
+    d = slip_drive("arc", [0, 0.05, 0.15, 0.15, 0], [0, 0.1, 0.4, 0.4, 0], yaw0=0.0)
+    out = type("O", (), {"values": stiff})
+    p1 = Slip().simulate(out, d.wheels, Pose(0.3, 0.2, 0.0), d.tracked.t_s, ROBOT, fine)
+    p2 = Slip().simulate(out, d.wheels, Pose(0.3, 0.2, 0.0), d.tracked.t_s, ROBOT,
+                         replace(fine, rk4_step_s=0.0001))
+    assert np.all(np.isfinite(p1[["x_m", "y_m"]].to_numpy()))
+    assert np.max(np.hypot(p1.x_m - p2.x_m, p1.y_m - p2.y_m)) < 1e-4
+    assert pack(stiff, Geometry(ROBOT), fine).shape == (21,)
 
 
 def test_joint_fit_recovers_the_surface_and_predicts_a_held_out_turn():
-    from pipeline.predict import predict_drive
+    from dataclasses import replace
 
+    from pipeline.fold_fit import fit_fold
+    from pipeline.predict import predict_fold
+
+    tag = dict(TRUE, point_x_m=-0.02, point_y_m=0.01)
+    s_curve = slip_drive("s", [0, 0.35, 0.12, 0.35, 0], [0, 0.12, 0.35, 0.12, 0], yaw0=-0.8, values=tag)
+    # the S-curve: a tag elsewhere on the robot, and a calibration 0.4 % too large (its prior 0.3 %)
+    tr = s_curve.tracked
+    big = replace(tr, x_m=tr.x_m[0] + 1.004 * (tr.x_m - tr.x_m[0]), y_m=tr.y_m[0] + 1.004 * (tr.y_m - tr.y_m[0]))
     drives = [slip_drive("arc", [0, 0.15, 0.15, 0.15, 0], [0, 0.4, 0.4, 0.4, 0]),
-              slip_drive("s", [0, 0.35, 0.12, 0.35, 0], [0, 0.12, 0.35, 0.12, 0], yaw0=-0.8),
+              replace(s_curve, tracked=big, marker="aruco DICT_4X4_50 7", scale_rel_uncertainty=0.003),
               slip_drive("pivot", [0, -0.3, -0.3, 0], [0, 0.3, 0.3, 0], yaw0=1.0, duration_s=3.0)]
     out = MODELS["slip"].fit(drives, ROBOT, SETTINGS)
     assert out.ok, out.message
-    # exact data from the model itself: the effective radius comes back to 0.1 %, the point to 1 mm
+    # exact data from the model itself: the effective radius comes back to 0.1 % although one drive's
+    # scale is 0.4 % off (measured 0.02 %: the drives with an exact scale fix it), each marker's place
+    # to 5 mm (measured 2.7 mm sideways), the scale nuisance stays within its prior (measured 0.02 %:
+    # these slow drives cannot tell a scale from a stiffer tyre, which the C, E priors favour)
     assert out.values["effective_radius_m"] == pytest.approx(0.0615, rel=1e-3)
-    assert out.values["point_x_m"] == pytest.approx(-0.04, abs=1e-3)
-    assert out.residual_rms_m < 1e-3
+    assert out.extra["marker_points"][""] == pytest.approx([-0.04, 0.0], abs=5e-3)
+    assert out.extra["marker_points"]["aruco DICT_4X4_50 7"] == pytest.approx([-0.02, 0.01], abs=5e-3)
+    assert abs(out.extra["calibration_scale"]["s"]["value"]) < 3 * 0.003
+    assert out.residual_rms_m < 1e-4          # measured 0.04 mm
     # the multi-start: every start's cost recorded, the fit continued from the cheapest one
     costs = {s["start"]: s["cost_m2"] for s in out.extra["starts"]}
     assert set(costs) == {"middling", "grippy", "slippery"}
     assert costs[out.extra["best_start"]] == min(costs.values()) >= out.extra["cost_m2"]
-    _, summary = predict_drive(drives[2], drives[:2], ROBOT, SETTINGS)
-    # the pivot predicted from an arc and an S-curve: within 1 % of its path (the issue's goal)
+    # the pivot predicted from an arc and an S-curve with the pivot's marker and exact scales (two
+    # drives that hardly saturate the tyres: with the S-curve's marker and scale free as well, they
+    # leave the peak friction, which the pivot needs, undetermined)
+    plain_s = slip_drive("s", [0, 0.35, 0.12, 0.35, 0], [0, 0.12, 0.35, 0.12, 0], yaw0=-0.8)
+    fold = fit_fold([drives[0], plain_s], [drives[2].drive_id], ROBOT, SETTINGS)
+    _, summary = predict_fold(drives[2], fold, ROBOT, SETTINGS)
+    # within 1 % of its path (the issue's goal)
     assert summary["slip"]["ok"] and summary["slip"]["path_rmse_pct"] < 1.0
 
 

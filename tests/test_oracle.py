@@ -17,10 +17,16 @@ def test_truth_values_are_the_floor_and_the_marker():
 
 
 @pytest.mark.slow
-def test_pivot_at_the_truth_is_within_the_goal(capsys):
+def test_the_turn_at_the_truth_is_within_the_goal_and_the_simplified_law_is_not(capsys):
+    """The slip model's structure: at the lab floor's true parameters (no fit), on the truth's wheel
+    speeds, it reproduces the tag turn; the former simplified law (E = 0) does not."""
     cfg = validate_config(read_yaml(REPO / "config" / "config.yaml"))
     robot = dict(cfg["robots"]["leo_rover"], name="leo_rover")
-    r = oracle("lab_pivot", robot, Settings.from_params(cfg["prediction"], cfg["model"]))
-    # measured 0.41 % / 0.57 % with the simplified law (E = 0) at the lab floor's truth: bounds 2x
-    assert r["truth"][0] < 0.8 and r["truth"][1] < 1.2
-    assert main(["lab_pivot"]) == 0 and "lab_pivot" in capsys.readouterr().out
+    settings = Settings.from_params(cfg["prediction"], cfg["model"])
+    r = oracle("tags_turn", robot, settings)
+    # measured 0.09 % path RMSE / 0.15 % final (Pacejka with E, speed floor 0.01 m/s): bounds 2x
+    assert r["truth"][0] < 0.2 and r["truth"][1] < 0.3
+    simplified = oracle("tags_turn", robot, settings, drop=("pacejka_E",))
+    # E = 0 at the same true mu, B, C: far off (measured 21.6 % / 37.8 %), far beyond the issue's goals
+    assert simplified["truth"][0] > 1.0 and simplified["truth"][1] > 2.0
+    assert main(["tags_turn"]) == 0 and "tags_turn" in capsys.readouterr().out

@@ -53,14 +53,24 @@ def test_a_fit_containing_the_predicted_drive_is_refused():
         predict_from_fits(target, {}, ["a", "b"], False, {}, None)
 
 
-def test_plain_odometry_is_predicted_without_a_fold_fit():
-    """Plain odometry fits nothing (a fold holds no entry for it): it is still predicted, with the
-    nominal parameters, not reported as 'no fit of this model in the fold'."""
-    from pipeline.models import Settings
+def test_the_fold_records_every_model_and_the_prediction_reads_only_the_fold():
+    """A fold's fit holds every model's outcome, plain odometry's nominal parameters included; the
+    prediction takes them from the fold alone (a model missing from the fold is not fitted then)."""
+    from pipeline.fold_fit import fit_fold
+    from pipeline.models import MODELS, Settings
+    from pipeline.predict import predict_fold
     from test_models_kinematic import ROBOT, synthetic_drive
 
     target = synthetic_drive("a", [0, 0.3, 0.3, 0], [0, 0.4, 0.4, 0])
-    _, summary = predict_from_fits(target, {}, ["b"], False, ROBOT, Settings())
+    other = synthetic_drive("b", [0, 0.3, 0.3, 0.3, 0], [0, 0.4, 0.4, 0.4, 0])
+    fold = fit_fold([other], ["a"], dict(ROBOT, kinematics="mecanum"), Settings(max_nfev=20))
+    assert set(fold["models"]) == set(MODELS) and fold["fitted_on"] == ["b"] and not fold["in_sample"]
+    odo = fold["models"]["odometry"]
+    assert odo["ok"] and {p["name"]: p["value"] for p in odo["parameters"]}["effective_radius_m"] \
+        == ROBOT["wheel_radius_m"]
+    _, summary = predict_fold(target, fold, ROBOT, Settings())
     assert summary["odometry"]["ok"], summary["odometry"]
     assert summary["odometry"]["parameters"]["effective_radius_m"] == ROBOT["wheel_radius_m"]
-    assert summary["kinematic"]["ok"] is False      # fitted models still need the fold's fit
+    del fold["models"]["odometry"]
+    _, summary = predict_fold(target, fold, ROBOT, Settings())
+    assert not summary["odometry"]["ok"] and "no fit of this model in the fold" in summary["odometry"]["message"]

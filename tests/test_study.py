@@ -146,9 +146,9 @@ def test_prediction_table_and_section(tmp_path):
                                                                       "firmware_default": 1.76,
                                                                       "with_wheel_radius_m": 0.064}}})
     assert "angular_velocity_multiplier to 1.840" in html and "does not apply: mecanum" in html
-    # a surface whose drives do not turn: no multiplier to set (null, or the stderr of 0 of an older fit)
+    # a surface whose drives do not turn: no multiplier to set (the kinematic fit writes null)
     for fw in ({"angular_velocity_multiplier": None, "angular_velocity_multiplier_stderr": None},
-               {"angular_velocity_multiplier": 1.455, "angular_velocity_multiplier_stderr": 0.0}):
+               {"angular_velocity_multiplier": 1.455, "angular_velocity_multiplier_stderr": None}):
         html = prediction_section(table, {"leo_rover/wet_ice": {
             "ok": True, "effective_radius_m": 0.0524,
             "firmware": dict(fw, firmware_default=1.76, with_wheel_radius_m=0.064)}})

@@ -54,7 +54,7 @@ class Settings:
     rk4_step_s: float = 0.001
     heading_distance_m: float = 0.10
     max_nfev: int = 200
-    slip_speed_floor_mps: float = 0.05
+    slip_speed_floor_mps: float = 0.01
 
     @classmethod
     def from_params(cls, prediction: Mapping, model: Mapping) -> "Settings":
@@ -101,11 +101,19 @@ class Tracked:
 
 @dataclass(frozen=True)
 class DriveData:
-    """One drive: id, wheel log and tracked motion, cut to the span both cover."""
+    """One drive: id, wheel log and tracked motion, cut to the span both cover.
+
+    ``scale_rel_uncertainty``: the relative uncertainty of the tracked path's scale (a video's
+    calibration, ``track.json``); ``None`` where the scale is exact (motion capture) or unknown.
+    ``marker``: the kind of the tracked point (:func:`pipeline.drives.marker_kind`): drives with the
+    same marker share its place on the body.
+    """
 
     drive_id: str
     wheels: WheelLog
     tracked: Tracked
+    scale_rel_uncertainty: float | None = None
+    marker: str = ""
 
 
 @dataclass(frozen=True)
@@ -197,6 +205,11 @@ class Model(ABC):
     def simulate(self, outcome: FitOutcome, wheels: WheelLog, pose0: Pose, t_s: np.ndarray,
                  robot: Mapping, settings: Settings) -> pd.DataFrame:
         """The marked point's path (:data:`PATH_COLUMNS`) at ``t_s`` from the wheel log and ``pose0``."""
+
+    def for_drive(self, outcome: FitOutcome, d: DriveData) -> FitOutcome:
+        """The outcome to predict drive ``d`` with (a model whose parameters depend on the drive's
+        marker picks them here); the outcome itself by default."""
+        return outcome
 
     def initial_pose(self, outcome: FitOutcome, d: DriveData, robot: Mapping, settings: Settings) -> Pose:
         """A drive's initial pose for a prediction: its first tracked point, and the heading that

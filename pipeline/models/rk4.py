@@ -2,7 +2,8 @@
 
 * :func:`rk4_step`, :func:`integrate_rk4`: the method from its Butcher tableau for any pure Python
   ``rhs(t, y)`` (reference implementation, tests, the numpy peer of the benchmark);
-* :func:`integrate_inputs`, :func:`integrate_inputs_batch`: the compiled (numba) loop for models driven by
+* :func:`integrate_inputs`, :func:`integrate_inputs_batch`, :func:`integrate_inputs_limited` (its step
+  also bounded by the model's stiffness at the state): the compiled (numba) loop for models driven by
   sampled inputs (wheel speeds): ``rhs(t, y, u, p, dy)`` is a compiled function of the time, the state,
   the inputs linearly interpolated at ``t``, the packed parameters and the output buffer;
 * the compiled building blocks of hand-fused kernels (the paper model's :func:`pipeline.models.paper._integrate`):
@@ -187,6 +188,12 @@ def _inputs_at(t, t_u, U, lo, u):
 
 
 @njit(**_JIT)
+def _no_rate(t, y, u, p):
+    """The stiffness of a model that has none (the step is ``h_max``)."""
+    return 0.0
+
+
+@njit(**_JIT)
 def integrate_inputs(rhs, t_out, y0, h_max, p, t_u, U, out):
     """Fixed-step RK4 of ``dy/dt = rhs(t, y, u(t), p)`` onto ``t_out``, compiled.
 
@@ -206,6 +213,19 @@ def integrate_inputs(rhs, t_out, y0, h_max, p, t_u, U, out):
         Filled with the states at ``t_out``. A state that turns non-finite stops the run; the rows
         after it are NaN.
     """
+    integrate_inputs_limited(rhs, _no_rate, t_out, y0, h_max, p, t_u, U, out)
+
+
+@njit(**_JIT)
+def integrate_inputs_limited(rhs, rate, t_out, y0, h_max, p, t_u, U, out):
+    """:func:`integrate_inputs` whose step also keeps ``h * rate <= STABILITY_HK``.
+
+    ``rate(t, y, u, p)`` (1/s) bounds the magnitude of the rhs Jacobian's eigenvalues at a state (a
+    stiff tyre at low speed); it is evaluated at the start of every step with the inputs at the
+    start and at the end of the step, and the step is the largest ``<= h_max`` that keeps the bound
+    and divides the rest of the output interval into equal steps (output times are hit exactly).
+    A model without stiffness passes a rate of 0: fixed steps of ``ceil(dt / h_max)`` per interval.
+    """
     n = y0.size
     m = U.shape[1]
     y = y0.copy()
@@ -219,14 +239,23 @@ def integrate_inputs(rhs, t_out, y0, h_max, p, t_u, U, out):
         out[0, i] = y[i]
     lo = 0
     for j in range(t_out.size - 1):
-        dt = t_out[j + 1] - t_out[j]
-        ns = int(np.ceil(dt / h_max - 1e-9))
-        if ns < 1:
-            ns = 1
-        h = dt / ns
-        for s in range(ns):
-            t = t_out[j] + s * h
+        t = t_out[j]
+        t_end = t_out[j + 1]
+        while t < t_end:
+            rest = t_end - t
+            ns = int(np.ceil(rest / h_max - 1e-9))
+            if ns < 1:
+                ns = 1
+            h = rest / ns
+            _inputs_at(t + h, t_u, U, lo, u)
+            k = rate(t, y, u, p)
             lo = _inputs_at(t, t_u, U, lo, u)
+            k = max(k, rate(t, y, u, p))
+            if k * h > STABILITY_HK:
+                ns = int(np.ceil(rest * k / STABILITY_HK - 1e-9))
+                h = rest / ns
+            if ns == 1:
+                h = rest
             rhs(t, y, u, p, k1)
             for i in range(n):
                 yt[i] = y[i] + h * _A10 * k1[i]
@@ -241,6 +270,7 @@ def integrate_inputs(rhs, t_out, y0, h_max, p, t_u, U, out):
             rhs(t + h, yt, u, p, k4)
             for i in range(n):
                 y[i] += h * (_B0 * k1[i] + _B1 * k2[i] + _B2 * k3[i] + _B3 * k4[i])
+            t = t_end if ns == 1 else t + h
         finite = True
         for i in range(n):
             out[j + 1, i] = y[i]

@@ -6,11 +6,13 @@ velocity (forward ``u``, left ``v``, m/s) and yaw rate (rad/s). Inputs: the four
 
 * contact velocity ``v_x = u - r b_i``, ``v_y = v + r a_i``; rolling speed ``w = r_e omega_i``;
 * longitudinal slip ``kappa = (w - v_x) / V`` and lateral slip ``s_y = -v_y / V`` on the reference speed
-  ``V = sqrt(max(w^2, v_x^2) + v_0^2)`` (``v_0`` regularises rest: ``prediction.slip_speed_floor_mps``,
-  raised where needed so that RK4 stays stable at the configured step, see :func:`stable_floor`);
-* a simplified Pacejka law on the combined slip ``s = |(kappa, s_y)|``: ``|F| = mu N sin(C atan(B s))``
-  along the slip vector, so ``|F| <= mu N`` (the friction limit; ``C > 1`` gives the peak and the fall
-  beyond it of a spinning tyre);
+  ``V = sqrt(max(w^2, v_x^2) + v_0^2)`` (``v_0`` regularises rest: ``prediction.slip_speed_floor_mps``;
+  at low speed the tyres are stiff, ``mu B C N / V``: the RK4 step shrinks there to stay stable,
+  :func:`_rate` and :func:`pipeline.models.rk4.integrate_inputs_limited`);
+* Pacejka's magic formula on the combined slip ``s = |(kappa, s_y)|``:
+  ``|F| = mu N sin(C atan(B s - E (B s - atan(B s))))`` along the slip vector, so ``|F| <= mu N`` (the
+  friction limit; ``C > 1`` gives the peak and the fall beyond it of a spinning tyre, ``E`` how flat
+  the peak is);
 * rolling resistance ``-f N tanh(v_x / v_rr)`` along the wheel.
 
 Newton-Euler in body axes: ``du/dt = Fx/m + r v``, ``dv/dt = Fy/m - r u``, ``dr/dt = Mz/I_z``.
@@ -18,18 +20,23 @@ Static loads from the weight and the centre of mass as in the paper's model. Int
 shared compiled RK4 (:func:`pipeline.models.rk4.integrate_inputs`).
 
 Fitted per robot/surface on all its drives jointly (``scipy.optimize.least_squares``): ``mu``, ``B``,
-``C``, ``r_e``, ``f`` and the tracked point's place on the body, with each drive's initial heading
+``C``, ``E``, ``r_e``, ``f`` and the tracked point's place on the body (per marker kind: the most
+common marker's place, every other marker's deviation from it), with each drive's initial heading
 (a rotation of its simulated path about the start point: the model is invariant under it, so those
-derivatives are exact and cost no simulation). Residual: the distance between the modelled and the
-tracked point at every tracked sample. The cost has several local minima (the lab floor's drives hardly
-saturate the tyres, so ``mu`` is weakly identified): a deterministic multi-start (:data:`START_TYRES`,
-chosen a priori from the robot's configured friction, never from a drive) runs each start
-:data:`START_NFEV` evaluations, continues the best one, and records every start's cost. A fit that fails or a simulation that diverges is reported in
+derivatives are exact and cost no simulation) and each video drive's calibration scale error (a
+Gaussian prior of the width its calibration reports). Gaussian priors (:data:`PRIORS`) keep the
+point near the centre and the tyre shape ``C, E`` near Pacejka's typical values. Residual: the
+distance between the modelled and the tracked point at every tracked sample. The cost has several
+local minima (the lab floor's drives hardly saturate the tyres, so ``mu`` is weakly identified): a
+deterministic multi-start (:data:`START_TYRES`, chosen a priori from the robot's configured
+friction, never from a drive) runs each start :data:`START_NFEV` evaluations, continues the best
+one, and records every start's cost. A fit that fails or a simulation that diverges is reported in
 the outcome, never raised. A mecanum robot's rollers do not drive straight ahead: the model does not
 apply (``kinematics: mecanum``).
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -40,27 +47,40 @@ from scipy.optimize import least_squares
 from pipeline.errors import PipelineError
 from pipeline.models.base import (DriveData, FitOutcome, Model, Pose, Settings, WheelLog, path_frame,
                                   rotate_about)
-from pipeline.models.rk4 import _JIT, STABILITY_HK, check_grid, integrate_inputs
+from pipeline.models.rk4 import _JIT, check_grid, integrate_inputs_limited
 
 G_MPS2 = 9.80665
 #: fitted parameters, their units, start values (or None: from the robot) and bounds
-PARAM_NAMES = ("mu", "pacejka_B", "pacejka_C", "effective_radius_m", "rolling_resistance", "point_x_m",
-               "point_y_m")
-UNITS = {"mu": "", "pacejka_B": "", "pacejka_C": "", "effective_radius_m": "m", "rolling_resistance": "",
-         "point_x_m": "m", "point_y_m": "m"}
+PARAM_NAMES = ("mu", "pacejka_B", "pacejka_C", "pacejka_E", "effective_radius_m", "rolling_resistance",
+               "point_x_m", "point_y_m")
+UNITS = {"mu": "", "pacejka_B": "", "pacejka_C": "", "pacejka_E": "", "effective_radius_m": "m",
+         "rolling_resistance": "", "point_x_m": "m", "point_y_m": "m"}
 #: speed scale of the rolling resistance's sign, m/s
 ROLLING_SPEED_MPS = 0.02
-#: weak prior on the tracked point's place (as in the kinematic model), m
-POINT_PRIOR_M = 0.3
-POINT_PRIOR_WEIGHT_M = 0.002
+#: the tyre law (written into the fit's outcome)
+TYRE_LAW = "Pacejka on the combined slip: |F| = mu N sin(C atan(B s - E (B s - atan(B s))))"
+#: a prior's residual is PRIOR_NOISE_M (value - centre) / width: the prior weighs as one tracked sample
+#: (position noise ~2 mm) that is one width off
+PRIOR_NOISE_M = 0.002
+#: prior width of a marker's place on the body relative to the most common marker's, m (two marks on
+#: one robot's top plate)
+MARKER_PRIOR_M = 0.1
+#: Gaussian priors name -> (centre, or a function of the robot's configuration; width):
+#: * the tracked point's place: a weak prior near the centre (as in the kinematic model), for drives
+#:   that do not turn;
+#: * the tyre curve's shape ``C`` and curvature ``E``: Pacejka's typical longitudinal values (C 1.9,
+#:   E 0.97; the usual tables give C 1.9-2.3 and E 0.97-1 from dry tarmac to ice), widths 0.1 and
+#:   0.05. Drives that hardly saturate the tyres do not determine the shape: without these priors
+#:   the fit ran to C = 1, E = -1 (its bounds), a curve no tyre has, and predicted worse.
+PRIORS = {"point_x_m": (0.0, 0.3), "point_y_m": (0.0, 0.3), "pacejka_C": (1.9, 0.1), "pacejka_E": (0.97, 0.05)}
 #: the multi-start's tyre curves (the other parameters start at the nominal radius, f 0.02, the point at
 #: the centre): a middling floor (the former single start), a grippy one at the robot's configured
 #: friction ``mu_longitudinal`` (``mu`` here is a factor of it) with a sharp peak, a slippery hard one
 #: with a stiff tread. A priori, from the robot's configuration only (never from a drive).
 START_TYRES = {
-    "middling": {"mu": 5 / 7, "pacejka_B": 10.0, "pacejka_C": 1.5},
-    "grippy": {"mu": 1.0, "pacejka_B": 10.0, "pacejka_C": 1.9},
-    "slippery": {"mu": 0.1, "pacejka_B": 40.0, "pacejka_C": 1.9},
+    "middling": {"mu": 5 / 7, "pacejka_B": 10.0, "pacejka_C": 1.5, "pacejka_E": 0.0},
+    "grippy": {"mu": 1.0, "pacejka_B": 10.0, "pacejka_C": 1.9, "pacejka_E": 0.9},
+    "slippery": {"mu": 0.1, "pacejka_B": 40.0, "pacejka_C": 1.9, "pacejka_E": 0.9},
 }
 #: evaluations each start gets before the best one (lowest cost) is continued
 START_NFEV = 5
@@ -70,9 +90,9 @@ DEFAULT_MU = 0.7
 FD_REL_STEP = 1e-5
 
 # packed parameter vector of the kernel
-_MU, _B, _C, _RE, _F, _V0, _INV_M, _INV_IZ = range(8)
-_A, _BY, _N = 8, 12, 16
-N_P = 20
+_MU, _B, _C, _RE, _F, _V0, _INV_M, _INV_IZ, _E = range(9)
+_A, _BY, _N = 9, 13, 17
+N_P = 21
 N_STATE = 6
 
 
@@ -98,7 +118,8 @@ def _rhs(t, y, u, p, dy):
         ky = -vy / vref
         sm = np.sqrt(kx * kx + ky * ky)
         if sm > 1e-12:
-            f = p[_MU] * n * np.sin(p[_C] * np.arctan(p[_B] * sm)) / sm
+            bs = p[_B] * sm
+            f = p[_MU] * n * np.sin(p[_C] * np.arctan(bs - p[_E] * (bs - np.arctan(bs)))) / sm
         else:
             f = p[_MU] * n * p[_C] * p[_B]
         wx = f * kx - p[_F] * n * np.tanh(vx / ROLLING_SPEED_MPS)
@@ -115,13 +136,34 @@ def _rhs(t, y, u, p, dy):
 
 
 @njit(**_JIT)
+def _rate(t, y, u, p):
+    """Bound of the slip model's stiffness at a state (1/s): the tyre forces' slope at zero slip,
+    ``mu B C N_i / V_i`` per wheel, on the body's translation and yaw together (a Gershgorin bound:
+    ``sum_i mu B C N_i (1/m + (a_i^2 + b_i^2)/I_z) / V_i``). Exact rest (no velocity, wheels still)
+    stays exact rest at any step: 0 there."""
+    uu, vv, rr = y[3], y[4], y[5]
+    if uu == 0.0 and vv == 0.0 and rr == 0.0 and u[0] == 0.0 and u[1] == 0.0 and u[2] == 0.0 and u[3] == 0.0:
+        return 0.0
+    v0sq = p[_V0] * p[_V0]
+    k = 0.0
+    for i in range(4):
+        a = p[_A + i]
+        b = p[_BY + i]
+        vx = uu - rr * b
+        w = p[_RE] * u[i]
+        vref = np.sqrt(max(w * w, vx * vx) + v0sq)
+        k += p[_N + i] * (p[_INV_M] + (a * a + b * b) * p[_INV_IZ]) / vref
+    return p[_MU] * p[_B] * p[_C] * k
+
+
+@njit(**_JIT)
 def _integrate_batch(t_out, Y0, h_max, P, t_u, U, out):
-    """:func:`pipeline.models.rk4.integrate_inputs` bound to :func:`_rhs`, for the parameter sets
+    """:func:`pipeline.models.rk4.integrate_inputs_limited` bound to :func:`_rhs` and :func:`_rate`, for the parameter sets
     ``P`` (nb, N_P) from the initial states ``Y0`` (nb, 6) into ``out`` (nb, n_out, 6). The rhs is a
     global here, not an argument: numba's on-disk cache misses on a function-typed argument (every
     process compiled the loop again, ~5 s a job)."""
     for b in range(P.shape[0]):
-        integrate_inputs(_rhs, t_out, Y0[b], h_max, P[b], t_u, U, out[b])
+        integrate_inputs_limited(_rhs, _rate, t_out, Y0[b], h_max, P[b], t_u, U, out[b])
 
 
 class Geometry:
@@ -147,24 +189,13 @@ class Geometry:
         self.b_m = sy * T / 2 - yc
         self.normal_N = weight * (0.5 + sx * xc / L) * (0.5 + sy * yc / T)
 
-    def stiffness_coef(self) -> float:
-        """``G/m + sum N_i (a_i^2 + b_i^2) / I_z`` (1/s^2 per unit of force slope per load, see stable_floor)."""
-        return float(np.sum(self.normal_N) / self.mass_kg
-                     + np.sum(self.normal_N * (self.a_m ** 2 + self.b_m ** 2)) / self.yaw_inertia_kgm2)
-
-
-def stable_floor(mu: float, B: float, C: float, geometry: Geometry, h_s: float, requested_mps: float) -> float:
-    """The reference-speed floor ``v_0``: at least ``requested_mps``, and large enough that the tyre
-    forces' largest slope at rest, ``mu B C N / v_0`` per wheel, keeps ``h k <= STABILITY_HK`` for the
-    body's translation and yaw together (a Gershgorin bound, as in the paper model's friction)."""
-    return max(float(requested_mps), mu * B * C * geometry.stiffness_coef() * h_s / STABILITY_HK)
-
 
 def pack(values: Mapping, geometry: Geometry, settings: Settings) -> np.ndarray:
     p = np.empty(N_P)
     p[_MU], p[_B], p[_C] = values["mu"], values["pacejka_B"], values["pacejka_C"]
     p[_RE], p[_F] = values["effective_radius_m"], values["rolling_resistance"]
-    p[_V0] = stable_floor(p[_MU], p[_B], p[_C], geometry, settings.rk4_step_s, settings.slip_speed_floor_mps)
+    p[_E] = values.get("pacejka_E", 0.0)
+    p[_V0] = settings.slip_speed_floor_mps
     p[_INV_M], p[_INV_IZ] = 1.0 / geometry.mass_kg, 1.0 / geometry.yaw_inertia_kgm2
     p[_A:_A + 4], p[_BY:_BY + 4], p[_N:_N + 4] = geometry.a_m, geometry.b_m, geometry.normal_N
     return p
@@ -228,9 +259,9 @@ class Slip(Model):
 
     def bounds(self, robot: Mapping) -> tuple[np.ndarray, np.ndarray]:
         r = float(robot["wheel_radius_m"])
-        lo = {"mu": 0.005, "pacejka_B": 1.0, "pacejka_C": 1.0, "effective_radius_m": 0.8 * r,
+        lo = {"mu": 0.005, "pacejka_B": 1.0, "pacejka_C": 1.0, "pacejka_E": -1.0, "effective_radius_m": 0.8 * r,
               "rolling_resistance": 0.0, "point_x_m": -0.25, "point_y_m": -0.25}
-        hi = {"mu": 2.0, "pacejka_B": 200.0, "pacejka_C": 1.99, "effective_radius_m": 1.2 * r,
+        hi = {"mu": 2.0, "pacejka_B": 200.0, "pacejka_C": 1.99, "pacejka_E": 1.0, "effective_radius_m": 1.2 * r,
               "rolling_resistance": 0.3, "point_x_m": 0.25, "point_y_m": 0.25}
         return np.array([lo[k] for k in PARAM_NAMES]), np.array([hi[k] for k in PARAM_NAMES])
 
@@ -247,16 +278,36 @@ class Slip(Model):
             msg = exc.describe() if isinstance(exc, PipelineError) else str(exc)
             return FitOutcome(model=self.name, ok=False, drives=ids, message=f"the slip fit failed: {msg}")
 
+    def priors(self, robot: Mapping) -> dict[str, tuple[float, float]]:
+        """Gaussian priors ``name -> (centre, width)`` of the fitted parameters (:data:`PRIORS`)."""
+        return {k: (float(c(robot)) if callable(c) else float(c), float(w)) for k, (c, w) in PRIORS.items()}
+
     def _fit(self, drives, robot, settings, start):
         from pipeline.models.base import heading_alignment
 
         geom = Geometry(robot)
         ids = [d.drive_id for d in drives]
-        n_p = len(PARAM_NAMES)
+        n_p, n_d = len(PARAM_NAMES), len(drives)
         lo, hi = self.bounds(robot)
-        # work in scaled coordinates z = theta / scale (the parameters differ by orders of magnitude)
         starts = {"given": start} if start is not None else self.starts(robot)
         h = settings.rk4_step_s
+        # priors: rows PRIOR_NOISE_M (theta_k - centre) / width
+        priors = self.priors(robot)
+        prior_idx = np.array([PARAM_NAMES.index(k) for k in priors], int)
+        prior_c = np.array([c for c, _ in priors.values()])
+        prior_w = np.array([w for _, w in priors.values()])
+        # per-drive calibration scale: a nuisance parameter where the calibration reports its uncertainty
+        scaled = [j for j, d in enumerate(drives) if d.scale_rel_uncertainty]
+        scale_sd = np.array([drives[j].scale_rel_uncertainty for j in scaled], float)
+        scale_col = {j: k for k, j in enumerate(scaled)}
+        n_s = len(scaled)
+        # the tracked point: each marker kind its own place; the point_x/y_m parameters are the place of
+        # the marker most drives carry, every other kind a deviation from it (a weak prior)
+        kinds = sorted({d.marker for d in drives}, key=lambda k: (-sum(d.marker == k for d in drives), k))
+        other_kinds = kinds[1:]
+        kind_col = {k: i for i, k in enumerate(other_kinds)}
+        n_m = 2 * len(other_kinds)
+        n_z = n_p + n_d + n_s + n_m
 
         def paths0(theta, extra=None):
             """Heading-0 paths (x, y, yaw) of every drive for theta and its perturbations, or for the
@@ -272,49 +323,71 @@ class Slip(Model):
                                           h, geom))
             return out
 
-        # start headings: align each drive's heading-0 path with its early tracked path
         def start_point(theta0):
-            """theta0 and each drive's start heading: its heading-0 path aligned with its early track."""
+            """theta0, each drive's start heading (its heading-0 path aligned with its early track) and
+            the calibration scales at 0."""
             base = paths0(theta0)
             return np.concatenate([theta0, [heading_alignment(d.tracked, p[0, :, 0], p[0, :, 1],
                                                               settings.heading_distance_m)
-                                            for d, p in zip(drives, base)]])
+                                            for d, p in zip(drives, base)], np.zeros(n_s + n_m)])
         cache = {}
+
+        def split(z):
+            return z[:n_p], z[n_p:n_p + n_d], z[n_p + n_d:n_p + n_d + n_s], z[n_p + n_d + n_s:].reshape(-1, 2)
+
+        def moved(p, d, dev):
+            """Heading-0 paths ``p`` (nb, n, 3) of drive ``d`` for its own marker's place: a point
+            ``delta`` off moves by ``(R(yaw(t)) - I) delta`` (the body's motion does not depend on it)."""
+            if d.marker not in kind_col:
+                return p
+            dx, dy = dev[kind_col[d.marker]]
+            c_t, s_t = np.cos(p[..., 2]), np.sin(p[..., 2])
+            q = p.copy()
+            q[..., 0] += (c_t - 1.0) * dx - s_t * dy
+            q[..., 1] += s_t * dx + (c_t - 1.0) * dy
+            return q
+
+        def scale_of(j, sc):
+            return 1.0 + (sc[scale_col[j]] if j in scale_col else 0.0)
 
         def residuals(z):
             key = z.tobytes()
             if key not in cache:
-                theta, yaws = z[:n_p], z[n_p:]
                 cache.clear()
-                cache[key] = (theta, yaws, paths0(theta))
-            theta, yaws, pp = cache[key]
+                cache[key] = paths0(z[:n_p])
+            pp = cache[key]
+            theta, yaws, sc, dev = split(z)
             res = []
-            for d, p, yaw in zip(drives, pp, yaws):
+            for j, (d, p, yaw) in enumerate(zip(drives, pp, yaws)):
                 tr = d.tracked
+                p = moved(p[:1], d, dev)
                 x, y = rotate_about(p[0, :, 0], p[0, :, 1], tr.x_m[0], tr.y_m[0], yaw)
-                res += [x - tr.x_m, y - tr.y_m]
-            res.append(theta[-2:] / POINT_PRIOR_M * POINT_PRIOR_WEIGHT_M)
+                g = scale_of(j, sc)
+                res += [tr.x_m[0] + g * (x - tr.x_m[0]) - tr.x_m, tr.y_m[0] + g * (y - tr.y_m[0]) - tr.y_m]
+            res.append(PRIOR_NOISE_M * (theta[prior_idx] - prior_c) / prior_w)
+            res.append(PRIOR_NOISE_M * sc / scale_sd)
+            res.append(PRIOR_NOISE_M * dev.ravel() / MARKER_PRIOR_M)
             r = np.concatenate(res)
             return np.where(np.isfinite(r), r, 10.0)   # a diverged run: a large, finite residual
 
         n_phys = n_p - 2          # the last two parameters: the point's place on the body
 
         def jacobian(z):
-            theta, yaws = z[:n_p], z[n_p:]
+            theta, yaws, sc, dev = split(z)
             steps = FD_REL_STEP * np.maximum(np.abs(theta), 1e-2)
             steps = np.where(theta + steps > hi, -steps, steps)
             # forward differences of the physical parameters only, from the base run the residuals
             # just made at z (least_squares evaluates them first)
             pert = [theta + np.eye(n_p)[k] * steps[k] for k in range(n_phys)]
-            hit = cache.get(z.tobytes())
-            base = hit[2] if hit is not None else paths0(theta)
+            base = cache.get(z.tobytes())
+            base = base if base is not None else paths0(theta)
             pp = [np.concatenate([b[:1], q]) for b, q in zip(base, paths0(None, pert))]
             rows = []
-            n_d = len(drives)
             for j, (d, p, yaw) in enumerate(zip(drives, pp, yaws)):
                 tr = d.tracked
+                p = moved(p, d, dev)
                 x0, y0 = rotate_about(p[0, :, 0], p[0, :, 1], tr.x_m[0], tr.y_m[0], yaw)
-                J = np.zeros((2 * tr.t_s.size, n_p + n_d))
+                J = np.zeros((2 * tr.t_s.size, n_z))
                 for k in range(n_phys):
                     xk, yk = rotate_about(p[k + 1, :, 0], p[k + 1, :, 1], tr.x_m[0], tr.y_m[0], yaw)
                     J[:, k] = np.concatenate([xk - x0, yk - y0]) / steps[k]
@@ -324,25 +397,34 @@ class Slip(Model):
                 cy, sy = np.cos(yaw), np.sin(yaw)
                 for k, (dx, dy) in enumerate(((c_t - 1.0, s_t), (-s_t, c_t - 1.0))):
                     J[:, n_phys + k] = np.concatenate([cy * dx - sy * dy, sy * dx + cy * dy])
+                    if d.marker in kind_col:   # the marker's deviation moves the point the same way
+                        J[:, n_p + n_d + n_s + 2 * kind_col[d.marker] + k] = J[:, n_phys + k]
                 # d/dyaw of a rotation about the start: the perpendicular of the offset
+                off = np.concatenate([x0 - tr.x_m[0], y0 - tr.y_m[0]])
                 J[:, n_p + j] = np.concatenate([-(y0 - tr.y_m[0]), x0 - tr.x_m[0]])
+                J *= scale_of(j, sc)
+                if j in scale_col:            # d/dscale: the offset from the start
+                    J[:, n_p + n_d + scale_col[j]] = off
                 rows.append(J)
-            prior = np.zeros((2, n_p + n_d))
-            prior[0, n_p - 2] = prior[1, n_p - 1] = POINT_PRIOR_WEIGHT_M / POINT_PRIOR_M
+            prior = np.zeros((prior_idx.size + n_s + n_m, n_z))
+            prior[np.arange(prior_idx.size), prior_idx] = PRIOR_NOISE_M / prior_w
+            prior[prior_idx.size + np.arange(n_s), n_p + n_d + np.arange(n_s)] = PRIOR_NOISE_M / scale_sd
+            prior[prior_idx.size + n_s + np.arange(n_m), n_p + n_d + n_s + np.arange(n_m)] = \
+                PRIOR_NOISE_M / MARKER_PRIOR_M
             rows.append(prior)
             J = np.vstack(rows)
             return np.where(np.isfinite(J), J, 0.0)
 
-        big = np.full(len(drives), np.inf)
+        inf = np.full(n_d + n_s + n_m, np.inf)
+        bounds = (np.r_[lo, -inf], np.r_[hi, inf])
 
         def solve(z0, max_nfev):
-            return least_squares(residuals, z0, jac=jacobian, bounds=(np.r_[lo, -big], np.r_[hi, big]),
-                                 x_scale="jac", max_nfev=max_nfev)
+            return least_squares(residuals, z0, jac=jacobian, bounds=bounds, x_scale="jac", max_nfev=max_nfev)
 
         # deterministic multi-start: every start a few evaluations, then the best one to convergence
         tried, nfev = [], 0
         for name, st in starts.items():
-            z0 = start_point(np.clip(np.array([st[k] for k in PARAM_NAMES], float), lo, hi))
+            z0 = start_point(np.clip(np.array([st.get(k, 0.0) for k in PARAM_NAMES], float), lo, hi))
             r = solve(z0, min(START_NFEV, settings.max_nfev) if len(starts) > 1 else settings.max_nfev)
             nfev += r.nfev
             tried.append((float(r.cost) if np.isfinite(r.cost) else np.inf, name, r))
@@ -352,7 +434,7 @@ class Slip(Model):
             nfev += res.nfev
         starts_json = [{"start": name, "cost_m2": c, "nfev": int(r.nfev),
                         "values": {k: float(v) for k, v in zip(PARAM_NAMES, r.x[:n_p])}} for c, name, r in tried]
-        theta, yaws = res.x[:n_p], res.x[n_p:]
+        theta, yaws, sc, dev = split(res.x)
         final = paths0(theta)
         if not all(np.all(np.isfinite(p)) for p in final):
             return FitOutcome(model=self.name, ok=False, drives=ids,
@@ -363,7 +445,7 @@ class Slip(Model):
         s2 = float(res.fun @ res.fun) / dof
         cov = np.linalg.pinv(J.T @ J) * s2
         se = np.sqrt(np.clip(np.diag(cov), 0.0, None))[:n_p]
-        data_res = res.fun[:-2]
+        data_res = res.fun[:2 * n_samples]
         values = {k: float(v) for k, v in zip(PARAM_NAMES, theta)}
         per_drive = {}
         off = 0
@@ -372,21 +454,32 @@ class Slip(Model):
             dx, dy = data_res[off:off + n], data_res[off + n:off + 2 * n]
             per_drive[d.drive_id] = float(np.sqrt(np.mean(dx ** 2 + dy ** 2)))
             off += 2 * n
-        floor = stable_floor(values["mu"], values["pacejka_B"], values["pacejka_C"], geom, h,
-                             settings.slip_speed_floor_mps)
         at_bound = [k for k, v, a, b in zip(PARAM_NAMES, theta, lo, hi) if np.isclose(v, a) or np.isclose(v, b)]
         return FitOutcome(
             model=self.name, ok=bool(res.status >= 0), values=values,
             stderr={k: float(v) for k, v in zip(PARAM_NAMES, se)}, units=dict(UNITS), drives=ids,
             n_samples=n_samples, residual_rms_m=float(np.sqrt(np.sum(data_res ** 2) / max(n_samples, 1))),
             message=str(res.message),
-            extra={"tyre_law": "simplified Pacejka on the combined slip: |F| = mu N sin(C atan(B s))",
+            extra={"tyre_law": TYRE_LAW,
+                   "priors": {k: {"centre": c, "width": w} for k, (c, w) in priors.items()},
+                   "calibration_scale": {drives[j].drive_id: {"value": float(sc[k]), "prior_sd": float(scale_sd[k])}
+                                         for k, j in enumerate(scaled)},
+                   "marker_points": {k: [values["point_x_m"] + (dev[kind_col[k]][0] if k in kind_col else 0.0),
+                                         values["point_y_m"] + (dev[kind_col[k]][1] if k in kind_col else 0.0)]
+                                     for k in kinds},
                    "residual_rms_m_per_drive": per_drive, "initial_yaw_rad": dict(zip(ids, map(float, yaws))),
-                   "speed_floor_effective_mps": floor, "parameters_at_bounds": at_bound,
-                   "converged": bool(res.status > 0), "optimizer_status": int(res.status), "nfev": int(nfev), "starts": starts_json, "best_start": best_start,
-                   "cost_m2": float(res.cost),
-                   "njev": int(res.njev or 0),
-                   "rk4_step_s": h})
+                   "speed_floor_mps": settings.slip_speed_floor_mps, "parameters_at_bounds": at_bound,
+                   "converged": bool(res.status > 0), "optimizer_status": int(res.status), "nfev": int(nfev),
+                   "starts": starts_json, "best_start": best_start, "cost_m2": float(res.cost),
+                   "njev": int(res.njev or 0), "rk4_step_s": h})
+
+    def for_drive(self, outcome: FitOutcome, d: DriveData) -> FitOutcome:
+        """The outcome with the place of drive ``d``'s marker as the tracked point where the fit saw
+        that marker (``marker_points``); the place of the fit's most common marker otherwise."""
+        point = (outcome.extra.get("marker_points") or {}).get(d.marker)
+        if point is None:
+            return outcome
+        return replace(outcome, values={**outcome.values, "point_x_m": float(point[0]), "point_y_m": float(point[1])})
 
     # --- simulate ----------------------------------------------------------------------------------
     def simulate(self, outcome: FitOutcome, wheels: WheelLog, pose0: Pose, t_s: np.ndarray, robot: Mapping,
@@ -408,9 +501,9 @@ def rhs_numpy(values: Mapping, robot: Mapping, settings: Settings, t_u: np.ndarr
     benchmark and a cross-check in the tests. ``omega_rads``: (n_u, 4) wheel speeds at ``t_u``.
     """
     g = Geometry(robot)
-    mu, B, C = values["mu"], values["pacejka_B"], values["pacejka_C"]
+    mu, B, C, E = values["mu"], values["pacejka_B"], values["pacejka_C"], values.get("pacejka_E", 0.0)
     r_e, f = values["effective_radius_m"], values["rolling_resistance"]
-    v0 = stable_floor(mu, B, C, g, settings.rk4_step_s, settings.slip_speed_floor_mps)
+    v0 = settings.slip_speed_floor_mps
     a, b, n = g.a_m, g.b_m, g.normal_N
     m, iz = g.mass_kg, g.yaw_inertia_kgm2
 
@@ -422,7 +515,9 @@ def rhs_numpy(values: Mapping, robot: Mapping, settings: Settings, t_u: np.ndarr
         kx, ky = (w - vx) / vref, -vy / vref
         sm = np.hypot(kx, ky)
         with np.errstate(invalid="ignore", divide="ignore"):
-            gain = np.where(sm > 1e-12, mu * n * np.sin(C * np.arctan(B * sm)) / sm, mu * n * C * B)
+            bs = B * sm
+            gain = np.where(sm > 1e-12, mu * n * np.sin(C * np.arctan(bs - E * (bs - np.arctan(bs)))) / sm,
+                            mu * n * C * B)
         fx = gain * kx - f * n * np.tanh(vx / ROLLING_SPEED_MPS)
         fy = gain * ky
         c, s = np.cos(y[2]), np.sin(y[2])

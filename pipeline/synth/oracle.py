@@ -12,7 +12,7 @@ radius parameters and the marker's true place on the body, on
 
 If these meet the prediction goals and the leave-one-out prediction does not, the fit is the problem,
 not the model. A parameter the model lacks (``pacejka_E`` of a model with the simplified law) is not
-passed, so the figures show what leaving it out costs.
+passed, so the figures show what leaving it out costs (``--drop pacejka_E``: the simplified law).
 
 ``python -m pipeline.synth.oracle [--results-dir results] [DRIVE ...]`` prints one line per drive.
 """
@@ -47,8 +47,10 @@ def _errors_pct(x, y, x_ref, y_ref) -> tuple[float, float]:
     return 100.0 * float(np.sqrt(np.mean(e ** 2))) / s, 100.0 * float(e[-1]) / s
 
 
-def oracle(drive_id: str, robot: dict, settings, results_dir: Path | None = None) -> dict:
-    """``{"truth": (rmse_pct, final_pct), "data": (...)}`` of one example scenario (see the module docstring)."""
+def oracle(drive_id: str, robot: dict, settings, results_dir: Path | None = None, drop: Sequence[str] = ()) -> dict:
+    """``{"truth": (rmse_pct, final_pct), "data": (...)}`` of one example scenario (see the module docstring).
+
+    ``drop``: parameters left out (the model's default then, e.g. ``pacejka_E`` 0: the simplified law)."""
     from pipeline.models.base import FitOutcome, WheelLog
     from pipeline.models.slip import Geometry, Slip, pack, simulate_batch
     from pipeline.synth.scenarios import scenario
@@ -63,7 +65,7 @@ def oracle(drive_id: str, robot: dict, settings, results_dir: Path | None = None
         / sc.render.fps
     point = sc.marker.body_xy_m
     truth = sol.point_world(t_f, point)
-    values = truth_values(v, point)
+    values = {k: x for k, x in truth_values(v, point).items() if k not in drop}
     geom = Geometry(robot)
     # the truth's wheel speeds; the model starts from the truth's state at the first frame (at rest
     # in every example: only the forward speed is carried over)
@@ -100,12 +102,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("drives", nargs="*", default=list(SCENARIOS))
     parser.add_argument("--results-dir", type=Path, help="also predict the pipeline's data at the truth")
     parser.add_argument("--config", type=Path, default=REPO / "config" / "config.yaml")
+    parser.add_argument("--drop", action="append", default=[], help="leave this parameter out (its default)")
     args = parser.parse_args(argv)
     cfg = validate_config(read_yaml(args.config))
     robot = dict(cfg["robots"]["leo_rover"], name="leo_rover")
     settings = Settings.from_params(cfg["prediction"], cfg["model"])
     for d in args.drives:
-        r = oracle(d, robot, settings, args.results_dir)
+        r = oracle(d, robot, settings, args.results_dir, drop=args.drop)
         line = f"{d:20s} truth inputs: path RMSE {r['truth'][0]:6.2f} %, final {r['truth'][1]:6.2f} %"
         if "data" in r:
             line += f" | pipeline data: path RMSE {r['data'][0]:6.2f} %, final {r['data'][1]:6.2f} %"
