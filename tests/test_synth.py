@@ -271,3 +271,22 @@ def test_decoded_video_shows_the_marker_where_truth_says(tiny_drives):
     # the truth belongs to its own frame: one frame off is clearly worse
     late = np.hypot(*(found[1:] - truth[:-1]).T)
     assert np.sqrt(np.mean(late ** 2)) > 1.5 * np.sqrt(np.mean(errors ** 2))
+
+
+def test_one_seed_gives_the_same_bytes(tmp_path):
+    """A drive generated twice from one seed is byte-identical, file by file (video.mp4 too).
+
+    x264's macroblock tree read uninitialised memory: the same frames encoded twice in one
+    process gave other bytes (decoded frames 12-53 grey levels apart) whenever the heap differed,
+    so the second of two generations always differed from the first. The allocations between the
+    two generations stand for whatever else a process does (a test session, a study)."""
+    def files(folder):
+        return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+    kw = dict(width=160, height=120, duration_s=1.5, supersample=1, drive_id="d")
+    first = files(Path(generate_drive(tmp_path / "a", "lab_pivot", **kw)["folder"]))
+    heap = [bytearray(np.random.default_rng(k).bytes(4096 + 97 * k)) for k in range(500)]
+    second = files(Path(generate_drive(tmp_path / "b", "lab_pivot", **kw)["folder"]))
+    del heap
+    assert set(first) == set(second) and "video.mp4" in first
+    assert [name for name in first if first[name] != second[name]] == []

@@ -88,7 +88,8 @@ def subframe_times(t_mid_s: np.ndarray, spec) -> np.ndarray:
 
 def render_video(path: Path, scene: Scene, sol: TruthSolution, t_frames_s: np.ndarray, seed: int,
                  *, png_frame: int | None = None) -> dict:
-    """Render, add sensor effects, encode H.264 (pts = frame index, time base 1/fps)."""
+    """Render, add sensor effects, encode H.264 (pts = frame index, time base 1/fps); the bytes are
+    a function of the scene and ``seed``."""
     spec = scene.spec
     rng = np.random.default_rng(seed)
     tsub = subframe_times(t_frames_s, spec)
@@ -97,8 +98,16 @@ def render_video(path: Path, scene: Scene, sol: TruthSolution, t_frames_s: np.nd
     fps_frac = _fps_fraction(spec.fps)
     still = None
     with av.open(str(path), "w", format="mp4") as container:
+        # One seed, the same bytes: x264's macroblock tree (mbtree) reads uninitialised memory, so
+        # with it the same frames encoded twice in one process differ whenever the heap does
+        # (decoded frames up to 53 grey levels apart); without it the PSNR is the same (30.9 dB at
+        # 320x240, the sensor noise dominates) for ~35 % more bytes. One thread, set before the
+        # codec opens: PyAV's default (one slice per CPU) would make the bytes depend on the machine.
         stream = container.add_stream("libx264", rate=fps_frac,
-                                      options={"crf": str(spec.crf), "preset": "medium"})
+                                      options={"crf": str(spec.crf), "preset": "medium",
+                                               "x264-params": "mbtree=0"})
+        stream.codec_context.thread_type = "NONE"
+        stream.codec_context.thread_count = 1
         stream.width, stream.height, stream.pix_fmt = spec.width, spec.height, "yuv420p"
         for k in range(len(t_frames_s)):
             img, _ = render_subframes(scene, [tuple(p) for p in poses[k]], list(wheels[k]))
@@ -474,8 +483,7 @@ def _generate_into(folder: Path, sc: Scenario, still_png) -> dict:
                    "position_m": cam.position_m.tolist()},
         "occluder": None if occ is None else asdict(occ),
         "scenario": _scenario_dict(sc),
-        "timing_s": {"simulate": t_sim, "render_encode": t_render},
-    }
+    }   # (no timings here: the drive is a function of its seed; they are in the returned summary)
     if mocap_truth is not None:
         truth["motion_capture"] = mocap_truth
     if sc.floor_tags is not None:
