@@ -19,8 +19,13 @@ $(STAMP): requirements.lock
 study: $(STAMP)
 	$(VENV)/bin/snakemake
 
+# Two pytest workers, one test file each at a time (--dist loadfile: a module's shared snakemake
+# run stays in one worker; in collection order, slow modules first: tests/conftest.py);
+# TEST_WORKERS=0 runs the suite in this process.
+TEST_WORKERS ?= 2
+
 test: $(STAMP)
-	$(PY) -m pytest
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
 
 # The workflow on a real (single-node, localhost) SLURM cluster, compared with a local run; installs
 # Debian's slurm-wlm + munge when missing (root). Opt-in: not part of `make test`.

@@ -73,3 +73,11 @@ def tiny_drive_source(tmp_path_factory) -> Path:
         if path.is_file():
             path.chmod(0o444)
     return raw / TINY_DRIVE
+
+
+def pytest_collection_modifyitems(config, items):
+    """Modules with a ``slow`` test (end-to-end snakemake runs) first, each module's tests kept
+    together and in order: with ``make test``'s two workers (``--dist loadfile``) the long files
+    start at once instead of last, where one of them would leave the other worker idle."""
+    slow = {item.path for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: item.path not in slow)

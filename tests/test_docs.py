@@ -109,6 +109,7 @@ STUDY_DOC_INPUTS = ("surfaces.json",)
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)   # the example study: 140 s alone, and it went past 600 s at load 10
 def test_committed_docs_match_the_example_drives(tmp_path_factory):
     """The CI check: what `make docs` would write from the example drives is what is committed."""
     from pipeline.config import read_yaml, validate_config
