@@ -119,8 +119,9 @@ def run_study(raw: Path, results: Path, *, cores: int) -> dict:
 
 
 def scale(ns: Sequence[int], *, cores: int = 2, jobs: int = 2,
-          keep: str | None = None) -> list[dict]:
-    """Measure the study for every N in ``ns``; one row per N."""
+          keep: str | None = None, on_row=None) -> list[dict]:
+    """Measure the study for every N in ``ns``; one row per N, each also passed to ``on_row`` as
+    soon as it is measured (a long run stopped at N = 32 keeps the rows of the smaller N)."""
     ns = sorted(set(ns))
     work = Path(keep) if keep else Path(tempfile.mkdtemp(prefix="slipstudy-scale-"))
     try:
@@ -147,6 +148,8 @@ def scale(ns: Sequence[int], *, cores: int = 2, jobs: int = 2,
                                      (row["cpu_s"] - prev["cpu_s"]) / (n - prev["n_drives"]))
             row["generation_s"] = gen_s
             rows.append(row)
+            if on_row is not None:
+                on_row(row)
             prev = row
             shutil.rmtree(results, ignore_errors=True)
             shutil.rmtree(raw, ignore_errors=True)
@@ -254,10 +257,11 @@ def main(argv: Sequence[str] | None = None) -> None:
         parser.error("--record needs --commit and --machine")
     if min(args.n) < 1:
         parser.error("--n: every number of drives must be at least 1")
-    rows = scale(args.n, cores=args.cores, jobs=args.jobs, keep=args.keep)
-    for r in rows:
+    def show(r: dict) -> None:
         print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()}),
               flush=True)
+
+    rows = scale(args.n, cores=args.cores, jobs=args.jobs, keep=args.keep, on_row=show)
     print(table(rows, cores=args.cores))
     for n in (100,):
         p = projection(rows, n, cores=args.cores)
