@@ -1,6 +1,6 @@
 """Synchronise the video and log clocks (sync.json).
 
-``offset_s`` is defined by ``t_log = t_video + offset_s`` (SPEC section 3). When ``drive.yaml``
+``offset_s`` is defined by ``t_log = t_video + offset_s`` (docs/formats.md, "Results"). When ``drive.yaml``
 gives ``sync.offset_s`` it is used as is (method ``given``, uncertainty 0). Otherwise it is
 estimated from the data by aligning the commanded speed (log clock) with the tracked speed
 (video clock), in two steps (:func:`estimate_offset`):
