@@ -28,7 +28,7 @@ import json
 import re
 import sys
 from pathlib import Path
-from typing import Callable, Mapping, Sequence
+from typing import Callable, Iterable, Mapping, Sequence
 
 REPO = Path(__file__).resolve().parent.parent
 BLOCK = re.compile(r"(<!-- generated: (?P<name>[a-z0-9_]+) -->\n)(?P<body>.*?)(<!-- end generated -->)",
@@ -61,6 +61,12 @@ def _num(value, digits: int = 2, unit: str = "", signed: bool = False) -> str:
     text = f"{value:+.{digits}f}" if signed else f"{value:.{digits}f}"
     text = text.replace("-", "−")
     return f"{text} {unit}".rstrip() if unit else text
+
+
+def _table(header: Sequence[str], rows: Iterable[Sequence[str]]) -> str:
+    """A Markdown table: the header cells, the rule, one line per row of cells."""
+    return "\n".join(["| " + " | ".join(header) + " |", "|" + " --- |" * len(header),
+                      *("| " + " | ".join(row) + " |" for row in rows)])
 
 
 def settings_line(cfg: Mapping) -> str:
@@ -173,12 +179,10 @@ def floors(src: Sources) -> str:
             raise SystemExit(f"{src.raw_dir / drive / 'truth' / 'truth.json'}: floor {floor!r} has "
                              f"other truth parameters than {drives[0]}'s ({params} vs {known})")
         drives.append(drive)
-    rows = ["| surface | drives | peak μ | Pacejka B, C, E | rolling radius `r_e` | rolling resistance `f` |",
-            "| --- | --- | --- | --- | --- | --- |"]
-    for floor, ((mu, b, c, e, r_e, f), drives) in sorted(by_floor.items()):
-        rows.append(f"| `{floor}` | {', '.join(f'`{d}`' for d in drives)} | {mu:g} | {b:g}, {c:g}, {e:g} "
-                    f"| {r_e:g} m | {f:g} |")
-    return "\n".join(rows) + "\n"
+    rows = [[f"`{floor}`", ", ".join(f"`{d}`" for d in drives), f"{mu:g}", f"{b:g}, {c:g}, {e:g}", f"{r_e:g} m",
+             f"{f:g}"] for floor, ((mu, b, c, e, r_e, f), drives) in sorted(by_floor.items())]
+    return _table(["surface", "drives", "peak μ", "Pacejka B, C, E", "rolling radius `r_e`",
+                   "rolling resistance `f`"], rows) + "\n"
 
 
 def slip_truth(src: Sources) -> str:
@@ -186,9 +190,7 @@ def slip_truth(src: Sources) -> str:
     its truth (:mod:`pipeline.synth.decomposition`), with its video's size."""
     from pipeline.synth.decomposition import read_decomposition
 
-    rows = ["| drive | truth difference | start-up | cruise | braking | wheels / body at speed "
-            "| max \\|κ\\| | video |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    rows = []
     for drive in src.drives():
         truth, body = src.truth(drive), src.raw_dir / drive / "truth"
         if truth is None or not (body / "body.csv").is_file():
@@ -197,12 +199,12 @@ def slip_truth(src: Sources) -> str:
         video = next((p for p in sorted((src.raw_dir / drive).glob("video*")) if p.is_file()), None)
         size = "—" if video is None else (f"{video.stat().st_size / 1000:.0f} kB, {truth['frames']} "
                                           f"frames, {truth['width']}x{truth['height']}")
-        rows.append(f"| `{drive}` | {_num(d['difference_pct'], 2, '%')} of {d['s_track_m']:.3f} m "
-                    f"| {_num(d['start_m'], 3, 'm', signed=True)} | {_num(d['cruise_m'], 3, 'm', signed=True)} "
-                    f"| {_num(d['brake_m'], 3, 'm', signed=True)} "
-                    f"| {d['wheels_at_speed_s']:.2f} / {d['body_at_speed_s']:.2f} s | {d['max_abs_kappa']:.2f} "
-                    f"| {size} |")
-    return "\n".join(rows) + "\n"
+        rows.append([f"`{drive}`", f"{_num(d['difference_pct'], 2, '%')} of {d['s_track_m']:.3f} m",
+                     *(_num(d[k], 3, "m", signed=True) for k in ("start_m", "cruise_m", "brake_m")),
+                     f"{d['wheels_at_speed_s']:.2f} / {d['body_at_speed_s']:.2f} s", f"{d['max_abs_kappa']:.2f}",
+                     size])
+    return _table(["drive", "truth difference", "start-up", "cruise", "braking", "wheels / body at speed",
+                   "max \\|κ\\|", "video"], rows) + "\n"
 
 
 #: the drive docs/reports.md sizes the recording of
@@ -419,21 +421,20 @@ def real_drives(src: Sources) -> str:
     """README: the real motion-capture drives (polimi_omni bags): clocks, calibration, slip,
     odometry calibrated on the other bag, and the header stamps' regularity."""
     drives = sorted(p.parent.name for p in src.results_dir.glob("*/kinematic.json"))
-    out = []
-    rows = ["| drive | pose − wheel clock offset | method | candidates (offset ± uncertainty) |",
-            "| --- | --- | --- | --- |"]
+    out, rows = [], []
     for d in drives:
         sync = src.json(d, "sync.json") or {}
         cands = ", ".join(f"{c['method']} {_num(1e3 * c['offset_s'], 1, signed=True)} ± "
                           f"{_num(1e3 * c['uncertainty_s'], 1, 'ms')}"
                           for c in sync.get("candidates") or [])
-        rows.append(f"| {d} | {_num(1e3 * sync['offset_s'], 1, signed=True)} ± "
-                    f"{_num(1e3 * sync['uncertainty_s'], 1, 'ms')} | {sync.get('method')} | {cands} |")
-    out.append("\n".join(rows))
-    rows = ["| drive | effective radius (nominal 0.07 m) | effective l + w | slip per phase "
-            "(mean slip ratio: accelerate / cruise / brake) |", "| --- | --- | --- | --- |"]
+        rows.append([d, f"{_num(1e3 * sync['offset_s'], 1, signed=True)} ± {_num(1e3 * sync['uncertainty_s'], 1, 'ms')}",
+                     str(sync.get("method")), cands])
+    out.append(_table(["drive", "pose − wheel clock offset", "method", "candidates (offset ± uncertainty)"], rows))
+    rows, nominal = [], set()
     for d in drives:
         k, slip = src.json(d, "kinematic.json") or {}, src.json(d, "slip.json") or {}
+        if k.get("nominal_radius_m") is not None:
+            nominal.add(k["nominal_radius_m"])
         ph = slip.get("phases") or {}
         slips = " / ".join(_num((ph.get(n) or {}).get("mean_slip_ratio"), 3, signed=True)
                            for n in ("accelerate", "cruise", "brake"))
@@ -441,14 +442,14 @@ def real_drives(src: Sources) -> str:
                  f"{_num(k['effective_lever_m'], 4)} ± {_num(k['effective_lever_m_stderr'], 4, 'm')} "
                  f"({_pct_from(k['effective_lever_m'], k.get('nominal_lever_m'))}; yaw factor "
                  f"{_num(k.get('yaw_ratio'), 3)} ± {_num(k.get('yaw_ratio_stderr'), 3)})")
-        rows.append(f"| {d} | {_num(k.get('effective_radius_m'), 4)} ± "
-                    f"{_num(k.get('effective_radius_m_stderr'), 4, 'm')} "
-                    f"({_pct_from(k.get('effective_radius_m'), k.get('nominal_radius_m'))}) "
-                    f"| {lever} | {slips} |")
-    out.append("\n".join(rows))
-    rows = ["| drive | peak speed | peak tangential acceleration | samples without acceleration "
-            "(segments shorter than the window) | slip ratio not measured (turns on the spot) |",
-            "| --- | --- | --- | --- | --- |"]
+        rows.append([d, f"{_num(k.get('effective_radius_m'), 4)} ± "
+                        f"{_num(k.get('effective_radius_m_stderr'), 4, 'm')} "
+                        f"({_pct_from(k.get('effective_radius_m'), k.get('nominal_radius_m'))})", lever, slips])
+    radius = ("effective radius (nominal " + ", ".join(f"{r:g}" for r in sorted(nominal)) + " m)"
+              if nominal else "effective radius")
+    out.append(_table(["drive", radius, "effective l + w",
+                       "slip per phase (mean slip ratio: accelerate / cruise / brake)"], rows))
+    rows = []
     for d in drives:
         tj = src.json(d, "trajectory.json") or {}
         traj, slip_csv = src.results_dir / d / "trajectory.csv", src.results_dir / d / "slip.csv"
@@ -458,23 +459,22 @@ def real_drives(src: Sources) -> str:
 
             no_a = float(pd.read_csv(traj, usecols=["a_mps2"])["a_mps2"].isna().mean())
             no_slip = float(pd.read_csv(slip_csv, usecols=["slip_ratio"])["slip_ratio"].isna().mean())
-        rows.append(f"| {d} | {_num(tj.get('max_speed_mps'), 3, 'm/s')} "
-                    f"| {_num(tj.get('max_accel_mps2'), 2, 'm/s²')} "
-                    f"| {_num(None if no_a is None else 100 * no_a, 1, '%')} "
-                    f"| {_num(None if no_slip is None else 100 * no_slip, 1, '%')} |")
-    out.append("\n".join(rows))
-    rows = ["| drive | calibrated on | odometry, nominal: final error / path RMSE (% of path) "
-            "| calibrated (kinematic): final error / path RMSE | path length |",
-            "| --- | --- | --- | --- | --- |"]
+        rows.append([d, _num(tj.get("max_speed_mps"), 3, "m/s"), _num(tj.get("max_accel_mps2"), 2, "m/s²"),
+                     _num(None if no_a is None else 100 * no_a, 1, "%"),
+                     _num(None if no_slip is None else 100 * no_slip, 1, "%")])
+    out.append(_table(["drive", "peak speed", "peak tangential acceleration",
+                       "samples without acceleration (segments shorter than the window)",
+                       "slip ratio not measured (turns on the spot)"], rows))
+    rows = []
     for d in drives:
         pred = src.json(d, "prediction.json") or {}
         nom, cal = pred.get("odometry") or {}, pred.get("kinematic") or {}
-        rows.append(f"| {d} | {', '.join(cal.get('fitted_on') or [])} "
-                    f"| {_num(nom.get('final_position_error_pct'), 2, '%')} / "
-                    f"{_num(nom.get('path_rmse_pct'), 2, '%')} "
-                    f"| {_num(cal.get('final_position_error_pct'), 2, '%')} / "
-                    f"{_num(cal.get('path_rmse_pct'), 2, '%')} | {_num(cal.get('distance_m'), 2, 'm')} |")
-    out.append("\n".join(rows))
+        rows.append([d, ", ".join(cal.get("fitted_on") or []),
+                     f"{_num(nom.get('final_position_error_pct'), 2, '%')} / {_num(nom.get('path_rmse_pct'), 2, '%')}",
+                     f"{_num(cal.get('final_position_error_pct'), 2, '%')} / {_num(cal.get('path_rmse_pct'), 2, '%')}",
+                     _num(cal.get("distance_m"), 2, "m")])
+    out.append(_table(["drive", "calibrated on", "odometry, nominal: final error / path RMSE (% of path)",
+                       "calibrated (kinematic): final error / path RMSE", "path length"], rows))
     joint = next(iter((json.loads((src.results_dir / "study" / "odometry.json").read_text())
                        if (src.results_dir / "study" / "odometry.json").is_file() else {}).values()),
                  None)
@@ -488,18 +488,14 @@ def real_drives(src: Sources) -> str:
                    f"effectively independent of {2 * joint['n_samples']} position residuals: "
                    f"×{_num(joint.get('stderr_autocorrelation_factor'), 1)} wider than for "
                    f"independent ones).")
-    rows = ["| drive | topic | rate (from seq) | median interval | bursts (< ¼ median) "
-            "| jitter against seq (MAD) | latency envelope wander |",
-            "| --- | --- | --- | --- | --- | --- | --- |"]
-    for d in drives:
-        for name, st in (_pose_stamps(src, d) or {}).items():
-            rows.append(f"| {d} | {name} | {_num(st['rate_hz'], 1, 'Hz')} "
-                        f"| {_num(st['median_interval_ms'], 2, 'ms')} "
-                        f"| {_num(100 * st['burst_fraction'], 1, '%')} | {_num(st['jitter_mad_ms'], 1, 'ms')} "
-                        f"| {_num(st['envelope_wander_ms'], 1, 'ms')} |")
-    if len(rows) > 2:
+    rows = [[d, name, _num(st["rate_hz"], 1, "Hz"), _num(st["median_interval_ms"], 2, "ms"),
+             _num(100 * st["burst_fraction"], 1, "%"), _num(st["jitter_mad_ms"], 1, "ms"),
+             _num(st["envelope_wander_ms"], 1, "ms")]
+            for d in drives for name, st in (_pose_stamps(src, d) or {}).items()]
+    if rows:
         out.append("Header stamps of the bags (`pipeline.motion.capture.stamp_regularity`):\n\n"
-                   + "\n".join(rows))
+                   + _table(["drive", "topic", "rate (from seq)", "median interval", "bursts (< ¼ median)",
+                             "jitter against seq (MAD)", "latency envelope wander"], rows))
     sy, tr = src.config["sync"], src.config["trajectory"]
     return ("\n\n".join(out) + f"\n\nSettings: `config/config.yaml` as committed — "
             f"`sync.edge_tolerance_s: {sy.get('edge_tolerance_s')}`, `sync.refine_range_s: "
@@ -540,11 +536,9 @@ def tracking_accuracy() -> str:
 
     with tempfile.TemporaryDirectory(prefix="slipstudy-docs-") as tmp:
         rows = measure(Path(tmp))
-    lines = ["| video | settings | frames lost / with < 20 % visible | RMSE px | max px |",
-             "| --- | --- | --- | --- | --- |"]
-    lines += [f"| `{r['video']}` | {r['label']} | {r['n_lost']} / {r['n_hidden']} "
-              f"| {r['rmse_px']:.3f} | {r['max_px']:.3f} |" for r in rows]
-    return "\n".join(lines) + "\n"
+    return _table(["video", "settings", "frames lost / with < 20 % visible", "RMSE px", "max px"],
+                  ([f"`{r['video']}`", r["label"], f"{r['n_lost']} / {r['n_hidden']}", f"{r['rmse_px']:.3f}",
+                    f"{r['max_px']:.3f}"] for r in rows)) + "\n"
 
 
 #: blocks rendered from committed run records, needing no study results
