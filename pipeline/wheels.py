@@ -177,7 +177,8 @@ def _check_time_unit(t_s: np.ndarray, *, path, drive) -> None:
 
 def _separator_problem(text: str) -> str | None:
     """What is wrong with a header that is not comma-separated (``;`` or tab, decimal commas)."""
-    header = text.lstrip("\ufeff").splitlines()[0] if text.strip() else ""
+    lines = text.lstrip("\ufeff").splitlines()
+    header = lines[0] if lines else ""
     for sep, name in ((";", "semicolons"), ("\t", "tabs")):
         if sep in header and "," not in header:
             sample = text.splitlines()[1] if len(text.splitlines()) > 1 else ""

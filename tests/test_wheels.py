@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from pipeline.errors import PipelineError
@@ -190,6 +190,7 @@ def test_fuzz_structured_csv_only_pipeline_error(rows, with_encoder):
 
 
 @given(st.text(max_size=300))
+@example("\ufeff")          # a byte-order mark alone (hypothesis found it: IndexError before)
 @settings(max_examples=300, deadline=None)
 def test_fuzz_arbitrary_text_only_pipeline_error(text):
     try:
