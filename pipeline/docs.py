@@ -506,25 +506,52 @@ def real_drives(src: Sources) -> str:
 #: blocks rendered only from the real drives' results (--real-results-dir)
 REAL_GENERATORS: dict[str, Callable[[Sources], str]] = {"real_drives": real_drives}
 
+#: the scale tables' columns
+_SCALE_HEADER = ["run", "commit", "drives", "wall s", "wall s per drive", "CPU s (all our processes)",
+                 "CPU s per drive", "others' CPU s meanwhile", "load (1 min)"]
+
+
+def _scale_row(head: dict, r: dict) -> list:
+    others = r.get("others_cpu_s")
+    return [r["label"], f"`{head['commit']}`", str(r["n_drives"]), f"{r['wall_s']:.0f}",
+            f"{r['wall_s'] / r['n_drives']:.0f}", f"{r['cpu_s']:.0f}", f"{r['cpu_s'] / r['n_drives']:.0f}",
+            "—" if others is None else format(others, ".0f"), f"{r['load_1min']:.1f}"]
+
+
+def _scale_note(head: dict) -> str:
+    return (f"`{head['file']}`: {head['date']}, {head['machine']}."
+            + (f" {head['note'].rstrip('.')}." if head.get("note") else ""))
+
+
 def scale_runs(record_dir: Path | None = None) -> str:
     """The study's cost as measured, from the committed run records (``docs/scale/*.jsonl``, see
-    :mod:`pipeline.bench_scale`): one row per run, oldest record first."""
+    :mod:`pipeline.bench_scale`): one row per run, oldest record first, each record's note."""
     from pipeline.bench_scale import RECORD_DIR, read_records
 
-    rows = ["| run | commit | drives | wall s | wall s per drive | CPU s (all our processes) "
-            "| CPU s per drive | others' CPU s meanwhile | load (1 min) |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    notes = []
+    records = read_records(record_dir or RECORD_DIR)
+    rows = [_scale_row(head, r) for head, runs in records for r in runs]
+    return "\n\n".join([_table(_SCALE_HEADER, rows).rstrip("\n"),
+                         *(_scale_note(head) for head, _ in records)]) + "\n"
+
+
+def _scale_kind(r: dict) -> tuple:
+    """What a scale row measures: the example drives (its label says which) or N scaled drives."""
+    return ("scaled", r["n_drives"]) if "scaled drive" in r["label"] else ("examples", r["n_drives"])
+
+
+def scale_latest(record_dir: Path | None = None) -> str:
+    """The newest committed measurement of each kind of run (the four example drives; N scaled
+    drives for each N measured), oldest kind first, with the notes of the records they come from."""
+    from pipeline.bench_scale import RECORD_DIR, read_records
+
+    latest: dict[tuple, tuple[dict, dict]] = {}
     for head, runs in read_records(record_dir or RECORD_DIR):
         for r in runs:
-            others = r.get("others_cpu_s")
-            rows.append(f"| {r['label']} | `{head['commit']}` | {r['n_drives']} | {r['wall_s']:.0f} "
-                        f"| {r['wall_s'] / r['n_drives']:.0f} | {r['cpu_s']:.0f} "
-                        f"| {r['cpu_s'] / r['n_drives']:.0f} "
-                        f"| {'—' if others is None else format(others, '.0f')} | {r['load_1min']:.1f} |")
-        notes.append(f"`{head['file']}`: {head['date']}, {head['machine']}."
-                     + (f" {head['note'].rstrip('.')}." if head.get("note") else ""))
-    return "\n\n".join(["\n".join(rows), *notes]) + "\n"
+            latest[_scale_kind(r)] = (head, r)
+    picked = sorted(latest.values(), key=lambda hr: (_scale_kind(hr[1])[0] != "examples", hr[1]["n_drives"]))
+    heads = list({h["file"]: h for h, _ in picked}.values())
+    return "\n\n".join([_table(_SCALE_HEADER, [_scale_row(h, r) for h, r in picked]).rstrip("\n"),
+                         *(_scale_note(h) for h in heads)]) + "\n"
 
 
 def tracking_accuracy() -> str:
@@ -542,13 +569,14 @@ def tracking_accuracy() -> str:
 
 
 #: blocks rendered from committed run records, needing no study results
-RECORD_BLOCKS = (*BENCH_BLOCKS, "scale_runs")
+RECORD_BLOCKS = (*BENCH_BLOCKS, "scale_runs", "scale_latest")
 #: blocks that need no study results at all: the records' and those measured on the spot
 NO_RESULTS_BLOCKS = (*RECORD_BLOCKS, "tracking_accuracy")
 
 GENERATORS: dict[str, Callable[[Sources], str]] = {
     **{name: (lambda src, name=name: bench_block(name)) for name in BENCH_BLOCKS},
     "scale_runs": lambda src: scale_runs(),
+    "scale_latest": lambda src: scale_latest(),
     "tracking_accuracy": lambda src: tracking_accuracy(),
     "example_drives": example_drives,
     "tracker_marks": tracker_marks,

@@ -187,3 +187,29 @@ def test_sync_accuracy_block_from_validation_and_sync(tmp_path):
     assert ("| `d1` | xcorr+onset | +3.1 ms | 0.208 s | 0.208 s | 0.893 s | −208.0 ms | −0.051 pp "
             "| +0.052 pp |") in out
     assert "`tracking.lk_model: affine`" in out
+
+
+def test_scale_latest_keeps_the_newest_row_of_each_kind(tmp_path):
+    """README's scale table: per kind of run (the example drives; N scaled drives) the newest
+    record's row only, the full history staying in docs/scale.md's block."""
+    import json
+
+    from pipeline.docs import scale_latest, scale_runs
+
+    def record(name, commit, rows):
+        head = {"record": "study scale", "date": "2026-12-2x", "commit": commit, "machine": "2 cores",
+                "note": f"run {commit}"}
+        (tmp_path / name).write_text("\n".join(json.dumps(x) for x in [head, *rows]) + "\n")
+
+    row = {"wall_s": 10.0, "cpu_s": 20.0, "load_1min": 1.0}
+    record("a.jsonl", "old1", [dict(row, label="four drives", n_drives=4),
+                               dict(row, label="8 scaled drive(s)", n_drives=8)])
+    record("b.jsonl", "new1", [dict(row, label="1 scaled drive(s)", n_drives=1),
+                               dict(row, label="8 scaled drive(s)", n_drives=8, wall_s=99.0)])
+    out = scale_latest(tmp_path)
+    lines = [x for x in out.splitlines() if x.startswith("| ") and "---" not in x][1:]
+    assert [x.split(" | ")[0:3] for x in lines] == [["| four drives", "`old1`", "4"],
+                                                     ["| 1 scaled drive(s)", "`new1`", "1"],
+                                                     ["| 8 scaled drive(s)", "`new1`", "8"]]
+    assert "| 99 |" in lines[2] and "run old1" in out and "run new1" in out
+    assert out.count("scaled drive(s)") == 2 and scale_runs(tmp_path).count("8 scaled drive(s)") == 2
