@@ -65,6 +65,10 @@ CATALOGUE: dict[str, tuple[str, str]] = {
     "wheels_static": ("slip", "the wheels hardly turn while the tracked body travels"),
     "wheels_backwards": ("slip", "the wheels turn backwards while the tracked body travels"),
 
+    # surfaces (study/surfaces.json, the fold fits): the fits across drives
+    "marker_place_disagrees": ("surfaces", "a drive's tape-measured marker place (marker.body_xy_m) is "
+                               "more than 3 of its uncertainties from the place the fit found"),
+
     # fit (fit.json): the paper's torque fit
     "torque_knots_reduced": ("fit", "the torque course has fewer knots or parameters than placed: "
                              "the drive does not determine the others"),

@@ -20,6 +20,8 @@ TRACKER_NAMES = ("tracker.txt", "tracker.trk", "tracker.trz")
 MOTION_NAME = "motion.csv"   # motion capture: t_s, x_m, y_m [, yaw_rad]
 # results_dir/study/ holds the study-level outputs, so no drive may be called that.
 STUDY_DIR = "study"
+#: default uncertainty (1 sigma, per axis) of a tape-measured ``marker.body_xy_m``, m
+TAPE_UNCERTAINTY_M = 0.005
 
 
 @dataclass(frozen=True)
@@ -38,6 +40,8 @@ class Drive:
     motion_file: Path | None = None   # motion.csv (motion capture), if the drive has one
     motion_topic: str | None = None   # drive.yaml motion.topic: a pose topic in the wheel bag
     marker: str = ""                  # the tracked marker's kind (:func:`marker_kind`)
+    marker_body_xy_m: tuple[float, float] | None = None   # drive.yaml marker.body_xy_m (tape-measured)
+    marker_body_xy_uncertainty_m: float = TAPE_UNCERTAINTY_M
 
     @property
     def group(self) -> str:
@@ -173,7 +177,18 @@ def inspect_drive(folder: Path, robots: dict | None) -> tuple[Drive | None, list
                  wheel_log=logs[0], tracker_file=trackers[0] if trackers else None,
                  truth_dir=truth if truth.is_dir() else None, robot=str(meta["robot"]),
                  surface=str(meta.get("surface") or "default"), motion_file=motion_file,
-                 motion_topic=motion_topic or None, marker=marker_kind(meta, bool(videos))), []
+                 motion_topic=motion_topic or None, marker=marker_kind(meta, bool(videos)),
+                 **measured_marker_place(meta)), []
+
+
+def measured_marker_place(meta: dict) -> dict:
+    """``marker_body_xy_m`` (tuple or None) and ``marker_body_xy_uncertainty_m`` of a drive.yaml: the
+    tracked point's tape-measured place on the body (x forward, y left of the robot's geometric
+    centre, m) and its uncertainty (default :data:`TAPE_UNCERTAINTY_M`)."""
+    marker = meta.get("marker") if isinstance(meta.get("marker"), dict) else {}
+    xy = marker.get("body_xy_m")
+    return {"marker_body_xy_m": None if xy is None else (float(xy[0]), float(xy[1])),
+            "marker_body_xy_uncertainty_m": float(marker.get("body_xy_uncertainty_m", TAPE_UNCERTAINTY_M))}
 
 
 def marker_kind(meta: dict, has_video: bool) -> str:

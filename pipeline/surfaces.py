@@ -12,10 +12,12 @@ per robot/surface on all of its drives:
   to the robot or whose fit failed says so (``ok: false`` and ``message``).
 
 The inputs of each drive are named in ``--drives-json``: ``{drive_id: {"robot": ..., "surface": ...,
-"trajectory": path, "commanded": path, "track": path, "marker": kind}}``
+"trajectory": path, "commanded": path, "track": path, "marker": kind, "marker_body_xy_m": [x, y] or null,
+"marker_body_xy_uncertainty_m": sd}}``
 (``track``: the video's ``track.json``, only for a drive tracked in a video; its calibration's scale
 uncertainty is the prior width of the slip model's per-drive calibration scale; ``marker``: the tracked
-point's kind, :func:`pipeline.drives.marker_kind`, drives with the same marker share its place on the body).
+point's kind, :func:`pipeline.drives.marker_kind`, drives with the same marker share its place on the body;
+``marker_body_xy_m``: drive.yaml's tape-measured place of it, a Gaussian prior of that width in the fits).
 """
 from __future__ import annotations
 
@@ -72,8 +74,12 @@ def load_drives(spec: Mapping[str, Mapping]) -> dict:
             d = drive_data(drive_id, trajectory, commanded)
         except PipelineError as exc:
             raise exc.with_context(drive=drive_id, file=files["trajectory"]) from None
+        xy = files.get("marker_body_xy_m")
         out[drive_id] = replace(d, scale_rel_uncertainty=calibration_scale_uncertainty(files.get("track"), drive_id),
-                                marker=str(files.get("marker") or ""))
+                                marker=str(files.get("marker") or ""),
+                                marker_body_xy_m=None if xy is None else (float(xy[0]), float(xy[1])),
+                                marker_body_xy_uncertainty_m=float(files.get("marker_body_xy_uncertainty_m")
+                                                                   or d.marker_body_xy_uncertainty_m))
     return out
 
 
@@ -120,6 +126,8 @@ def fit_models(drives: Sequence, robot: Mapping, settings, nominal: bool = False
                                    message=f"does not apply: {why}")
             continue
         out[name] = model.fit(drives, robot, settings)
+        for entry in out[name].extra.get("checks") or []:   # the fit's warnings (marker_place_disagrees)
+            log.warning("check %s %s: %s", entry["name"], name, entry["message"])
     return out
 
 

@@ -29,6 +29,8 @@ def drives_spec(ids):
                 "robot": DRIVES[d].robot,
                 "surface": DRIVES[d].surface,
                 "marker": DRIVES[d].marker,
+                "marker_body_xy_m": DRIVES[d].marker_body_xy_m,
+                "marker_body_xy_uncertainty_m": DRIVES[d].marker_body_xy_uncertainty_m,
                 **model_files(d),
             }
             for d in ids

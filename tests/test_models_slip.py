@@ -130,3 +130,53 @@ def test_compiled_kernel_agrees_with_the_numpy_rhs():
     y = sol.y[1] + np.sin(sol.y[2]) * TRUE["point_x_m"]
     # two independent implementations of the same model, RK4 at 1 ms against a tight RK45: < 0.1 mm
     assert np.max(np.hypot(x - d.tracked.x_m, y - d.tracked.y_m)) < 1e-4
+
+
+def test_a_tape_measured_marker_place_is_a_prior_on_its_place():
+    """drive.yaml marker.body_xy_m: where the drives cannot tell where a marker sits (a straight drive
+    of a tag), the fit takes the measured place; where they can (an arc), a measured place 5 cm off
+    with a tight uncertainty pulls the fit toward it and is named by a marker_place_disagrees warning."""
+    from dataclasses import replace
+
+    tag_kind = "aruco DICT_4X4_50 7"
+    tag = dict(TRUE, point_x_m=-0.02, point_y_m=0.01)
+    arc = slip_drive("arc", [0, 0.15, 0.15, 0.15, 0], [0, 0.4, 0.4, 0.4, 0])
+    straight = replace(slip_drive("straight", [0, 0.3, 0.3, 0.3, 0], [0, 0.3, 0.3, 0.3, 0], values=tag,
+                                  duration_s=3.0), marker=tag_kind)
+    # a straight drive cannot place its tag: without a measurement it sits at the arc's round mark
+    # (the deviation's prior), 2.2 cm from the truth; with the measured true place within 2 mm of it
+    # (measured: 0.1 mm)
+    plain = MODELS["slip"].fit([arc, straight], ROBOT, SETTINGS)
+    assert np.hypot(*(np.subtract(plain.extra["marker_points"][tag_kind], [-0.02, 0.01]))) > 0.015
+    told = MODELS["slip"].fit([arc, replace(straight, marker_body_xy_m=(-0.02, 0.01))], ROBOT, SETTINGS)
+    assert told.ok, told.message
+    assert told.extra["marker_points"][tag_kind] == pytest.approx([-0.02, 0.01], abs=2e-3)
+    assert told.extra["marker_measured"]["straight"]["sigmas"] < 1.0
+    assert told.extra["checks"] == []
+    # a tape 5 cm off with 1 mm uncertainty: the fit moves there (measured: all the way, 0.01 m; an arc
+    # of constant curvature hardly tells where a point sits on the body, the path of a point off the
+    # centre is an arc too, turned and scaled)
+    wrong = MODELS["slip"].fit([replace(arc, marker_body_xy_m=(0.01, 0.0), marker_body_xy_uncertainty_m=0.001),
+                                straight], ROBOT, SETTINGS)
+    x_plain, x_wrong = plain.extra["marker_points"][""][0], wrong.extra["marker_points"][""][0]
+    assert x_wrong - x_plain > 0.025           # at least half of the 5 cm
+    # a pivot turn does place it (measured: 0.039 m, its mirror about the centre, 5.8 sigmas from a tape
+    # 5 cm off with the default 5 mm): the tape is named by a warning
+    pivot = slip_drive("pivot", [0, -0.3, -0.3, 0], [0, 0.3, 0.3, 0], yaw0=1.0, duration_s=3.0)
+    far = MODELS["slip"].fit([replace(pivot, marker_body_xy_m=(0.01, 0.0))], ROBOT, SETTINGS)
+    assert far.extra["marker_measured"]["pivot"]["sigmas"] > 3
+    (check,) = far.extra["checks"]
+    assert check["name"] == "marker_place_disagrees" and check["severity"] == "warning"
+    assert "drive pivot" in check["message"] and "marker.body_xy_m" in check["message"]
+
+
+def test_a_held_out_drive_with_a_marker_the_fit_never_saw_is_predicted_at_its_measured_place():
+    from dataclasses import replace
+
+    from pipeline.models import FitOutcome
+
+    out = FitOutcome(model="slip", ok=True, values=dict(TRUE), extra={"marker_points": {"": [-0.04, 0.0]}})
+    d = replace(slip_drive("s", [0, 0.3, 0.3, 0], [0, 0.3, 0.3, 0], duration_s=2.0), marker="aruco DICT_4X4_50 7")
+    assert MODELS["slip"].for_drive(out, d).values["point_x_m"] == -0.04
+    told = MODELS["slip"].for_drive(out, replace(d, marker_body_xy_m=(-0.031, 0.002)))
+    assert (told.values["point_x_m"], told.values["point_y_m"]) == (-0.031, 0.002)

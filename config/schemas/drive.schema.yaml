@@ -79,6 +79,13 @@ properties:
       frame: {type: integer, minimum: 0, maximum: 10000000, description: frame index where the marker is identified}
       center_px: {$ref: "#/$defs/point2", description: "marker centre [u, v] in that frame"}
       radius_px: {type: number, exclusiveMinimum: 0, maximum: 5000, description: approximate marker radius}
+      body_xy_m:
+        type: array
+        items: {type: number, minimum: -10, maximum: 10}
+        minItems: 2
+        maxItems: 2
+        description: "the tracked point's place on the body [x, y], m, tape-measured from the robot's geometric centre (midway between the front and rear axles and between the left and right wheels; x forward, y left): a prior on the place the cross-drive fits find"
+      body_xy_uncertainty_m: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.005, description: "standard deviation of each coordinate of marker.body_xy_m, m (default a tape measure's 5 mm)"}
   motion:
     type: object
     additionalProperties: false

@@ -107,6 +107,9 @@ class DriveData:
     calibration, ``track.json``); ``None`` where the scale is exact (motion capture) or unknown.
     ``marker``: the kind of the tracked point (:func:`pipeline.drives.marker_kind`): drives with the
     same marker share its place on the body.
+    ``marker_body_xy_m``: the tracked point's tape-measured place on the body (drive.yaml
+    ``marker.body_xy_m``: x forward, y left of the geometric centre, m), ``None`` where not given;
+    ``marker_body_xy_uncertainty_m`` its standard deviation per axis (a prior in the fits).
     """
 
     drive_id: str
@@ -114,6 +117,8 @@ class DriveData:
     tracked: Tracked
     scale_rel_uncertainty: float | None = None
     marker: str = ""
+    marker_body_xy_m: tuple[float, float] | None = None
+    marker_body_xy_uncertainty_m: float = 0.005
 
 
 @dataclass(frozen=True)

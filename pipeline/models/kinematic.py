@@ -309,7 +309,13 @@ class Kinematic(Model):
             return FitOutcome(model=self.name, ok=False, message="no drives to fit on")
         lo_k, hi_k = kin.bounds(robot)
         theta_k = kin.start(robot)
-        point0 = np.zeros(2)
+        # tape-measured places (marker.body_xy_m): rows POINT_PRIOR_WEIGHT_M (point - measured) / sd;
+        # the start (and the place held where the drives do not turn) their weighted mean
+        meas = [d for d in drives if d.marker_body_xy_m is not None]
+        meas_xy = np.array([d.marker_body_xy_m for d in meas], float).reshape(-1, 2)
+        meas_w = np.array([POINT_PRIOR_WEIGHT_M / d.marker_body_xy_uncertainty_m for d in meas], float)
+        n_prior = 2 + 2 * len(meas)
+        point0 = np.average(meas_xy, axis=0, weights=meas_w ** 2) if meas else np.zeros(2)
         try:
             yaw0 = [_initial_yaw(kin, theta_k, point0, d, robot, settings) for d in drives]
         except PipelineError as exc:
@@ -334,6 +340,7 @@ class Kinematic(Model):
             for d, p in zip(drives, pp):
                 res += [p[:, 0] - d.tracked.x_m, p[:, 1] - d.tracked.y_m]
             res.append(point / POINT_PRIOR_M * POINT_PRIOR_WEIGHT_M)
+            res.append(((point - meas_xy) * meas_w[:, None]).ravel())
             return np.concatenate(res)
 
         def jac(theta):
@@ -361,8 +368,10 @@ class Kinematic(Model):
                 J[:, n_k + 1] = np.concatenate([-(s_ - s0), c - c0])
                 J[:, n_k + 2 + j] = np.concatenate([-(p[:, 1] - tr.y_m[0]), p[:, 0] - tr.x_m[0]])
                 rows.append(J)
-            prior = np.zeros((2, theta.size))
+            prior = np.zeros((n_prior, theta.size))
             prior[0, n_k] = prior[1, n_k + 1] = POINT_PRIOR_WEIGHT_M / POINT_PRIOR_M
+            for i, w in enumerate(meas_w):
+                prior[2 + 2 * i, n_k] = prior[3 + 2 * i, n_k + 1] = w
             J = np.vstack(rows + [prior])
             J[:, upper - lower < 1e-6] = 0.0     # parameters held fixed (no turn): no direction to move
             return J
@@ -387,7 +396,7 @@ class Kinematic(Model):
         # the residuals are positions along each path: neighbouring samples share the odometry's
         # drift, so N samples carry the information of far fewer independent ones. The
         # variance is scaled by N / N_eff (Bartlett, per drive and axis: pipeline.stats)
-        n_data = res.fun.size - 2
+        n_data = res.fun.size - n_prior
         n_eff, start = 0.0, 0
         for d in drives:
             for _axis in range(2):
@@ -405,7 +414,7 @@ class Kinematic(Model):
         vals = dict(zip(all_names, [float(v) for v in np.concatenate([values, point])]))
         ses = dict(zip(all_names, [float(v) for v in se[:n_k + 2]]))
         units = dict(kin.units, point_x_m="m", point_y_m="m")
-        data_res = res.fun[:-2]
+        data_res = res.fun[:-n_prior]
         rms = float(np.sqrt(np.sum(data_res ** 2) / max(n_samples, 1)))   # RMS point distance
         if fixed:
             for k in all_names[1:]:

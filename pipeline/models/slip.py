@@ -44,6 +44,7 @@ import pandas as pd
 from numba import njit
 from scipy.optimize import least_squares
 
+from pipeline.checks import checks_json
 from pipeline.errors import PipelineError
 from pipeline.models.base import (DriveData, FitOutcome, Model, Pose, Settings, WheelLog, path_frame,
                                   rotate_about)
@@ -88,6 +89,9 @@ START_NFEV = 5
 DEFAULT_MU = 0.7
 #: relative finite-difference step of the Jacobian
 FD_REL_STEP = 1e-5
+#: a tape-measured marker place further than this many of its uncertainties from the fitted place is
+#: a ``marker_place_disagrees`` warning
+MARKER_PLACE_SIGMAS = 3.0
 
 # packed parameter vector of the kernel
 _MU, _B, _C, _RE, _F, _V0, _INV_M, _INV_IZ, _E = range(9)
@@ -164,6 +168,31 @@ def _integrate_batch(t_out, Y0, h_max, P, t_u, U, out):
     process compiled the loop again, ~5 s a job)."""
     for b in range(P.shape[0]):
         integrate_inputs_limited(_rhs, _rate, t_out, Y0[b], h_max, P[b], t_u, U, out[b])
+
+
+def marker_place_checks(marker_measured: Mapping[str, Mapping], limit_sigmas: float = MARKER_PLACE_SIGMAS) -> list:
+    """A ``marker_place_disagrees`` warning for each drive whose tape-measured marker place is more
+    than ``limit_sigmas`` of its uncertainty from the place the fit found (``marker_measured`` as in
+    the fit's outcome: drive id -> measured, uncertainty_m, fitted, sigmas)."""
+    from pipeline.checks import Check
+
+    out = []
+    for drive_id, m in sorted(marker_measured.items()):
+        if not m["sigmas"] > limit_sigmas:
+            continue
+        (mx, my), (fx, fy) = m["measured"], m["fitted"]
+        dist_mm = 1000.0 * float(np.hypot(fx - mx, fy - my))
+        out.append(Check(
+            "marker_place_disagrees", "warning",
+            f"drive {drive_id}: marker.body_xy_m [{mx:.3f}, {my:.3f}] m, but the fit across the drives puts the "
+            f"marker at [{fx:.3f}, {fy:.3f}] m, {dist_mm:.0f} mm away ({m['sigmas']:.1f} times "
+            f"marker.body_xy_uncertainty_m {1000 * m['uncertainty_m']:.0f} mm)",
+            "re-measure marker.body_xy_m in drive.yaml from the robot's geometric centre (midway between the "
+            "axles and between the wheels; x forward, y left), and check that the drive names the marker it "
+            "tracks (marker.aruco id or round mark)",
+            figures={"drive_id": drive_id, "measured_m": list(m["measured"]), "fitted_m": list(m["fitted"]),
+                     "distance_mm": dist_mm, "sigmas": float(m["sigmas"])}))
+    return out
 
 
 class Geometry:
@@ -308,6 +337,12 @@ class Slip(Model):
         kind_col = {k: i for i, k in enumerate(other_kinds)}
         n_m = 2 * len(other_kinds)
         n_z = n_p + n_d + n_s + n_m
+        # tape-measured places (drive.yaml marker.body_xy_m): a Gaussian prior on the place of each
+        # such drive's marker, two rows PRIOR_NOISE_M (place - measured) / uncertainty per drive
+        measured = [j for j, d in enumerate(drives) if d.marker_body_xy_m is not None]
+        meas_xy = np.array([drives[j].marker_body_xy_m for j in measured], float).reshape(-1, 2)
+        meas_sd = np.array([drives[j].marker_body_xy_uncertainty_m for j in measured], float)
+        meas_dev = [kind_col.get(drives[j].marker) for j in measured]   # its deviation's index (None: the base)
 
         def paths0(theta, extra=None):
             """Heading-0 paths (x, y, yaw) of every drive for theta and its perturbations, or for the
@@ -350,6 +385,11 @@ class Slip(Model):
         def scale_of(j, sc):
             return 1.0 + (sc[scale_col[j]] if j in scale_col else 0.0)
 
+        def places(theta, dev):
+            """The fitted place (n_measured, 2) of each measured drive's marker."""
+            base = theta[n_p - 2:n_p]
+            return np.array([base + (dev[k] if k is not None else 0.0) for k in meas_dev]).reshape(-1, 2)
+
         def residuals(z):
             key = z.tobytes()
             if key not in cache:
@@ -367,6 +407,7 @@ class Slip(Model):
             res.append(PRIOR_NOISE_M * (theta[prior_idx] - prior_c) / prior_w)
             res.append(PRIOR_NOISE_M * sc / scale_sd)
             res.append(PRIOR_NOISE_M * dev.ravel() / MARKER_PRIOR_M)
+            res.append(PRIOR_NOISE_M * ((places(theta, dev) - meas_xy) / meas_sd[:, None]).ravel())
             r = np.concatenate(res)
             return np.where(np.isfinite(r), r, 10.0)   # a diverged run: a large, finite residual
 
@@ -406,11 +447,17 @@ class Slip(Model):
                 if j in scale_col:            # d/dscale: the offset from the start
                     J[:, n_p + n_d + scale_col[j]] = off
                 rows.append(J)
-            prior = np.zeros((prior_idx.size + n_s + n_m, n_z))
+            prior = np.zeros((prior_idx.size + n_s + n_m + 2 * len(measured), n_z))
             prior[np.arange(prior_idx.size), prior_idx] = PRIOR_NOISE_M / prior_w
             prior[prior_idx.size + np.arange(n_s), n_p + n_d + np.arange(n_s)] = PRIOR_NOISE_M / scale_sd
             prior[prior_idx.size + n_s + np.arange(n_m), n_p + n_d + n_s + np.arange(n_m)] = \
                 PRIOR_NOISE_M / MARKER_PRIOR_M
+            for i, (k, sd) in enumerate(zip(meas_dev, meas_sd)):
+                for a in range(2):
+                    row = prior_idx.size + n_s + n_m + 2 * i + a
+                    prior[row, n_p - 2 + a] = PRIOR_NOISE_M / sd
+                    if k is not None:
+                        prior[row, n_p + n_d + n_s + 2 * k + a] = PRIOR_NOISE_M / sd
             rows.append(prior)
             J = np.vstack(rows)
             return np.where(np.isfinite(J), J, 0.0)
@@ -422,9 +469,26 @@ class Slip(Model):
             return least_squares(residuals, z0, jac=jacobian, bounds=bounds, x_scale="jac", max_nfev=max_nfev)
 
         # deterministic multi-start: every start a few evaluations, then the best one to convergence
+        def measured_start(theta0):
+            """theta0 with the point at the mean measured place of the base marker, and the
+            deviations at the other kinds' mean measured places (where measured)."""
+            theta0 = theta0.copy()
+            by_kind = {}
+            for xy, k in zip(meas_xy, meas_dev):
+                by_kind.setdefault(k, []).append(xy)
+            if None in by_kind:
+                theta0[n_p - 2:n_p] = np.mean(by_kind[None], axis=0)
+            z0 = start_point(np.clip(theta0, lo, hi))
+            for k, xys in by_kind.items():
+                if k is not None:
+                    at = n_p + n_d + n_s + 2 * k
+                    z0[at:at + 2] = np.mean(xys, axis=0) - z0[n_p - 2:n_p]
+            return z0
+
         tried, nfev = [], 0
         for name, st in starts.items():
-            z0 = start_point(np.clip(np.array([st.get(k, 0.0) for k in PARAM_NAMES], float), lo, hi))
+            theta0 = np.clip(np.array([st.get(k, 0.0) for k in PARAM_NAMES], float), lo, hi)
+            z0 = start_point(theta0) if start is not None or not measured else measured_start(theta0)
             r = solve(z0, min(START_NFEV, settings.max_nfev) if len(starts) > 1 else settings.max_nfev)
             nfev += r.nfev
             tried.append((float(r.cost) if np.isfinite(r.cost) else np.inf, name, r))
@@ -455,6 +519,12 @@ class Slip(Model):
             per_drive[d.drive_id] = float(np.sqrt(np.mean(dx ** 2 + dy ** 2)))
             off += 2 * n
         at_bound = [k for k, v, a, b in zip(PARAM_NAMES, theta, lo, hi) if np.isclose(v, a) or np.isclose(v, b)]
+        fitted_xy = places(theta, dev)
+        marker_measured = {drives[j].drive_id: {"measured": [float(v) for v in meas_xy[i]],
+                                                "uncertainty_m": float(meas_sd[i]),
+                                                "fitted": [float(v) for v in fitted_xy[i]],
+                                                "sigmas": float(np.hypot(*(fitted_xy[i] - meas_xy[i])) / meas_sd[i])}
+                           for i, j in enumerate(measured)}
         return FitOutcome(
             model=self.name, ok=bool(res.status >= 0), values=values,
             stderr={k: float(v) for k, v in zip(PARAM_NAMES, se)}, units=dict(UNITS), drives=ids,
@@ -464,6 +534,8 @@ class Slip(Model):
                    "priors": {k: {"centre": c, "width": w} for k, (c, w) in priors.items()},
                    "calibration_scale": {drives[j].drive_id: {"value": float(sc[k]), "prior_sd": float(scale_sd[k])}
                                          for k, j in enumerate(scaled)},
+                   "marker_measured": marker_measured,
+                   "checks": checks_json(marker_place_checks(marker_measured)),
                    "marker_points": {k: [values["point_x_m"] + (dev[kind_col[k]][0] if k in kind_col else 0.0),
                                          values["point_y_m"] + (dev[kind_col[k]][1] if k in kind_col else 0.0)]
                                      for k in kinds},
@@ -475,8 +547,11 @@ class Slip(Model):
 
     def for_drive(self, outcome: FitOutcome, d: DriveData) -> FitOutcome:
         """The outcome with the place of drive ``d``'s marker as the tracked point where the fit saw
-        that marker (``marker_points``); the place of the fit's most common marker otherwise."""
+        that marker (``marker_points``); else the drive's tape-measured place
+        (``marker_body_xy_m``) where given, the place of the fit's most common marker otherwise."""
         point = (outcome.extra.get("marker_points") or {}).get(d.marker)
+        if point is None:
+            point = d.marker_body_xy_m
         if point is None:
             return outcome
         return replace(outcome, values={**outcome.values, "point_x_m": float(point[0]), "point_y_m": float(point[1])})

@@ -84,6 +84,10 @@ class Scenario:
     seed: int = 1
     surface: str = "default"            # drive.yaml `surface:`; its floor parameters are FLOORS[surface]
     mocap: MocapSpec | None = None      # also write motion.csv (motion capture, the reference)
+    # drive.yaml marker.body_xy_m: the marker's place on the body as a person reads it off a tape
+    # measure, the truth plus a Gaussian error of this sd per axis (their own random stream), rounded to
+    # the millimetre; None: not given
+    tape_error_m: float | None = 0.005
 
     def scaled_to(self, duration_s: float) -> "Scenario":
         """The same drive compressed/stretched in time to ``duration_s`` of simulation.

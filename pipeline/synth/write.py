@@ -8,6 +8,7 @@ from __future__ import annotations
 import logging
 import shutil
 import time
+import zlib
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -32,6 +33,18 @@ CRUISE_ACCEL_MPS2 = 0.08          # config slip.cruise_accel_mps2 default: below
 
 
 # ----------------------------------------------------------------------------- truth figures
+def tape_measured(body_xy_m, sd_m: float, rng: np.random.Generator) -> list[float]:
+    """A marker's place on the body ``[x, y]`` (m) as a person reads it off a tape measure: the true
+    place plus a Gaussian error of ``sd_m`` per axis, rounded to the millimetre. Never the exact true
+    place (a draw that rounds to it is drawn again: the example drives are to test the measured
+    place's prior, not to hand the fits the truth)."""
+    truth = [round(float(v), 3) + 0.0 for v in body_xy_m]
+    while True:
+        xy = [round(float(v) + float(e), 3) + 0.0 for v, e in zip(body_xy_m, rng.normal(0.0, sd_m, 2))]
+        if xy != truth:
+            return xy
+
+
 def geometric_centre_pose(sol: TruthSolution, t_s: np.ndarray) -> np.ndarray:
     """Pose (n, 3) ``x_m, y_m, yaw_rad`` of the robot's geometric centre."""
     pw = sol.point_world(t_s, (0.0, 0.0))
@@ -429,6 +442,10 @@ def _generate_into(folder: Path, sc: Scenario, still_png) -> dict:
         meta["calibration"] = {"aruco": {"dictionary": ft.dictionary, "size_m": ft.size_m,
                                          "tags": {int(i): [float(x), float(y)] for i, x, y, _ in ft.tags}}}
         meta["marker"]["height_m"] = sc.marker.height_m
+    if sc.tape_error_m is not None:   # the user's tape measure: their own stream too, per drive id
+        # (drives share seeds: lab_arc and tags_straight)
+        tape = np.random.default_rng([sc.seed, 0x7A9E, zlib.crc32(sc.drive_id.encode())])
+        meta["marker"]["body_xy_m"] = tape_measured(sc.marker.body_xy_m, sc.tape_error_m, tape)
     if sc.mocap is not None:          # the capture's rigid body is the robot's centre
         meta["motion"] = {"point_m": [float(v) for v in sc.marker.body_xy_m]}
     if sc.camera.give_intrinsics:

@@ -33,4 +33,5 @@ marker:
   frame: 0
   center_px: [95.4, 112.5]
   radius_px: 6.3
+  body_xy_m: [-0.05, -0.006]
 sync: {offset_s: null}

@@ -32,5 +32,6 @@ marker:
   frame: 0
   center_px: [97.2, 112.5]
   radius_px: 6.3
+  body_xy_m: [-0.04, -0.002]
 sync: {offset_s: null}
 encoder: {ticks_per_rev: 16384, counter_bits: 16}

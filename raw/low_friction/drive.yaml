@@ -29,5 +29,6 @@ marker:
   frame: 0
   center_px: [37.2, 236.3]
   radius_px: 7.5
+  body_xy_m: [-0.032, 0.001]
 sync: {offset_s: null}
 encoder: {ticks_per_rev: 16384, counter_bits: 16}

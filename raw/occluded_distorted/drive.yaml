@@ -38,4 +38,5 @@ marker:
   frame: 0
   center_px: [127.1, 288.1]
   radius_px: 5.9
+  body_xy_m: [-0.038, 0.005]
 sync: {offset_s: null}

@@ -30,4 +30,5 @@ marker:
   frame: 0
   center_px: [62.4, 241.0]
   radius_px: 7.7
+  body_xy_m: [-0.038, -0.001]
 sync: {offset_s: null}

@@ -31,4 +31,5 @@ marker:
   frame: 0
   center_px: [91.8, 310.2]
   radius_px: 9.1
+  body_xy_m: [-0.035, -0.004]
 sync: {offset_s: null}

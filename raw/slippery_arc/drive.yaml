@@ -33,4 +33,5 @@ marker:
   frame: 0
   center_px: [95.5, 112.7]
   radius_px: 6.3
+  body_xy_m: [-0.035, 0.002]
 sync: {offset_s: null}

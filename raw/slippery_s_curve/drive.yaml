@@ -32,4 +32,5 @@ marker:
   frame: 0
   center_px: [96.8, 112.3]
   radius_px: 6.3
+  body_xy_m: [-0.047, 0.005]
 sync: {offset_s: null}

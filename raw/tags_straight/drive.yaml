@@ -14,4 +14,5 @@ calibration:
 marker:
   aruco: {dictionary: DICT_4X4_50, id: 7, size_m: 0.14, yaw_offset_rad: -1.5707963267948966}
   height_m: 0.18
+  body_xy_m: [-0.037, -0.001]
 sync: {offset_s: null}
