@@ -58,7 +58,7 @@ def test_stiff_tyres_at_low_speed_shrink_the_step_not_the_tyre():
     out = type("O", (), {"values": stiff})
     p1 = Slip().simulate(out, d.wheels, Pose(0.3, 0.2, 0.0), d.tracked.t_s, ROBOT, fine)
     p2 = Slip().simulate(out, d.wheels, Pose(0.3, 0.2, 0.0), d.tracked.t_s, ROBOT,
-                         replace(fine, rk4_step_s=0.0001))
+                         replace(fine, slip_max_step_s=0.0001))
     assert np.all(np.isfinite(p1[["x_m", "y_m"]].to_numpy()))
     assert np.max(np.hypot(p1.x_m - p2.x_m, p1.y_m - p2.y_m)) < 1e-4
     assert pack(stiff, Geometry(ROBOT), fine).shape == (21,)

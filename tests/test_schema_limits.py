@@ -216,3 +216,19 @@ def test_a_stage_run_by_hand_refuses_nan_in_drive_yaml_in_one_line(tmp_path, tin
     line = proc.stderr.strip().splitlines()[-1]
     assert f"file {meta}: key 'marker.radius_px': expected a finite number" in line, line
     assert not (tmp_path / "track.csv").exists()
+
+
+def test_a_tape_measured_marker_place_reaches_the_drive_and_a_bad_one_is_refused(tmp_path):
+    """marker.body_xy_m (docs/formats.md): two numbers within 10 m, its uncertainty > 0 (default 5 mm)."""
+    meta = copy.deepcopy(MINIMAL_META)
+    meta["marker"]["body_xy_m"] = [-0.031, 0.002]
+    write_drive_folder(tmp_path / "raw", "d1", meta)
+    d = discover_drives(tmp_path / "raw")["d1"]
+    assert (d.marker_body_xy_m, d.marker_body_xy_uncertainty_m) == ((-0.031, 0.002), 0.005)
+    assert discover_drives(tmp_path / "raw").keys() == {"d1"}
+    for bad, key in (([0.1], "marker.body_xy_m"), ([0.1, 0.2, 0.3], "marker.body_xy_m"),
+                     ("0.1, 0.2", "marker.body_xy_m"), (0.0, "marker.body_xy_uncertainty_m")):
+        m = copy.deepcopy(meta)
+        m["marker"][key.split(".")[1]] = bad
+        problems = validate_drive_metadata(m, path=tmp_path / "drive.yaml", drive="d")
+        assert any(f"key '{key}'" in p for p in problems), (bad, problems)

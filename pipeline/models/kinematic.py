@@ -25,7 +25,8 @@ point_y_m)`` in the body frame.
 The fit (``scipy.optimize.least_squares``) minimises the distance between the modelled and the
 tracked point at every tracked sample of every drive, each drive from its first tracked sample with
 its own initial heading (a free parameter per drive); a weak prior keeps the point near the centre
-when no drive turns (:data:`POINT_PRIOR_M`). Standard errors ``sqrt(diag((J^T J)^+) s^2)``,
+when no drive turns (:data:`POINT_PRIOR_M`), and a drive's tape-measured place of it (drive.yaml
+``marker.body_xy_m``) is a prior of its uncertainty's width (the place held where no drive turns). Standard errors ``sqrt(diag((J^T J)^+) s^2)``,
 ``s^2 = sum(r^2) / (n_eff - p)``: the residuals of a path are correlated (the odometry's drift), so
 ``n_eff``, the effective number of independent residuals (``pipeline.stats``, per drive and axis),
 replaces the sample count; ``stderr_autocorrelation_factor`` says how much wider that made them
