@@ -1,7 +1,7 @@
 """Benchmarks of the models fitted across drives (``make bench``): the slip model and the joint fit.
 
 * ``slip_rk4_realtime_factor``: simulated seconds per wall second of the slip model on the shared
-  compiled RK4 (step ``model.rk4_step_s``), a 10 s arc driven by sampled wheel speeds (50 Hz);
+  compiled RK4 (largest step ``prediction.slip_max_step_s``), a 10 s arc driven by sampled wheel speeds (50 Hz);
   ``slip_scipy_rk45_realtime_factor``: the same model and run as a pure numpy RHS
   (:func:`pipeline.models.slip.rhs_numpy`) in ``scipy.integrate.solve_ivp(method="RK45")`` (rtol 1e-6,
   atol 1e-9, ``max_step`` the log interval so that it sees every wheel-speed sample), and the largest
@@ -115,7 +115,7 @@ def run() -> list[dict]:
     diff = float(np.max(np.hypot(px - path["x_m"].to_numpy(), py - path["y_m"].to_numpy())))
     records = [
         {"name": "slip_rk4_realtime_factor", "value": RUN_TIME_S / wall_rk4, "unit": "x real time",
-         "note": f"slip model on the shared compiled RK4, step {settings.rk4_step_s} s, {RUN_TIME_S} s arc"},
+         "note": f"slip model on the shared compiled RK4, largest step {settings.slip_max_step_s} s, {RUN_TIME_S} s arc"},
         {"name": "slip_scipy_rk45_realtime_factor", "value": RUN_TIME_S / wall_scipy, "unit": "x real time",
          "note": f"solve_ivp RK45 (rtol 1e-6, atol 1e-9, max_step 0.02 s) on the numpy RHS, {r.nfev} RHS evaluations"},
         {"name": "slip_rk4_vs_rk45_max_position_diff_m", "value": diff, "unit": "m"},

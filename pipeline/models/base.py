@@ -49,12 +49,15 @@ class Settings:
         Evaluations of a joint fit (at most).
     slip_speed_floor_mps : float
         Reference-speed floor of the slip model's slips (regularises rest).
+    slip_max_step_s : float
+        Largest RK4 step of the slip model, s (it shrinks further where the tyres are stiff).
     """
 
     rk4_step_s: float = 0.001
     heading_distance_m: float = 0.10
     max_nfev: int = 200
     slip_speed_floor_mps: float = 0.01
+    slip_max_step_s: float = 0.005
 
     @classmethod
     def from_params(cls, prediction: Mapping, model: Mapping) -> "Settings":

@@ -24,7 +24,9 @@ Fitted per robot/surface on all its drives jointly (``scipy.optimize.least_squar
 common marker's place, every other marker's deviation from it), with each drive's initial heading
 (a rotation of its simulated path about the start point: the model is invariant under it, so those
 derivatives are exact and cost no simulation) and each video drive's calibration scale error (a
-Gaussian prior of the width its calibration reports). Gaussian priors (:data:`PRIORS`) keep the
+Gaussian prior of the width its calibration reports). A drive's tape-measured marker place (drive.yaml
+``marker.body_xy_m``) is a Gaussian prior on its marker's place (``marker_measured``; a
+``marker_place_disagrees`` warning beyond :data:`MARKER_PLACE_SIGMAS`). Gaussian priors (:data:`PRIORS`) keep the
 point near the centre and the tyre shape ``C, E`` near Pacejka's typical values. Residual: the
 distance between the modelled and the tracked point at every tracked sample. The cost has several
 local minima (the lab floor's drives hardly saturate the tyres, so ``mu`` is weakly identified): a
@@ -319,7 +321,7 @@ class Slip(Model):
         n_p, n_d = len(PARAM_NAMES), len(drives)
         lo, hi = self.bounds(robot)
         starts = {"given": start} if start is not None else self.starts(robot)
-        h = settings.rk4_step_s
+        h = settings.slip_max_step_s
         # priors: rows PRIOR_NOISE_M (theta_k - centre) / width
         priors = self.priors(robot)
         prior_idx = np.array([PARAM_NAMES.index(k) for k in priors], int)
@@ -565,7 +567,7 @@ class Slip(Model):
         point = np.array([[vals["point_x_m"], vals["point_y_m"]]])
         t_s = np.asarray(t_s, float)
         p = simulate_batch(P, point, wheels, t_s, (pose0.x_m, pose0.y_m), pose0.yaw_rad, v0_mps,
-                           settings.rk4_step_s, geom)[0]
+                           settings.slip_max_step_s, geom)[0]
         return path_frame(t_s, p[:, 0], p[:, 1], p[:, 2])
 
 

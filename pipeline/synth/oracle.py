@@ -75,7 +75,7 @@ def oracle(drive_id: str, robot: dict, settings, results_dir: Path | None = None
     y0 = sol.state(sc.video_start_s)
     P = pack(values, geom, settings)[None]
     p = simulate_batch(P, np.array([point]), wheels, t_f, (truth["x_m"][0], truth["y_m"][0]), float(y0[2]),
-                       float(y0[3]), settings.rk4_step_s, geom)[0]
+                       float(y0[3]), settings.slip_max_step_s, geom)[0]
     out = {"truth": _errors_pct(p[:, 0], p[:, 1], truth["x_m"], truth["y_m"])}
     if results_dir is not None:
         import pandas as pd
