@@ -186,6 +186,10 @@ def test_written_drive_is_valid_and_complete(tiny_drives):
     assert truth["offset_s"] > 100.0
     assert truth["offset_s"] - log["t_s"].iloc[0] > 0.01      # the video starts after the log
     assert 0.5 < truth["displacement_difference_pct"] < 15
+    # a person's tape measure of the marker's place: to the mm, within 4 sd (5 mm) of the truth, not it
+    tape = np.asarray(meta["marker"]["body_xy_m"])
+    assert np.allclose(tape, np.round(tape, 3), atol=1e-12)
+    assert np.all(np.abs(tape - truth["marker_body_xy_m"]) <= 0.02) and not np.allclose(tape, truth["marker_body_xy_m"])
 
 
 def test_cli_creates_a_missing_out_folder(tmp_path):
@@ -290,3 +294,24 @@ def test_one_seed_gives_the_same_bytes(tmp_path):
     del heap
     assert set(first) == set(second) and "video.mp4" in first
     assert [name for name in first if first[name] != second[name]] == []
+
+
+def test_the_example_drives_carry_the_generators_tape_measures():
+    """raw/<id>/drive.yaml marker.body_xy_m is what the generator writes for the scenario (its own
+    random stream: the rest of a drive does not change with it), never the exact truth, and a tape's
+    errors spread as its 5 mm sd says (11 drives: RMS within 2x of it)."""
+    import yaml
+
+    from pipeline.synth.scenarios import SCENARIOS
+    from pipeline.synth.write import scenario_tape_measure
+    from tests.conftest import REPO
+
+    errors = []
+    for name, make in SCENARIOS.items():
+        sc = make()
+        meta = yaml.safe_load((REPO / "raw" / name / "drive.yaml").read_text())
+        want = scenario_tape_measure(sc)
+        assert meta["marker"]["body_xy_m"] == want, name
+        assert want != [round(v, 3) for v in sc.marker.body_xy_m], name
+        errors += list(np.subtract(want, sc.marker.body_xy_m))
+    assert 0.0025 < float(np.sqrt(np.mean(np.square(errors)))) < 0.01

@@ -45,6 +45,14 @@ def tape_measured(body_xy_m, sd_m: float, rng: np.random.Generator) -> list[floa
             return xy
 
 
+def scenario_tape_measure(sc: Scenario) -> list[float]:
+    """The scenario's drive.yaml ``marker.body_xy_m`` (:func:`tape_measured`, ``sc.tape_error_m``): the
+    user's own random stream, per drive id (drives share seeds: lab_arc and tags_straight), so the
+    rest of a drive does not change with it."""
+    rng = np.random.default_rng([sc.seed, 0x7A9E, zlib.crc32(sc.drive_id.encode())])
+    return tape_measured(sc.marker.body_xy_m, sc.tape_error_m, rng)
+
+
 def geometric_centre_pose(sol: TruthSolution, t_s: np.ndarray) -> np.ndarray:
     """Pose (n, 3) ``x_m, y_m, yaw_rad`` of the robot's geometric centre."""
     pw = sol.point_world(t_s, (0.0, 0.0))
@@ -442,10 +450,8 @@ def _generate_into(folder: Path, sc: Scenario, still_png) -> dict:
         meta["calibration"] = {"aruco": {"dictionary": ft.dictionary, "size_m": ft.size_m,
                                          "tags": {int(i): [float(x), float(y)] for i, x, y, _ in ft.tags}}}
         meta["marker"]["height_m"] = sc.marker.height_m
-    if sc.tape_error_m is not None:   # the user's tape measure: their own stream too, per drive id
-        # (drives share seeds: lab_arc and tags_straight)
-        tape = np.random.default_rng([sc.seed, 0x7A9E, zlib.crc32(sc.drive_id.encode())])
-        meta["marker"]["body_xy_m"] = tape_measured(sc.marker.body_xy_m, sc.tape_error_m, tape)
+    if sc.tape_error_m is not None:   # the user's tape measure
+        meta["marker"]["body_xy_m"] = scenario_tape_measure(sc)
     if sc.mocap is not None:          # the capture's rigid body is the robot's centre
         meta["motion"] = {"point_m": [float(v) for v in sc.marker.body_xy_m]}
     if sc.camera.give_intrinsics:
