@@ -33,7 +33,7 @@ test-slurm: $(STAMP)
 	SLIPSTUDY_SLURM_TEST=1 $(PY) -m pytest -s -q tests/test_slurm.py
 
 # Write every measured table/figure of README.md and docs/*.md (between their `generated` markers)
-# from the example study's results (tests/test_docs.py fails when the committed text differs).
+# from the example study's results (tests/test_example_study.py fails when the committed text differs).
 docs: $(STAMP)
 	$(VENV)/bin/snakemake
 	$(PY) -m pipeline.docs --results-dir results --raw-dir raw

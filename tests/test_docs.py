@@ -1,20 +1,18 @@
 """``make docs`` (pipeline.docs): generated blocks in README.md and docs/*.md.
 
-The unit tests rewrite blocks from made-up results; the slow test runs the example study once
-(only the stages the documentation reads: no figures, pages or recordings) and fails when the
-committed documentation differs from what the example drives give.
+The unit tests rewrite blocks from made-up results; the CI check that the committed documentation
+is what the example drives give runs in tests/test_example_study.py (on the study it shares).
 """
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
 from pipeline.docs import GENERATORS, REAL_GENERATORS, main, render, Sources
-from tests.conftest import REPO, SNAKEMAKE, snakemake_env
+from tests.conftest import REPO
 
 CONFIG = {"tracking": {"centre": "mark", "lk_model": "affine"}, "trajectory": {"savgol_window_s": 0.25},
           "fit": {"knots_per_phase": 2, "sides": "auto"}, "model": {"rk4_step_s": 0.001}}
@@ -100,45 +98,6 @@ def test_real_block_is_left_alone_without_the_real_results(tmp_path):
     text = "<!-- generated: real_drives -->\n| kept |\n<!-- end generated -->\n"
     src = Sources(tmp_path, tmp_path, {})
     assert render(text, src) == text
-
-
-DOC_INPUTS = ("track.json", "sync.json", "trajectory.json", "slip.json", "fit.json", "comparison.json",
-              "prediction.json")
-#: study-level files the documentation reads (the README's predictions block: surfaces' fitted parameters)
-STUDY_DOC_INPUTS = ("surfaces.json",)
-
-
-@pytest.mark.slow
-@pytest.mark.timeout(1800)   # the example study: 140 s alone, and it went past 600 s at load 10
-def test_committed_docs_match_the_example_drives(tmp_path_factory):
-    """The CI check: what `make docs` would write from the example drives is what is committed."""
-    from pipeline.config import read_yaml, validate_config
-    from pipeline.docs import RECORDING_SIZE_DRIVE
-    from pipeline.drives import discover_drives
-
-    cfg = validate_config(read_yaml(REPO / "config" / "config.yaml"))
-    drives = discover_drives(REPO / "raw", robots=cfg["robots"])
-    if not drives:
-        pytest.skip("no example drives in raw/")
-    results = tmp_path_factory.mktemp("docs") / "results"
-    targets = []
-    for d, drive in drives.items():
-        names = list(DOC_INPUTS)
-        if drive.truth_dir is not None:
-            names.append("validation.json")
-        if drive.tracker_file is not None:
-            names.append("tracker_comparison.json")
-        targets += [str(results / d / n) for n in names]
-    targets += [str(results / "study" / n) for n in STUDY_DOC_INPUTS]
-    targets.append(str(results / RECORDING_SIZE_DRIVE / "recording.rrd"))   # docs/reports.md's size
-    proc = subprocess.run([SNAKEMAKE, *targets, "--cores", "2", "--config", f"results_dir={results}"],
-                          cwd=REPO, capture_output=True, text=True, env=snakemake_env(), timeout=1800)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    check = subprocess.run([sys.executable, "-m", "pipeline.docs", "--check", "--results-dir",
-                            str(results), "--raw-dir", str(REPO / "raw")], cwd=REPO,
-                           capture_output=True, text=True)
-    assert check.returncode == 0, ("README.md/docs differ from the example drives' results; run "
-                                   "`make docs`:\n" + check.stdout[-4000:] + check.stderr)
 
 
 def test_bench_blocks_equal_the_committed_bench_record():
