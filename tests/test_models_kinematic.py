@@ -178,3 +178,22 @@ def test_kinematic_stderr_counts_the_residuals_autocorrelation():
     assert out_white.extra["stderr_autocorrelation_factor"] < 1.5
     assert out_drift.extra["stderr_autocorrelation_factor"] > 3.0
     assert out_drift.extra["n_effective_residuals"] < 0.2 * 2 * out_drift.n_samples   # x and y
+
+
+def test_a_tape_measured_place_is_the_kinematic_point_where_no_drive_turns_and_a_prior_where_they_do():
+    from dataclasses import replace
+
+    straight = replace(synthetic_drive("straight", [0, 0.3, 0.3, 0.3, 0], [0, 0.3, 0.3, 0.3, 0]),
+                       marker_body_xy_m=(-0.035, 0.012))
+    out = MODELS["kinematic"].fit([straight], ROBOT, SETTINGS)
+    assert out.ok, out.message
+    # no turn: the place cannot be fitted; held at the tape's, not at the centre
+    assert (out.values["point_x_m"], out.values["point_y_m"]) == pytest.approx((-0.035, 0.012), abs=1e-9)
+    # a pivot places the point (truth -0.04, 0.01 to 1 mm, test above); a tape 5 cm off with 0.1 mm
+    # pulls it toward the tape, by at least 1 mm (the prior row weighs 1000 tracked samples 2 mm off)
+    pivot = synthetic_drive("pivot", [0, 0.2, 0.2, -0.2, 0.2, 0], [0, 0.2, 0.2, 0.2, 0.2, 0], yaw0=2.0)
+    free = MODELS["kinematic"].fit([pivot], ROBOT, SETTINGS)
+    told = MODELS["kinematic"].fit([replace(pivot, marker_body_xy_m=(0.01, 0.01), marker_body_xy_uncertainty_m=1e-4)],
+                                   ROBOT, SETTINGS)
+    assert told.ok, told.message
+    assert told.values["point_x_m"] - free.values["point_x_m"] > 1e-3
