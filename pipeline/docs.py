@@ -69,6 +69,13 @@ def _table(header: Sequence[str], rows: Iterable[Sequence[str]]) -> str:
                       *("| " + " | ".join(row) + " |" for row in rows)])
 
 
+def _settings_default(name: str):
+    """The default of a field of the models' settings (:class:`pipeline.models.Settings`)."""
+    from pipeline.models.base import Settings
+
+    return getattr(Settings, name)
+
+
 def settings_line(cfg: Mapping) -> str:
     """The settings the study's figures depend on most, as one sentence."""
     t, f, m, tr = cfg["tracking"], cfg["fit"], cfg["model"], cfg["trajectory"]
@@ -312,7 +319,8 @@ def predictions(src: Sources) -> str:
              "(it differs between the drives' markers).", "",
              settings_line(src.config) + " Prediction: `prediction.max_nfev: "
              f"{src.config['prediction']['max_nfev']}`, `prediction.slip_speed_floor_mps: "
-             f"{src.config['prediction']['slip_speed_floor_mps']}`."]
+             f"{src.config['prediction']['slip_speed_floor_mps']}`, `prediction.slip_max_step_s: "
+             f"{src.config['prediction'].get('slip_max_step_s', _settings_default('slip_max_step_s'))}`."]
     return "\n".join(rows + [""] + srows + notes) + "\n"
 
 
