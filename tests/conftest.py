@@ -3,7 +3,9 @@ from __future__ import annotations
 
 import hashlib
 import os
+import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -59,6 +61,31 @@ def snakemake_env() -> dict:
     return env
 
 
+def snakemake_cmd(raw: Path, results: Path, *extra: str, overrides: Path, cores: str = "2") -> list[str]:
+    """The workflow's command line on ``raw``/``results``; the folders go in through the config file
+    ``overrides`` (written here), so that no command line parsing (``--config`` values are read as
+    YAML) changes a hostile name before the workflow sees it."""
+    overrides.write_text(yaml.safe_dump({"raw_dir": str(raw), "results_dir": str(results)}))
+    return [SNAKEMAKE, *extra, "--cores", cores, "--configfile", "config/config.yaml", str(overrides)]
+
+
+def run_snakemake(raw: Path, results: Path, *extra: str, timeout: float = 900, **popen):
+    """Run the workflow to its end (:func:`snakemake_cmd`, the config file a temporary one)."""
+    fd, name = tempfile.mkstemp(prefix="overrides-", suffix=".yaml")
+    os.close(fd)
+    overrides = Path(name)
+    try:
+        return subprocess.run(snakemake_cmd(raw, results, *extra, overrides=overrides), cwd=REPO,
+                              capture_output=True, text=True, env=snakemake_env(), timeout=timeout, **popen)
+    finally:
+        overrides.unlink()
+
+
+def hostile_name(pwned: Path) -> str:
+    """A folder name that runs ``touch pwned`` if any shell sees it unquoted."""
+    return f"h $(touch {pwned}) `touch {pwned}` 'q\" x"
+
+
 TINY_DRIVE = "tiny_straight"
 
 
@@ -75,9 +102,39 @@ def tiny_drive_source(tmp_path_factory) -> Path:
     return raw / TINY_DRIVE
 
 
+#: the dearest modules, dearest first (CPU s of the module, tests/conftest.py's SLIPSTUDY_TEST_CPU
+#: record of a full run): the example study alone is about a third of the suite's CPU, so it starts
+#: first and the other worker takes everything else meanwhile
+DEAREST_FIRST = ("test_example_study.py", "test_e2e.py")
+
+
 def pytest_collection_modifyitems(config, items):
-    """Modules with a ``slow`` test (end-to-end snakemake runs) first, each module's tests kept
-    together and in order: with ``make test``'s two workers (``--dist loadfile``) the long files
-    start at once instead of last, where one of them would leave the other worker idle."""
+    """The dearest modules first (``DEAREST_FIRST``), then the other modules with a ``slow`` test
+    (end-to-end snakemake runs), each module's tests kept together and in order: with ``make
+    test``'s two workers (``--dist loadfile``) the long files start at once instead of last, where
+    one of them would leave the other worker idle."""
     slow = {item.path for item in items if item.get_closest_marker("slow")}
-    items.sort(key=lambda item: item.path not in slow)
+    rank = {name: i for i, name in enumerate(DEAREST_FIRST)}
+    items.sort(key=lambda item: (rank.get(item.path.name, len(rank)), item.path not in slow))
+
+
+# Opt-in cost record: SLIPSTUDY_TEST_CPU=FILE appends "nodeid<TAB>cpu_s<TAB>wall_s" per test (this
+# process's and its finished subprocesses' user+system CPU, fixtures' setup included) to FILE.<worker>.
+_CPU_RECORD = os.environ.get("SLIPSTUDY_TEST_CPU")
+
+
+if _CPU_RECORD:
+    import resource
+    import time
+
+    def _cpu_s() -> float:
+        return sum(r.ru_utime + r.ru_stime for r in (resource.getrusage(resource.RUSAGE_SELF),
+                                                     resource.getrusage(resource.RUSAGE_CHILDREN)))
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_protocol(item, nextitem):
+        cpu0, wall0 = _cpu_s(), time.perf_counter()
+        yield
+        worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+        with open(f"{_CPU_RECORD}.{worker}", "a", encoding="utf-8") as f:
+            f.write(f"{item.nodeid}\t{_cpu_s() - cpu0:.2f}\t{time.perf_counter() - wall0:.2f}\n")

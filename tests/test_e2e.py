@@ -2,7 +2,9 @@
 
 One module-scoped drive and one uninterrupted run are shared by the tests: the SPEC outputs and their
 columns, accuracy against the drive's truth, raw/ untouched, and a run killed with SIGKILL mid-way
-then rerun, whose results must equal the uninterrupted run's.
+then rerun, whose results must equal the uninterrupted run's. The drive has truth/ and a Tracker file
+(every optional argument is used), and every run reads from and writes into folders whose names hold
+``$(touch FILE)``, spaces and both kinds of quote: FILE must never be created.
 """
 from __future__ import annotations
 
@@ -18,9 +20,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from tests.conftest import REPO, SNAKEMAKE, TINY_DRIVE, snakemake_env, tree_checksums
+from tests.conftest import (REPO, SNAKEMAKE, TINY_DRIVE, hostile_name, run_snakemake, snakemake_cmd,
+                            snakemake_env, tree_checksums)
 
-pytestmark = pytest.mark.slow
+# the full run happens in the first test: 113 CPU s, 583 s wall at load 15-22 (2 cores), past the
+# 600 s default once; the sigkill test 149 CPU s, 411 s wall at that load
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(1800)]
 
 DRIVE = TINY_DRIVE
 SPEC_COLUMNS = {
@@ -43,22 +48,31 @@ SPEC_KEYS = {
 
 
 def snakemake(raw: Path, results: Path, *extra: str, **popen):
-    cmd = [SNAKEMAKE, *extra, "--cores", "2", "--config", f"raw_dir={raw}", f"results_dir={results}"]
-    return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, env=snakemake_env(),
-                          timeout=900, **popen)
+    return run_snakemake(raw, results, *extra, **popen)
 
 
 @pytest.fixture(scope="module")
-def tiny_raw(tmp_path_factory, tiny_drive_source) -> Path:
-    raw = tmp_path_factory.mktemp("e2e") / "raw"
-    shutil.copytree(tiny_drive_source, raw / DRIVE)
+def pwned(tmp_path_factory) -> Path:
+    """The file a shell that saw one of the hostile folder names unquoted would create."""
+    return tmp_path_factory.mktemp("e2e") / "PWNED"
+
+
+@pytest.fixture(scope="module")
+def tiny_raw(pwned, tiny_drive_source) -> Path:
+    """The tiny drive with a Tracker file, in ``<hostile name>/raw dir``."""
+    from pipeline.synth.tracker_marks import simulated_hand_marks, tracker_export_text
+
+    raw = pwned.parent / hostile_name(pwned) / "raw dir"
+    shutil.copytree(tiny_drive_source, raw / DRIVE)          # its files read-only, as in the source
+    marks = simulated_hand_marks(pd.read_csv(raw / DRIVE / "truth" / "marker.csv"))
+    (raw / DRIVE / "tracker.txt").write_text(tracker_export_text(marks), encoding="utf-8")
     return raw
 
 
 @pytest.fixture(scope="module")
 def full_run(tiny_raw) -> Path:
     before = tree_checksums(tiny_raw)
-    results = tiny_raw.parent / "results"
+    results = tiny_raw.parent / "results 'dir\""
     proc = snakemake(tiny_raw, results)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert tree_checksums(tiny_raw) == before, "the run wrote into raw_dir"
@@ -74,7 +88,7 @@ def test_every_spec_output_exists_with_its_columns(full_run):
     for name, keys in SPEC_KEYS.items():
         data = json.loads((out / name).read_text())
         assert set(keys) <= set(data), name
-    for name in ("fit.json", "report.html", "recording.rrd", "track_tracker.txt"):
+    for name in ("fit.json", "report.html", "recording.rrd", "track_tracker.txt", "tracker_comparison.json"):
         assert (out / name).stat().st_size > 0
     assert len(list((out / "plots").glob("*.png"))) == 11
     for rule in ("track", "commanded", "sync", "trajectory", "slip", "fit", "simulate", "compare",
@@ -190,8 +204,8 @@ def start_and_kill_in_a_stage(tiny_raw: Path, results: Path, stages: dict) -> di
     """Start a run and SIGKILL its process group as soon as one of ``stages`` (name -> (log, partial))
     has (re)written its log and, where given, has its temporary output; return what was seen."""
     t0 = time.time_ns()
-    cmd = [SNAKEMAKE, "--cores", "1", "--nolock", "--config", f"raw_dir={tiny_raw}",
-           f"results_dir={results}"]
+    cmd = snakemake_cmd(tiny_raw, results, "--nolock", cores="1",
+                        overrides=results.parent / "kill-overrides.yaml")
     proc = subprocess.Popen(cmd, cwd=REPO, env=snakemake_env(), stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.monotonic() + 300
@@ -220,7 +234,7 @@ def test_sigkill_in_every_stage_then_rerun_leaves_no_hidden_file_and_identical_r
     """Runs killed in each stage in turn (each next run sweeps the previous one's leftovers and
     redoes the interrupted job), then `snakemake --unlock` and a last run: no hidden file anywhere,
     every output byte-identical to the uninterrupted run's (recording.rrd: identical content)."""
-    results = tiny_raw.parent / "results_killed"
+    results = tiny_raw.parent / "results_killed 'x\""
     remaining = {stage: (log, partial) for stage, log, partial in KILL_POINTS}
     seen = {}
     while remaining:
@@ -277,3 +291,11 @@ def test_fit_records_its_knot_reduction_and_the_report_shows_it(full_run):
     assert names == (["torque_knots_reduced"] if red["dropped"] else [])
     report = (full_run / DRIVE / "report.html").read_text(encoding="utf-8")
     assert ("torque_knots_reduced" in report) == bool(red["dropped"])
+
+
+def test_hostile_folder_names_never_reach_a_shell(pwned, full_run):
+    """Last in the module: after every run above (the full one, the killed ones and their reruns),
+    no shell has seen a folder name unquoted."""
+    assert (full_run / DRIVE / "tracker_comparison.json").stat().st_size > 0   # the Tracker file's job ran
+    assert not pwned.exists(), "a folder name was executed by a shell"
+    assert not list(pwned.parent.rglob("PWNED")), "a folder name was executed by a shell"

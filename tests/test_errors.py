@@ -42,7 +42,10 @@ def faulty_run(tmp_path_factory, tiny_drive_source):
     for case in [*DATA_CASES, *GOOD_CASES]:
         build(tiny_drive_source, raw, case)
     before = tree_checksums(raw)
-    targets = [str(results / case / "trajectory.csv") for case in DATA_CASES]
+    # a wheel-log fault's target is the commanded stage's own output: asking for trajectory.csv would
+    # also track its video, a copy of the good drive's (the good drives track it for every stage)
+    targets = [str(results / case / ("commanded.csv" if DATA_CASES[case][1] == "commanded" else "trajectory.csv"))
+               for case in DATA_CASES]
     targets += [str(results / case / "slip.json") for case in ("good", *GOOD_CASES)]
     proc = subprocess.run(
         [SNAKEMAKE, "--cores", "2", "--config", f"raw_dir={raw}", f"results_dir={results}", "--", *targets],

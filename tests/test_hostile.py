@@ -1,70 +1,18 @@
 """Hostile input: folder names that try to reach the shell, results_dir overlapping raw_dir.
 
-The path test runs the real workflow on a tiny drive (with truth/ and a Tracker file, so every
-optional argument is used) from a raw_dir and into a results_dir whose names hold ``$(touch FILE)``,
-spaces and both kinds of quote; FILE must never be created.
+The full run from and into folders whose names hold ``$(touch FILE)``, spaces and both kinds of
+quote (FILE must never be created) is tests/test_e2e.py's: every run there uses such names.
 """
 from __future__ import annotations
 
-import os
 import shutil
-import subprocess
-import tempfile
 from pathlib import Path
 
 import pytest
-import yaml
 
 from pipeline.config import check_directories
 from pipeline.errors import PipelineError
-from tests.conftest import REPO, SNAKEMAKE, TINY_DRIVE, snakemake_env, tree_checksums, write_drive_folder
-
-
-def run_snakemake(raw: Path, results: Path, *extra: str, timeout: float = 900):
-    """Run the workflow; the folders go in through a config file, so that no command line parsing
-    (``--config`` values are read as YAML) changes the hostile names before the workflow sees them."""
-    fd, name = tempfile.mkstemp(prefix="overrides-", suffix=".yaml")
-    os.close(fd)
-    overrides = Path(name)
-    overrides.write_text(yaml.safe_dump({"raw_dir": str(raw), "results_dir": str(results)}))
-    cmd = [SNAKEMAKE, *extra, "--cores", "2", "--configfile", "config/config.yaml", str(overrides)]
-    try:
-        return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, env=snakemake_env(),
-                              timeout=timeout)
-    finally:
-        overrides.unlink()
-
-
-def hostile_name(pwned: Path) -> str:
-    """A folder name that runs ``touch pwned`` if any shell sees it unquoted."""
-    return f"h $(touch {pwned}) `touch {pwned}` 'q\" x"
-
-
-@pytest.mark.slow
-def test_hostile_folder_names_never_reach_a_shell(tmp_path, tiny_drive_source):
-    from pipeline.synth.tracker_marks import simulated_hand_marks, tracker_export_text
-    import pandas as pd
-
-    pwned = tmp_path / "PWNED"
-    base = tmp_path / hostile_name(pwned)
-    raw, results = base / "raw dir", base / "results 'dir\""
-    drive = raw / TINY_DRIVE
-    shutil.copytree(tiny_drive_source, drive)
-    for path in [drive, *drive.rglob("*")]:
-        path.chmod(0o755 if path.is_dir() else 0o644)
-    marks = simulated_hand_marks(pd.read_csv(drive / "truth" / "marker.csv"))
-    (drive / "tracker.txt").write_text(tracker_export_text(marks), encoding="utf-8")
-    before = tree_checksums(raw)
-
-    proc = run_snakemake(raw, results)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    assert not pwned.exists(), "a folder name was executed by a shell"
-    assert not list(tmp_path.rglob("PWNED")), "a folder name was executed by a shell"
-    out = results / TINY_DRIVE
-    for name in ("report.html", "validation.json", "tracker_comparison.json", "recording.rrd"):
-        assert (out / name).stat().st_size > 0, name
-    assert (results / "study" / "report.html").is_file()
-    assert tree_checksums(raw) == before, "the run wrote into raw_dir"
+from tests.conftest import run_snakemake, tree_checksums, write_drive_folder
 
 
 @pytest.mark.parametrize("layout", ["same", "results_inside_raw", "raw_inside_results",
