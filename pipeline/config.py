@@ -44,7 +44,8 @@ def describe_violation(error: jsonschema.ValidationError) -> tuple[str, str]:
     schema = error.schema if isinstance(error.schema, dict) else {}
     if error.validator == "additionalProperties":
         allowed = sorted(schema.get("properties", {}))
-        unknown = sorted(set(error.instance) - set(allowed))
+        # YAML keys need not be strings (`? ` alone is a null key, `1:` an int): named as written by str
+        unknown = sorted(str(k) for k in set(error.instance) - set(allowed))
         hint = f"allowed keys: {', '.join(allowed)}" if allowed else "no keys are allowed here"
         return _join(key, ",".join(unknown)), f"unknown key ({hint})"
     if error.validator == "required":

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from pipeline.config import validate_drive_metadata
@@ -166,6 +166,8 @@ def test_fuzzed_metadata_never_crashes(document):
 
 @settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.binary(max_size=200) | st.text(max_size=200).map(str.encode))
+@example(b"?")              # a null key (hypothesis found it: TypeError in the unknown-key message before)
+@example(b"1: 2\nrobot: x\n")   # an int key beside a string one
 def test_fuzzed_drive_yaml_bytes_give_one_clear_refusal(tmp_path, data):
     folder = tmp_path / "fz"
     shutil.rmtree(folder, ignore_errors=True)
