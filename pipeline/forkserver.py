@@ -172,6 +172,10 @@ def serve(path: str, *, preload: tuple[str, ...] = PRELOAD, parent_pid: int | No
     finally:
         listener.close()
         os.unlink(path)
+        try:  # the private folder too, when the workflow died without stopping the server
+            os.rmdir(os.path.dirname(path))
+        except OSError:
+            pass
         _reap(block=True)
 
 

@@ -128,3 +128,19 @@ def test_workflow_with_the_fork_server_gives_the_same_results(tmp_path, tiny_dri
     left = {n for n in set(os.listdir(os.environ.get("TMPDIR", "/tmp"))) - before
             if n.startswith("slipstudy-fork-")}
     assert not left, f"fork server folders left behind: {left}"
+
+
+def test_server_ends_and_removes_its_folder_when_the_workflow_dies():
+    """A workflow killed before onsuccess/onerror: its server notices within a second or so
+    (forkserver._POLL_S) and removes its socket and folder; 60 s at most on a busy machine."""
+    import time
+
+    code = ("from pipeline import forkserver\nimport os\n"
+            "proc, path = forkserver.start()\nprint(path, flush=True)\nos._exit(0)\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True,
+                       timeout=300, check=True)
+    folder = os.path.dirname(r.stdout.strip())
+    deadline = time.monotonic() + 60
+    while os.path.exists(folder) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not os.path.exists(folder)
