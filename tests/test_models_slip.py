@@ -180,3 +180,28 @@ def test_a_held_out_drive_with_a_marker_the_fit_never_saw_is_predicted_at_its_me
     assert MODELS["slip"].for_drive(out, d).values["point_x_m"] == -0.04
     told = MODELS["slip"].for_drive(out, replace(d, marker_body_xy_m=(-0.031, 0.002)))
     assert (told.values["point_x_m"], told.values["point_y_m"]) == (-0.031, 0.002)
+
+
+def test_a_held_out_drives_own_tape_and_the_folds_place_are_averaged_by_their_uncertainties():
+    """The fold's place of a marker and the held-out drive's own tape measure the same place: the
+    prediction uses their inverse-variance mean; a drive the fit already used keeps the fit's place
+    (its tape is in the fit); a fit that did not determine the place (standard error 0: the
+    pseudo-inverse's null space) gives way to the tape."""
+    from dataclasses import replace
+
+    from pipeline.models import FitOutcome
+    from pipeline.models.slip import combine_measurements
+
+    tag = "aruco DICT_4X4_50 7"
+    extra = {"marker_points": {tag: [-0.037, 0.004]}, "marker_points_stderr": {tag: [0.005, 0.0025]}}
+    out = FitOutcome(model="slip", ok=True, values=dict(TRUE), drives=["other"], extra=extra)
+    d = replace(slip_drive("held", [0, 0.3, 0.3, 0], [0, 0.3, 0.3, 0], duration_s=2.0), marker=tag,
+                marker_body_xy_m=(-0.027, 0.0), marker_body_xy_uncertainty_m=0.005)
+    v = MODELS["slip"].for_drive(out, d).values
+    # x: equal uncertainties, the midpoint; y: the fit's variance is a quarter of the tape's, 4:1
+    assert v["point_x_m"] == pytest.approx(-0.032, abs=1e-12)
+    assert v["point_y_m"] == pytest.approx(0.8 * 0.004, abs=1e-12)
+    in_fit = MODELS["slip"].for_drive(replace(out, drives=["held"]), d).values
+    assert (in_fit["point_x_m"], in_fit["point_y_m"]) == (-0.037, 0.004)
+    assert combine_measurements(-0.037, 0.0, -0.027, 0.005) == -0.027
+    assert combine_measurements(-0.037, 0.005, -0.027, float("nan")) == -0.037

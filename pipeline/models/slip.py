@@ -522,6 +522,15 @@ class Slip(Model):
             off += 2 * n
         at_bound = [k for k, v, a, b in zip(PARAM_NAMES, theta, lo, hi) if np.isclose(v, a) or np.isclose(v, b)]
         fitted_xy = places(theta, dev)
+        # each marker place's standard error per axis (the base point's plus its deviation's), in the
+        # fit's own weighting, a tracked sample's noise PRIOR_NOISE_M: a place that only tape measures
+        # determine has their uncertainty (the residuals' variance would shrink it with the data's fit)
+        cov_w = np.linalg.pinv(J.T @ J) * PRIOR_NOISE_M ** 2
+        place_se = {}
+        for k in kinds:
+            cols = ([[n_p - 2], [n_p - 1]] if k not in kind_col else
+                    [[n_p - 2, n_p + n_d + n_s + 2 * kind_col[k]], [n_p - 1, n_p + n_d + n_s + 2 * kind_col[k] + 1]])
+            place_se[k] = [float(np.sqrt(max(cov_w[np.ix_(c, c)].sum(), 0.0))) for c in cols]
         marker_measured = {drives[j].drive_id: {"measured": [float(v) for v in meas_xy[i]],
                                                 "uncertainty_m": float(meas_sd[i]),
                                                 "fitted": [float(v) for v in fitted_xy[i]],
@@ -541,6 +550,7 @@ class Slip(Model):
                    "marker_points": {k: [values["point_x_m"] + (dev[kind_col[k]][0] if k in kind_col else 0.0),
                                          values["point_y_m"] + (dev[kind_col[k]][1] if k in kind_col else 0.0)]
                                      for k in kinds},
+                   "marker_points_stderr": place_se,
                    "residual_rms_m_per_drive": per_drive, "initial_yaw_rad": dict(zip(ids, map(float, yaws))),
                    "speed_floor_mps": settings.slip_speed_floor_mps, "parameters_at_bounds": at_bound,
                    "converged": bool(res.status > 0), "optimizer_status": int(res.status), "nfev": int(nfev),
@@ -548,12 +558,21 @@ class Slip(Model):
                    "njev": int(res.njev or 0), "rk4_step_s": h})
 
     def for_drive(self, outcome: FitOutcome, d: DriveData) -> FitOutcome:
-        """The outcome with the place of drive ``d``'s marker as the tracked point where the fit saw
-        that marker (``marker_points``); else the drive's tape-measured place
-        (``marker_body_xy_m``) where given, the place of the fit's most common marker otherwise."""
+        """The outcome with drive ``d``'s marker place as the tracked point.
+
+        Where the fit saw that marker (``marker_points``) and ``d`` has a tape-measured place
+        (``marker_body_xy_m``) the fit did not use (``d`` is not one of its drives), both are
+        measurements of the same place: their inverse-variance mean per axis (the fit's
+        ``marker_points_stderr``, the tape's ``marker_body_xy_uncertainty_m``). Otherwise the fit's
+        place of that marker; else the drive's tape; else the fit's most common marker's place."""
         point = (outcome.extra.get("marker_points") or {}).get(d.marker)
+        se = (outcome.extra.get("marker_points_stderr") or {}).get(d.marker)
+        tape = d.marker_body_xy_m
+        if point is not None and tape is not None and se is not None and d.drive_id not in outcome.drives:
+            point = [combine_measurements(p, s, t, d.marker_body_xy_uncertainty_m)
+                     for p, s, t in zip(point, se, tape)]
         if point is None:
-            point = d.marker_body_xy_m
+            point = tape
         if point is None:
             return outcome
         return replace(outcome, values={**outcome.values, "point_x_m": float(point[0]), "point_y_m": float(point[1])})
@@ -569,6 +588,20 @@ class Slip(Model):
         p = simulate_batch(P, point, wheels, t_s, (pose0.x_m, pose0.y_m), pose0.yaw_rad, v0_mps,
                            settings.slip_max_step_s, geom)[0]
         return path_frame(t_s, p[:, 0], p[:, 1], p[:, 2])
+
+
+def combine_measurements(a: float, sd_a: float, b: float, sd_b: float) -> float:
+    """Inverse-variance mean of two measurements ``a`` and ``b`` of one quantity. An uncertainty
+    that is not a finite positive number is unknown: the other measurement alone then (``a`` where
+    both are unknown). A fit's standard error of exactly 0 means its data did not determine the
+    quantity (the pseudo-inverse's null space), not that it is exact."""
+    known_a, known_b = np.isfinite(sd_a) and sd_a > 0.0, np.isfinite(sd_b) and sd_b > 0.0
+    if not known_a:
+        return float(b) if known_b else float(a)
+    if not known_b:
+        return float(a)
+    wa, wb = sd_a ** -2, sd_b ** -2
+    return float((wa * a + wb * b) / (wa + wb))
 
 
 def rhs_numpy(values: Mapping, robot: Mapping, settings: Settings, t_u: np.ndarray, omega_rads: np.ndarray):
