@@ -97,12 +97,14 @@ def _rule_seconds(results: Path, rule: str) -> float:
     return total
 
 
-def run_study(raw: Path, results: Path, *, cores: int) -> dict:
-    """One study run; its wall time, CPU time (every process) and joint-fit time."""
+def run_study(raw: Path, results: Path, *, cores: int, fork_server: bool = False) -> dict:
+    """One study run; its wall time, CPU time (every process) and joint-fit time. With
+    ``fork_server`` the jobs are forked from the workflow's fork server (pipeline.forkserver):
+    their CPU is still in the CPU of the snakemake process's children, which waits for it."""
     env = dict(os.environ)
     env["PATH"] = os.pathsep.join((str(Path(sys.executable).parent), env.get("PATH", "")))
     cmd = [str(Path(sys.executable).parent / "snakemake"), "--cores", str(cores), "--config",
-           f"raw_dir={raw}", f"results_dir={results}"]
+           f"raw_dir={raw}", f"results_dir={results}", f"fork_server={fork_server}"]
     load0, busy0 = os.getloadavg()[0], _machine_busy_s()
     cpu0, t0 = _children_cpu_s(), time.perf_counter()
     proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True)
@@ -114,12 +116,12 @@ def run_study(raw: Path, results: Path, *, cores: int) -> dict:
     if proc.returncode != 0:
         tail = (proc.stdout + proc.stderr)[-3000:]
         raise RuntimeError(f"the study on {raw} failed (exit {proc.returncode}):\n{tail}")
-    return {"wall_s": wall, "cpu_s": cpu, "load_1min": (load0 + load1) / 2, "others_cpu_s": others,
+    return {"fork_server": fork_server, "wall_s": wall, "cpu_s": cpu, "load_1min": (load0 + load1) / 2, "others_cpu_s": others,
             **{f"{r}_s": _rule_seconds(results, r) for r in JOINT_RULES}}
 
 
 def scale(ns: Sequence[int], *, cores: int = 2, jobs: int = 2,
-          keep: str | None = None, on_row=None) -> list[dict]:
+          keep: str | None = None, on_row=None, fork_server: bool = False) -> list[dict]:
     """Measure the study for every N in ``ns``; one row per N, each also passed to ``on_row`` as
     soon as it is measured (a long run stopped at N = 32 keeps the rows of the smaller N)."""
     ns = sorted(set(ns))
@@ -139,7 +141,7 @@ def scale(ns: Sequence[int], *, cores: int = 2, jobs: int = 2,
                 (raw / d).symlink_to(source / d, target_is_directory=True)
             results = work / f"results_{n}"
             shutil.rmtree(results, ignore_errors=True)
-            row = {"n_drives": n, **run_study(raw, results, cores=cores)}
+            row = {"n_drives": n, **run_study(raw, results, cores=cores, fork_server=fork_server)}
             row["per_drive_s"] = row["wall_s"] / n
             row["marginal_s"] = (None if prev is None else
                                  (row["wall_s"] - prev["wall_s"]) / (n - prev["n_drives"]))
@@ -246,6 +248,8 @@ def main(argv: Sequence[str] | None = None) -> None:
                         help="numbers of drives to run the study on")
     parser.add_argument("--cores", type=int, default=2)
     parser.add_argument("--jobs", type=int, default=2, help="drives generated in parallel")
+    parser.add_argument("--fork-server", action="store_true",
+                        help="run the jobs through the workflow's fork server (config fork_server)")
     parser.add_argument("--keep", help="work folder to keep (and reuse) instead of a temporary one")
     parser.add_argument("--record", help="also write the rows as a run record (docs/scale/<name>.jsonl, "
                         "README's scale table: then python -m pipeline.docs --only scale_runs)")
@@ -261,7 +265,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()}),
               flush=True)
 
-    rows = scale(args.n, cores=args.cores, jobs=args.jobs, keep=args.keep, on_row=show)
+    rows = scale(args.n, cores=args.cores, jobs=args.jobs, keep=args.keep, on_row=show,
+                 fork_server=args.fork_server)
     print(table(rows, cores=args.cores))
     for n in (100,):
         p = projection(rows, n, cores=args.cores)

@@ -41,6 +41,32 @@ RAW = config["raw_dir"]
 RES = config["results_dir"]
 DRIVE_IDS = sorted(DRIVES)
 
+# How a rule's command starts its stage: `python -m pipeline.<stage>`, or with `fork_server: true`
+# `python -m pipeline.launch pipeline.<stage>`, which hands the job to the workflow's fork server
+# (pipeline.forkserver: started in onstart on local runs only, stopped in onsuccess/onerror) and
+# runs the stage in its own process when there is none (a cluster node).
+STAGE = "python -m pipeline.launch " if config["fork_server"] else "python -m "
+FORK_SERVER = []
+
+
+def start_fork_server():
+    """onstart: the fork server for this run's local jobs (its socket named in the jobs' environment)."""
+    if config["fork_server"] and workflow.local_exec and workflow.is_main_process:
+        from pipeline import forkserver
+
+        proc, path = forkserver.start()
+        FORK_SERVER.append((proc, path))
+        os.environ[forkserver.SOCKET_ENV] = path
+
+
+def stop_fork_server():
+    """onsuccess/onerror: end the fork server (it waits for its jobs) and remove its folder."""
+    from pipeline import forkserver
+
+    while FORK_SERVER:
+        forkserver.stop(*FORK_SERVER.pop())
+        os.environ.pop(forkserver.SOCKET_ENV, None)
+
 
 # "study" is the study-level folder of results_dir, never a drive (discovery refuses it).
 wildcard_constraints:

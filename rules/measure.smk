@@ -21,7 +21,7 @@ rule track:
         mem_mb=2000,
         runtime=60,
     shell:
-        "python -m pipeline.track --drive {wildcards.drive} --params {params.p:q} "
+        STAGE + "pipeline.track --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} --video {input.video:q} "
         "--out-track {output.track:q} --out-tracker-text {output.tracker_text:q} "
         "--out-track-json {output.track_json:q} 2> {log:q}"
@@ -45,7 +45,7 @@ rule measured:
         mem_mb=1000,
         runtime=10,
     shell:
-        "python -m pipeline.measured --drive {wildcards.drive} --params {params.p:q} "
+        STAGE + "pipeline.measured --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} {params.source} --out-measured {output.measured:q} 2> {log:q}"
 
 
@@ -66,7 +66,7 @@ rule commanded:
         mem_mb=1000,
         runtime=10,
     shell:
-        "python -m pipeline.wheels --drive {wildcards.drive} --params {params.p:q} "
+        STAGE + "pipeline.wheels --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} --wheel-log {input.wheel_log:q} "
         "--out-commanded {output.commanded:q} 2> {log:q}"
 
@@ -90,7 +90,7 @@ rule sync:
         mem_mb=1000,
         runtime=10,
     shell:
-        "python -m pipeline.sync --drive {wildcards.drive} --params {params.p:q} "
+        STAGE + "pipeline.sync --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} --measured {input.measured:q} --commanded {input.commanded:q} "
         "--wheel-log {input.wheel_log:q} --out-sync {output.sync:q} 2> {log:q}"
 
@@ -113,7 +113,7 @@ rule trajectory:
         mem_mb=1000,
         runtime=10,
     shell:
-        "python -m pipeline.trajectory --drive {wildcards.drive} --params {params.p:q} "
+        STAGE + "pipeline.trajectory --drive {wildcards.drive} --params {params.p:q} "
         "--measured {input.measured:q} --sync {input.sync:q} "
         "--out-trajectory {output.trajectory:q} --out-trajectory-json {output.trajectory_json:q} "
         "2> {log:q}"
@@ -137,6 +137,6 @@ rule tracker_comparison:
         mem_mb=1000,
         runtime=10,
     shell:
-        "python -m pipeline.tracker_io --drive {wildcards.drive} --params {params.p:q} "
+        STAGE + "pipeline.tracker_io --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} --track {input.track:q} --tracker {input.tracker:q} "
         "--out-comparison {output.comparison:q} 2> {log:q}"

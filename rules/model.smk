@@ -20,7 +20,7 @@ rule fit:
         mem_mb=2000,
         runtime=30,
     shell:
-        "python -m pipeline.fit --drive {wildcards.drive} --params {params.p:q} "
+        STAGE + "pipeline.fit --drive {wildcards.drive} --params {params.p:q} "
         "--trajectory {input.trajectory:q} --commanded {input.commanded:q} "
         "--slip-csv {input.slip_csv:q} --checks-from {input.checks:q} "
         "--out-fit {output.fit:q} 2> {log:q}"
@@ -43,7 +43,7 @@ rule simulate:
         mem_mb=1000,
         runtime=10,
     shell:
-        "python -m pipeline.simulate --drive {wildcards.drive} --params {params.p:q} "
+        STAGE + "pipeline.simulate --drive {wildcards.drive} --params {params.p:q} "
         "--fit {input.fit:q} --trajectory {input.trajectory:q} "
         "--out-simulation {output.simulation:q} 2> {log:q}"
 
@@ -65,7 +65,7 @@ rule compare:
         mem_mb=1000,
         runtime=10,
     shell:
-        "python -m pipeline.compare --drive {wildcards.drive} --params {params.p:q} "
+        STAGE + "pipeline.compare --drive {wildcards.drive} --params {params.p:q} "
         "--simulation {input.simulation:q} --trajectory {input.trajectory:q} "
         "--out-comparison {output.comparison:q} 2> {log:q}"
 
@@ -87,6 +87,6 @@ rule kinematic:
         mem_mb=1000,
         runtime=10,
     shell:
-        "python -m pipeline.odometry --drive {wildcards.drive} --params {params.p:q} "
+        STAGE + "pipeline.odometry --drive {wildcards.drive} --params {params.p:q} "
         "--trajectory {input.trajectory:q} --commanded {input.commanded:q} "
         "--out-kinematic {output.kinematic:q} 2> {log:q}"

@@ -63,7 +63,7 @@ rule surfaces:
         mem_mb=2000,
         runtime=30,
     shell:
-        "python -m pipeline.surfaces --drive study --params {params.p:q} "
+        STAGE + "pipeline.surfaces --drive study --params {params.p:q} "
         "--drives-json {params.spec:q} --out-odometry {output.odometry:q} "
         "--out-surfaces {output.surfaces:q} 2> {log:q}"
 
@@ -126,7 +126,7 @@ rule fold_fit:
         mem_mb=2000,
         runtime=30,
     shell:
-        "python -m pipeline.fold_fit --drive study --params {params.p:q} "
+        STAGE + "pipeline.fold_fit --drive study --params {params.p:q} "
         "--drives-json {params.spec:q} --held-out {params.held:q} --fold {wildcards.fold} "
         "--out {output.fit:q} 2> {log:q}"
 
@@ -150,7 +150,7 @@ rule predict:
         mem_mb=2000,
         runtime=30,
     shell:
-        "python -m pipeline.predict --drive {wildcards.drive} --params {params.p:q} "
+        STAGE + "pipeline.predict --drive {wildcards.drive} --params {params.p:q} "
         "--drives-json {params.spec:q} --fits {input.fits:q} "
         "--out-prediction-csv {output.prediction_csv:q} "
         "--out-prediction-json {output.prediction_json:q} 2> {log:q}"

@@ -29,7 +29,7 @@ rule validate:
         mem_mb=1000,
         runtime=10,
     shell:
-        "python -m pipeline.validate --drive {wildcards.drive} --params {params.p:q} "
+        STAGE + "pipeline.validate --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} {params.optional} --track {input.track:q} "
         "--trajectory {input.trajectory:q} --sync {input.sync:q} --slip-json {input.slip_json:q} "
         "--out-validation {output.validation:q} 2> {log:q}"
@@ -67,7 +67,7 @@ rule plots:
         mem_mb=2000,
         runtime=10,
     shell:
-        "python -m pipeline.plots --drive {wildcards.drive} --params {params.p:q} "
+        STAGE + "pipeline.plots --drive {wildcards.drive} --params {params.p:q} "
         "--trajectory {input.trajectory:q} --commanded {input.commanded:q} "
         "--slip-csv {input.slip_csv:q} --slip-json {input.slip_json:q} --fit {input.fit:q} "
         "{params.model} --prediction {input.prediction:q} "
@@ -106,7 +106,7 @@ rule drive_report:
         mem_mb=1000,
         runtime=10,
     shell:
-        "python -m pipeline.report --drive {wildcards.drive} --params {params.p:q} "
+        STAGE + "pipeline.report --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} --plots-dir {params.plots_dir:q} --sync {input.sync:q} "
         "--slip-json {input.slip_json:q} --fit {input.fit:q} {params.model} "
         "--trajectory-json {input.trajectory_json:q} --prediction-json {input.prediction_json:q} "
@@ -140,7 +140,7 @@ rule recording:
         mem_mb=3000,
         runtime=30,
     shell:
-        "python -m pipeline.recording --drive {wildcards.drive} --params {params.p:q} "
+        STAGE + "pipeline.recording --drive {wildcards.drive} --params {params.p:q} "
         "--meta {input.meta:q} {params.optional} "
         "--sync {input.sync:q} --trajectory {input.trajectory:q} --commanded {input.commanded:q} "
         "--slip-csv {input.slip_csv:q} --fit {input.fit:q} "
@@ -172,7 +172,7 @@ rule study:
         mem_mb=1000,
         runtime=10,
     shell:
-        "python -m pipeline.study --drive study --results-dir {params.results_dir:q} "
+        STAGE + "pipeline.study --drive study --results-dir {params.results_dir:q} "
         "--drives {params.drives:q} --out-summary {output.summary:q} "
         "--out-report {output.report:q} --out-prediction {output.prediction:q} "
         "--odometry {input.odometry:q} 2> {log:q}"
@@ -181,9 +181,18 @@ rule study:
 # A drive failed (with --keep-going the others finished, the study rule did not run): the study page
 # still lists every drive, marking the failed ones with their error and never linking their pages
 # (anything left there from an earlier run would be stale).
+onstart:
+    start_fork_server()
+
+
+onsuccess:
+    stop_fork_server()
+
+
 onerror:
     import subprocess
 
+    stop_fork_server()
     if DRIVE_IDS and os.path.isdir(RES):
         subprocess.run([sys.executable, "-m", "pipeline.study", "--drive", "study", "--partial",
                         "--results-dir", RES, "--drives", *DRIVE_IDS,

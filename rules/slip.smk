@@ -21,7 +21,7 @@ rule slip:
         mem_mb=1000,
         runtime=10,
     shell:
-        "python -m pipeline.slip --drive {wildcards.drive} --params {params.p:q} "
+        STAGE + "pipeline.slip --drive {wildcards.drive} --params {params.p:q} "
         "--trajectory {input.trajectory:q} --commanded {input.commanded:q} "
         "--out-slip-csv {output.slip_csv:q} --out-slip-json {output.slip_json:q} "
         "{params.uncertainty} 2> {log:q}"

@@ -6,6 +6,12 @@ required: [raw_dir, results_dir, robots, tracking, trajectory, sync, slip, fit, 
 properties:
   raw_dir: {type: string, default: raw, description: folder holding one sub-folder per test drive; read only}
   results_dir: {type: string, default: results, description: folder receiving every output}
+  fork_server:
+    type: boolean
+    default: false
+    description: >-
+      local runs only: the stages run as children forked from one process that imported their
+      libraries once (pipeline.forkserver), about half of a drive's CPU; same results
   robots:
     type: object
     minProperties: 1
