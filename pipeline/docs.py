@@ -519,9 +519,14 @@ _SCALE_HEADER = ["run", "commit", "drives", "wall s", "wall s per drive", "CPU s
                  "CPU s per drive", "others' CPU s meanwhile", "load (1 min)"]
 
 
+def _scale_label(r: dict) -> str:
+    """A scale row's label, naming the fork server where the run used it."""
+    return r["label"] + (", fork server" if r.get("fork_server") and "fork server" not in r["label"] else "")
+
+
 def _scale_row(head: dict, r: dict) -> list:
     others = r.get("others_cpu_s")
-    return [r["label"], f"`{head['commit']}`", str(r["n_drives"]), f"{r['wall_s']:.0f}",
+    return [_scale_label(r), f"`{head['commit']}`", str(r["n_drives"]), f"{r['wall_s']:.0f}",
             f"{r['wall_s'] / r['n_drives']:.0f}", f"{r['cpu_s']:.0f}", f"{r['cpu_s'] / r['n_drives']:.0f}",
             "—" if others is None else format(others, ".0f"), f"{r['load_1min']:.1f}"]
 
@@ -543,8 +548,9 @@ def scale_runs(record_dir: Path | None = None) -> str:
 
 
 def _scale_kind(r: dict) -> tuple:
-    """What a scale row measures: the example drives (its label says which) or N scaled drives."""
-    return ("scaled", r["n_drives"]) if "scaled drive" in r["label"] else ("examples", r["n_drives"])
+    """What a scale row measures: the example drives (its label says which) or N scaled drives, with
+    or without the fork server."""
+    return ("scaled" if "scaled drive" in r["label"] else "examples", r["n_drives"], bool(r.get("fork_server")))
 
 
 def scale_latest(record_dir: Path | None = None) -> str:
@@ -556,7 +562,7 @@ def scale_latest(record_dir: Path | None = None) -> str:
     for head, runs in read_records(record_dir or RECORD_DIR):
         for r in runs:
             latest[_scale_kind(r)] = (head, r)
-    picked = sorted(latest.values(), key=lambda hr: (_scale_kind(hr[1])[0] != "examples", hr[1]["n_drives"]))
+    picked = sorted(latest.values(), key=lambda hr: (_scale_kind(hr[1])[0] != "examples", *_scale_kind(hr[1])[1:]))
     heads = list({h["file"]: h for h, _ in picked}.values())
     return "\n\n".join([_table(_SCALE_HEADER, [_scale_row(h, r) for h, r in picked]).rstrip("\n"),
                          *(_scale_note(h) for h in heads)]) + "\n"
