@@ -54,7 +54,11 @@ def describe_violation(error: jsonschema.ValidationError) -> tuple[str, str]:
     if error.validator == "type":
         expected = error.validator_value
         expected = " or ".join(expected) if isinstance(expected, list) else expected
-        return key, f"expected {expected}, got {type(error.instance).__name__} {error.instance!r}"
+        hint = ""
+        if expected == "boolean" and isinstance(error.instance, str) and error.instance.lower() in ("true", "false"):
+            # snakemake --config reads True/False as booleans, true/false as strings
+            hint = f" (on the command line write --config {key}={error.instance.capitalize()})"
+        return key, f"expected {expected}, got {type(error.instance).__name__} {error.instance!r}{hint}"
     if error.validator in ("minimum", "exclusiveMinimum", "maximum", "exclusiveMaximum"):
         op = {"minimum": ">=", "exclusiveMinimum": ">", "maximum": "<=", "exclusiveMaximum": "<"}
         return key, f"expected a value {op[error.validator]} {error.validator_value}, got {error.instance!r}"

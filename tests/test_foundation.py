@@ -38,6 +38,18 @@ def test_config_errors_name_the_key():
     assert "robots.leo_rover.weight_N" in text and "missing required key" in text
 
 
+def test_a_lower_case_boolean_from_the_command_line_is_refused_with_the_spelling_that_works():
+    """snakemake --config fork_server=true gives the string 'true' (True gives a boolean)."""
+    bad = repo_config()
+    bad["fork_server"] = "true"
+    with pytest.raises(PipelineError, match=r"fork_server.*expected boolean.*--config fork_server=True"):
+        validate_config(bad)
+    bad["fork_server"] = "maybe"
+    with pytest.raises(PipelineError) as err:
+        validate_config(bad)
+    assert "--config" not in str(err.value)
+
+
 def meta_with(path_value: tuple[str, ...], value) -> dict:
     meta = copy.deepcopy(MINIMAL_META)
     node = meta
