@@ -663,7 +663,7 @@ def rhs_numpy(params: RobotParams, torque: TorqueProfile) -> Callable[[float, np
         fx = fc + _sat(static_x * np.maximum(1 - np.abs(vw) / eps, 0) - lim_o * vw / eps, lim_o)  # eq. (6)
         m_applied = -np.sum(b * (fc + static_x))
         want = -m_applied * d / np.sum(d * d)
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):   # a subnormal want: inf
             ratio = np.where(np.abs(want) > 0, lim_p / np.abs(want), np.inf)
         static_y = want * min(1.0, float(ratio.min()))
         vp = v + w * a
