@@ -509,7 +509,8 @@ class Slip(Model):
         J = res.jac
         dof = max(res.fun.size - res.x.size, 1)
         s2 = float(res.fun @ res.fun) / dof
-        cov = np.linalg.pinv(J.T @ J) * s2
+        jtj_pinv = np.linalg.pinv(J.T @ J)
+        cov = jtj_pinv * s2
         se = np.sqrt(np.clip(np.diag(cov), 0.0, None))[:n_p]
         data_res = res.fun[:2 * n_samples]
         values = {k: float(v) for k, v in zip(PARAM_NAMES, theta)}
@@ -525,7 +526,7 @@ class Slip(Model):
         # each marker place's standard error per axis (the base point's plus its deviation's), in the
         # fit's own weighting, a tracked sample's noise PRIOR_NOISE_M: a place that only tape measures
         # determine has their uncertainty (the residuals' variance would shrink it with the data's fit)
-        cov_w = np.linalg.pinv(J.T @ J) * PRIOR_NOISE_M ** 2
+        cov_w = jtj_pinv * PRIOR_NOISE_M ** 2
         place_se = {}
         for k in kinds:
             cols = ([[n_p - 2], [n_p - 1]] if k not in kind_col else
