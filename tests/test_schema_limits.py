@@ -225,6 +225,12 @@ def test_a_tape_measured_marker_place_reaches_the_drive_and_a_bad_one_is_refused
     write_drive_folder(tmp_path / "raw", "d1", meta)
     d = discover_drives(tmp_path / "raw")["d1"]
     assert (d.marker_body_xy_m, d.marker_body_xy_uncertainty_m) == ((-0.031, 0.002), 0.005)
+    # one default everywhere: drive discovery, the models' DriveData and the schema users read
+    from pipeline.drives import TAPE_UNCERTAINTY_M
+    from pipeline.models.base import DriveData
+    schema = load_schema(DRIVE_SCHEMA)
+    assert schema["properties"]["marker"]["properties"]["body_xy_uncertainty_m"]["default"] == TAPE_UNCERTAINTY_M
+    assert DriveData.__dataclass_fields__["marker_body_xy_uncertainty_m"].default == TAPE_UNCERTAINTY_M
     assert discover_drives(tmp_path / "raw").keys() == {"d1"}
     for bad, key in (([0.1], "marker.body_xy_m"), ([0.1, 0.2, 0.3], "marker.body_xy_m"),
                      ("0.1, 0.2", "marker.body_xy_m"), (0.0, "marker.body_xy_uncertainty_m")):

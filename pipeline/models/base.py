@@ -22,6 +22,7 @@ from typing import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
+from pipeline.drives import TAPE_UNCERTAINTY_M
 from pipeline.errors import PipelineError
 
 #: wheel order of every per-wheel array
@@ -121,7 +122,7 @@ class DriveData:
     scale_rel_uncertainty: float | None = None
     marker: str = ""
     marker_body_xy_m: tuple[float, float] | None = None
-    marker_body_xy_uncertainty_m: float = 0.005
+    marker_body_xy_uncertainty_m: float = TAPE_UNCERTAINTY_M
 
 
 @dataclass(frozen=True)
