@@ -36,6 +36,8 @@ JOINT_RULES = ("surfaces", "fold_fit", "predict")
 #: committed run records, the source of README's scale table (pipeline.docs ``scale_runs``)
 RECORD_DIR = REPO / "docs" / "scale"
 RECORD_KEYS = ("record", "date", "commit", "machine", "note")
+#: what a record's row measures (its ``kind``): the example drives of raw/, or N scaled drives
+ROW_KINDS = ("examples", "scaled")
 
 
 def drive_plan(n: int) -> list[tuple[str, str, int]]:
@@ -199,8 +201,15 @@ def projection(rows: Sequence[dict], n: int, *, cores: int) -> dict | None:
 
 def write_record(rows: Sequence[dict], path: Path, *, commit: str, machine: str, day: str,
                  note: str = "") -> Path:
-    """A run record: a header line, then one JSON line per measured row (``label``, ``n_drives``,
-    ``wall_s``, ``cpu_s``, ``load_1min``, optionally ``others_cpu_s`` and the joint-fit times)."""
+    """A run record: a header line, then one JSON line per measured row (``kind`` (:data:`ROW_KINDS`),
+    ``label``, ``n_drives``, ``wall_s``, ``cpu_s``, ``load_1min``, optionally ``fork_server``,
+    ``others_cpu_s`` and the joint-fit times)."""
+    from pipeline.errors import PipelineError
+
+    for r in rows:
+        if r.get("kind") not in ROW_KINDS:
+            raise PipelineError(f"a record's row needs 'kind', one of {', '.join(ROW_KINDS)}; got {r.get('kind')!r}",
+                                file=path)
     header = {"record": "study scale", "date": day, "commit": commit, "machine": machine, "note": note}
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -223,6 +232,11 @@ def read_records(record_dir: Path = RECORD_DIR) -> list[tuple[dict, list[dict]]]
             raise PipelineError(f"the first line must be the record's header with keys "
                                 f"{', '.join(RECORD_KEYS)} (missing: {', '.join(missing) or 'record'})",
                                 file=path)
+        for i, r in enumerate(lines[1:], start=2):
+            if r.get("kind") not in ROW_KINDS:
+                raise PipelineError(f"line {i}: key 'kind' must be one of {', '.join(ROW_KINDS)} (got "
+                                    f"{r.get('kind')!r}): 'examples' for a run on the example drives, 'scaled' "
+                                    "for pipeline.bench_scale's scaled drives", file=path)
         rel = path.relative_to(REPO).as_posix() if path.is_relative_to(REPO) else str(path)
         out.append((dict(head, file=rel), lines[1:]))
     return out
@@ -278,7 +292,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     if args.record:
         from datetime import date
 
-        labelled = [dict(r, label=f"{r['n_drives']} scaled drive(s)") for r in rows]
+        labelled = [dict(r, kind="scaled", label=f"{r['n_drives']} scaled drive(s)") for r in rows]
         print(write_record(labelled, Path(args.record), commit=args.commit, machine=args.machine,
                            day=date.today().isoformat(), note=args.note))
 

@@ -548,9 +548,9 @@ def scale_runs(record_dir: Path | None = None) -> str:
 
 
 def _scale_kind(r: dict) -> tuple:
-    """What a scale row measures: the example drives (its label says which) or N scaled drives, with
+    """What a scale row measures: its ``kind`` (the example drives, or N scaled drives), N, and with
     or without the fork server."""
-    return ("scaled" if "scaled drive" in r["label"] else "examples", r["n_drives"], bool(r.get("fork_server")))
+    return (r["kind"], r["n_drives"], bool(r.get("fork_server")))
 
 
 def scale_latest(record_dir: Path | None = None) -> str:

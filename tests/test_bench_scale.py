@@ -40,7 +40,7 @@ def test_record_round_trip_and_docs_table(tmp_path):
     from pipeline.docs import scale_runs
     from pipeline.errors import PipelineError
 
-    rows = [{"label": "four drives", "n_drives": 4, "wall_s": 100.0, "cpu_s": 80.0, "others_cpu_s": 20.0,
+    rows = [{"kind": "examples", "label": "four drives", "n_drives": 4, "wall_s": 100.0, "cpu_s": 80.0, "others_cpu_s": 20.0,
              "load_1min": 1.5}]
     bench_scale.write_record(rows, tmp_path / "2026-01-01.jsonl", commit="abc1234", machine="2 cores",
                              day="2026-01-01", note="a note")
@@ -48,6 +48,14 @@ def test_record_round_trip_and_docs_table(tmp_path):
     assert head["commit"] == "abc1234" and got == rows
     table = scale_runs(tmp_path)
     assert "| four drives | `abc1234` | 4 | 100 | 25 | 80 | 20 | 20 | 1.5 |" in table
+    with pytest.raises(PipelineError, match="'kind'"):     # a row must say what it measures
+        bench_scale.write_record([{k: v for k, v in rows[0].items() if k != "kind"}], tmp_path / "x.jsonl",
+                                 commit="c", machine="m", day="2026-01-01")
+    assert not (tmp_path / "x.jsonl").exists()
+    head_line = (tmp_path / "2026-01-01.jsonl").read_text().splitlines()[0]
+    (tmp_path / "2026-01-02.jsonl").write_text(head_line + '\n{"label": "four drives", "n_drives": 4}\n')
+    with pytest.raises(PipelineError, match="line 2: key 'kind'"):
+        bench_scale.read_records(tmp_path)
     (tmp_path / "2026-01-02.jsonl").write_text('{"record": "make bench"}\n')
     with pytest.raises(PipelineError, match="header"):
         bench_scale.read_records(tmp_path)

@@ -161,14 +161,16 @@ def test_scale_latest_keeps_the_newest_row_of_each_kind(tmp_path):
         (tmp_path / name).write_text("\n".join(json.dumps(x) for x in [head, *rows]) + "\n")
 
     row = {"wall_s": 10.0, "cpu_s": 20.0, "load_1min": 1.0}
-    record("a.jsonl", "old1", [dict(row, label="four drives", n_drives=4),
-                               dict(row, label="8 scaled drive(s)", n_drives=8)])
-    record("b.jsonl", "new1", [dict(row, label="1 scaled drive(s)", n_drives=1),
-                               dict(row, label="8 scaled drive(s)", n_drives=8, wall_s=99.0)])
+    # the row's kind says what it measures, whatever its label reads
+    record("a.jsonl", "old1", [dict(row, kind="examples", label="four drives", n_drives=4),
+                               dict(row, kind="scaled", label="8 short drives", n_drives=8)])
+    record("b.jsonl", "new1", [dict(row, kind="scaled", label="1 scaled drive(s)", n_drives=1),
+                               dict(row, kind="scaled", label="8 scaled drive(s)", n_drives=8, wall_s=99.0)])
     out = scale_latest(tmp_path)
     lines = [x for x in out.splitlines() if x.startswith("| ") and "---" not in x][1:]
     assert [x.split(" | ")[0:3] for x in lines] == [["| four drives", "`old1`", "4"],
                                                      ["| 1 scaled drive(s)", "`new1`", "1"],
                                                      ["| 8 scaled drive(s)", "`new1`", "8"]]
     assert "| 99 |" in lines[2] and "run old1" in out and "run new1" in out
-    assert out.count("scaled drive(s)") == 2 and scale_runs(tmp_path).count("8 scaled drive(s)") == 2
+    assert out.count("scaled drive(s)") == 2 and "8 short drives" not in out
+    assert "8 short drives" in scale_runs(tmp_path)
