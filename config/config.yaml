@@ -2,7 +2,7 @@
 # config/schemas/config.schema.yaml and validated when the workflow is parsed.
 raw_dir: raw            # where the test drives live (one folder each); never written to
 results_dir: results    # where every output goes
-fork_server: false      # true: local jobs forked from one process that imported the libraries once
+fork_server: true       # local jobs forked from one process that imported the libraries once (false: one interpreter per job)
 
 robots:
   leo_rover:

@@ -13,6 +13,7 @@ import os
 import shutil
 import signal
 import subprocess
+import tempfile
 import time
 from pathlib import Path
 
@@ -200,13 +201,14 @@ def recording_content(path: Path) -> dict:
     return {key: sorted(values) for key, values in rows.items()}
 
 
-def start_and_kill_in_a_stage(tiny_raw: Path, results: Path, stages: dict) -> dict:
+def start_and_kill_in_a_stage(tiny_raw: Path, results: Path, stages: dict, tmp: Path) -> dict:
     """Start a run and SIGKILL its process group as soon as one of ``stages`` (name -> (log, partial))
-    has (re)written its log and, where given, has its temporary output; return what was seen."""
+    has (re)written its log and, where given, has its temporary output; return what was seen.
+    ``tmp``: the run's TMPDIR (the fork server, killed with the group, leaves its folder there)."""
     t0 = time.time_ns()
     cmd = snakemake_cmd(tiny_raw, results, "--nolock", cores="1",
                         overrides=results.parent / "kill-overrides.yaml")
-    proc = subprocess.Popen(cmd, cwd=REPO, env=snakemake_env(), stdout=subprocess.DEVNULL,
+    proc = subprocess.Popen(cmd, cwd=REPO, env={**snakemake_env(), "TMPDIR": str(tmp)}, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.monotonic() + 300
 
@@ -237,11 +239,16 @@ def test_sigkill_in_every_stage_then_rerun_leaves_no_hidden_file_and_identical_r
     results = tiny_raw.parent / "results_killed 'x\""
     remaining = {stage: (log, partial) for stage, log, partial in KILL_POINTS}
     seen = {}
-    while remaining:
-        got = start_and_kill_in_a_stage(tiny_raw, results, remaining)
-        assert got["stage"] is not None, f"a run finished with stages never killed: {sorted(remaining)}"
-        seen[got["stage"]] = got
-        del remaining[got["stage"]]
+    # a short private TMPDIR: the socket's path must fit a Unix socket's 108 bytes
+    tmp = Path(tempfile.mkdtemp(prefix="e2e-kill-"))
+    try:
+        while remaining:
+            got = start_and_kill_in_a_stage(tiny_raw, results, remaining, tmp)
+            assert got["stage"] is not None, f"a run finished with stages never killed: {sorted(remaining)}"
+            seen[got["stage"]] = got
+            del remaining[got["stage"]]
+    finally:
+        shutil.rmtree(tmp)
     # the temporary outputs of the two multi-second writers were there when the kill came
     assert any(".plots.partial-" in p for p in seen["plots"]["leftovers"]), seen["plots"]
     assert any(".recording.rrd.partial-" in p for p in seen["recording"]["leftovers"]), seen["recording"]

@@ -64,11 +64,10 @@ def example_study(tmp_path_factory) -> Path:
         targets += [str(results / d / n) for n in names]
     targets += [str(results / "study" / n) for n in STUDY_DOC_INPUTS]
     targets.append(str(results / RECORDING_SIZE_DRIVE / "recording.rrd"))   # docs/reports.md's size
-    # through the fork server (config fork_server): the docs are written from a run without it, so
-    # the docs check is also the check that the server changes no figure; and the study, the
-    # suite's longest run, costs less (each of its ~150 jobs imports nothing)
-    proc = subprocess.run([SNAKEMAKE, *targets, "--cores", "2", "--config", f"results_dir={results}",
-                           "fork_server=True"],
+    # through the fork server (config fork_server, the default; tests/test_forkserver.py compares it
+    # with a run without): the study, the suite's longest run, costs less (each of its ~150 jobs
+    # imports nothing)
+    proc = subprocess.run([SNAKEMAKE, *targets, "--cores", "2", "--config", f"results_dir={results}"],
                           cwd=REPO, capture_output=True, text=True, env=snakemake_env(), timeout=3600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     logs = sorted(results.glob("*/logs/track.log"))

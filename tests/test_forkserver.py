@@ -1,7 +1,7 @@
 """The fork server (pipeline.forkserver) and its launcher (pipeline.launch): a job forked from the
 server behaves as ``python -m <module>`` (streams, folder, environment, exit status), the launcher
-runs the job itself when there is no server, and a workflow run with ``fork_server=True`` gives
-the same results as one without, leaving no server file behind."""
+runs the job itself when there is no server, and a workflow run with the server (``fork_server``,
+the default) gives the same results as one without, leaving no server file behind."""
 from __future__ import annotations
 
 import os
@@ -12,6 +12,7 @@ import textwrap
 from pathlib import Path
 
 import pytest
+import yaml
 
 from tests.conftest import REPO, SNAKEMAKE, TINY_DRIVE, snakemake_env, tree_checksums
 
@@ -100,34 +101,47 @@ def test_launcher_imports_nothing_heavy():
     assert out.stdout.strip() == "[]"
 
 
-def _study(raw: Path, results: Path, *extra: str) -> subprocess.CompletedProcess:
-    return subprocess.run([SNAKEMAKE, "--cores", "2", "--config", f"raw_dir={raw}",
-                           f"results_dir={results}", *extra], cwd=REPO, env=snakemake_env(),
-                          capture_output=True, text=True, timeout=1800)
+#: short fits for the comparison: it is of the processes the stages run in, not of the fits' optima
+#: (the full-length fits run through the server in test_e2e and test_example_study)
+SHORT_FITS = {"fit": {"max_nfev": 20}, "prediction": {"max_nfev": 5}}
+
+
+def _study(raw: Path, results: Path, short_fits: Path, tmp: Path, fork_server: bool) -> subprocess.CompletedProcess:
+    """The whole workflow on ``raw`` (``tmp``: the run's TMPDIR, where the server makes its folder)."""
+    return subprocess.run([SNAKEMAKE, "--cores", "2", "--configfile", "config/config.yaml", str(short_fits),
+                           "--config", f"raw_dir={raw}", f"results_dir={results}", f"fork_server={fork_server}"],
+                          cwd=REPO, env={**snakemake_env(), "TMPDIR": str(tmp)},
+                          capture_output=True, text=True, timeout=900)
 
 
 def test_workflow_with_the_fork_server_gives_the_same_results(tmp_path, tiny_drive_source):
-    """The tiny drive's study with and without the server: every result file the same bytes
-    (the Rerun recording holds its own recording id and time; logs and benchmarks hold times)."""
+    """The tiny drive's whole study (every rule once) with and without the server: every result
+    file the same bytes (the Rerun recording holds its own recording id and time; logs and
+    benchmarks hold times), and the server's folder gone after its run. With ``SHORT_FITS`` the two
+    runs took 28 + 13 CPU s user (65 + 34 s wall at load 10); with the full fits 128 CPU s the
+    plain run alone."""
     raw = tmp_path / "raw"
     shutil.copytree(tiny_drive_source, raw / TINY_DRIVE)
+    short_fits = tmp_path / "short_fits.yaml"
+    short_fits.write_text(yaml.safe_dump(SHORT_FITS))
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
     plain, forked = tmp_path / "plain", tmp_path / "forked"
-    before = set(os.listdir(os.environ.get("TMPDIR", "/tmp")))
-    for results, extra in ((plain, ()), (forked, ("fork_server=True",))):
-        r = _study(raw, results, *extra)
+    for results, fork_server in ((plain, False), (forked, True)):
+        r = _study(raw, results, short_fits, tmp, fork_server)
         assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+        assert not list(tmp.iterdir()), f"left in TMPDIR: {list(tmp.iterdir())}"
 
     def results_of(root):
         return {k: v for k, v in tree_checksums(root).items()
                 if "/logs/" not in k and "/benchmarks/" not in k and not k.endswith(".rrd")
                 and not k.startswith(".snakemake") and k != "slipstudy.lock"}
 
-    assert results_of(plain) == results_of(forked)
-    logs = list(forked.glob(f"{TINY_DRIVE}/logs/*.log"))
-    assert logs and all("forked job: pipeline." in p.read_text() for p in logs)
-    left = {n for n in set(os.listdir(os.environ.get("TMPDIR", "/tmp"))) - before
-            if n.startswith("slipstudy-fork-")}
-    assert not left, f"fork server folders left behind: {left}"
+    assert len(results_of(plain)) > 30 and results_of(plain) == results_of(forked)
+    for root, forked_jobs in ((plain, False), (forked, True)):
+        logs = list(root.glob("*/logs/*.log"))
+        assert len(logs) >= 17, logs   # every rule's job: 14 of the drive, 3 of the study
+        assert all(("forked job: pipeline." in p.read_text()) == forked_jobs for p in logs), root
 
 
 def test_server_ends_and_removes_its_folder_when_the_workflow_dies():

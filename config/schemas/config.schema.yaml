@@ -8,10 +8,11 @@ properties:
   results_dir: {type: string, default: results, description: folder receiving every output}
   fork_server:
     type: boolean
-    default: false
+    default: true
     description: >-
       local runs only: the stages run as children forked from one process that imported their
-      libraries once (pipeline.forkserver), about half of a drive's CPU; same results
+      libraries once (pipeline.forkserver), about half of a drive's CPU; same results. false: every
+      job a new interpreter; a cluster run ignores it (each job runs in its own process)
   robots:
     type: object
     minProperties: 1
