@@ -161,8 +161,15 @@ def study_fits(spec: Mapping[str, Mapping], robots: Mapping, settings) -> tuple[
     return odometry, surfaces
 
 
+#: a fitted angular_velocity_multiplier is advised only when its standard error is below this fraction
+#: of it: the firmware's default (1.76) is itself a calibration, and a setting known to tens of percent
+#: is no better
+MULTIPLIER_REL_STDERR_MAX = 0.05
+
+
 def firmware_lines(odometry: Mapping) -> list[str]:
-    """One line per robot/surface: the LEO Rover firmware setting to use."""
+    """One line per robot/surface: the LEO Rover firmware setting to use (a multiplier whose standard
+    error exceeds :data:`MULTIPLIER_REL_STDERR_MAX` of it is reported, not advised)."""
     lines = []
     for key, e in odometry.items():
         fw = e.get("firmware")
@@ -184,6 +191,11 @@ def firmware_lines(odometry: Mapping) -> list[str]:
         if mult is None or se is None or not math.isfinite(se):
             lines.append(f"{key}: angular_velocity_multiplier not identifiable from these drives (no turns; "
                          f"keep the firmware's, default {fw['firmware_default']}); {radius}")
+            continue
+        if se > MULTIPLIER_REL_STDERR_MAX * abs(mult):
+            lines.append(f"{key}: angular_velocity_multiplier poorly determined by these drives ({mult:.3f} +- "
+                         f"{se:.3f}, {100 * se / abs(mult):.0f} %); keep the firmware's (default "
+                         f"{fw['firmware_default']}) until drives that turn more on this floor narrow it; {radius}")
             continue
         lines.append(f"{key}: set angular_velocity_multiplier to {mult:.3f} (+- {se:.3f}) "
                      f"(firmware default {fw['firmware_default']}); {radius}")

@@ -153,6 +153,12 @@ def test_prediction_table_and_section(tmp_path):
             "ok": True, "effective_radius_m": 0.0524,
             "firmware": dict(fw, firmware_default=1.76, with_wheel_radius_m=0.064)}})
         assert "not identifiable from these drives (no turns" in html and "set angular" not in html
+    # a multiplier the drives hardly determine (the example slippery floor: 1.873 +- 1.502) is shown, not advised
+    html = prediction_section(table, {"leo_rover/slippery": {
+        "ok": True, "effective_radius_m": 0.0584,
+        "firmware": {"angular_velocity_multiplier": 1.873, "angular_velocity_multiplier_stderr": 1.502,
+                     "firmware_default": 1.76, "with_wheel_radius_m": 0.064}}})
+    assert "poorly determined by these drives (1.873 +- 1.502, 80 %)" in html and "set angular" not in html
     with pytest.raises(PipelineError, match="prediction.json"):
         build_prediction_table(tmp_path, ["a", "missing"])
 
