@@ -12,22 +12,31 @@ fold's drives share one fit and a surface costs ``min(n, max_folds)`` fits.
     {"robot", "surface", "fold", "held_out": [ids], "fitted_on": [ids], "in_sample": bool,
      "models": {name: FitOutcome.to_json()}}
 
-``in_sample`` is true only for a lone drive (fitted on itself).
+``in_sample`` is true only for a lone drive (fitted on itself). Its fit is then the fit of the
+robot/surface in ``study/surfaces.json`` (the same drives, robot and settings): with ``--surfaces``
+the fitted models are taken from there instead of being fitted a second time, and only the
+nominal ones (plain odometry) are computed here.
 """
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
-from typing import Sequence
+from typing import Mapping, Sequence
 
 from pipeline.cli import run_stage, stage_parser
 from pipeline.errors import PipelineError
 
 
-def fit_fold(drives: Sequence, held_out: Sequence[str], robot: dict, settings) -> dict:
+def fit_fold(drives: Sequence, held_out: Sequence[str], robot: dict, settings, *,
+             surface_fit: Mapping | None = None) -> dict:
     """The content of a fold's JSON (see the module docstring) from the drives fitted on
     (:class:`pipeline.models.DriveData`, in memory): the outcome of every model, plain odometry's
-    nominal parameters included, so that a prediction reads everything from the fold."""
+    nominal parameters included, so that a prediction reads everything from the fold.
+
+    ``surface_fit``: the robot/surface's entry of ``study/surfaces.json``; an in-sample fold (a
+    lone drive) takes its fitted models from it when it was fitted on the same drives."""
+    from pipeline.models import MODELS
     from pipeline.surfaces import fit_models
 
     drives = sorted(drives, key=lambda d: d.drive_id)
@@ -38,19 +47,35 @@ def fit_fold(drives: Sequence, held_out: Sequence[str], robot: dict, settings) -
     if not in_sample and set(fitted_on) & set(held_out):
         raise PipelineError("a fold's fit must not contain its held-out drives "
                             f"({', '.join(sorted(set(fitted_on) & set(held_out)))})", key="--held-out")
-    fits = fit_models(drives, robot, settings, nominal=True)
-    return {"held_out": sorted(held_out), "fitted_on": fitted_on, "in_sample": in_sample,
-            "models": {name: f.to_json() for name, f in fits.items()}}
+    reused = {}
+    if in_sample and surface_fit is not None:
+        if sorted(surface_fit.get("drives") or []) != fitted_on:
+            raise PipelineError(f"the surface's fit is of drives {surface_fit.get('drives')}, "
+                                f"the fold's of {fitted_on}: rerun the surfaces rule", key="--surfaces")
+        reused = dict(surface_fit["models"])
+    fits = fit_models(drives, robot, settings, nominal=True, skip=reused)
+    models = {name: reused[name] if name in reused else fits[name].to_json()
+              for name in MODELS if name in reused or name in fits}
+    return {"held_out": sorted(held_out), "fitted_on": fitted_on, "in_sample": in_sample, "models": models}
 
 
-def fold_fit(spec: dict, held_out: Sequence[str], robot: dict, settings) -> dict:
-    """The content of a fold's JSON from the files named in ``spec`` (the drives fitted on)."""
-    from pipeline.surfaces import load_drives
+def fold_fit(spec: dict, held_out: Sequence[str], robot: dict, settings, *,
+             surfaces: Mapping | None = None) -> dict:
+    """The content of a fold's JSON from the files named in ``spec`` (the drives fitted on);
+    ``surfaces``: the content of ``study/surfaces.json``, for an in-sample fold (:func:`fit_fold`)."""
+    from pipeline.surfaces import group_key, load_drives
 
     data = load_drives(spec)
     first = spec[sorted(spec)[0]]
-    return {"robot": first["robot"], "surface": first.get("surface") or "default",
-            **fit_fold(list(data.values()), held_out, robot, settings)}
+    surface = first.get("surface") or "default"
+    surface_fit = None
+    if surfaces is not None:
+        key = group_key(first["robot"], surface)
+        if key not in surfaces:
+            raise PipelineError(f"no fit of {key} in the surfaces' fits", key="--surfaces")
+        surface_fit = surfaces[key]
+    return {"robot": first["robot"], "surface": surface,
+            **fit_fold(list(data.values()), held_out, robot, settings, surface_fit=surface_fit)}
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -59,18 +84,24 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--held-out", type=json.loads, required=True, help="the fold's drives (JSON list)")
     parser.add_argument("--fold", type=int, required=True)
     parser.add_argument("--out", required=True)
+    parser.add_argument("--surfaces", help="study/surfaces.json: an in-sample fold's fit is taken from it")
     args = parser.parse_args(argv)
     from pipeline.checks import explain_drives
-    from pipeline.io import write_json
+    from pipeline.io import read_json_object, write_json
     from pipeline.models import Settings
 
     settings = Settings.from_params(args.params.get("prediction", {}), args.params.get("model", {}))
     folders = {d: Path(f["trajectory"]).parent for d, f in args.drives_json.items()}
     try:
-        out = fold_fit(args.drives_json, args.held_out, args.params.get("robot", {}), settings)
+        surfaces = None if args.surfaces is None else read_json_object(args.surfaces, drive=args.drive)
+        out = fold_fit(args.drives_json, args.held_out, args.params.get("robot", {}), settings,
+                       surfaces=surfaces)
     except PipelineError as exc:
         raise PipelineError(explain_drives(exc.problem, folders), drive=exc.drive or args.drive,
-                            file=exc.file, key=exc.key) from None
+                            file=exc.file or (args.surfaces if exc.key == "--surfaces" else None),
+                            key=exc.key) from None
+    if surfaces is not None and out["in_sample"]:
+        print(f"fold {args.fold}: in sample, the fitted models taken from {args.surfaces}", file=sys.stderr)
     write_json(args.out, {**out, "fold": args.fold})
 
 

@@ -26,7 +26,7 @@ import logging
 import math
 from dataclasses import replace
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Collection, Mapping, Sequence
 
 from pipeline.cli import run_stage, stage_parser
 from pipeline.errors import PipelineError
@@ -111,14 +111,16 @@ def groups_of(spec: Mapping[str, Mapping]) -> dict[str, list[str]]:
     return groups
 
 
-def fit_models(drives: Sequence, robot: Mapping, settings, nominal: bool = False) -> dict:
+def fit_models(drives: Sequence, robot: Mapping, settings, nominal: bool = False,
+               skip: Collection[str] = ()) -> dict:
     """``model name -> FitOutcome`` of every model fitted across drives, on ``drives``; with
-    ``nominal`` also the models that fit nothing (plain odometry: its nominal parameters)."""
+    ``nominal`` also the models that fit nothing (plain odometry: its nominal parameters). The
+    models named in ``skip`` are left out (a caller that has their fit already)."""
     from pipeline.models import MODELS, FitOutcome
 
     out = {}
     for name, model in MODELS.items():
-        if not model.fitted and not nominal:
+        if (not model.fitted and not nominal) or name in skip:
             continue
         why = model.applies(robot)
         if why is not None:

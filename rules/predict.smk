@@ -92,6 +92,13 @@ def fold_drives(wc):
     return fold_training(ids, int(wc.fold), config["prediction"]["max_folds"])
 
 
+def in_sample_inputs(wc):
+    """An in-sample fold (a lone drive on its robot/surface, fitted on itself) has the fit of
+    study/surfaces.json: it takes the fitted models from there instead of fitting them again."""
+    held, train = fold_drives(wc)
+    return {"surfaces": rules.surfaces.output.surfaces} if held == train else {}
+
+
 def fold_fit_path(drive_id):
     robot, surface, k = fold_of(drive_id)
     return f"{RES}/study/folds/{robot}/{surface}/fold{k}.json"
@@ -100,6 +107,7 @@ def fold_fit_path(drive_id):
 rule fold_fit:
     input:
         lambda wc: model_inputs(fold_drives(wc)[1]),
+        unpack(in_sample_inputs),
     output:
         fit=f"{RES}/study/folds/{{robot}}/{{surface}}/fold{{fold}}.json",
     wildcard_constraints:
@@ -117,6 +125,7 @@ rule fold_fit:
         ),
         spec=lambda wc: drives_spec(fold_drives(wc)[1]),
         held=lambda wc: json.dumps(fold_drives(wc)[0]),
+        surfaces=optional_file_args("surfaces"),
     log:
         f"{RES}/study/logs/fold_fit_{{robot}}_{{surface}}_{{fold}}.log",
     benchmark:
@@ -128,7 +137,7 @@ rule fold_fit:
     shell:
         STAGE + "pipeline.fold_fit --drive study --params {params.p:q} "
         "--drives-json {params.spec:q} --held-out {params.held:q} --fold {wildcards.fold} "
-        "--out {output.fit:q} 2> {log:q}"
+        "--out {output.fit:q} {params.surfaces} 2> {log:q}"
 
 
 rule predict:

@@ -74,3 +74,30 @@ def test_the_fold_records_every_model_and_the_prediction_reads_only_the_fold():
     del fold["models"]["odometry"]
     _, summary = predict_fold(target, fold, ROBOT, Settings())
     assert not summary["odometry"]["ok"] and "no fit of this model in the fold" in summary["odometry"]["message"]
+
+
+def test_an_in_sample_fold_takes_the_surfaces_fit_instead_of_fitting_again():
+    """A lone drive's fold is fitted on the surface's drives with the surface's robot and
+    settings: with ``surface_fit`` (its entry of study/surfaces.json) the fold holds the same
+    models as a fold fitted anew, taken from the entry (a marked entry shows through), and only
+    an in-sample fold on the same drives takes it."""
+    from pipeline.fold_fit import fit_fold
+    from pipeline.models import MODELS, Settings
+    from pipeline.surfaces import fit_models
+    from test_models_kinematic import ROBOT, synthetic_drive
+
+    settings = Settings(max_nfev=20)
+    lone = synthetic_drive("a", [0, 0.3, 0.3, 0], [0, 0.4, 0.4, 0])
+    entry = {"drives": ["a"], "models": {n: f.to_json() for n, f in fit_models([lone], ROBOT, settings).items()}}
+    fresh = fit_fold([lone], ["a"], ROBOT, settings)
+    assert fresh["in_sample"] and fit_fold([lone], ["a"], ROBOT, settings, surface_fit=entry) == fresh
+    assert list(fresh["models"]) == list(MODELS) and entry["models"]["kinematic"]["ok"]
+    marked = {"drives": ["a"], "models": {n: dict(m, message="from the surface") for n, m in entry["models"].items()}}
+    taken = fit_fold([lone], ["a"], ROBOT, settings, surface_fit=marked)["models"]
+    assert {n for n, m in taken.items() if m["message"] == "from the surface"} == set(entry["models"])
+    assert taken["odometry"] == fresh["models"]["odometry"]            # nominal: computed here
+    other = synthetic_drive("b", [0, 0.3, 0.3, 0.3, 0], [0, 0.4, 0.4, 0.4, 0])
+    held_out = fit_fold([other], ["a"], ROBOT, settings, surface_fit=marked)  # not in sample: fitted
+    assert all(m["message"] != "from the surface" for m in held_out["models"].values())
+    with pytest.raises(PipelineError, match=r"surface's fit is of drives \['b'\].*rerun the surfaces rule"):
+        fit_fold([lone], ["a"], ROBOT, settings, surface_fit=dict(marked, drives=["b"]))
