@@ -26,6 +26,12 @@ kin = FitOutcome(model="kinematic", ok=True, values=dict(effective_radius_m=0.06
 for name, out in (("slip", slip), ("kinematic", kin)):
     p = MODELS[name].simulate(out, wheels, Pose(0.0, 0.0, 0.0), t[5:], robot, Settings())
     assert np.all(np.isfinite(p[["x_m", "y_m"]].to_numpy()))
+# the slip fit's Jacobian: the tangent-linear run
+from pipeline.models.slip import Geometry, pack, simulate_tangent
+geom = Geometry(robot)
+_, dpath = simulate_tangent(pack(slip.values, geom, Settings()), (0.0, 0.0), wheels, t[5:], (0.0, 0.0), 0.0, 0.0,
+                            0.005, geom)
+assert np.all(np.isfinite(dpath))
 """
 
 
@@ -38,7 +44,8 @@ def test_second_process_loads_the_kernels_from_the_cache(tmp_path):
         return sorted(p.name for p in tmp_path.rglob("*.nb*"))
 
     first = run()            # cold: compiles and writes the cache
-    assert any("slip._integrate_batch" in f for f in first) and any("kinematic._integrate_pose" in f for f in first)
+    assert any("slip_kernel._integrate_batch" in f for f in first) and any("kinematic._integrate_pose" in f for f in first)
+    assert any("slip_kernel._integrate_tangent" in f for f in first)
     # warm: every kernel found in the cache, nothing compiled or written again (a kernel taking the
     # rhs as an argument missed the cache and added an entry every process)
     assert run() == first

@@ -103,6 +103,31 @@ def test_joint_fit_recovers_the_surface_and_predicts_a_held_out_turn():
     assert summary["slip"]["ok"] and summary["slip"]["path_rmse_pct"] < 1.0
 
 
+def test_the_tangent_linear_run_is_the_derivative_of_the_discrete_run():
+    """The fit's Jacobian of the physical parameters (slip.simulate_tangent) against central finite
+    differences of the simulated path, on an S-curve from rest back to rest (the stiffness-limited
+    steps near rest included), with the point off the centre; its path is the plain run's, bit for bit."""
+    from pipeline.models.slip import PARAM_NAMES, simulate_batch, simulate_tangent
+
+    g = Geometry(ROBOT)
+    d = slip_drive("s", [0, 0.15, 0.35, 0.15, 0], [0, 0.4, 0.1, 0.4, 0], yaw0=0.0)
+    t, h = d.tracked.t_s, SETTINGS.slip_max_step_s
+    point = np.array([-0.04, 0.02])
+
+    def path(values):
+        return simulate_batch(pack(values, g, SETTINGS)[None], point[None], d.wheels, t, (0.3, 0.2), 0.3, 0.0, h, g)[0]
+
+    base, dpath = simulate_tangent(pack(TRUE, g, SETTINGS), point, d.wheels, t, (0.3, 0.2), 0.3, 0.0, h, g)
+    assert np.array_equal(base, path(TRUE))
+    for k, name in enumerate(PARAM_NAMES[:6]):
+        step = 1e-6 * max(abs(TRUE[name]), 1e-2)
+        fd = (path(dict(TRUE, **{name: TRUE[name] + step})) - path(dict(TRUE, **{name: TRUE[name] - step}))) / (2 * step)
+        # measured at most 8.1e-7 of the largest derivative (pacejka_B; the others 2.7e-7 or less): the
+        # central differences' own error (rounding, and a perturbed run's step schedule near rest)
+        assert np.max(np.abs(fd - dpath[k])) < 1.6e-6 * np.max(np.abs(dpath[k])), name
+        assert np.max(np.abs(dpath[k])) > 0, name
+
+
 def test_mecanum_robot_is_not_applicable():
     d = slip_drive("arc", [0, 0.15, 0.15, 0], [0, 0.4, 0.4, 0])
     out = MODELS["slip"].fit([d], dict(ROBOT, kinematics="mecanum"), SETTINGS)

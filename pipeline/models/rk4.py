@@ -6,6 +6,8 @@
   also bounded by the model's stiffness at the state): the compiled (numba) loop for models driven by
   sampled inputs (wheel speeds): ``rhs(t, y, u, p, dy)`` is a compiled function of the time, the state,
   the inputs linearly interpolated at ``t``, the packed parameters and the output buffer;
+  :func:`integrate_inputs_tangent`: the same run with the exact derivatives of its discrete states
+  with respect to parameters (tangent-linear RK4, a fit's Jacobian without finite differences);
 * the compiled building blocks of hand-fused kernels (the paper model's :func:`pipeline.models.paper._integrate`):
   the tableau as scalars (``_A10 ... _C1``), fused multiply-add :func:`_fma`, the carried heading
   :func:`_cos_sin_near`, the numba options :data:`_JIT`.
@@ -217,6 +219,28 @@ def integrate_inputs(rhs, t_out, y0, h_max, p, t_u, U, out):
 
 
 @njit(**_JIT)
+def _limited_step(rate, t, t_end, y, h_max, p, t_u, U, lo, u):
+    """The next step of :func:`integrate_inputs_limited` from ``t`` in the output interval ending at
+    ``t_end``: ``(h, last, lo)``, ``last`` when the step ends the interval (then ``h = t_end - t``
+    exactly); ``u`` holds the inputs at ``t`` on return, ``lo`` the inputs' search start."""
+    rest = t_end - t
+    ns = int(np.ceil(rest / h_max - 1e-9))
+    if ns < 1:
+        ns = 1
+    h = rest / ns
+    _inputs_at(t + h, t_u, U, lo, u)
+    k = rate(t, y, u, p)
+    lo = _inputs_at(t, t_u, U, lo, u)
+    k = max(k, rate(t, y, u, p))
+    if k * h > STABILITY_HK:
+        ns = int(np.ceil(rest * k / STABILITY_HK - 1e-9))
+        h = rest / ns
+    if ns == 1:
+        h = rest
+    return h, ns == 1, lo
+
+
+@njit(**_JIT)
 def integrate_inputs_limited(rhs, rate, t_out, y0, h_max, p, t_u, U, out):
     """:func:`integrate_inputs` whose step also keeps ``h * rate <= STABILITY_HK``.
 
@@ -242,20 +266,7 @@ def integrate_inputs_limited(rhs, rate, t_out, y0, h_max, p, t_u, U, out):
         t = t_out[j]
         t_end = t_out[j + 1]
         while t < t_end:
-            rest = t_end - t
-            ns = int(np.ceil(rest / h_max - 1e-9))
-            if ns < 1:
-                ns = 1
-            h = rest / ns
-            _inputs_at(t + h, t_u, U, lo, u)
-            k = rate(t, y, u, p)
-            lo = _inputs_at(t, t_u, U, lo, u)
-            k = max(k, rate(t, y, u, p))
-            if k * h > STABILITY_HK:
-                ns = int(np.ceil(rest * k / STABILITY_HK - 1e-9))
-                h = rest / ns
-            if ns == 1:
-                h = rest
+            h, last, lo = _limited_step(rate, t, t_end, y, h_max, p, t_u, U, lo, u)
             rhs(t, y, u, p, k1)
             for i in range(n):
                 yt[i] = y[i] + h * _A10 * k1[i]
@@ -270,7 +281,7 @@ def integrate_inputs_limited(rhs, rate, t_out, y0, h_max, p, t_u, U, out):
             rhs(t + h, yt, u, p, k4)
             for i in range(n):
                 y[i] += h * (_B0 * k1[i] + _B1 * k2[i] + _B2 * k3[i] + _B3 * k4[i])
-            t = t_end if ns == 1 else t + h
+            t = t_end if last else t + h
         finite = True
         for i in range(n):
             out[j + 1, i] = y[i]
@@ -279,6 +290,89 @@ def integrate_inputs_limited(rhs, rate, t_out, y0, h_max, p, t_u, U, out):
             for jj in range(j + 2, t_out.size):
                 for i in range(n):
                     out[jj, i] = np.nan
+            return
+
+
+@njit(**_JIT)
+def integrate_inputs_tangent(rhs_tangent, rate, t_out, y0, S0, h_max, p, t_u, U, out, dout):
+    """:func:`integrate_inputs_limited` and, alongside, the exact derivatives of its discrete RK4
+    states with respect to some parameters (the tangent-linear RK4: every stage differentiated, the
+    step sizes held as taken: a step size is a function of the state only through the stiffness
+    bound, a piecewise-constant choice).
+
+    Parameters
+    ----------
+    rhs_tangent : numba-compiled function ``rhs_tangent(t, y, S, u, p, dy, dS)``
+        Writes dy/dt (n,) into ``dy`` -- the same numbers as the model's rhs -- and its derivative
+        ``dS = f_y S + f_q`` (n, n_q) for the state's derivatives ``S`` (n, n_q) with respect to the
+        n_q parameters.
+    S0 : ndarray, shape (n, n_q)
+        Derivatives of the initial state ``y0``.
+    out, dout : ndarray, shapes (n_out, n) and (n_out, n, n_q)
+        Filled with the states at ``t_out`` and their derivatives. A state that turns non-finite
+        stops the run; the rows after it are NaN in both.
+    """
+    n = y0.size
+    m = U.shape[1]
+    q = S0.shape[1]
+    y = y0.copy()
+    S = S0.copy()
+    yt = np.empty(n)
+    St = np.empty((n, q))
+    k1 = np.empty(n)
+    k2 = np.empty(n)
+    k3 = np.empty(n)
+    k4 = np.empty(n)
+    K1 = np.empty((n, q))
+    K2 = np.empty((n, q))
+    K3 = np.empty((n, q))
+    K4 = np.empty((n, q))
+    u = np.empty(m)
+    for i in range(n):
+        out[0, i] = y[i]
+        for c in range(q):
+            dout[0, i, c] = S[i, c]
+    lo = 0
+    for j in range(t_out.size - 1):
+        t = t_out[j]
+        t_end = t_out[j + 1]
+        while t < t_end:
+            h, last, lo = _limited_step(rate, t, t_end, y, h_max, p, t_u, U, lo, u)
+            rhs_tangent(t, y, S, u, p, k1, K1)
+            for i in range(n):
+                yt[i] = y[i] + h * _A10 * k1[i]
+                for c in range(q):
+                    St[i, c] = S[i, c] + h * _A10 * K1[i, c]
+            lo = _inputs_at(t + _C1 * h, t_u, U, lo, u)
+            rhs_tangent(t + _C1 * h, yt, St, u, p, k2, K2)
+            for i in range(n):
+                yt[i] = y[i] + h * _A21 * k2[i]
+                for c in range(q):
+                    St[i, c] = S[i, c] + h * _A21 * K2[i, c]
+            rhs_tangent(t + _C1 * h, yt, St, u, p, k3, K3)
+            for i in range(n):
+                yt[i] = y[i] + h * _A32 * k3[i]
+                for c in range(q):
+                    St[i, c] = S[i, c] + h * _A32 * K3[i, c]
+            lo = _inputs_at(t + h, t_u, U, lo, u)
+            rhs_tangent(t + h, yt, St, u, p, k4, K4)
+            for i in range(n):
+                y[i] += h * (_B0 * k1[i] + _B1 * k2[i] + _B2 * k3[i] + _B3 * k4[i])
+                for c in range(q):
+                    S[i, c] += h * (_B0 * K1[i, c] + _B1 * K2[i, c] + _B2 * K3[i, c] + _B3 * K4[i, c])
+            t = t_end if last else t + h
+        finite = True
+        for i in range(n):
+            out[j + 1, i] = y[i]
+            finite = finite and np.isfinite(y[i])
+            for c in range(q):
+                dout[j + 1, i, c] = S[i, c]
+        if not finite:
+            for jj in range(j + 2, t_out.size):
+                for i in range(n):
+                    out[jj, i] = np.nan
+                    for c in range(q):
+                        dout[jj, i, c] = np.nan
             return
 
 

@@ -8,7 +8,7 @@ velocity (forward ``u``, left ``v``, m/s) and yaw rate (rad/s). Inputs: the four
 * longitudinal slip ``kappa = (w - v_x) / V`` and lateral slip ``s_y = -v_y / V`` on the reference speed
   ``V = sqrt(max(w^2, v_x^2) + v_0^2)`` (``v_0`` regularises rest: ``prediction.slip_speed_floor_mps``;
   at low speed the tyres are stiff, ``mu B C N / V``: the RK4 step shrinks there to stay stable,
-  :func:`_rate` and :func:`pipeline.models.rk4.integrate_inputs_limited`);
+  :func:`pipeline.models.slip_kernel._rate` and :func:`pipeline.models.rk4.integrate_inputs_limited`);
 * Pacejka's magic formula on the combined slip ``s = |(kappa, s_y)|``:
   ``|F| = mu N sin(C atan(B s - E (B s - atan(B s))))`` along the slip vector, so ``|F| <= mu N`` (the
   friction limit; ``C > 1`` gives the peak and the fall beyond it of a spinning tyre, ``E`` how flat
@@ -17,7 +17,8 @@ velocity (forward ``u``, left ``v``, m/s) and yaw rate (rad/s). Inputs: the four
 
 Newton-Euler in body axes: ``du/dt = Fx/m + r v``, ``dv/dt = Fy/m - r u``, ``dr/dt = Mz/I_z``.
 Static loads from the weight and the centre of mass as in the paper's model. Integrated by the
-shared compiled RK4 (:func:`pipeline.models.rk4.integrate_inputs`).
+shared compiled RK4 (:func:`pipeline.models.rk4.integrate_inputs_limited`; the compiled right-hand
+side: :mod:`pipeline.models.slip_kernel`).
 
 Fitted per robot/surface on all its drives jointly (``scipy.optimize.least_squares``): ``mu``, ``B``,
 ``C``, ``E``, ``r_e``, ``f`` and the tracked point's place on the body (per marker kind: the most
@@ -43,14 +44,16 @@ from typing import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
-from numba import njit
 from scipy.optimize import least_squares
 
 from pipeline.checks import checks_json
 from pipeline.errors import PipelineError
 from pipeline.models.base import (DriveData, FitOutcome, Model, Pose, Settings, WheelLog, path_frame,
                                   rotate_about)
-from pipeline.models.rk4 import _JIT, check_grid, integrate_inputs_limited
+from pipeline.models.rk4 import check_grid
+from pipeline.models.slip_kernel import (_A, _B, _BY, _C, _E, _F, _INV_IZ, _INV_M, _MU, _N, _RE, _V0, N_P,
+                                         N_STATE, N_TANGENT, ROLLING_SPEED_MPS, _integrate_batch,
+                                         _integrate_tangent)
 
 G_MPS2 = 9.80665
 #: fitted parameters, their units, start values (or None: from the robot) and bounds
@@ -58,8 +61,6 @@ PARAM_NAMES = ("mu", "pacejka_B", "pacejka_C", "pacejka_E", "effective_radius_m"
                "point_x_m", "point_y_m")
 UNITS = {"mu": "", "pacejka_B": "", "pacejka_C": "", "pacejka_E": "", "effective_radius_m": "m",
          "rolling_resistance": "", "point_x_m": "m", "point_y_m": "m"}
-#: speed scale of the rolling resistance's sign, m/s
-ROLLING_SPEED_MPS = 0.02
 #: the tyre law (written into the fit's outcome)
 TYRE_LAW = "Pacejka on the combined slip: |F| = mu N sin(C atan(B s - E (B s - atan(B s))))"
 #: a prior's residual is PRIOR_NOISE_M (value - centre) / width: the prior weighs as one tracked sample
@@ -89,88 +90,9 @@ START_TYRES = {
 START_NFEV = 5
 #: configured friction when the robot names none
 DEFAULT_MU = 0.7
-#: relative finite-difference step of the Jacobian
-FD_REL_STEP = 1e-5
 #: a tape-measured marker place further than this many of its uncertainties from the fitted place is
 #: a ``marker_place_disagrees`` warning
 MARKER_PLACE_SIGMAS = 3.0
-
-# packed parameter vector of the kernel
-_MU, _B, _C, _RE, _F, _V0, _INV_M, _INV_IZ, _E = range(9)
-_A, _BY, _N = 9, 13, 17
-N_P = 21
-N_STATE = 6
-
-
-@njit(**_JIT)
-def _rhs(t, y, u, p, dy):
-    """dy/dt of the slip model; ``u`` = the four wheel speeds (rad/s), FL FR RL RR."""
-    yaw, uu, vv, rr = y[2], y[3], y[4], y[5]
-    c = np.cos(yaw)
-    s = np.sin(yaw)
-    fx = 0.0
-    fy = 0.0
-    mz = 0.0
-    v0sq = p[_V0] * p[_V0]
-    for i in range(4):
-        a = p[_A + i]
-        b = p[_BY + i]
-        n = p[_N + i]
-        vx = uu - rr * b
-        vy = vv + rr * a
-        w = p[_RE] * u[i]
-        vref = np.sqrt(max(w * w, vx * vx) + v0sq)
-        kx = (w - vx) / vref
-        ky = -vy / vref
-        sm = np.sqrt(kx * kx + ky * ky)
-        if sm > 1e-12:
-            bs = p[_B] * sm
-            f = p[_MU] * n * np.sin(p[_C] * np.arctan(bs - p[_E] * (bs - np.arctan(bs)))) / sm
-        else:
-            f = p[_MU] * n * p[_C] * p[_B]
-        wx = f * kx - p[_F] * n * np.tanh(vx / ROLLING_SPEED_MPS)
-        wy = f * ky
-        fx += wx
-        fy += wy
-        mz += a * wy - b * wx
-    dy[0] = c * uu - s * vv
-    dy[1] = s * uu + c * vv
-    dy[2] = rr
-    dy[3] = fx * p[_INV_M] + rr * vv
-    dy[4] = fy * p[_INV_M] - rr * uu
-    dy[5] = mz * p[_INV_IZ]
-
-
-@njit(**_JIT)
-def _rate(t, y, u, p):
-    """Bound of the slip model's stiffness at a state (1/s): the tyre forces' slope at zero slip,
-    ``mu B C N_i / V_i`` per wheel, on the body's translation and yaw together (a Gershgorin bound:
-    ``sum_i mu B C N_i (1/m + (a_i^2 + b_i^2)/I_z) / V_i``). Exact rest (no velocity, wheels still)
-    stays exact rest at any step: 0 there."""
-    uu, vv, rr = y[3], y[4], y[5]
-    if uu == 0.0 and vv == 0.0 and rr == 0.0 and u[0] == 0.0 and u[1] == 0.0 and u[2] == 0.0 and u[3] == 0.0:
-        return 0.0
-    v0sq = p[_V0] * p[_V0]
-    k = 0.0
-    for i in range(4):
-        a = p[_A + i]
-        b = p[_BY + i]
-        vx = uu - rr * b
-        w = p[_RE] * u[i]
-        vref = np.sqrt(max(w * w, vx * vx) + v0sq)
-        k += p[_N + i] * (p[_INV_M] + (a * a + b * b) * p[_INV_IZ]) / vref
-    return p[_MU] * p[_B] * p[_C] * k
-
-
-@njit(**_JIT)
-def _integrate_batch(t_out, Y0, h_max, P, t_u, U, out):
-    """:func:`pipeline.models.rk4.integrate_inputs_limited` bound to :func:`_rhs` and :func:`_rate`, for the parameter sets
-    ``P`` (nb, N_P) from the initial states ``Y0`` (nb, 6) into ``out`` (nb, n_out, 6). The rhs is a
-    global here, not an argument: numba's on-disk cache misses on a function-typed argument (every
-    process compiled the loop again, ~5 s a job)."""
-    for b in range(P.shape[0]):
-        integrate_inputs_limited(_rhs, _rate, t_out, Y0[b], h_max, P[b], t_u, U, out[b])
-
 
 def marker_place_checks(marker_measured: Mapping[str, Mapping], limit_sigmas: float = MARKER_PLACE_SIGMAS) -> list:
     """A ``marker_place_disagrees`` warning for each drive whose tape-measured marker place is more
@@ -260,6 +182,31 @@ def simulate_batch(P: np.ndarray, point: np.ndarray, wheels: WheelLog, t_s: np.n
     return np.stack([out[:, :, 0] + c * px - s * py, out[:, :, 1] + s * px + c * py, yaw], axis=-1)
 
 
+def simulate_tangent(p: np.ndarray, point, wheels: WheelLog, t_s: np.ndarray, start_xy, yaw0: float,
+                     v0_mps: float, h_s: float, geometry: Geometry) -> tuple[np.ndarray, np.ndarray]:
+    """The marked point's path (n, 3) (x, y, yaw) for one packed parameter vector ``p`` and its exact
+    derivatives (N_TANGENT, n, 3) with respect to the physical parameters ``mu, B, C, E, r_e, f``
+    (:data:`PARAM_NAMES`' first six; the tangent-linear RK4, the step sizes held as taken).
+
+    ``point``: the tracked point's body-frame place (2,). Non-finite where the run diverged.
+    """
+    omega = np.ascontiguousarray(wheels.speed_mps / geometry.r_nominal_m)
+    y0 = _initial_state(start_xy, point, yaw0, v0_mps)
+    t_s, y0 = check_grid(t_s, y0, h_s, N_STATE)
+    out = np.empty((t_s.size, N_STATE))
+    dout = np.empty((t_s.size, N_STATE, N_TANGENT))
+    _integrate_tangent(t_s, y0, float(h_s), np.ascontiguousarray(p, float), np.ascontiguousarray(wheels.t_s, float),
+                       omega, out, dout)
+    yaw = out[:, 2]
+    c, s = np.cos(yaw), np.sin(yaw)
+    px, py = point
+    path = np.stack([out[:, 0] + c * px - s * py, out[:, 1] + s * px + c * py, yaw], axis=-1)
+    dyaw = dout[:, 2, :].T
+    dpath = np.stack([dout[:, 0, :].T - (s * px + c * py) * dyaw, dout[:, 1, :].T + (c * px - s * py) * dyaw, dyaw],
+                     axis=-1)
+    return path, dpath
+
+
 def _start_speed(d: DriveData) -> float:
     """Forward speed at the first tracked sample: 0 when the drive starts at rest."""
     v = float(d.tracked.v_mps[0])
@@ -346,13 +293,10 @@ class Slip(Model):
         meas_sd = np.array([drives[j].marker_body_xy_uncertainty_m for j in measured], float)
         meas_dev = [kind_col.get(drives[j].marker) for j in measured]   # its deviation's index (None: the base)
 
-        def paths0(theta, extra=None):
-            """Heading-0 paths (x, y, yaw) of every drive for theta and its perturbations, or for the
-            perturbations alone (``theta`` None): list of (nb, n, 3)."""
-            thetas = ([] if theta is None else [theta]) + ([] if extra is None else list(extra))
-            vals = [dict(zip(PARAM_NAMES, th)) for th in thetas]
-            P = np.array([pack(v, geom, settings) for v in vals])
-            pts = np.array([[v["point_x_m"], v["point_y_m"]] for v in vals])
+        def paths0(theta):
+            """Heading-0 paths (x, y, yaw) of every drive for theta: list of (1, n, 3)."""
+            P = pack(dict(zip(PARAM_NAMES, theta)), geom, settings)[None]
+            pts = np.asarray(theta, float)[None, n_p - 2:n_p]
             out = []
             for d in drives:
                 tr = d.tracked
@@ -382,6 +326,18 @@ class Slip(Model):
             q = p.copy()
             q[..., 0] += (c_t - 1.0) * dx - s_t * dy
             q[..., 1] += s_t * dx + (c_t - 1.0) * dy
+            return q
+
+        def moved_tangent(base, dpath, d, dev):
+            """The derivatives ``dpath`` (n_phys, n, 3) of drive ``d``'s heading-0 path ``base`` (n, 3)
+            for its own marker's place (:func:`moved`: the offset turns with the path's yaw)."""
+            if d.marker not in kind_col:
+                return dpath
+            dx, dy = dev[kind_col[d.marker]]
+            c_t, s_t = np.cos(base[:, 2]), np.sin(base[:, 2])
+            q = dpath.copy()
+            q[..., 0] += (-s_t * dx - c_t * dy) * dpath[..., 2]
+            q[..., 1] += (c_t * dx - s_t * dy) * dpath[..., 2]
             return q
 
         def scale_of(j, sc):
@@ -414,30 +370,27 @@ class Slip(Model):
             return np.where(np.isfinite(r), r, 10.0)   # a diverged run: a large, finite residual
 
         n_phys = n_p - 2          # the last two parameters: the point's place on the body
+        assert n_phys == N_TANGENT
 
         def jacobian(z):
             theta, yaws, sc, dev = split(z)
-            steps = FD_REL_STEP * np.maximum(np.abs(theta), 1e-2)
-            steps = np.where(theta + steps > hi, -steps, steps)
-            # forward differences of the physical parameters only, from the base run the residuals
-            # just made at z (least_squares evaluates them first)
-            pert = [theta + np.eye(n_p)[k] * steps[k] for k in range(n_phys)]
-            base = cache.get(z.tobytes())
-            base = base if base is not None else paths0(theta)
-            pp = [np.concatenate([b[:1], q]) for b, q in zip(base, paths0(None, pert))]
+            # the physical parameters' derivatives exactly, from the tangent-linear run of every drive
+            P = pack(dict(zip(PARAM_NAMES, theta)), geom, settings)
             rows = []
-            for j, (d, p, yaw) in enumerate(zip(drives, pp, yaws)):
+            for j, (d, yaw) in enumerate(zip(drives, yaws)):
                 tr = d.tracked
-                p = moved(p, d, dev)
+                base, dpath = simulate_tangent(P, theta[n_p - 2:n_p], d.wheels, tr.t_s, (tr.x_m[0], tr.y_m[0]), 0.0,
+                                               _start_speed(d), h, geom)
+                p = moved(base[None], d, dev)
+                dpath = moved_tangent(base, dpath, d, dev)
                 x0, y0 = rotate_about(p[0, :, 0], p[0, :, 1], tr.x_m[0], tr.y_m[0], yaw)
                 J = np.zeros((2 * tr.t_s.size, n_z))
-                for k in range(n_phys):
-                    xk, yk = rotate_about(p[k + 1, :, 0], p[k + 1, :, 1], tr.x_m[0], tr.y_m[0], yaw)
-                    J[:, k] = np.concatenate([xk - x0, yk - y0]) / steps[k]
+                cy, sy = np.cos(yaw), np.sin(yaw)
+                dx, dy = dpath[..., 0], dpath[..., 1]
+                J[:, :n_phys] = np.concatenate([cy * dx - sy * dy, sy * dx + cy * dy], axis=1).T
                 # the point's place, exactly: the body's motion does not depend on where it starts, so
                 # the point's heading-0 path moves by (R(yaw(t)) - I) dp, then turns with the drive's yaw
                 c_t, s_t = np.cos(p[0, :, 2]), np.sin(p[0, :, 2])
-                cy, sy = np.cos(yaw), np.sin(yaw)
                 for k, (dx, dy) in enumerate(((c_t - 1.0, s_t), (-s_t, c_t - 1.0))):
                     J[:, n_phys + k] = np.concatenate([cy * dx - sy * dy, sy * dx + cy * dy])
                     if d.marker in kind_col:   # the marker's deviation moves the point the same way
