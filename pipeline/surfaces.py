@@ -12,10 +12,11 @@ per robot/surface on all of its drives:
   to the robot or whose fit failed says so (``ok: false`` and ``message``).
 
 The inputs of each drive are named in ``--drives-json``: ``{drive_id: {"robot": ..., "surface": ...,
-"trajectory": path, "commanded": path, "track": path, "marker": kind, "marker_body_xy_m": [x, y] or null,
+"trajectory": path, "commanded": path, "track": path, "sync": path, "marker": kind, "marker_body_xy_m": [x, y] or null,
 "marker_body_xy_uncertainty_m": sd}}``
 (``track``: the video's ``track.json``, only for a drive tracked in a video; its calibration's scale
-uncertainty is the prior width of the slip model's per-drive calibration scale; ``marker``: the tracked
+uncertainty is the prior width of the slip model's per-drive calibration scale; ``sync``: the drive's
+``sync.json``, whose offset uncertainty is the prior width of the slip model's per-drive clock shift; ``marker``: the tracked
 point's kind, :func:`pipeline.drives.marker_kind`, drives with the same marker share its place on the body;
 ``marker_body_xy_m``: drive.yaml's tape-measured place of it, a Gaussian prior of that width in the fits).
 """
@@ -76,6 +77,7 @@ def load_drives(spec: Mapping[str, Mapping]) -> dict:
             raise exc.with_context(drive=drive_id, file=files["trajectory"]) from None
         xy = files.get("marker_body_xy_m")
         out[drive_id] = replace(d, scale_rel_uncertainty=calibration_scale_uncertainty(files.get("track"), drive_id),
+                                sync_uncertainty_s=sync_uncertainty(files.get("sync"), drive_id),
                                 marker=str(files.get("marker") or ""),
                                 marker_body_xy_m=None if xy is None else (float(xy[0]), float(xy[1])),
                                 marker_body_xy_uncertainty_m=float(files.get("marker_body_xy_uncertainty_m")
@@ -100,6 +102,25 @@ def calibration_scale_uncertainty(track_json: str | None, drive_id: str) -> floa
     if not (math.isfinite(value) and value >= 0):
         raise PipelineError(f"calibration.scale_rel_uncertainty must be a number >= 0, got {value!r}",
                             file=str(track_json), key="calibration.scale_rel_uncertainty", drive=drive_id)
+    return value or None
+
+
+def sync_uncertainty(sync_json: str | None, drive_id: str) -> float | None:
+    """The standard error of a drive's estimated clock offset (``sync.json`` ``uncertainty_s``);
+    ``None`` without the file or for an offset given in drive.yaml (``uncertainty_s`` 0: exact)."""
+    if not sync_json:
+        return None
+    try:
+        value = json.loads(Path(sync_json).read_text(encoding="utf-8")).get("uncertainty_s")
+    except (OSError, ValueError) as exc:
+        raise PipelineError(f"cannot read the clock offset's uncertainty: {exc}", file=str(sync_json),
+                            key="uncertainty_s", drive=drive_id) from None
+    if value is None:
+        return None
+    value = float(value)
+    if not (math.isfinite(value) and value >= 0):
+        raise PipelineError(f"uncertainty_s must be a number >= 0, got {value!r}", file=str(sync_json),
+                            key="uncertainty_s", drive=drive_id)
     return value or None
 
 

@@ -10,11 +10,12 @@ def group_peers(drive_id):
 
 
 def model_files(d):
-    """A drive's model inputs: trajectory, wheel log and (tracked in a video) track.json, whose
-    calibration scale uncertainty the slip model's fit uses."""
+    """A drive's model inputs: trajectory, wheel log, sync.json (the clock offset's uncertainty) and
+    (tracked in a video) track.json (the calibration's scale uncertainty): the slip model's fit uses both."""
     files = {
         "trajectory": f"{RES}/{d}/trajectory.csv",
         "commanded": f"{RES}/{d}/commanded.csv",
+        "sync": f"{RES}/{d}/sync.json",
     }
     if DRIVES[d].motion_source == "video":
         files["track"] = f"{RES}/{d}/track.json"

@@ -230,3 +230,34 @@ def test_a_held_out_drives_own_tape_and_the_folds_place_are_averaged_by_their_un
     assert (in_fit["point_x_m"], in_fit["point_y_m"]) == (-0.037, 0.004)
     assert combine_measurements(-0.037, 0.0, -0.027, 0.005) == -0.027
     assert combine_measurements(-0.037, 0.005, -0.027, float("nan")) == -0.037
+
+
+def test_a_drives_clock_error_is_a_nuisance_of_the_fit_not_a_softer_tyre():
+    """A track whose clock is late (the sync's error, within its uncertainty) makes the body seem to lag
+    the wheels, as a soft tyre does (issue 11). With the sync's uncertainty as the prior of a per-drive
+    clock shift the fit finds most of the shift and keeps the tyre near the truth; taken as exact, the
+    tyre goes soft."""
+    from dataclasses import replace
+
+    late_s = 0.015
+    arc = slip_drive("arc", [0, 0.15, 0.15, 0.15, 0], [0, 0.4, 0.4, 0.4, 0])
+    s_curve = slip_drive("s", [0, 0.35, 0.12, 0.35, 0], [0, 0.12, 0.35, 0.12, 0], yaw0=-0.8)
+    pivot = slip_drive("pivot", [0, -0.3, -0.3, 0], [0, 0.3, 0.3, 0], yaw0=1.0, duration_s=3.0)
+    late = replace(arc, tracked=replace(arc.tracked, t_s=arc.tracked.t_s + late_s))
+    stiffness = TRUE["mu"] * TRUE["pacejka_B"] * TRUE["pacejka_C"]      # 13.3 per unit load
+
+    def stiffness_of(out):
+        return out.values["mu"] * out.values["pacejka_B"] * out.values["pacejka_C"]
+
+    out = MODELS["slip"].fit([replace(late, sync_uncertainty_s=0.01), s_curve, pivot], ROBOT, SETTINGS)
+    assert out.ok, out.message
+    shift = out.extra["clock_shift_s"]
+    assert set(shift) == {"arc"} and shift["arc"]["prior_sd"] == 0.01
+    # measured -12.7 ms (the prior shrinks it toward 0) and a slip stiffness of 10.1 (-24 %)
+    assert shift["arc"]["value"] == pytest.approx(-late_s, abs=5e-3)
+    assert stiffness_of(out) == pytest.approx(stiffness, rel=0.45)
+    exact = MODELS["slip"].fit([late, s_curve, pivot], ROBOT, SETTINGS)
+    assert exact.extra["clock_shift_s"] == {}
+    # measured: a slip stiffness of 5.9 (0.44 of the truth's) and 9.2 times the residual
+    assert stiffness_of(exact) < 0.7 * stiffness
+    assert exact.residual_rms_m > 4 * out.residual_rms_m

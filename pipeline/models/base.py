@@ -123,6 +123,7 @@ class DriveData:
     marker: str = ""
     marker_body_xy_m: tuple[float, float] | None = None
     marker_body_xy_uncertainty_m: float = TAPE_UNCERTAINTY_M
+    sync_uncertainty_s: float | None = None
 
 
 @dataclass(frozen=True)

@@ -285,7 +285,14 @@ class Slip(Model):
         other_kinds = kinds[1:]
         kind_col = {k: i for i, k in enumerate(other_kinds)}
         n_m = 2 * len(other_kinds)
-        n_z = n_p + n_d + n_s + n_m
+        # per-drive clock offset: a nuisance where the sync reports its uncertainty (its prior width)
+        # (a clock error and a soft tyre both make the body lag the wheels: issue 11, docs/model.md)
+        timed = [j for j, d in enumerate(drives) if d.sync_uncertainty_s]
+        time_sd = np.array([drives[j].sync_uncertainty_s for j in timed], float)
+        time_col = {j: k for k, j in enumerate(timed)}
+        n_t = len(timed)
+        at_t = n_p + n_d + n_s + n_m
+        n_z = at_t + n_t
         # tape-measured places (drive.yaml marker.body_xy_m): a Gaussian prior on the place of each
         # such drive's marker, two rows PRIOR_NOISE_M (place - measured) / uncertainty per drive
         measured = [j for j, d in enumerate(drives) if d.marker_body_xy_m is not None]
@@ -310,11 +317,18 @@ class Slip(Model):
             base = paths0(theta0)
             return np.concatenate([theta0, [heading_alignment(d.tracked, p[0, :, 0], p[0, :, 1],
                                                               settings.heading_distance_m)
-                                            for d, p in zip(drives, base)], np.zeros(n_s + n_m)])
+                                            for d, p in zip(drives, base)], np.zeros(n_s + n_m + n_t)])
         cache = {}
 
         def split(z):
-            return z[:n_p], z[n_p:n_p + n_d], z[n_p + n_d:n_p + n_d + n_s], z[n_p + n_d + n_s:].reshape(-1, 2)
+            return z[:n_p], z[n_p:n_p + n_d], z[n_p + n_d:n_p + n_d + n_s], z[n_p + n_d + n_s:at_t].reshape(-1, 2)
+
+        def timed_path(p, j, d, z):
+            """Heading-0 paths ``p`` (nb, n, 3) of drive ``j`` at its clock shifted by its nuisance
+            ``dt``: ``p(t + dt) ~ p(t) + dt dp/dt`` (a few ms: the second-order term is ~ a dt^2 / 2)."""
+            if j not in time_col:
+                return p
+            return p + z[at_t + time_col[j]] * np.gradient(p, d.tracked.t_s, axis=1)
 
         def moved(p, d, dev):
             """Heading-0 paths ``p`` (nb, n, 3) of drive ``d`` for its own marker's place: a point
@@ -358,7 +372,7 @@ class Slip(Model):
             res = []
             for j, (d, p, yaw) in enumerate(zip(drives, pp, yaws)):
                 tr = d.tracked
-                p = moved(p[:1], d, dev)
+                p = timed_path(moved(p[:1], d, dev), j, d, z)
                 x, y = rotate_about(p[0, :, 0], p[0, :, 1], tr.x_m[0], tr.y_m[0], yaw)
                 g = scale_of(j, sc)
                 res += [tr.x_m[0] + g * (x - tr.x_m[0]) - tr.x_m, tr.y_m[0] + g * (y - tr.y_m[0]) - tr.y_m]
@@ -366,6 +380,7 @@ class Slip(Model):
             res.append(PRIOR_NOISE_M * sc / scale_sd)
             res.append(PRIOR_NOISE_M * dev.ravel() / MARKER_PRIOR_M)
             res.append(PRIOR_NOISE_M * ((places(theta, dev) - meas_xy) / meas_sd[:, None]).ravel())
+            res.append(PRIOR_NOISE_M * z[at_t:] / time_sd)
             r = np.concatenate(res)
             return np.where(np.isfinite(r), r, 10.0)   # a diverged run: a large, finite residual
 
@@ -383,6 +398,10 @@ class Slip(Model):
                                                _start_speed(d), h, geom)
                 p = moved(base[None], d, dev)
                 dpath = moved_tangent(base, dpath, d, dev)
+                if j in time_col:             # the clock shift, to first order (timed_path) on the derivatives too
+                    v = np.gradient(p[0, :, :2], tr.t_s, axis=0)
+                    dpath = timed_path(dpath, j, d, z)
+                    p = timed_path(p, j, d, z)
                 x0, y0 = rotate_about(p[0, :, 0], p[0, :, 1], tr.x_m[0], tr.y_m[0], yaw)
                 J = np.zeros((2 * tr.t_s.size, n_z))
                 cy, sy = np.cos(yaw), np.sin(yaw)
@@ -398,11 +417,13 @@ class Slip(Model):
                 # d/dyaw of a rotation about the start: the perpendicular of the offset
                 off = np.concatenate([x0 - tr.x_m[0], y0 - tr.y_m[0]])
                 J[:, n_p + j] = np.concatenate([-(y0 - tr.y_m[0]), x0 - tr.x_m[0]])
+                if j in time_col:             # d/d(clock shift): the path's velocity, turned by the yaw
+                    J[:, at_t + time_col[j]] = np.concatenate([cy * v[:, 0] - sy * v[:, 1], sy * v[:, 0] + cy * v[:, 1]])
                 J *= scale_of(j, sc)
                 if j in scale_col:            # d/dscale: the offset from the start
                     J[:, n_p + n_d + scale_col[j]] = off
                 rows.append(J)
-            prior = np.zeros((prior_idx.size + n_s + n_m + 2 * len(measured), n_z))
+            prior = np.zeros((prior_idx.size + n_s + n_m + 2 * len(measured) + n_t, n_z))
             prior[np.arange(prior_idx.size), prior_idx] = PRIOR_NOISE_M / prior_w
             prior[prior_idx.size + np.arange(n_s), n_p + n_d + np.arange(n_s)] = PRIOR_NOISE_M / scale_sd
             prior[prior_idx.size + n_s + np.arange(n_m), n_p + n_d + n_s + np.arange(n_m)] = \
@@ -413,11 +434,13 @@ class Slip(Model):
                     prior[row, n_p - 2 + a] = PRIOR_NOISE_M / sd
                     if k is not None:
                         prior[row, n_p + n_d + n_s + 2 * k + a] = PRIOR_NOISE_M / sd
+            r0 = prior_idx.size + n_s + n_m + 2 * len(measured)
+            prior[r0 + np.arange(n_t), at_t + np.arange(n_t)] = PRIOR_NOISE_M / time_sd
             rows.append(prior)
             J = np.vstack(rows)
             return np.where(np.isfinite(J), J, 0.0)
 
-        inf = np.full(n_d + n_s + n_m, np.inf)
+        inf = np.full(n_d + n_s + n_m + n_t, np.inf)
         bounds = (np.r_[lo, -inf], np.r_[hi, inf])
 
         def solve(z0, max_nfev):
@@ -499,6 +522,8 @@ class Slip(Model):
                    "priors": {k: {"centre": c, "width": w} for k, (c, w) in priors.items()},
                    "calibration_scale": {drives[j].drive_id: {"value": float(sc[k]), "prior_sd": float(scale_sd[k])}
                                          for k, j in enumerate(scaled)},
+                   "clock_shift_s": {drives[j].drive_id: {"value": float(res.x[at_t + k]), "prior_sd": float(time_sd[k])}
+                                     for k, j in enumerate(timed)},
                    "marker_measured": marker_measured,
                    "checks": checks_json(marker_place_checks(marker_measured)),
                    "marker_points": {k: [values["point_x_m"] + (dev[kind_col[k]][0] if k in kind_col else 0.0),
