@@ -25,7 +25,9 @@ Fitted per robot/surface on all its drives jointly (``scipy.optimize.least_squar
 common marker's place, every other marker's deviation from it), with each drive's initial heading
 (a rotation of its simulated path about the start point: the model is invariant under it, so those
 derivatives are exact and cost no simulation) and each video drive's calibration scale error (a
-Gaussian prior of the width its calibration reports). A drive's tape-measured marker place (drive.yaml
+Gaussian prior of the width its calibration reports) and each estimated sync's clock shift (``clock_shift_s``:
+the path compared at ``t + dt``, to first order, with a Gaussian prior of the width ``sync.json`` reports:
+a clock error and a soft tyre both make the body lag the wheels). A drive's tape-measured marker place (drive.yaml
 ``marker.body_xy_m``) is a Gaussian prior on its marker's place (``marker_measured``; a
 ``marker_place_disagrees`` warning beyond :data:`MARKER_PLACE_SIGMAS`). Gaussian priors (:data:`PRIORS`) keep the
 point near the centre and the tyre shape ``C, E`` near Pacejka's typical values. Residual: the
