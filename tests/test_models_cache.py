@@ -44,8 +44,8 @@ def test_second_process_loads_the_kernels_from_the_cache(tmp_path):
         return sorted(p.name for p in tmp_path.rglob("*.nb*"))
 
     first = run()            # cold: compiles and writes the cache
-    assert any("slip_kernel._integrate_batch" in f for f in first) and any("kinematic._integrate_pose" in f for f in first)
-    assert any("slip_kernel._integrate_tangent" in f for f in first)
+    for kernel in ("slip_kernel._integrate_batch", "slip_kernel._integrate_tangent", "kinematic._integrate_pose"):
+        assert any(kernel in f for f in first), kernel
     # warm: every kernel found in the cache, nothing compiled or written again (a kernel taking the
     # rhs as an argument missed the cache and added an entry every process)
     assert run() == first

@@ -121,7 +121,8 @@ def test_the_tangent_linear_run_is_the_derivative_of_the_discrete_run():
     assert np.array_equal(base, path(TRUE))
     for k, name in enumerate(PARAM_NAMES[:6]):
         step = 1e-6 * max(abs(TRUE[name]), 1e-2)
-        fd = (path(dict(TRUE, **{name: TRUE[name] + step})) - path(dict(TRUE, **{name: TRUE[name] - step}))) / (2 * step)
+        up, down = dict(TRUE, **{name: TRUE[name] + step}), dict(TRUE, **{name: TRUE[name] - step})
+        fd = (path(up) - path(down)) / (2 * step)
         # measured at most 8.1e-7 of the largest derivative (pacejka_B; the others 2.7e-7 or less): the
         # central differences' own error (rounding, and a perturbed run's step schedule near rest)
         assert np.max(np.abs(fd - dpath[k])) < 1.6e-6 * np.max(np.abs(dpath[k])), name
