@@ -103,8 +103,9 @@ def tiny_drive_source(tmp_path_factory) -> Path:
 
 
 #: the dearest modules, dearest first (CPU s of the module, tests/conftest.py's SLIPSTUDY_TEST_CPU
-#: record of a full run): the example study alone is about a third of the suite's CPU, so it starts
-#: first and the other worker takes everything else meanwhile
+#: record of a full run): the example study alone is about 43 % of the suite's CPU (522 of 1199 CPU s
+#: on a fresh clone at 7fc0d10, load 5-8; test_e2e 140 next), so it starts first and the other
+#: worker takes everything else meanwhile
 DEAREST_FIRST = ("test_example_study.py", "test_e2e.py")
 
 
