@@ -99,7 +99,7 @@ def _rule_seconds(results: Path, rule: str) -> float:
     return total
 
 
-def run_study(raw: Path, results: Path, *, cores: int, fork_server: bool = False) -> dict:
+def run_study(raw: Path, results: Path, *, cores: int, fork_server: bool = True) -> dict:
     """One study run; its wall time, CPU time (every process) and joint-fit time. With
     ``fork_server`` the jobs are forked from the workflow's fork server (pipeline.forkserver):
     their CPU is still in the CPU of the snakemake process's children, which waits for it."""
@@ -123,7 +123,7 @@ def run_study(raw: Path, results: Path, *, cores: int, fork_server: bool = False
 
 
 def scale(ns: Sequence[int], *, cores: int = 2, jobs: int = 2,
-          keep: str | None = None, on_row=None, fork_server: bool = False) -> list[dict]:
+          keep: str | None = None, on_row=None, fork_server: bool = True) -> list[dict]:
     """Measure the study for every N in ``ns``; one row per N, each also passed to ``on_row`` as
     soon as it is measured (a long run stopped at N = 32 keeps the rows of the smaller N)."""
     ns = sorted(set(ns))
@@ -262,8 +262,9 @@ def main(argv: Sequence[str] | None = None) -> None:
                         help="numbers of drives to run the study on")
     parser.add_argument("--cores", type=int, default=2)
     parser.add_argument("--jobs", type=int, default=2, help="drives generated in parallel")
-    parser.add_argument("--fork-server", action="store_true",
-                        help="run the jobs through the workflow's fork server (config fork_server)")
+    parser.add_argument("--fork-server", action=argparse.BooleanOptionalAction, default=True,
+                        help="run the jobs through the workflow's fork server (config fork_server, on by "
+                        "default as in the workflow; --no-fork-server: every job its own process)")
     parser.add_argument("--keep", help="work folder to keep (and reuse) instead of a temporary one")
     parser.add_argument("--record", help="also write the rows as a run record (docs/scale/<name>.jsonl, "
                         "README's scale table: then python -m pipeline.docs --only scale_runs)")
