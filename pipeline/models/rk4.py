@@ -259,8 +259,7 @@ def integrate_inputs_limited(rhs, rate, t_out, y0, h_max, p, t_u, U, out):
     k3 = np.empty(n)
     k4 = np.empty(n)
     u = np.empty(m)
-    for i in range(n):
-        out[0, i] = y[i]
+    out[0] = y
     lo = 0
     for j in range(t_out.size - 1):
         t = t_out[j]
@@ -282,14 +281,9 @@ def integrate_inputs_limited(rhs, rate, t_out, y0, h_max, p, t_u, U, out):
             for i in range(n):
                 y[i] += h * (_B0 * k1[i] + _B1 * k2[i] + _B2 * k3[i] + _B3 * k4[i])
             t = t_end if last else t + h
-        finite = True
-        for i in range(n):
-            out[j + 1, i] = y[i]
-            finite = finite and np.isfinite(y[i])
-        if not finite:
-            for jj in range(j + 2, t_out.size):
-                for i in range(n):
-                    out[jj, i] = np.nan
+        out[j + 1] = y
+        if not np.all(np.isfinite(y)):
+            out[j + 2:] = np.nan
             return
 
 
@@ -328,10 +322,8 @@ def integrate_inputs_tangent(rhs_tangent, rate, t_out, y0, S0, h_max, p, t_u, U,
     K3 = np.empty((n, q))
     K4 = np.empty((n, q))
     u = np.empty(m)
-    for i in range(n):
-        out[0, i] = y[i]
-        for c in range(q):
-            dout[0, i, c] = S[i, c]
+    out[0] = y
+    dout[0] = S
     lo = 0
     for j in range(t_out.size - 1):
         t = t_out[j]
@@ -361,18 +353,11 @@ def integrate_inputs_tangent(rhs_tangent, rate, t_out, y0, S0, h_max, p, t_u, U,
                 for c in range(q):
                     S[i, c] += h * (_B0 * K1[i, c] + _B1 * K2[i, c] + _B2 * K3[i, c] + _B3 * K4[i, c])
             t = t_end if last else t + h
-        finite = True
-        for i in range(n):
-            out[j + 1, i] = y[i]
-            finite = finite and np.isfinite(y[i])
-            for c in range(q):
-                dout[j + 1, i, c] = S[i, c]
-        if not finite:
-            for jj in range(j + 2, t_out.size):
-                for i in range(n):
-                    out[jj, i] = np.nan
-                    for c in range(q):
-                        dout[jj, i, c] = np.nan
+        out[j + 1] = y
+        dout[j + 1] = S
+        if not np.all(np.isfinite(y)):
+            out[j + 2:] = np.nan
+            dout[j + 2:] = np.nan
             return
 
 

@@ -145,6 +145,7 @@ def _rhs_tangent(t, y, S, u, p, dy, dS):
             g_b = mu * n * cc
             g_c = mu * n * bb
             g_e = 0.0
+        tyre_g = (g_mu, g_b, g_c, g_e)        # indexed by _Q_MU.._Q_E
         th = np.tanh(vx / ROLLING_SPEED_MPS)
         wx = f * kx - ff * n * th
         wy = f * ky
@@ -166,18 +167,10 @@ def _rhs_tangent(t, y, S, u, p, dy, dS):
             dky = (-dvy - ky * dvref) * inv_v
             dwx = mxx * dkx + mxy * dky + roll_vx * dvx
             dwy = mxy * dkx + myy * dky
-            if q == _Q_MU:
-                dwx += g_mu * kx
-                dwy += g_mu * ky
-            elif q == _Q_B:
-                dwx += g_b * kx
-                dwy += g_b * ky
-            elif q == _Q_C:
-                dwx += g_c * kx
-                dwy += g_c * ky
-            elif q == _Q_E:
-                dwx += g_e * kx
-                dwy += g_e * ky
+            if q <= _Q_E:              # a tyre-curve parameter: the force's own derivative along the slip
+                g = tyre_g[q]
+                dwx += g * kx
+                dwy += g * ky
             elif q == _Q_F:
                 dwx -= n * th
             dS[3, q] += dwx
