@@ -95,6 +95,10 @@ DEFAULT_MU = 0.7
 #: a tape-measured marker place further than this many of its uncertainties from the fitted place is
 #: a ``marker_place_disagrees`` warning
 MARKER_PLACE_SIGMAS = 3.0
+#: largest clock shift of a drive, s: the shift is applied to first order (``p + dt dp/dt``), whose
+#: error ``a dt^2 / 2`` is 0.6 mm at 0.5 m/s^2 here (the example drives' fitted shifts: <= 16 ms, some
+#: of them with a sync uncertainty of 0.2-0.3 s)
+MAX_CLOCK_SHIFT_S = 0.05
 
 def marker_place_checks(marker_measured: Mapping[str, Mapping], limit_sigmas: float = MARKER_PLACE_SIGMAS) -> list:
     """A ``marker_place_disagrees`` warning for each drive whose tape-measured marker place is more
@@ -442,7 +446,7 @@ class Slip(Model):
             J = np.vstack(rows)
             return np.where(np.isfinite(J), J, 0.0)
 
-        inf = np.full(n_d + n_s + n_m + n_t, np.inf)
+        inf = np.r_[np.full(n_d + n_s + n_m, np.inf), np.full(n_t, MAX_CLOCK_SHIFT_S)]
         bounds = (np.r_[lo, -inf], np.r_[hi, inf])
 
         def solve(z0, max_nfev):
