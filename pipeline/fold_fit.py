@@ -13,9 +13,9 @@ fold's drives share one fit and a surface costs ``min(n, max_folds)`` fits.
      "models": {name: FitOutcome.to_json()}}
 
 ``in_sample`` is true only for a lone drive (fitted on itself). Its fit is then the fit of the
-robot/surface in ``study/surfaces.json`` (the same drives, robot and settings): with ``--surfaces``
-the fitted models are taken from there instead of being fitted a second time, and only the
-nominal ones (plain odometry) are computed here.
+robot/surface (:mod:`pipeline.surface_fit`, the same drives, robot and settings): with
+``--surface-fit`` (``study/surfaces/<robot>/<surface>.json``) the fitted models are taken from there
+instead of being fitted a second time, and only the nominal ones (plain odometry) are computed here.
 """
 from __future__ import annotations
 
@@ -34,8 +34,9 @@ def fit_fold(drives: Sequence, held_out: Sequence[str], robot: dict, settings, *
     (:class:`pipeline.models.DriveData`, in memory): the outcome of every model, plain odometry's
     nominal parameters included, so that a prediction reads everything from the fold.
 
-    ``surface_fit``: the robot/surface's entry of ``study/surfaces.json``; an in-sample fold (a
-    lone drive) takes its fitted models from it when it was fitted on the same drives."""
+    ``surface_fit``: the robot/surface's fit (:mod:`pipeline.surface_fit`, its entry of
+    ``study/surfaces.json``); an in-sample fold (a lone drive) takes its fitted models from it when
+    it was fitted on the same drives."""
     from pipeline.models import MODELS
     from pipeline.surfaces import fit_models
 
@@ -51,7 +52,7 @@ def fit_fold(drives: Sequence, held_out: Sequence[str], robot: dict, settings, *
     if in_sample and surface_fit is not None:
         if sorted(surface_fit.get("drives") or []) != fitted_on:
             raise PipelineError(f"the surface's fit is of drives {surface_fit.get('drives')}, "
-                                f"the fold's of {fitted_on}: rerun the surfaces rule", key="--surfaces")
+                                f"the fold's of {fitted_on}: rerun its surface_fit job", key="--surface-fit")
         reused = dict(surface_fit["models"])
     fits = fit_models(drives, robot, settings, nominal=True, skip=reused)
     models = {name: reused[name] if name in reused else fits[name].to_json()
@@ -60,20 +61,18 @@ def fit_fold(drives: Sequence, held_out: Sequence[str], robot: dict, settings, *
 
 
 def fold_fit(spec: dict, held_out: Sequence[str], robot: dict, settings, *,
-             surfaces: Mapping | None = None) -> dict:
+             surface_fit: Mapping | None = None) -> dict:
     """The content of a fold's JSON from the files named in ``spec`` (the drives fitted on);
-    ``surfaces``: the content of ``study/surfaces.json``, for an in-sample fold (:func:`fit_fold`)."""
+    ``surface_fit``: the content of the robot/surface's ``study/surfaces/<robot>/<surface>.json``,
+    for an in-sample fold (:func:`fit_fold`)."""
     from pipeline.surfaces import group_key, load_drives
 
     data = load_drives(spec)
     first = spec[sorted(spec)[0]]
     surface = first.get("surface") or "default"
-    surface_fit = None
-    if surfaces is not None:
-        key = group_key(first["robot"], surface)
-        if key not in surfaces:
-            raise PipelineError(f"no fit of {key} in the surfaces' fits", key="--surfaces")
-        surface_fit = surfaces[key]
+    if surface_fit is not None and (surface_fit.get("robot"), surface_fit.get("surface")) != (first["robot"], surface):
+        raise PipelineError(f"the fit is of {group_key(surface_fit.get('robot'), surface_fit.get('surface'))}, "
+                            f"the fold of {group_key(first['robot'], surface)}", key="--surface-fit")
     return {"robot": first["robot"], "surface": surface,
             **fit_fold(list(data.values()), held_out, robot, settings, surface_fit=surface_fit)}
 
@@ -84,7 +83,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--held-out", type=json.loads, required=True, help="the fold's drives (JSON list)")
     parser.add_argument("--fold", type=int, required=True)
     parser.add_argument("--out", required=True)
-    parser.add_argument("--surfaces", help="study/surfaces.json: an in-sample fold's fit is taken from it")
+    parser.add_argument("--surface-fit", help="study/surfaces/<robot>/<surface>.json: an in-sample fold's "
+                                              "fit is taken from it")
     args = parser.parse_args(argv)
     from pipeline.checks import explain_drives
     from pipeline.io import read_json_object, write_json
@@ -93,15 +93,15 @@ def main(argv: Sequence[str] | None = None) -> None:
     settings = Settings.from_params(args.params.get("prediction", {}), args.params.get("model", {}))
     folders = {d: Path(f["trajectory"]).parent for d, f in args.drives_json.items()}
     try:
-        surfaces = None if args.surfaces is None else read_json_object(args.surfaces, drive=args.drive)
+        surface_fit = None if args.surface_fit is None else read_json_object(args.surface_fit, drive=args.drive)
         out = fold_fit(args.drives_json, args.held_out, args.params.get("robot", {}), settings,
-                       surfaces=surfaces)
+                       surface_fit=surface_fit)
     except PipelineError as exc:
         raise PipelineError(explain_drives(exc.problem, folders), drive=exc.drive or args.drive,
-                            file=exc.file or (args.surfaces if exc.key == "--surfaces" else None),
+                            file=exc.file or (args.surface_fit if exc.key == "--surface-fit" else None),
                             key=exc.key) from None
-    if surfaces is not None and out["in_sample"]:
-        print(f"fold {args.fold}: in sample, the fitted models taken from {args.surfaces}", file=sys.stderr)
+    if surface_fit is not None and out["in_sample"]:
+        print(f"fold {args.fold}: in sample, the fitted models taken from {args.surface_fit}", file=sys.stderr)
     write_json(args.out, {**out, "fold": args.fold})
 
 

@@ -2,16 +2,20 @@
 
 Drives with the same ``robot`` and ``surface`` (drive.yaml) share the physical parameters of the floor
 and the tyres. Every model of :data:`pipeline.models.MODELS` that is fitted across drives is fitted once
-per robot/surface on all of its drives:
+per robot/surface on all of its drives, one job per robot/surface (:mod:`pipeline.surface_fit`,
+``study/surfaces/<robot>/<surface>.json``); this stage (``--fits``: those files) joins them into
 
 * ``study/odometry.json``: per ``robot/surface`` the kinematic model's ``effective_radius_m`` and
   ``icr_expansion`` with their ``_stderr``, the drives used, ``n_samples``, and what to set in a LEO
-  Rover's firmware (``angular_velocity_multiplier``);
+  Rover's firmware (``angular_velocity_multiplier``, also printed);
 * ``study/surfaces.json``: per ``robot/surface`` the fitted parameters of every model fitted across
   drives (name, value, ``stderr``, unit), the drives used and the residuals; a model that does not apply
   to the robot or whose fit failed says so (``ok: false`` and ``message``).
 
-The inputs of each drive are named in ``--drives-json``: ``{drive_id: {"robot": ..., "surface": ...,
+This module also holds what the fits across drives share (:mod:`pipeline.surface_fit`,
+:mod:`pipeline.fold_fit`, :mod:`pipeline.predict`): the prediction folds, reading the drives, fitting
+the models. The inputs of each drive are named in ``--drives-json`` of those stages: ``{drive_id:
+{"robot": ..., "surface": ...,
 "trajectory": path, "commanded": path, "track": path, "sync": path, "marker": kind, "marker_body_xy_m": [x, y] or null,
 "marker_body_xy_uncertainty_m": sd}}``
 (``track``: the video's ``track.json``, only for a drive tracked in a video; its calibration's scale
@@ -169,18 +173,33 @@ def odometry_entry(robot_name: str, surface: str, outcome) -> dict:
     return entry
 
 
-def study_fits(spec: Mapping[str, Mapping], robots: Mapping, settings) -> tuple[dict, dict]:
-    """The contents of ``study/odometry.json`` and ``study/surfaces.json``."""
-    data = load_drives(spec)
-    odometry, surfaces = {}, {}
-    for key, ids in groups_of(spec).items():
-        robot_name, surface = key.split("/", 1)
-        robot = dict(robots[robot_name], name=robot_name)
-        fits = fit_models([data[i] for i in ids], robot, settings)
-        if "kinematic" in fits:
-            odometry[key] = odometry_entry(robot_name, surface, fits["kinematic"])
-        surfaces[key] = {"robot": robot_name, "surface": surface, "drives": ids,
-                         "models": {name: f.to_json() for name, f in fits.items()}}
+SURFACE_ENTRY_KEYS = ("robot", "surface", "drives", "models")
+
+
+def study_files(fits: Sequence[Mapping], names: Sequence[str] | None = None) -> tuple[dict, dict]:
+    """The contents of ``study/odometry.json`` and ``study/surfaces.json`` from the fits of the
+    robot/surfaces (:mod:`pipeline.surface_fit`'s outputs, in any order; ``names``: their files, for
+    the messages). The robot/surfaces come in the order of :func:`groups_of` (by their first drive
+    id), so the files do not depend on the order the fits are given in."""
+    names = list(names) if names is not None else [f"fit {i}" for i in range(len(fits))]
+    checked = []
+    for fit, name in zip(fits, names):
+        for key in SURFACE_ENTRY_KEYS:
+            if key not in fit:
+                raise PipelineError("key missing (expected a robot/surface's fit: rerun its surface_fit job)",
+                                    file=name, key=key)
+        if not fit["drives"]:
+            raise PipelineError("a robot/surface's fit names no drive", file=name, key="drives")
+        checked.append((min(fit["drives"]), name, fit))
+    odometry, surfaces, where = {}, {}, {}
+    for _, name, fit in sorted(checked, key=lambda c: c[0]):
+        key = group_key(fit["robot"], fit["surface"])
+        if key in where:
+            raise PipelineError(f"{key} is fitted twice, also in {where[key]}", file=name, key="surface")
+        where[key] = name
+        if fit.get("odometry") is not None:
+            odometry[key] = fit["odometry"]
+        surfaces[key] = {k: fit[k] for k in SURFACE_ENTRY_KEYS}
     return odometry, surfaces
 
 
@@ -227,22 +246,15 @@ def firmware_lines(odometry: Mapping) -> list[str]:
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = stage_parser(__doc__)
-    parser.add_argument("--drives-json", type=json.loads, required=True)
+    parser.add_argument("--fits", nargs="+", required=True,
+                        help="the robot/surfaces' fits (study/surfaces/<robot>/<surface>.json)")
     parser.add_argument("--out-odometry", required=True)
     parser.add_argument("--out-surfaces", required=True)
     args = parser.parse_args(argv)
-    from pipeline.io import write_json
-    from pipeline.models import Settings
+    from pipeline.io import read_json_object, write_json
 
-    settings = Settings.from_params(args.params.get("prediction", {}), args.params.get("model", {}))
-    try:
-        odometry, surfaces = study_fits(args.drives_json, args.params.get("robots", {}), settings)
-    except PipelineError as exc:
-        from pipeline.checks import explain_drives
-
-        folders = {d: Path(f["trajectory"]).parent for d, f in args.drives_json.items()}
-        raise PipelineError(explain_drives(exc.problem, folders), drive=exc.drive or args.drive,
-                            file=exc.file, key=exc.key) from None
+    fits = [read_json_object(path, drive=args.drive) for path in args.fits]
+    odometry, surfaces = study_files(fits, args.fits)
     for line in firmware_lines(odometry):
         print(line)
         log.info(line)

@@ -1,4 +1,5 @@
-# Study-level fits across the drives of each robot/surface, the fit of every prediction fold, and the
+# Study-level fits across the drives of each robot/surface (one job per robot/surface, joined into
+# study/odometry.json and study/surfaces.json), the fit of every prediction fold, and the
 # prediction of every drive from the other folds of its robot/surface (leave one out up to
 # prediction.max_folds drives, k-fold beyond: pipeline.surfaces.prediction_folds).
 
@@ -44,29 +45,79 @@ def model_inputs(ids):
     return [f for d in ids for f in model_files(d).values()]
 
 
+def surface_drives(wc):
+    """The drives of the robot/surface named by the wildcards robot and surface, sorted."""
+    ids = [
+        d
+        for d in DRIVE_IDS
+        if DRIVES[d].robot == wc.robot and DRIVES[d].surface == wc.surface
+    ]
+    if not ids:
+        raise WorkflowError(f"no drive on robot {wc.robot!r}, surface {wc.surface!r}")
+    return ids
+
+
+def surface_fit_path(robot, surface):
+    return f"{RES}/study/surfaces/{robot}/{surface}.json"
+
+
+def surface_params(wc):
+    """--params of a fit of the robot/surface named by the wildcards: prediction, model, its robot."""
+    return json.dumps(
+        {
+            "prediction": config["prediction"],
+            "model": config["model"],
+            "robot": dict(config["robots"][wc.robot], name=wc.robot),
+        },
+        sort_keys=True,
+    )
+
+
+#: ``(robot, surface)`` of every robot/surface with a drive, sorted
+SURFACE_GROUPS = sorted({(DRIVES[d].robot, DRIVES[d].surface) for d in DRIVE_IDS})
+
+
+rule surface_fit:
+    input:
+        lambda wc: model_inputs(surface_drives(wc)),
+    output:
+        fit=surface_fit_path("{robot}", "{surface}"),
+    wildcard_constraints:
+        robot="[^/]+",
+        surface="[^/]+",
+    params:
+        p=surface_params,
+        spec=lambda wc: drives_spec(surface_drives(wc)),
+    log:
+        f"{RES}/study/logs/surface_fit_{{robot}}_{{surface}}.log",
+    benchmark:
+        f"{RES}/study/benchmarks/surface_fit_{{robot}}_{{surface}}.tsv"
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=30,
+    shell:
+        STAGE + "pipeline.surface_fit --drive study --params {params.p:q} "
+        "--drives-json {params.spec:q} --out {output.fit:q} 2> {log:q}"
+
+
 rule surfaces:
     input:
-        model_inputs(DRIVE_IDS),
+        fits=[surface_fit_path(r, s) for r, s in SURFACE_GROUPS],
     output:
         odometry=f"{RES}/study/odometry.json",
         surfaces=f"{RES}/study/surfaces.json",
-    params:
-        p=json.dumps(
-            {k: config[k] for k in ("robots", "prediction", "model")}, sort_keys=True
-        ),
-        spec=drives_spec(DRIVE_IDS),
     log:
         f"{RES}/study/logs/surfaces.log",
     benchmark:
         f"{RES}/study/benchmarks/surfaces.tsv"
     threads: 1
     resources:
-        mem_mb=2000,
-        runtime=30,
+        mem_mb=500,
+        runtime=10,
     shell:
-        STAGE + "pipeline.surfaces --drive study --params {params.p:q} "
-        "--drives-json {params.spec:q} --out-odometry {output.odometry:q} "
-        "--out-surfaces {output.surfaces:q} 2> {log:q}"
+        STAGE + "pipeline.surfaces --drive study --fits {input.fits:q} "
+        "--out-odometry {output.odometry:q} --out-surfaces {output.surfaces:q} 2> {log:q}"
 
 
 def fold_of(drive_id):
@@ -83,21 +134,15 @@ def fold_drives(wc):
     """``(held out, fitted on)`` of the fold named by the wildcards robot, surface, fold."""
     from pipeline.surfaces import fold_training
 
-    ids = [
-        d
-        for d in DRIVE_IDS
-        if DRIVES[d].robot == wc.robot and DRIVES[d].surface == wc.surface
-    ]
-    if not ids:
-        raise WorkflowError(f"no drive on robot {wc.robot!r}, surface {wc.surface!r}")
-    return fold_training(ids, int(wc.fold), config["prediction"]["max_folds"])
+    return fold_training(surface_drives(wc), int(wc.fold), config["prediction"]["max_folds"])
 
 
 def in_sample_inputs(wc):
-    """An in-sample fold (a lone drive on its robot/surface, fitted on itself) has the fit of
-    study/surfaces.json: it takes the fitted models from there instead of fitting them again."""
+    """An in-sample fold (a lone drive on its robot/surface, fitted on itself) has the fit of its
+    robot/surface (rule surface_fit): it takes the fitted models from there instead of fitting them
+    again, and waits for that fit only."""
     held, train = fold_drives(wc)
-    return {"surfaces": rules.surfaces.output.surfaces} if held == train else {}
+    return {"surface_fit": surface_fit_path(wc.robot, wc.surface)} if held == train else {}
 
 
 def fold_fit_path(drive_id):
@@ -116,17 +161,10 @@ rule fold_fit:
         surface="[^/]+",
         fold="[0-9]+",
     params:
-        p=lambda wc: json.dumps(
-            {
-                "prediction": config["prediction"],
-                "model": config["model"],
-                "robot": dict(config["robots"][wc.robot], name=wc.robot),
-            },
-            sort_keys=True,
-        ),
+        p=surface_params,
         spec=lambda wc: drives_spec(fold_drives(wc)[1]),
         held=lambda wc: json.dumps(fold_drives(wc)[0]),
-        surfaces=optional_file_args("surfaces"),
+        surface_fit=optional_file_args("surface_fit"),
     log:
         f"{RES}/study/logs/fold_fit_{{robot}}_{{surface}}_{{fold}}.log",
     benchmark:
@@ -138,7 +176,7 @@ rule fold_fit:
     shell:
         STAGE + "pipeline.fold_fit --drive study --params {params.p:q} "
         "--drives-json {params.spec:q} --held-out {params.held:q} --fold {wildcards.fold} "
-        "--out {output.fit:q} {params.surfaces} 2> {log:q}"
+        "--out {output.fit:q} {params.surface_fit} 2> {log:q}"
 
 
 rule predict:

@@ -18,7 +18,7 @@ def test_table_rows():
     rows = [{"n_drives": 1, "wall_s": 20.0, "per_drive_s": 20.0, "marginal_s": None, "cpu_s": 30.0,
              "surfaces_s": 1.0, "predict_s": 2.0, "load_1min": 0.5},
             {"n_drives": 8, "wall_s": 90.0, "per_drive_s": 11.25, "marginal_s": 10.0, "cpu_s": 170.0,
-             "surfaces_s": 3.0, "predict_s": 9.0, "load_1min": 1.5}]
+             "surface_fit_s": 2.5, "surfaces_s": 0.5, "predict_s": 9.0, "load_1min": 1.5}]
     rows[1]["marginal_cpu_s"] = 20.0
     text = bench_scale.table(rows, cores=2)
     assert "| 8 | 90.0 | 11.25 | 10.00 | 170.0 | 21.25 | 20.00 | 12.0 | 1.5 |" in text

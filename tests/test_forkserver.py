@@ -140,7 +140,7 @@ def test_workflow_with_the_fork_server_gives_the_same_results(tmp_path, tiny_dri
     assert len(results_of(plain)) > 30 and results_of(plain) == results_of(forked)
     for root, forked_jobs in ((plain, False), (forked, True)):
         logs = list(root.glob("*/logs/*.log"))
-        assert len(logs) >= 17, logs   # every rule's job: 14 of the drive, 3 of the study
+        assert len(logs) >= 18, logs   # every rule's job: 14 of the drive, 4 of the study
         assert all(("forked job: pipeline." in p.read_text()) == forked_jobs for p in logs), root
 
 

@@ -165,7 +165,8 @@ def test_dry_run_plans_every_stage_for_every_drive(tmp_path):
     assert proc.returncode == 0, proc.stderr
     text = proc.stdout + proc.stderr
     for rule in ("track", "commanded", "sync", "trajectory", "slip", "fit", "simulate", "compare",
-                 "plots", "drive_report", "recording", "study", "surfaces", "predict"):
+                 "plots", "drive_report", "recording", "study", "surface_fit", "surfaces", "fold_fit",
+                 "predict"):
         assert f"rule {rule}:" in text
     assert "alpha/track.csv" in text and "beta/recording.rrd" in text
     assert tree_checksums(raw) == before

@@ -34,6 +34,7 @@ NOT_LOADED = {
     "pipeline.simulate": {"scipy.optimize", "scipy.signal", "matplotlib", "cv2", "rerun"},
     "pipeline.models": {"numba", "scipy.optimize", "matplotlib"},
     "pipeline.fold_fit": {"numba", "scipy.optimize", "pandas"},
+    "pipeline.surface_fit": {"numba", "scipy.optimize", "pandas"},
     "pipeline.surfaces": {"numba", "scipy.optimize", "pandas"},
     "pipeline.report": {"numba", "pandas", "matplotlib"},
     "pipeline.trajectory": {"numba", "scipy.optimize", "scipy.signal", "matplotlib"},

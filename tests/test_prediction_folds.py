@@ -1,6 +1,8 @@
 """Prediction folds: leave one out up to prediction.max_folds drives, k-fold beyond; no leak."""
 from __future__ import annotations
 
+import subprocess
+
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -8,7 +10,8 @@ from hypothesis import given, settings, strategies as st
 from pipeline.errors import PipelineError
 from pipeline.models import FitOutcome
 from pipeline.predict import predict_from_fits
-from pipeline.surfaces import fold_training, prediction_folds
+from pipeline.surfaces import fold_training, prediction_folds, study_files
+from tests.conftest import MINIMAL_META, REPO, SNAKEMAKE, snakemake_env, write_drive_folder
 
 IDS = st.lists(st.text("abcdefgh_", min_size=1, max_size=6), min_size=1, max_size=40, unique=True)
 
@@ -78,7 +81,7 @@ def test_the_fold_records_every_model_and_the_prediction_reads_only_the_fold():
 
 def test_an_in_sample_fold_takes_the_surfaces_fit_instead_of_fitting_again():
     """A lone drive's fold is fitted on the surface's drives with the surface's robot and
-    settings: with ``surface_fit`` (its entry of study/surfaces.json) the fold holds the same
+    settings: with ``surface_fit`` (study/surfaces/<robot>/<surface>.json) the fold holds the same
     models as a fold fitted anew, taken from the entry (a marked entry shows through), and only
     an in-sample fold on the same drives takes it."""
     from pipeline.fold_fit import fit_fold
@@ -99,5 +102,64 @@ def test_an_in_sample_fold_takes_the_surfaces_fit_instead_of_fitting_again():
     other = synthetic_drive("b", [0, 0.3, 0.3, 0.3, 0], [0, 0.4, 0.4, 0.4, 0])
     held_out = fit_fold([other], ["a"], ROBOT, settings, surface_fit=marked)  # not in sample: fitted
     assert all(m["message"] != "from the surface" for m in held_out["models"].values())
-    with pytest.raises(PipelineError, match=r"surface's fit is of drives \['b'\].*rerun the surfaces rule"):
+    with pytest.raises(PipelineError, match=r"surface's fit is of drives \['b'\].*rerun its surface_fit job"):
         fit_fold([lone], ["a"], ROBOT, settings, surface_fit=dict(marked, drives=["b"]))
+
+
+def _surface_fit(robot, surface, drives, mark):
+    """A robot/surface's fit as pipeline.surface_fit writes it (``mark``: one parameter's value)."""
+    models = {"kinematic": {"model": "kinematic", "ok": True, "parameters": [{"name": "r", "value": mark}]}}
+    return {"robot": robot, "surface": surface, "drives": drives, "models": models,
+            "odometry": {"robot": robot, "surface": surface, "ok": True, "effective_radius_m": mark}}
+
+
+def test_the_study_files_join_the_surfaces_fits_in_the_order_of_their_first_drive():
+    """study/surfaces.json and study/odometry.json list the robot/surfaces in the order the fit of
+    them all in one job gave them (pipeline.surfaces.groups_of: by their first drive id), whatever
+    the order of the files; a robot/surface without a kinematic fit has no odometry entry."""
+    z = _surface_fit("leo", "zinc", ["a", "c"], 1.0)
+    m = _surface_fit("leo", "mud", ["b"], 2.0)
+    m["odometry"] = None
+    k = _surface_fit("arm", "kelp", ["d"], 3.0)
+    odometry, surfaces = study_files([k, m, z])
+    assert list(surfaces) == ["leo/zinc", "leo/mud", "arm/kelp"] and list(odometry) == ["leo/zinc", "arm/kelp"]
+    assert (odometry, surfaces) == study_files([z, m, k])
+    assert surfaces["leo/zinc"] == {key: z[key] for key in ("robot", "surface", "drives", "models")}
+    assert list(surfaces["leo/zinc"]) == ["robot", "surface", "drives", "models"]
+    assert odometry["leo/zinc"] is z["odometry"]
+    with pytest.raises(PipelineError, match="leo/zinc is fitted twice") as err:
+        study_files([z, dict(z, drives=["e"])], ["one.json", "two.json"])
+    assert err.value.file == "two.json"
+    broken = {k: v for k, v in z.items() if k != "models"}
+    with pytest.raises(PipelineError, match="key missing.*surface_fit") as err:
+        study_files([k, broken], ["k.json", "z.json"])
+    assert (err.value.file, err.value.key) == ("z.json", "models")
+
+
+def test_a_surfaces_folds_wait_for_its_own_fit_only(tmp_path):
+    """One surface_fit job per robot/surface; the in-sample fold of a lone drive needs its own
+    surface's fit, not the others' nor study/surfaces.json (planned, not run: placeholder drives)."""
+    raw = tmp_path / "raw"
+    for name, surface in (("a1", "asphalt"), ("a2", "asphalt"), ("b1", "basalt")):
+        write_drive_folder(raw, name, dict(MINIMAL_META, surface=surface))
+    results = tmp_path / "results"
+
+    def planned(*targets):
+        proc = subprocess.run([SNAKEMAKE, "-n", "-p", "--cores", "1", *targets, "--config", f"raw_dir={raw}",
+                               f"results_dir={results}"],
+                              cwd=REPO, capture_output=True, text=True, env=snakemake_env(), timeout=300)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        text = proc.stdout + proc.stderr
+        jobs = {}
+        for line in text[text.index("Job stats:"):].splitlines()[3:]:
+            parts = line.split()
+            if len(parts) == 2 and parts[1].isdigit() and parts[0] != "total":
+                jobs[parts[0]] = int(parts[1])
+        return jobs, text
+
+    jobs, text = planned(str(results / "study" / "folds" / "leo_rover" / "basalt" / "fold0.json"))
+    assert jobs.get("surface_fit") == 1 and "surfaces" not in jobs, jobs
+    assert "study/surfaces/leo_rover/basalt.json" in text and "asphalt.json" not in text
+    assert "--surface-fit" in text
+    jobs, text = planned(str(results / "study" / "surfaces.json"))
+    assert jobs.get("surface_fit") == 2 and jobs.get("surfaces") == 1 and "fold_fit" not in jobs, jobs

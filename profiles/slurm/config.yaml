@@ -12,8 +12,10 @@ default-resources:
 # Four kinds of submission, in the order the job graph needs them:
 # - `drive`: a drive's measurement, slip and paper-model fit (one group job per drive; the stages still
 #   run as their own rules inside it, with their own logs and benchmarks);
-# - `study`: the joint fits per robot/surface and each drive's leave-one-out prediction from its peers
-#   (needs every drive's `drive` job), one submission;
+# - `study`: the joint fit of each robot/surface (`surface_fit`, one rule job each, joined by
+#   `surfaces`), the prediction folds' fits and each drive's prediction from its peers (needs every
+#   drive's `drive` job), one submission, whose cores Snakemake sums over the rule jobs that can run
+#   side by side (the robot/surfaces' fits run in parallel inside it);
 # - `report`: a drive's figures, page and recording (they show the prediction, so they follow `study`),
 #   one group job per drive;
 # - `summary`: the study page over every drive's report, one submission.
@@ -32,6 +34,7 @@ groups:
   - simulate=drive
   - compare=drive
   - validate=drive
+  - surface_fit=study
   - surfaces=study
   - fold_fit=study
   - predict=study
