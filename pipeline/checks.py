@@ -68,6 +68,8 @@ CATALOGUE: dict[str, tuple[str, str]] = {
     # surfaces (study/surfaces.json, the fold fits): the fits across drives
     "marker_place_disagrees": ("surfaces", "a drive's tape-measured marker place (marker.body_xy_m) is "
                                "more than 3 of its uncertainties from the place the fit found"),
+    "clock_shift_disagrees": ("surfaces", "the fit across the drives shifts a drive's clock by more than 3 "
+                              "of its sync's uncertainties (or to the fit's bound) from sync.json's offset"),
 
     # fit (fit.json): the paper's torque fit
     "torque_knots_reduced": ("fit", "the torque course has fewer knots or parameters than placed: "

@@ -153,7 +153,8 @@ def fit_models(drives: Sequence, robot: Mapping, settings, nominal: bool = False
                                    message=f"does not apply: {why}")
             continue
         out[name] = model.fit(drives, robot, settings)
-        for entry in out[name].extra.get("checks") or []:   # the fit's warnings (marker_place_disagrees)
+        # the fit's warnings (marker_place_disagrees, clock_shift_disagrees)
+        for entry in out[name].extra.get("checks") or []:
             log.warning("check %s %s: %s", entry["name"], name, entry["message"])
     return out
 

@@ -84,6 +84,19 @@ def test_committed_docs_match_the_example_drives(example_study):
                                    "`make docs`:\n" + check.stdout[-4000:] + check.stderr)
 
 
+def test_the_example_syncs_agree_with_the_slip_fit(example_study):
+    """No clock_shift_disagrees on the example drives (docs/model.md says so): their sync errors are
+    within what the syncs report, and the slip fit's clock shifts stay within 3 of those uncertainties
+    (measured at 32991c7: at most 2.6, lab_arc's -10.1 ms of 3.8 ms)."""
+    import json
+
+    surfaces = json.loads((example_study / "study" / "surfaces.json").read_text())
+    shifts = {d: c for e in surfaces.values() for d, c in e["models"]["slip"]["clock_shift_s"].items()}
+    assert len(shifts) == 11, sorted(shifts)      # every example drive's offset is estimated
+    checks = [c["name"] for e in surfaces.values() for c in e["models"]["slip"]["checks"]]
+    assert "clock_shift_disagrees" not in checks, checks
+
+
 def _track(drive, click_error_px=None, **overrides):
     """Track a drive in this process; ``click_error_px`` replaces ``marker.center_px`` by the truth
     moved this far in a direction fixed per drive."""

@@ -257,8 +257,27 @@ def test_a_drives_clock_error_is_a_nuisance_of_the_fit_not_a_softer_tyre():
     # measured -12.7 ms (the prior shrinks it toward 0) and a slip stiffness of 10.1 (-24 %)
     assert shift["arc"]["value"] == pytest.approx(-late_s, abs=5e-3)
     assert stiffness_of(out) == pytest.approx(stiffness, rel=0.45)
+    assert out.extra["checks"] == [], "1.3 of the sync's uncertainties: no clock_shift_disagrees"
     exact = MODELS["slip"].fit([late, s_curve, pivot], ROBOT, SETTINGS)
     assert exact.extra["clock_shift_s"] == {}
     # measured: a slip stiffness of 5.9 (0.44 of the truth's) and 9.2 times the residual
     assert stiffness_of(exact) < 0.7 * stiffness
     assert exact.residual_rms_m > 4 * out.residual_rms_m
+
+
+def test_a_clock_shift_beyond_the_syncs_uncertainty_or_at_the_bound_is_named():
+    """clock_shift_disagrees (docs/formats.md): the fit across the drives moves a drive's clock by more
+    than 3 of its sync's uncertainties, or to the fit's bound: the sync and the wheels disagree."""
+    from pipeline.models.slip import MAX_CLOCK_SHIFT_S
+    from pipeline.models.slip_checks import clock_shift_checks
+
+    shifts = {"fine": {"value": -0.0087, "prior_sd": 0.0038},        # 2.3 sigmas (lab_arc's in the examples)
+              "off": {"value": 0.012, "prior_sd": 0.003},            # 4 sigmas
+              "bound": {"value": -MAX_CLOCK_SHIFT_S, "prior_sd": 0.3}}   # a spin-up drive's wide sync
+    checks = clock_shift_checks(shifts, MAX_CLOCK_SHIFT_S)
+    assert [c.figures["drive_id"] for c in checks] == ["bound", "off"]
+    bound, off = checks
+    assert off.name == "clock_shift_disagrees" and off.severity == "warning"
+    assert "drive off" in off.message and "+12.0 ms" in off.message and "4.0 times" in off.message
+    assert "sync.offset_s" in off.hint and off.figures["sigmas"] == pytest.approx(4.0)
+    assert bound.figures["at_bound"] and "bound of +-50 ms" in bound.message

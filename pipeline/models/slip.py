@@ -29,7 +29,8 @@ Gaussian prior of the width its calibration reports) and each estimated sync's c
 the path compared at ``t + dt``, to first order, with a Gaussian prior of the width ``sync.json`` reports:
 a clock error and a soft tyre both make the body lag the wheels). A drive's tape-measured marker place (drive.yaml
 ``marker.body_xy_m``) is a Gaussian prior on its marker's place (``marker_measured``; a
-``marker_place_disagrees`` warning beyond :data:`MARKER_PLACE_SIGMAS`). Gaussian priors (:data:`PRIORS`) keep the
+``marker_place_disagrees`` warning beyond :data:`pipeline.models.slip_checks.MARKER_PLACE_SIGMAS`; a fitted clock
+shift beyond the sync's uncertainty, ``clock_shift_disagrees``). Gaussian priors (:data:`PRIORS`) keep the
 point near the centre and the tyre shape ``C, E`` near Pacejka's typical values. Residual: the
 distance between the modelled and the tracked point at every tracked sample. The cost has several
 local minima (the lab floor's drives hardly saturate the tyres, so ``mu`` is weakly identified): a
@@ -52,6 +53,7 @@ from pipeline.checks import checks_json
 from pipeline.errors import PipelineError
 from pipeline.models.base import (DriveData, FitOutcome, Model, Pose, Settings, WheelLog, path_frame,
                                   rotate_about)
+from pipeline.models.slip_checks import clock_shift_checks, marker_place_checks
 from pipeline.models.rk4 import check_grid
 from pipeline.models.slip_kernel import (_A, _B, _BY, _C, _E, _F, _INV_IZ, _INV_M, _MU, _N, _RE, _V0, N_P,
                                          N_STATE, N_TANGENT, ROLLING_SPEED_MPS, _integrate_batch,
@@ -92,38 +94,10 @@ START_TYRES = {
 START_NFEV = 5
 #: configured friction when the robot names none
 DEFAULT_MU = 0.7
-#: a tape-measured marker place further than this many of its uncertainties from the fitted place is
-#: a ``marker_place_disagrees`` warning
-MARKER_PLACE_SIGMAS = 3.0
 #: largest clock shift of a drive, s: the shift is applied to first order (``p + dt dp/dt``), whose
 #: error ``a dt^2 / 2`` is 0.6 mm at 0.5 m/s^2 here (the example drives' fitted shifts: <= 16 ms, some
 #: of them with a sync uncertainty of 0.2-0.3 s)
 MAX_CLOCK_SHIFT_S = 0.05
-
-def marker_place_checks(marker_measured: Mapping[str, Mapping], limit_sigmas: float = MARKER_PLACE_SIGMAS) -> list:
-    """A ``marker_place_disagrees`` warning for each drive whose tape-measured marker place is more
-    than ``limit_sigmas`` of its uncertainty from the place the fit found (``marker_measured`` as in
-    the fit's outcome: drive id -> measured, uncertainty_m, fitted, sigmas)."""
-    from pipeline.checks import Check
-
-    out = []
-    for drive_id, m in sorted(marker_measured.items()):
-        if not m["sigmas"] > limit_sigmas:
-            continue
-        (mx, my), (fx, fy) = m["measured"], m["fitted"]
-        dist_mm = 1000.0 * float(np.hypot(fx - mx, fy - my))
-        out.append(Check(
-            "marker_place_disagrees", "warning",
-            f"drive {drive_id}: marker.body_xy_m [{mx:.3f}, {my:.3f}] m, but the fit across the drives puts the "
-            f"marker at [{fx:.3f}, {fy:.3f}] m, {dist_mm:.0f} mm away ({m['sigmas']:.1f} times "
-            f"marker.body_xy_uncertainty_m {1000 * m['uncertainty_m']:.0f} mm)",
-            "re-measure marker.body_xy_m in drive.yaml from the robot's geometric centre (midway between the "
-            "axles and between the wheels; x forward, y left), and check that the drive names the marker it "
-            "tracks (marker.aruco id or round mark)",
-            figures={"drive_id": drive_id, "measured_m": list(m["measured"]), "fitted_m": list(m["fitted"]),
-                     "distance_mm": dist_mm, "sigmas": float(m["sigmas"])}))
-    return out
-
 
 class Geometry:
     """Mass, yaw inertia, contact points and static loads of a robot (config ``robots:`` entry)."""
@@ -519,6 +493,8 @@ class Slip(Model):
                                                 "fitted": [float(v) for v in fitted_xy[i]],
                                                 "sigmas": float(np.hypot(*(fitted_xy[i] - meas_xy[i])) / meas_sd[i])}
                            for i, j in enumerate(measured)}
+        clock_shift = {drives[j].drive_id: {"value": float(res.x[at_t + k]), "prior_sd": float(time_sd[k])}
+                       for k, j in enumerate(timed)}
         return FitOutcome(
             model=self.name, ok=bool(res.status >= 0), values=values,
             stderr={k: float(v) for k, v in zip(PARAM_NAMES, se)}, units=dict(UNITS), drives=ids,
@@ -528,10 +504,10 @@ class Slip(Model):
                    "priors": {k: {"centre": c, "width": w} for k, (c, w) in priors.items()},
                    "calibration_scale": {drives[j].drive_id: {"value": float(sc[k]), "prior_sd": float(scale_sd[k])}
                                          for k, j in enumerate(scaled)},
-                   "clock_shift_s": {drives[j].drive_id: {"value": float(res.x[at_t + k]), "prior_sd": float(time_sd[k])}
-                                     for k, j in enumerate(timed)},
+                   "clock_shift_s": clock_shift,
                    "marker_measured": marker_measured,
-                   "checks": checks_json(marker_place_checks(marker_measured)),
+                   "checks": checks_json(marker_place_checks(marker_measured)
+                                         + clock_shift_checks(clock_shift, MAX_CLOCK_SHIFT_S)),
                    "marker_points": {k: [values["point_x_m"] + (dev[kind_col[k]][0] if k in kind_col else 0.0),
                                          values["point_y_m"] + (dev[kind_col[k]][1] if k in kind_col else 0.0)]
                                      for k in kinds},
