@@ -164,7 +164,12 @@ def _smooth_channels(t: np.ndarray, channels: Sequence[np.ndarray], window_s: fl
 
 
 OUTLIER_MADS = 5.0        # a sample this many robust deviations off the smooth path is dropped
-OUTLIER_FLOOR = 1e-9      # (m) ... and never for less than this
+#: (m) ... and never for less than this: a body at rest whose track repeats one position exactly has a
+#: robust deviation of 0, and every sample off its fit by float rounding (~1e-14 m) would be an
+#: outlier; with most samples so flagged the refit is refused and a real catch-up pose stays (at rest
+#: with one pose 5 mm off, 6.4 mm/s of speed where 1e-14 is left with the floor). 1e-9 m is far above
+#: rounding and far below any tracking noise (>= 0.1 mm), so it never decides anything else.
+OUTLIER_FLOOR = 1e-9
 
 
 def _savgol_at(t: np.ndarray, tu: np.ndarray, channels: Sequence[np.ndarray], window_s: float,

@@ -63,3 +63,18 @@ def test_segment_shorter_than_the_window_has_no_acceleration(n, v, t0):
     assert tr["a_mps2"].isna().all()
     assert np.allclose(tr["v_mps"], abs(v), atol=1e-6)
     assert np.allclose(tr["x_m"], v * (t - t0), atol=1e-9)
+
+
+def test_a_catch_up_pose_at_rest_is_dropped():
+    """At rest the track repeats one position exactly (a robust deviation of 0): the outlier test's
+    floor (OUTLIER_FLOOR) keeps the samples off the fit by float rounding from all counting as
+    outliers, so the one pose 5 mm off after a burst is dropped and the body stays at rest."""
+    t = np.arange(0.0, 4.0, 0.01)
+    for k in range(20, t.size - 3, 40):                 # bursts: two poses within 0.2 ms of the third
+        t[k + 1], t[k + 2] = t[k] + 1e-4, t[k] + 2e-4
+    x, y = np.full(t.size, 0.4123), np.full(t.size, -1.377)
+    x[200] += 0.005                                     # the catch-up pose, 5 mm off
+    tr = smooth_trajectory(t, x, y, window_s=0.3, polyorder=3)
+    # measured 5e-15 m/s; without the floor 6.4e-3 m/s (the refit refused, the pose kept)
+    assert np.max(np.abs(tr["v_mps"].to_numpy())) < 1e-6
+    assert abs(tr["x_m"].to_numpy()[200] - 0.4123) < 1e-9

@@ -238,7 +238,7 @@ class Slip(Model):
 
     def priors(self, robot: Mapping) -> dict[str, tuple[float, float]]:
         """Gaussian priors ``name -> (centre, width)`` of the fitted parameters (:data:`PRIORS`)."""
-        return {k: (float(c(robot)) if callable(c) else float(c), float(w)) for k, (c, w) in PRIORS.items()}
+        return {k: (float(c), float(w)) for k, (c, w) in PRIORS.items()}
 
     def _fit(self, drives, robot, settings, start):
         from pipeline.models.base import heading_alignment
