@@ -64,6 +64,41 @@ def test_stiff_tyres_at_low_speed_shrink_the_step_not_the_tyre():
     assert pack(stiff, Geometry(ROBOT), fine).shape == (21,)
 
 
+def test_the_stiffness_bound_is_the_largest_eigenvalue_of_the_tyres_linear_damping():
+    """slip_kernel._rate against numpy's eigenvalues of M^-1 sum_i c_i G_i^T G_i (every tyre at its
+    slope at zero slip, c_i = mu B C N_i / V_i, in every direction), at states from rest to a fast
+    turn with unequal wheels and an off-centre centre of mass; never above the former bound (the
+    translation's and the yaw's rates added) and, symmetric and at rest, the yaw mode's rate."""
+    from pipeline.models.slip_kernel import _rate
+
+    rng = np.random.default_rng(3)
+    for com_x, com_y in ((0.0, 0.0), (0.04, -0.03)):
+        g = Geometry(dict(ROBOT, com_x_m=com_x, com_y_m=com_y))
+        p = pack(TRUE, g, SETTINGS)
+        M = np.diag([g.mass_kg, g.mass_kg, g.yaw_inertia_kgm2])
+        for _ in range(50):
+            y = np.r_[0.0, 0.0, 0.0, rng.normal(0.0, 0.2), rng.normal(0.0, 0.05), rng.normal(0.0, 1.0)]
+            u = rng.normal(0.0, 5.0, 4)
+            A = np.zeros((3, 3))
+            c_sum = 0.0
+            for i in range(4):
+                a, b = g.a_m[i], g.b_m[i]
+                vx, w = y[3] - y[5] * b, TRUE["effective_radius_m"] * u[i]
+                c = TRUE["mu"] * TRUE["pacejka_B"] * TRUE["pacejka_C"] * g.normal_N[i] / np.sqrt(
+                    max(w * w, vx * vx) + SETTINGS.slip_speed_floor_mps ** 2)
+                G = np.array([[1.0, 0.0, -b], [0.0, 1.0, a]])
+                A += c * G.T @ G
+                c_sum += c * (1 / g.mass_kg + (a * a + b * b) / g.yaw_inertia_kgm2)
+            lam = np.max(np.linalg.eigvals(np.linalg.solve(M, A)).real)
+            assert _rate(0.0, y, u, p) == pytest.approx(lam, rel=1e-12)
+            assert _rate(0.0, y, u, p) <= c_sum * (1 + 1e-12)
+    g = Geometry(ROBOT)
+    at_rest = _rate(0.0, np.r_[0.0, 0.0, 0.0, 1e-9, 0.0, 0.0], np.zeros(4), pack(TRUE, g, SETTINGS))
+    yaw = TRUE["mu"] * TRUE["pacejka_B"] * TRUE["pacejka_C"] * np.sum(
+        g.normal_N * (g.a_m ** 2 + g.b_m ** 2)) / g.yaw_inertia_kgm2 / SETTINGS.slip_speed_floor_mps
+    assert at_rest == pytest.approx(yaw, rel=1e-9)
+
+
 def test_joint_fit_recovers_the_surface_and_predicts_a_held_out_turn():
     from dataclasses import replace
 
@@ -123,8 +158,9 @@ def test_the_tangent_linear_run_is_the_derivative_of_the_discrete_run():
         step = 1e-6 * max(abs(TRUE[name]), 1e-2)
         up, down = dict(TRUE, **{name: TRUE[name] + step}), dict(TRUE, **{name: TRUE[name] - step})
         fd = (path(up) - path(down)) / (2 * step)
-        # measured at most 8.1e-7 of the largest derivative (pacejka_B; the others 2.7e-7 or less): the
-        # central differences' own error (rounding, and a perturbed run's step schedule near rest)
+        # measured at most 5.6e-7 of the largest derivative (pacejka_B; the others 1.4e-7 or less; 8.1e-7
+        # with the former stiffness bound's steps): the central differences' own error (rounding, and
+        # a perturbed run's step schedule near rest)
         assert np.max(np.abs(fd - dpath[k])) < 1.6e-6 * np.max(np.abs(dpath[k])), name
         assert np.max(np.abs(dpath[k])) > 0, name
 

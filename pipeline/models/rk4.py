@@ -214,8 +214,13 @@ def integrate_inputs(rhs, t_out, y0, h_max, p, t_u, U, out):
     out : ndarray, shape (n_out, n)
         Filled with the states at ``t_out``. A state that turns non-finite stops the run; the rows
         after it are NaN.
+
+    Returns
+    -------
+    int
+        The number of RK4 steps taken.
     """
-    integrate_inputs_limited(rhs, _no_rate, t_out, y0, h_max, p, t_u, U, out)
+    return integrate_inputs_limited(rhs, _no_rate, t_out, y0, h_max, p, t_u, U, out)
 
 
 @njit(**_JIT)
@@ -249,6 +254,7 @@ def integrate_inputs_limited(rhs, rate, t_out, y0, h_max, p, t_u, U, out):
     start and at the end of the step, and the step is the largest ``<= h_max`` that keeps the bound
     and divides the rest of the output interval into equal steps (output times are hit exactly).
     A model without stiffness passes a rate of 0: fixed steps of ``ceil(dt / h_max)`` per interval.
+    Returns the number of RK4 steps taken (int).
     """
     n = y0.size
     m = U.shape[1]
@@ -261,6 +267,7 @@ def integrate_inputs_limited(rhs, rate, t_out, y0, h_max, p, t_u, U, out):
     u = np.empty(m)
     out[0] = y
     lo = 0
+    steps = 0
     for j in range(t_out.size - 1):
         t = t_out[j]
         t_end = t_out[j + 1]
@@ -281,10 +288,12 @@ def integrate_inputs_limited(rhs, rate, t_out, y0, h_max, p, t_u, U, out):
             for i in range(n):
                 y[i] += h * (_B0 * k1[i] + _B1 * k2[i] + _B2 * k3[i] + _B3 * k4[i])
             t = t_end if last else t + h
+            steps += 1
         out[j + 1] = y
         if not np.all(np.isfinite(y)):
             out[j + 2:] = np.nan
-            return
+            return steps
+    return steps
 
 
 @njit(**_JIT)
@@ -305,6 +314,11 @@ def integrate_inputs_tangent(rhs_tangent, rate, t_out, y0, S0, h_max, p, t_u, U,
     out, dout : ndarray, shapes (n_out, n) and (n_out, n, n_q)
         Filled with the states at ``t_out`` and their derivatives. A state that turns non-finite
         stops the run; the rows after it are NaN in both.
+
+    Returns
+    -------
+    int
+        The number of RK4 steps taken.
     """
     n = y0.size
     m = U.shape[1]
@@ -325,6 +339,7 @@ def integrate_inputs_tangent(rhs_tangent, rate, t_out, y0, S0, h_max, p, t_u, U,
     out[0] = y
     dout[0] = S
     lo = 0
+    steps = 0
     for j in range(t_out.size - 1):
         t = t_out[j]
         t_end = t_out[j + 1]
@@ -353,12 +368,14 @@ def integrate_inputs_tangent(rhs_tangent, rate, t_out, y0, S0, h_max, p, t_u, U,
                 for c in range(q):
                     S[i, c] += h * (_B0 * K1[i, c] + _B1 * K2[i, c] + _B2 * K3[i, c] + _B3 * K4[i, c])
             t = t_end if last else t + h
+            steps += 1
         out[j + 1] = y
         dout[j + 1] = S
         if not np.all(np.isfinite(y)):
             out[j + 2:] = np.nan
             dout[j + 2:] = np.nan
-            return
+            return steps
+    return steps
 
 
 @njit(**_JIT)

@@ -189,23 +189,40 @@ def _rhs_tangent(t, y, S, u, p, dy, dS):
 
 @njit(**_JIT)
 def _rate(t, y, u, p):
-    """Bound of the slip model's stiffness at a state (1/s): the tyre forces' slope at zero slip,
-    ``mu B C N_i / V_i`` per wheel, on the body's translation and yaw together (a Gershgorin bound:
-    ``sum_i mu B C N_i (1/m + (a_i^2 + b_i^2)/I_z) / V_i``). Exact rest (no velocity, wheels still)
-    stays exact rest at any step: 0 there."""
+    """Bound of the slip model's stiffness at a state (1/s): the largest eigenvalue of the velocities'
+    Jacobian with every tyre at its slope at zero slip, ``c_i = mu B C N_i / V_i``, in every
+    direction: ``M^-1 A``, ``A = sum_i c_i G_i^T G_i`` with ``G_i`` the wheel's contact velocity
+    ``(v_x, v_y)`` from ``(u, v, r)`` and ``M = diag(m, m, I_z)``. Its symmetric twin
+    ``M^-1/2 A M^-1/2`` is ``[[p, 0, x], [0, p, y], [x, y, q]]`` (``p = sum c_i / m``,
+    ``q = sum c_i (a_i^2 + b_i^2) / I_z``, ``(x, y) = (-sum c_i b_i, sum c_i a_i) / sqrt(m I_z)``):
+    ``(y, -x, 0)`` has the eigenvalue ``p``, the rest is a 2x2 block, so the largest is
+    ``(p + q)/2 + sqrt(((q - p)/2)^2 + x^2 + y^2)`` exactly. By Cauchy-Schwarz it never exceeds the
+    former bound ``p + q`` (translation and yaw added, ``sum c_i (1/m + (a_i^2 + b_i^2)/I_z)``); on a
+    symmetric robot with equal ``V_i`` it is ``max(p, q)``, the yaw mode's rate, 1.5x below it.
+    Exact rest (no velocity, wheels still) stays exact rest at any step: 0 there."""
     uu, vv, rr = y[3], y[4], y[5]
     if uu == 0.0 and vv == 0.0 and rr == 0.0 and u[0] == 0.0 and u[1] == 0.0 and u[2] == 0.0 and u[3] == 0.0:
         return 0.0
     v0sq = p[_V0] * p[_V0]
-    k = 0.0
+    s0 = 0.0
+    sa = 0.0
+    sb = 0.0
+    s2 = 0.0
     for i in range(4):
         a = p[_A + i]
         b = p[_BY + i]
         vx = uu - rr * b
         w = p[_RE] * u[i]
-        vref = np.sqrt(max(w * w, vx * vx) + v0sq)
-        k += p[_N + i] * (p[_INV_M] + (a * a + b * b) * p[_INV_IZ]) / vref
-    return p[_MU] * p[_B] * p[_C] * k
+        c = p[_N + i] / np.sqrt(max(w * w, vx * vx) + v0sq)
+        s0 += c
+        sa += c * a
+        sb += c * b
+        s2 += c * (a * a + b * b)
+    pp = s0 * p[_INV_M]
+    qq = s2 * p[_INV_IZ]
+    half = 0.5 * (qq - pp)
+    lam = 0.5 * (pp + qq) + np.sqrt(half * half + (sa * sa + sb * sb) * p[_INV_M] * p[_INV_IZ])
+    return p[_MU] * p[_B] * p[_C] * lam
 
 
 @njit(**_JIT)
@@ -213,9 +230,11 @@ def _integrate_batch(t_out, Y0, h_max, P, t_u, U, out):
     """:func:`pipeline.models.rk4.integrate_inputs_limited` bound to :func:`_rhs` and :func:`_rate`, for the parameter sets
     ``P`` (nb, N_P) from the initial states ``Y0`` (nb, 6) into ``out`` (nb, n_out, 6). The rhs is a
     global here, not an argument: numba's on-disk cache misses on a function-typed argument (every
-    process compiled the loop again, ~5 s a job)."""
+    process compiled the loop again, ~5 s a job). Returns the number of RK4 steps of all the runs."""
+    steps = 0
     for b in range(P.shape[0]):
-        integrate_inputs_limited(_rhs, _rate, t_out, Y0[b], h_max, P[b], t_u, U, out[b])
+        steps += integrate_inputs_limited(_rhs, _rate, t_out, Y0[b], h_max, P[b], t_u, U, out[b])
+    return steps
 
 
 @njit(**_JIT)
@@ -223,6 +242,6 @@ def _integrate_tangent(t_out, y0, h_max, p, t_u, U, out, dout):
     """:func:`pipeline.models.rk4.integrate_inputs_tangent` bound to :func:`_rhs_tangent` and
     :func:`_rate`: one run from ``y0`` (6,) into ``out`` (n_out, 6) and the derivatives of its states
     with respect to :data:`TANGENT_PARAMS` into ``dout`` (n_out, 6, N_TANGENT); the initial state
-    does not depend on them."""
-    integrate_inputs_tangent(_rhs_tangent, _rate, t_out, y0, np.zeros((y0.size, N_TANGENT)), h_max, p, t_u, U,
+    does not depend on them. Returns the number of RK4 steps."""
+    return integrate_inputs_tangent(_rhs_tangent, _rate, t_out, y0, np.zeros((y0.size, N_TANGENT)), h_max, p, t_u, U,
                              out, dout)
