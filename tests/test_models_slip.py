@@ -140,14 +140,20 @@ def test_joint_fit_recovers_the_surface_and_predicts_a_held_out_turn():
 
 def test_the_tangent_linear_run_is_the_derivative_of_the_discrete_run():
     """The fit's Jacobian of the physical parameters (slip.simulate_tangent) against central finite
-    differences of the simulated path, on an S-curve from rest back to rest (the stiffness-limited
-    steps near rest included), with the point off the centre; its path is the plain run's, bit for bit."""
-    from pipeline.models.slip import PARAM_NAMES, simulate_batch, simulate_tangent
+    differences of the simulated path, on an S-curve from rest back to rest and a second standing
+    with still wheels (the stiffness-limited steps near rest and the rest rule's snap included),
+    with the point off the centre; its path is the plain run's, bit for bit."""
+    from pipeline.models.slip import G_MPS2, PARAM_NAMES, simulate_batch, simulate_tangent
+    from pipeline.models.slip_kernel import REST_SPEED_FRACTION
 
     g = Geometry(ROBOT)
-    d = slip_drive("s", [0, 0.15, 0.35, 0.15, 0], [0, 0.4, 0.1, 0.4, 0], yaw0=0.0)
+    # the wheels stop at 4 s (the knots 1 s apart); the rest rule snaps the body ~30 ms later
+    d = slip_drive("s", [0, 0.15, 0.35, 0.15, 0, 0], [0, 0.4, 0.1, 0.4, 0, 0], yaw0=0.0, duration_s=5.0)
     t, h = d.tracked.t_s, SETTINGS.slip_max_step_s
     point = np.array([-0.04, 0.02])
+    moving, standing = t < 4.0, t > 4.1
+    left_out_m = REST_SPEED_FRACTION * SETTINGS.slip_speed_floor_mps ** 2 / (
+        TRUE["mu"] * G_MPS2 * TRUE["pacejka_B"] * TRUE["pacejka_C"])
 
     def path(values):
         return simulate_batch(pack(values, g, SETTINGS)[None], point[None], d.wheels, t, (0.3, 0.2), 0.3, 0.0, h, g)[0]
@@ -158,11 +164,82 @@ def test_the_tangent_linear_run_is_the_derivative_of_the_discrete_run():
         step = 1e-6 * max(abs(TRUE[name]), 1e-2)
         up, down = dict(TRUE, **{name: TRUE[name] + step}), dict(TRUE, **{name: TRUE[name] - step})
         fd = (path(up) - path(down)) / (2 * step)
-        # measured at most 5.6e-7 of the largest derivative (pacejka_B; the others 1.4e-7 or less; 8.1e-7
+        err, top = np.abs(fd - dpath[k]), np.max(np.abs(dpath[k]))
+        # measured at most 6.2e-7 of the largest derivative (pacejka_B; the others 1.7e-7 or less; 8.1e-7
         # with the former stiffness bound's steps): the central differences' own error (rounding, and
         # a perturbed run's step schedule near rest)
-        assert np.max(np.abs(fd - dpath[k])) < 1.6e-6 * np.max(np.abs(dpath[k])), name
-        assert np.max(np.abs(dpath[k])) > 0, name
+        assert np.max(err[moving]) < 1.6e-6 * top, name
+        # after the stop a perturbed run may snap a step before or after the base run: a jump of at
+        # most the travel the snap leaves out (measured 1.4e-7 m per unit mu, 500x below that bound)
+        assert np.max(err[~moving]) < 1.6e-6 * top + left_out_m / (2 * step), name
+        # standing, a jump keeps the derivatives: those at the snap, exactly
+        assert np.all(dpath[k][standing] == dpath[k][standing][0]), name
+        assert top > 0, name
+
+
+def _runs_with_and_without_rest(d, values, h_s):
+    """The body's states (n, 6) and the RK4 steps of the slip kernel on drive ``d``'s wheels from rest
+    at the origin, with its rest rule and with none (``rk4._no_rest``)."""
+    from numba import njit
+
+    from pipeline.models.rk4 import _no_rest, integrate_inputs_limited
+    from pipeline.models.slip_kernel import _integrate_batch, _rate, _rhs
+
+    @njit(cache=True)
+    def without_rest(t_out, y0, h, p, t_u, U, out):
+        return integrate_inputs_limited(_rhs, _rate, _no_rest, t_out, y0, h, p, t_u, U, out)
+
+    p = pack(values, Geometry(ROBOT), SETTINGS)
+    t, t_u = d.tracked.t_s, np.ascontiguousarray(d.wheels.t_s)
+    omega = np.ascontiguousarray(d.wheels.speed_mps / ROBOT["wheel_radius_m"])
+    y0 = np.zeros(6)
+    ruled, plain = np.empty((t.size, 6)), np.empty((t.size, 6))
+    n_ruled = _integrate_batch(t, y0[None], h_s, p[None], t_u, omega, ruled[None])
+    n_plain = without_rest(t, y0, h_s, p, t_u, omega, plain)
+    return ruled, n_ruled, plain, n_plain
+
+
+def test_a_robot_standing_with_still_wheels_costs_no_steps_and_stays_exactly_at_rest():
+    still = slip_drive("still", [0, 0], [0, 0])
+    ruled, n_ruled, plain, n_plain = _runs_with_and_without_rest(still, TRUE, SETTINGS.slip_max_step_s)
+    assert n_ruled == 0 and n_plain == 7 * (still.tracked.t_s.size - 1)   # 1/30 s in 5 ms steps
+    assert np.array_equal(ruled, plain) and not np.any(ruled)
+
+
+def test_the_rest_rules_snap_after_a_stop_moves_the_path_by_less_than_its_bound():
+    """A run, a stop at 3 s and a second standing with the wheels still: without the rule the body's
+    velocities decay by RK4 at the stiffness bound, a factor 2-3 a step down to the last denormal;
+    the rule snaps them to 0 within REST_SPEED_FRACTION v0 and skips ahead. The travel left out is at
+    most REST_SPEED_FRACTION v0^2 / (mu g B C) (slip_kernel; 7.7e-11 m here)."""
+    from pipeline.models.slip import G_MPS2
+    from pipeline.models.slip_kernel import REST_SPEED_FRACTION
+
+    d = slip_drive("stop", [0, 0.3, 0.3, 0, 0], [0, 0.15, 0.3, 0, 0], duration_s=4.0)
+    ruled, n_ruled, plain, n_plain = _runs_with_and_without_rest(d, TRUE, SETTINGS.slip_max_step_s)
+    standing = d.tracked.t_s > 3.1
+    assert not np.any(ruled[standing, 3:])      # snapped (the plain run's decay underflows to 0 as well)
+    bound = REST_SPEED_FRACTION * SETTINGS.slip_speed_floor_mps ** 2 / (
+        TRUE["mu"] * G_MPS2 * TRUE["pacejka_B"] * TRUE["pacejka_C"])
+    # measured 6.7e-11 m (the travel left out); the bound with a factor 2 for rounding
+    assert np.max(np.hypot(ruled[:, 0] - plain[:, 0], ruled[:, 1] - plain[:, 1])) < 2 * bound
+    assert np.max(np.abs(ruled[:, 2] - plain[:, 2])) < 2 * bound / 0.2
+    # measured 11300 steps without the rule, 3798 with it (the decay after the stop, and standing
+    # wheels whose speed is np.gradient's float noise, 1.8e-15 m/s)
+    assert n_plain > 2 * n_ruled
+
+
+def test_the_rest_rule_needs_still_wheels_and_a_finite_body_within_its_band():
+    from pipeline.models.slip_kernel import REST_SPEED_FRACTION, _rest
+
+    p, keep = pack(TRUE, Geometry(ROBOT), SETTINGS), np.ones(6)
+    lim = REST_SPEED_FRACTION * SETTINGS.slip_speed_floor_mps
+    assert _rest(np.r_[1.0, 2.0, 3.0, 0.5 * lim, 0.0, 0.0], np.zeros(4), p, keep)
+    assert list(keep) == [1, 1, 1, 0, 0, 0]
+    assert not _rest(np.r_[0.0, 0.0, 0.0, 2 * lim, 0.0, 0.0], np.zeros(4), p, keep)
+    assert not _rest(np.r_[0.0, 0.0, 0.0, 0.0, 0.0, 2 * lim / 0.15], np.zeros(4), p, keep)   # yaw: the wheels' arm
+    assert _rest(np.zeros(6), np.r_[0.0, 0.0, 1e-11, 0.0], p, keep)         # float noise of a standing wheel
+    assert not _rest(np.zeros(6), np.r_[0.0, 0.0, 1e-7, 0.0], p, keep)      # a wheel creeping at 6 nm/s is not
+    assert not _rest(np.r_[0.0, 0.0, 0.0, np.nan, 0.0, 0.0], np.zeros(4), p, keep)
 
 
 def test_mecanum_robot_is_not_applicable():

@@ -3,7 +3,8 @@
 * :func:`rk4_step`, :func:`integrate_rk4`: the method from its Butcher tableau for any pure Python
   ``rhs(t, y)`` (reference implementation, tests, the numpy peer of the benchmark);
 * :func:`integrate_inputs`, :func:`integrate_inputs_batch`, :func:`integrate_inputs_limited` (its step
-  also bounded by the model's stiffness at the state): the compiled (numba) loop for models driven by
+  also bounded by the model's stiffness at the state, and stretches where the model's rest rule holds
+  skipped): the compiled (numba) loop for models driven by
   sampled inputs (wheel speeds): ``rhs(t, y, u, p, dy)`` is a compiled function of the time, the state,
   the inputs linearly interpolated at ``t``, the packed parameters and the output buffer;
   :func:`integrate_inputs_tangent`: the same run with the exact derivatives of its discrete states
@@ -196,6 +197,41 @@ def _no_rate(t, y, u, p):
 
 
 @njit(**_JIT)
+def _no_rest(y, u, p, keep):
+    """The rest rule of a model that has none: never at rest (every step is integrated)."""
+    return False
+
+
+@njit(**_JIT)
+def _rest_until(rest, t, t_end, y, p, t_u, U, lo, u, keep):
+    """How far from ``t`` (at most ``t_end``) the model's rest rule holds for the state ``y``:
+    ``rest(y, u, p, keep)`` at the inputs at ``t``, at every input sample after ``t`` and before
+    ``t_end``, and at the inputs at ``t_end``; the time of the last point where it holds before the
+    first where it does not (``t``: not at rest; ``t_end``: all the way). The rule must hold on the
+    segment between two points where it holds (a convex set of inputs, e.g. wheels at exactly 0), so
+    it holds at every linearly interpolated input up to the time returned. ``keep`` (n,) receives
+    the rule's snap: the state at rest is ``keep * y``. Returns ``(tau, lo)``, ``lo`` the inputs'
+    search start at ``t``."""
+    lo = _inputs_at(t, t_u, U, lo, u)
+    if not rest(y, u, p, keep):
+        return t, lo
+    n = t_u.size
+    k = lo
+    while k < n and t_u[k] <= t:
+        k += 1
+    tau = t
+    while k < n and t_u[k] < t_end:
+        if not rest(y, U[k], p, keep):
+            return tau, lo
+        tau = t_u[k]
+        k += 1
+    _inputs_at(t_end, t_u, U, lo, u)
+    if rest(y, u, p, keep):
+        return t_end, lo
+    return tau, lo
+
+
+@njit(**_JIT)
 def integrate_inputs(rhs, t_out, y0, h_max, p, t_u, U, out):
     """Fixed-step RK4 of ``dy/dt = rhs(t, y, u(t), p)`` onto ``t_out``, compiled.
 
@@ -220,7 +256,7 @@ def integrate_inputs(rhs, t_out, y0, h_max, p, t_u, U, out):
     int
         The number of RK4 steps taken.
     """
-    return integrate_inputs_limited(rhs, _no_rate, t_out, y0, h_max, p, t_u, U, out)
+    return integrate_inputs_limited(rhs, _no_rate, _no_rest, t_out, y0, h_max, p, t_u, U, out)
 
 
 @njit(**_JIT)
@@ -246,15 +282,24 @@ def _limited_step(rate, t, t_end, y, h_max, p, t_u, U, lo, u):
 
 
 @njit(**_JIT)
-def integrate_inputs_limited(rhs, rate, t_out, y0, h_max, p, t_u, U, out):
-    """:func:`integrate_inputs` whose step also keeps ``h * rate <= STABILITY_HK``.
+def integrate_inputs_limited(rhs, rate, rest, t_out, y0, h_max, p, t_u, U, out):
+    """:func:`integrate_inputs` whose step also keeps ``h * rate <= STABILITY_HK``, and that skips
+    the stretches where the model is at rest.
 
     ``rate(t, y, u, p)`` (1/s) bounds the magnitude of the rhs Jacobian's eigenvalues at a state (a
     stiff tyre at low speed); it is evaluated at the start of every step with the inputs at the
     start and at the end of the step, and the step is the largest ``<= h_max`` that keeps the bound
     and divides the rest of the output interval into equal steps (output times are hit exactly).
     A model without stiffness passes a rate of 0: fixed steps of ``ceil(dt / h_max)`` per interval.
-    Returns the number of RK4 steps taken (int).
+
+    ``rest(y, u, p, keep) -> bool``, the model's rest rule, is asked at the start of every step
+    (:func:`_rest_until`): where it holds at the state for the inputs from ``t`` on, the state is
+    set to its rest ``keep * y`` (``keep`` (n,), written by the rule: 1 or 0 per state, e.g. a
+    regularised Coulomb friction's stick: the velocities to 0) and the run jumps, without
+    integrating, to the end of the output interval or to the last input sample where the rule holds
+    (the rest must be an equilibrium of ``rhs`` at those inputs, as exact rest is: then the jump is
+    what RK4 steps would give, bit for bit). A model without one passes :func:`_no_rest`.
+    Returns the number of RK4 steps taken (int; a jump is none).
     """
     n = y0.size
     m = U.shape[1]
@@ -265,6 +310,7 @@ def integrate_inputs_limited(rhs, rate, t_out, y0, h_max, p, t_u, U, out):
     k3 = np.empty(n)
     k4 = np.empty(n)
     u = np.empty(m)
+    keep = np.ones(n)
     out[0] = y
     lo = 0
     steps = 0
@@ -272,6 +318,13 @@ def integrate_inputs_limited(rhs, rate, t_out, y0, h_max, p, t_u, U, out):
         t = t_out[j]
         t_end = t_out[j + 1]
         while t < t_end:
+            tau, lo = _rest_until(rest, t, t_end, y, p, t_u, U, lo, u, keep)
+            if tau > t:
+                for i in range(n):
+                    if keep[i] == 0.0:
+                        y[i] = 0.0
+                t = tau
+                continue
             h, last, lo = _limited_step(rate, t, t_end, y, h_max, p, t_u, U, lo, u)
             rhs(t, y, u, p, k1)
             for i in range(n):
@@ -297,11 +350,13 @@ def integrate_inputs_limited(rhs, rate, t_out, y0, h_max, p, t_u, U, out):
 
 
 @njit(**_JIT)
-def integrate_inputs_tangent(rhs_tangent, rate, t_out, y0, S0, h_max, p, t_u, U, out, dout):
+def integrate_inputs_tangent(rhs_tangent, rate, rest, t_out, y0, S0, h_max, p, t_u, U, out, dout):
     """:func:`integrate_inputs_limited` and, alongside, the exact derivatives of its discrete RK4
     states with respect to some parameters (the tangent-linear RK4: every stage differentiated, the
     step sizes held as taken: a step size is a function of the state only through the stiffness
-    bound, a piecewise-constant choice).
+    bound, a piecewise-constant choice; likewise whether the rest rule holds). A jump at rest
+    snaps the derivatives as it snaps the state (``keep * S``: the derivative of ``keep * y``) and
+    leaves them otherwise unchanged (the rest is an equilibrium, so ``rhs_tangent`` gives 0 there).
 
     Parameters
     ----------
@@ -336,6 +391,7 @@ def integrate_inputs_tangent(rhs_tangent, rate, t_out, y0, S0, h_max, p, t_u, U,
     K3 = np.empty((n, q))
     K4 = np.empty((n, q))
     u = np.empty(m)
+    keep = np.ones(n)
     out[0] = y
     dout[0] = S
     lo = 0
@@ -344,6 +400,15 @@ def integrate_inputs_tangent(rhs_tangent, rate, t_out, y0, S0, h_max, p, t_u, U,
         t = t_out[j]
         t_end = t_out[j + 1]
         while t < t_end:
+            tau, lo = _rest_until(rest, t, t_end, y, p, t_u, U, lo, u, keep)
+            if tau > t:
+                for i in range(n):
+                    if keep[i] == 0.0:
+                        y[i] = 0.0
+                        for c in range(q):
+                            S[i, c] = 0.0
+                t = tau
+                continue
             h, last, lo = _limited_step(rate, t, t_end, y, h_max, p, t_u, U, lo, u)
             rhs_tangent(t, y, S, u, p, k1, K1)
             for i in range(n):

@@ -3,7 +3,8 @@ its stiffness bound, and their tangent-linear run for the fit's Jacobian.
 
 * :func:`_rhs`: dy/dt of the state ``[X, Y, yaw, u, v, r]`` for the four wheel speeds (the physics:
   :mod:`pipeline.models.slip`'s docstring, docs/model.md);
-* :func:`_rate`: the bound of its stiffness that limits the RK4 step;
+* :func:`_rate`: the bound of its stiffness that limits the RK4 step; :func:`_rest`: its rest rule
+  (still wheels and a body within a hair of rest: the velocities snap to 0, the loop skips ahead);
 * :func:`_rhs_tangent`: the same dy/dt (the same numbers) and its derivative with respect to the
   :data:`N_TANGENT` physical parameters ``mu, B, C, E, r_e, f`` along a state's derivatives, written
   out by the chain rule;
@@ -22,6 +23,17 @@ from pipeline.models.rk4 import _JIT, integrate_inputs_limited, integrate_inputs
 
 #: speed scale of the rolling resistance's sign, m/s
 ROLLING_SPEED_MPS = 0.02
+#: the rest rule's band (:func:`_rest`): every wheel contact speed of the body at most this fraction
+#: of the speed floor ``v_0`` (1e-6 m/s at 0.01 m/s). With the wheels still the tyres damp the body
+#: at the rate ``mu g B C / v_0`` or faster (the translation's, the slowest mode), so the snap to rest
+#: leaves out at most ``REST_SPEED_FRACTION v_0^2 / (mu g B C)`` of travel per stop: 1e-11 m on the
+#: lab floor, 2e-7 m at the fit's softest bounds (mu 0.005, B = C = 1)
+REST_SPEED_FRACTION = 1e-4
+#: a wheel is still for the rest rule when its rolling speed ``|r_e omega|`` is at most this, m/s: a
+#: standing wheel's logged angle is constant, but its speed (``np.gradient`` on jittery log times) is
+#: float noise of ~1e-15 m/s, not 0. Ignoring such a speed moves the body by at most this times the
+#: standing time: 1 um in 1000 s.
+WHEEL_STILL_MPS = 1e-9
 
 # packed parameter vector of the kernel
 _MU, _B, _C, _RE, _F, _V0, _INV_M, _INV_IZ, _E = range(9)
@@ -226,22 +238,50 @@ def _rate(t, y, u, p):
 
 
 @njit(**_JIT)
+def _rest(y, u, p, keep):
+    """The slip model's rest rule (:func:`pipeline.models.rk4.integrate_inputs_limited`): every wheel
+    still (rolling speed within :data:`WHEEL_STILL_MPS`: a log's standing wheels, constant angles)
+    and every wheel's contact velocity within :data:`REST_SPEED_FRACTION` of the speed floor: the
+    regularised Coulomb friction sticks, the velocities snap to 0 (``keep``: 1 for ``X, Y, yaw``, 0
+    for ``u, v, r``). Rest with wheels at 0 is an equilibrium of :func:`_rhs` (zero slip, no force;
+    the rolling resistance's ``tanh(0) = 0``). Without the rule a stop costs ~1000
+    stiffness-limited steps (RK4 at the bound damps the velocities by a factor 2-3 a step, down to
+    the last denormal), and standing wheels whose speed is float noise cost them all along."""
+    keep[0] = 1.0
+    keep[1] = 1.0
+    keep[2] = 1.0
+    keep[3] = 0.0
+    keep[4] = 0.0
+    keep[5] = 0.0
+    for i in range(4):
+        if not abs(p[_RE] * u[i]) <= WHEEL_STILL_MPS:
+            return False
+    lim = REST_SPEED_FRACTION * p[_V0]
+    uu, vv, rr = y[3], y[4], y[5]
+    for i in range(4):
+        if not (abs(uu - rr * p[_BY + i]) <= lim and abs(vv + rr * p[_A + i]) <= lim):
+            return False
+    return True
+
+
+@njit(**_JIT)
 def _integrate_batch(t_out, Y0, h_max, P, t_u, U, out):
-    """:func:`pipeline.models.rk4.integrate_inputs_limited` bound to :func:`_rhs` and :func:`_rate`, for the parameter sets
+    """:func:`pipeline.models.rk4.integrate_inputs_limited` bound to :func:`_rhs`, :func:`_rate` and
+    :func:`_rest`, for the parameter sets
     ``P`` (nb, N_P) from the initial states ``Y0`` (nb, 6) into ``out`` (nb, n_out, 6). The rhs is a
     global here, not an argument: numba's on-disk cache misses on a function-typed argument (every
     process compiled the loop again, ~5 s a job). Returns the number of RK4 steps of all the runs."""
     steps = 0
     for b in range(P.shape[0]):
-        steps += integrate_inputs_limited(_rhs, _rate, t_out, Y0[b], h_max, P[b], t_u, U, out[b])
+        steps += integrate_inputs_limited(_rhs, _rate, _rest, t_out, Y0[b], h_max, P[b], t_u, U, out[b])
     return steps
 
 
 @njit(**_JIT)
 def _integrate_tangent(t_out, y0, h_max, p, t_u, U, out, dout):
-    """:func:`pipeline.models.rk4.integrate_inputs_tangent` bound to :func:`_rhs_tangent` and
-    :func:`_rate`: one run from ``y0`` (6,) into ``out`` (n_out, 6) and the derivatives of its states
+    """:func:`pipeline.models.rk4.integrate_inputs_tangent` bound to :func:`_rhs_tangent`,
+    :func:`_rate` and :func:`_rest`: one run from ``y0`` (6,) into ``out`` (n_out, 6) and the derivatives of its states
     with respect to :data:`TANGENT_PARAMS` into ``dout`` (n_out, 6, N_TANGENT); the initial state
     does not depend on them. Returns the number of RK4 steps."""
-    return integrate_inputs_tangent(_rhs_tangent, _rate, t_out, y0, np.zeros((y0.size, N_TANGENT)), h_max, p, t_u, U,
+    return integrate_inputs_tangent(_rhs_tangent, _rate, _rest, t_out, y0, np.zeros((y0.size, N_TANGENT)), h_max, p, t_u, U,
                              out, dout)
