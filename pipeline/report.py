@@ -19,12 +19,12 @@ from pipeline.cli import run_stage, stage_parser
 from pipeline.errors import PipelineError
 from pipeline.io import atomic_path, read_json_object, read_yaml_object
 from pipeline.figures import FIGURES, MODEL_FIGURES
-from pipeline.report_tables import (cell_html, esc as _esc, flatten, folded, format_pm, format_value,  # noqa: F401
-                                    html_table, is_num as _is_num, is_records as _is_records, key_html,
-                                    key_value_table, label_of, records_table, unit_of)
+from pipeline.report_tables import (PHASE_METRICS, PHASES, cell_html, clock_shift_table,  # noqa: F401
+                                    esc as _esc, flatten, folded, format_pm, format_shift_ms, format_sigmas,
+                                    format_value, html_table, is_num as _is_num, is_records as _is_records,
+                                    key_html, key_value_table, knot_table, label_of, phase_rows, phase_table,
+                                    records_table, unit_of)
 
-PHASES = ("rest", "accelerate", "cruise", "brake")
-PHASE_METRICS = ("duration_s", "mean_slip_ratio", "displacement_difference_m")
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 # headline numbers: (file key, key, label, paper value or None)
@@ -202,64 +202,6 @@ def validation_section(validation: dict) -> tuple[str, str, str]:
             + "<h3>all figures</h3>" + key_value_table(validation))
 
 
-def phase_rows(slip: dict) -> list[dict]:
-    """Per-phase rows of slip.json, whatever its layout.
-
-    Accepts ``{"phases": {phase: {...}}}``, ``{"phases": [{"phase": ..., ...}]}`` (also under
-    ``per_phase``), top-level ``{phase: {...}}`` and flat ``<phase>_<metric>`` keys. Returns
-    ``[{"phase": name, metric: value, ...}]`` in the order rest, accelerate, cruise, brake.
-    """
-    found: dict[str, dict] = {}
-    for container in ("phases", "per_phase"):
-        block = slip.get(container)
-        if isinstance(block, dict):
-            for name, vals in block.items():
-                if isinstance(vals, dict):
-                    found[str(name)] = dict(vals)
-        elif isinstance(block, list):
-            for item in block:
-                if isinstance(item, dict) and "phase" in item:
-                    found[str(item["phase"])] = {k: v for k, v in item.items() if k != "phase"}
-    for name in PHASES:
-        if isinstance(slip.get(name), dict):
-            found.setdefault(name, dict(slip[name]))
-        flat = {m: slip[f"{name}_{m}"] for m in PHASE_METRICS if f"{name}_{m}" in slip}
-        if flat:
-            found.setdefault(name, {}).update(flat)
-    order = [p for p in PHASES if p in found] + [p for p in found if p not in PHASES]
-    return [{"phase": p, **found[p]} for p in order]
-
-
-def phase_table(slip: dict) -> str:
-    rows = phase_rows(slip)
-    if not rows:
-        return '<p class="note">slip.json has no per-phase figures.</p>'
-    metrics = list(PHASE_METRICS) + sorted({k for r in rows for k in r if k != "phase"} - set(PHASE_METRICS))
-    header = ["phase"] + [f"{m} [{unit_of(m)}]" if unit_of(m) else m for m in metrics]
-    return html_table(header, [[r["phase"]] + [r.get(m) for m in metrics] for r in rows],
-                      units=[""] + [unit_of(m) for m in metrics])
-
-
-def knot_table(fit: dict, t0: float | None = None) -> str:
-    """The fitted torque at its knots: time (log clock and from the start of motion), whether the
-    knot is fitted, left and right torque with standard errors."""
-    knots = fit.get("knots_t_s") or []
-    cols = [("knot_fitted", "fitted"), ("torque_left_Nm", "left [N·m]"),
-            ("torque_left_stderr_Nm", "left std. error [N·m]"), ("torque_right_Nm", "right [N·m]"),
-            ("torque_right_stderr_Nm", "right std. error [N·m]")]
-    cols = [c for c in cols if c[0] != "knot_fitted" or fit.get("knot_fitted")]
-    rows = []
-    for i, t in enumerate(knots):
-        row = [t] + ([t - t0] if t0 is not None and _is_num(t) else [])
-        for key, _ in cols:
-            vals = fit.get(key) or []
-            row.append(vals[i] if i < len(vals) else None)
-        rows.append(row)
-    head = ["knot t [s]"] + (["from start of motion [s]"] if t0 is not None else []) + [c[1] for c in cols]
-    units = ["s"] + (["s"] if t0 is not None else []) + [unit_of(c[0]) for c in cols]
-    return html_table(head, rows, units=units)
-
-
 def card_number(value: Any) -> str:
     """A headline number: 3 significant digits (the tables below hold 4)."""
     return f"{value:.3g}" if isinstance(value, float) and math.isfinite(value) else format_value(value)
@@ -298,8 +240,10 @@ def headline_cards(files: dict[str, dict], prediction: dict | None = None) -> st
     return "\n".join(out)
 
 
-def facts_line(meta: dict, slip: dict, sync: dict, trajectory: dict | None, fit: dict) -> str:
-    """One line of what the drive is: robot, surface, duration, distance, turn, clock offset."""
+def facts_line(meta: dict, slip: dict, sync: dict, trajectory: dict | None, fit: dict,
+               clock_shift: Sequence[dict] = ()) -> str:
+    """One line of what the drive is: robot, surface, duration, distance, turn, clock offset and the
+    first of ``clock_shift`` (the surface fit's shift of it, linked to the sync section)."""
     parts = []
     for key in ("robot", "surface"):
         if meta.get(key):
@@ -317,6 +261,10 @@ def facts_line(meta: dict, slip: dict, sync: dict, trajectory: dict | None, fit:
         unc = sync.get("uncertainty_s")
         offset = format_pm(sync["offset_s"], unc) if _is_num(unc) else format_value(sync["offset_s"])
         parts.append(f"clock offset {_esc(offset)} s" + (f" ({_esc(sync['method'])})" if sync.get("method") else ""))
+    for r in [r for r in clock_shift if r.get("clock_shift_s") is not None][:1]:
+        parts.append(f'<a href="#sync">the slip fit shifts it {format_shift_ms(r["clock_shift_s"])} ms, '
+                     f'{format_sigmas(r["sigmas"])} σ</a>' + (' <span class="warn">clock_shift_disagrees</span>'
+                                                            if r["verdict"] == "clock_shift_disagrees" else ""))
     return f'<p class="facts">{" · ".join(parts)}</p>' if parts else ""
 
 
@@ -400,7 +348,8 @@ def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit:
                       figures: dict[str, bytes], captions: dict[str, str] | None = None,
                       validation: dict | None = None, tracker_comparison: dict | None = None,
                       track: dict | None = None, trajectory: dict | None = None,
-                      prediction: dict | None = None, kinematic: dict | None = None) -> str:
+                      prediction: dict | None = None, kinematic: dict | None = None,
+                      clock_shift: Sequence[dict] | None = None) -> str:
     """The report page of one drive as one HTML string.
 
     Parameters
@@ -421,6 +370,9 @@ def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit:
         track.json and trajectory.json.
     prediction : dict, optional
         prediction.json.
+    clock_shift : list of dict, optional
+        The slip fits' clock shifts of this drive (:func:`pipeline.models.slip_checks.clock_shift_rows`),
+        shown with the sync.
 
     The page shows the headline numbers, every stage's ``checks`` (worst first), the figures with
     the prediction, then the tables of every file (long lists and tables folded, complete).
@@ -435,7 +387,7 @@ def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit:
     # 1. what a reader wants first: the headline numbers, the checks, the figures, the prediction
     summary: list[tuple[str, str, str]] = [
         ("summary", "Headline numbers",
-         facts_line(meta, slip, sync, trajectory, fit)
+         facts_line(meta, slip, sync, trajectory, fit, clock_shift or ())
          + headline_cards({"slip": slip, "fit": fit, "comparison": comparison or {}}, prediction)
          + ('<p class="note">The fit did <span class="bad">not converge</span>.</p>'
             if fit.get("converged") is False else "")
@@ -501,7 +453,13 @@ def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit:
                        + key_value_table(comparison, skip={"checks"})))
     tables.append(("sync", "Clock synchronisation (sync.json)",
                    '<p class="note">t_log = t_video + offset_s (t_video: the video\'s or the '
-                   'motion capture\'s clock)</p>' + key_value_table(sync, skip={"checks"})))
+                   'motion capture\'s clock)</p>' + key_value_table(sync, skip={"checks"})
+                   + ("<h3>The slip fit's clock shift (study/surfaces, study/folds)</h3><p class=\"note\">The slip "
+                      "model fitted across the drives of this surface compares its path with the track at "
+                      "t + clock_shift_s, a prior of the sync's uncertainty keeping the shift near 0. Beyond 3 "
+                      "uncertainties (or at the fit's ±50 ms bound) the fit warns clock_shift_disagrees: the sync "
+                      "and the wheels disagree.</p>"
+                      + clock_shift_table(clock_shift) if clock_shift else "")))
     if trajectory is not None:
         tables.append(("trajectory", "Tracked motion (trajectory.json)",
                        key_value_table(trajectory, skip={"checks"})))
@@ -568,6 +526,27 @@ def _read_json(path: str | Path, *, drive: str) -> dict:
     return read_json_object(path, drive=drive)
 
 
+def study_path(path: str | Path) -> str:
+    """A study file's path from its ``study/`` folder on (``study/surfaces/leo_rover/lab_floor.json``)."""
+    parts = Path(path).parts
+    return "/".join(parts[len(parts) - 1 - parts[::-1].index("study"):]) if "study" in parts else str(path)
+
+
+def clock_shift_of(drive: str, sync: dict, surface_fit: str | None, fold_fit: str | None) -> list[dict]:
+    """The rows of :func:`pipeline.models.slip_checks.clock_shift_rows` from the surface fit's and the
+    prediction fold's files (either may be None)."""
+    from pipeline.models.slip_checks import clock_shift_rows
+
+    fits = []
+    if surface_fit:
+        fits.append(("surface fit", study_path(surface_fit), _read_json(surface_fit, drive=drive)))
+    if fold_fit:
+        fold = _read_json(fold_fit, drive=drive)
+        fits.append((f"prediction fold {fold.get('fold')}" + (" (in sample)" if fold.get("in_sample") else ""),
+                     study_path(fold_fit), fold))
+    return clock_shift_rows(drive, sync, fits)
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = stage_parser(__doc__)
     parser.add_argument("--meta", required=True)
@@ -583,11 +562,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--trajectory-json")
     parser.add_argument("--prediction-json")
     parser.add_argument("--kinematic")
+    parser.add_argument("--surface-fit", help="study/surfaces/<robot>/<surface>.json (the clock shift)")
+    parser.add_argument("--fold-fit", help="study/folds/<robot>/<surface>/fold<k>.json (the clock shift)")
     args = parser.parse_args(argv)
     d = args.drive
     meta = read_yaml_object(args.meta, drive=d)
+    sync = _read_json(args.sync, drive=d)
     page = build_report_html(
-        drive_id=d, meta=meta, sync=_read_json(args.sync, drive=d),
+        drive_id=d, meta=meta, sync=sync, clock_shift=clock_shift_of(d, sync, args.surface_fit, args.fold_fit),
         slip=_read_json(args.slip_json, drive=d), fit=_read_json(args.fit, drive=d),
         comparison=_read_json(args.comparison, drive=d) if args.comparison else None,
         figures=read_figures(args.plots_dir, drive=d),

@@ -22,6 +22,9 @@ LIST_ITEMS = 8
 LIST_CHARS = 90
 #: a table of records (phase intervals, sync candidates) with more rows is folded into <details>
 RECORD_ROWS = 6
+#: the phases of slip.json in time order, and the per-phase figures shown first
+PHASES = ("rest", "accelerate", "cruise", "brake")
+PHASE_METRICS = ("duration_s", "mean_slip_ratio", "displacement_difference_m")
 
 #: human labels of JSON keys: the full dotted key first, else its last part
 LABELS: dict[str, str] = {
@@ -302,3 +305,107 @@ def key_value_table(data: dict, *, skip: Iterable[str] = ()) -> str:
     table = ('<table class="kv"><tr><th>quantity</th><th>key</th><th>value</th><th>unit</th></tr>\n'
              + "\n".join(rows) + "\n</table>") if rows else ""
     return table + "\n".join(extra)
+
+
+def phase_rows(slip: dict) -> list[dict]:
+    """Per-phase rows of slip.json, whatever its layout.
+
+    Accepts ``{"phases": {phase: {...}}}``, ``{"phases": [{"phase": ..., ...}]}`` (also under
+    ``per_phase``), top-level ``{phase: {...}}`` and flat ``<phase>_<metric>`` keys. Returns
+    ``[{"phase": name, metric: value, ...}]`` in the order rest, accelerate, cruise, brake.
+    """
+    found: dict[str, dict] = {}
+    for container in ("phases", "per_phase"):
+        block = slip.get(container)
+        if isinstance(block, dict):
+            for name, vals in block.items():
+                if isinstance(vals, dict):
+                    found[str(name)] = dict(vals)
+        elif isinstance(block, list):
+            for item in block:
+                if isinstance(item, dict) and "phase" in item:
+                    found[str(item["phase"])] = {k: v for k, v in item.items() if k != "phase"}
+    for name in PHASES:
+        if isinstance(slip.get(name), dict):
+            found.setdefault(name, dict(slip[name]))
+        flat = {m: slip[f"{name}_{m}"] for m in PHASE_METRICS if f"{name}_{m}" in slip}
+        if flat:
+            found.setdefault(name, {}).update(flat)
+    order = [p for p in PHASES if p in found] + [p for p in found if p not in PHASES]
+    return [{"phase": p, **found[p]} for p in order]
+
+
+def phase_table(slip: dict) -> str:
+    rows = phase_rows(slip)
+    if not rows:
+        return '<p class="note">slip.json has no per-phase figures.</p>'
+    metrics = list(PHASE_METRICS) + sorted({k for r in rows for k in r if k != "phase"} - set(PHASE_METRICS))
+    header = ["phase"] + [f"{m} [{unit_of(m)}]" if unit_of(m) else m for m in metrics]
+    return html_table(header, [[r["phase"]] + [r.get(m) for m in metrics] for r in rows],
+                      units=[""] + [unit_of(m) for m in metrics])
+
+
+def knot_table(fit: dict, t0: float | None = None) -> str:
+    """The fitted torque at its knots: time (log clock and from the start of motion), whether the
+    knot is fitted, left and right torque with standard errors."""
+    knots = fit.get("knots_t_s") or []
+    cols = [("knot_fitted", "fitted"), ("torque_left_Nm", "left [N·m]"),
+            ("torque_left_stderr_Nm", "left std. error [N·m]"), ("torque_right_Nm", "right [N·m]"),
+            ("torque_right_stderr_Nm", "right std. error [N·m]")]
+    cols = [c for c in cols if c[0] != "knot_fitted" or fit.get("knot_fitted")]
+    rows = []
+    for i, t in enumerate(knots):
+        row = [t] + ([t - t0] if t0 is not None and is_num(t) else [])
+        for key, _ in cols:
+            vals = fit.get(key) or []
+            row.append(vals[i] if i < len(vals) else None)
+        rows.append(row)
+    head = ["knot t [s]"] + (["from start of motion [s]"] if t0 is not None else []) + [c[1] for c in cols]
+    units = ["s"] + (["s"] if t0 is not None else []) + [unit_of(c[0]) for c in cols]
+    return html_table(head, rows, units=units)
+
+
+#: a verdict of :func:`pipeline.models.slip_checks.clock_shift_rows` -> (CSS class, text)
+CLOCK_VERDICTS = {"agrees": ("ok", "agrees"), "clock_shift_disagrees": ("warn", "clock_shift_disagrees (warning)"),
+                  "none": ("note", "—")}
+
+
+def format_shift_ms(shift_s: float | None) -> str:
+    """A clock shift (s) in ms to a tenth, signed (``-10.1``); — for None."""
+    return "—" if shift_s is None else f"{1000.0 * shift_s:+.1f}".replace("-", "−")
+
+
+def format_sigmas(sigmas: float | None) -> str:
+    """A distance in uncertainties to 2 significant digits (``2.6``, ``0.045``); — for None."""
+    return "—" if sigmas is None else f"{sigmas:.2g}"
+
+
+def clock_shift_table(rows: Sequence[dict]) -> str:
+    """The sync against the slip fits' clock shifts (rows of
+    :func:`pipeline.models.slip_checks.clock_shift_rows`): one line per fit, the shift in ms; with a
+    ``drive_id`` in the rows (the study page), a drive column first."""
+    by_drive = any("drive_id" in r for r in rows)
+    head = (("<tr><th>drive</th>" if by_drive else "<tr>") + "<th>fit (file)</th><th>sync offset ± uncertainty [s]<br>" + key_html("offset_s") + " "
+            + key_html("uncertainty_s") + "</th><th>clock shift [ms]<br>" + key_html("clock_shift_s")
+            + "</th><th>offset + shift [s]</th><th>shift in sync uncertainties [σ]</th><th>verdict</th></tr>")
+    out = ['<table class="clock">', head]
+    for r in rows:
+        off, sd = r.get("offset_s"), r.get("uncertainty_s")
+        sync = (format_pm(off, sd) if is_num(off) and is_num(sd) and sd > 0 else format_value(off)
+                + (" (exact)" if is_num(off) and not sd else ""))
+        shift, shifted = r.get("clock_shift_s"), r.get("offset_shifted_s")
+        # the shifted offset to the sync's decimals (its uncertainty's)
+        shifted = (format_pm(shifted, sd).split(" ± ")[0] if is_num(shifted) and is_num(sd) and sd > 0
+                   else format_value(shifted, "s"))
+        cls, verdict = CLOCK_VERDICTS.get(r.get("verdict"), ("", str(r.get("verdict"))))
+        cells = ([f"<td><b>{esc(r.get('drive_id'))}</b></td>"] if by_drive else []) + [
+                 f"<td>{esc(r.get('fit'))}<br><code>{esc(r.get('file'))}</code></td>",
+                 f'<td class="num">{esc(sync)}</td>',
+                 f'<td class="num">{esc(format_shift_ms(shift))}</td>',
+                 f'<td class="num">{esc(shifted)}</td>',
+                 f'<td class="num">{esc(format_sigmas(r.get("sigmas")))}</td>',
+                 f'<td><span class="{cls}">{esc(verdict)}</span>'
+                 + (f'<br><span class="note">{esc(r["note"])}</span>' if r.get("note") else "") + "</td>"]
+        out.append("<tr>" + "".join(cells) + "</tr>")
+    out.append("</table>")
+    return "\n".join(out)

@@ -415,8 +415,49 @@ def drives_table(summary: pd.DataFrame) -> str:
     return table
 
 
-def build_study_html(summary: pd.DataFrame, figure_png: bytes, prediction_html: str = "") -> str:
-    """The study page: the drives table with a link per drive, the figure, and the prediction section."""
+def clock_rows(results_dir: str | Path, drives: Sequence[str], surfaces: dict) -> list[dict]:
+    """Per drive (sorted), its sync against the clock shift of each slip fit it is in: its robot/surface's
+    (``surfaces.json``) and its prediction fold's where the fold fits on it (in sample)
+    (:func:`pipeline.models.slip_checks.clock_shift_rows`, each row with its ``drive_id``)."""
+    from pipeline.models.slip_checks import clock_shift_rows
+
+    results_dir = Path(results_dir)
+    folds = [(p, _read(p, drive="study")) for p in sorted((results_dir / "study" / "folds").glob("*/*/fold*.json"))]
+    rows = []
+    for d in sorted(drives):
+        sync = _read(results_dir / d / "sync.json", drive=d, required=False)
+        if sync is None:
+            continue
+        fits = [(f"surface fit {key}", "study/surfaces.json", entry) for key, entry in surfaces.items()]
+        fits += [(f"prediction fold {f.get('fold')}" + (" (in sample)" if f.get("in_sample") else ""),
+                  p.relative_to(results_dir).as_posix(), f) for p, f in folds if d in (f.get("fitted_on") or [])
+                 and d in (f.get("held_out") or [])]
+        rows += [dict(r, drive_id=d) for r in clock_shift_rows(d, sync, fits)]
+    return rows
+
+
+def clock_section(rows: Sequence[dict]) -> str:
+    """The study page's section on the drives' clocks (:func:`clock_rows`)."""
+    from pipeline.report_tables import clock_shift_table
+
+    if not rows:
+        return ""
+    n_warn = sum(r["verdict"] == "clock_shift_disagrees" for r in rows)
+    return ('<section id="clocks"><h2>Clocks: each drive\'s sync and the slip fit\'s clock shift</h2>'
+            '<p>The slip model fitted across the drives of a surface compares its path with the track at '
+            "t + clock_shift_s, a Gaussian prior of the sync's uncertainty (sync.json uncertainty_s) keeping the "
+            "shift near 0; beyond 3 uncertainties (or at the fit's bound) the fit warns "
+            "<code>clock_shift_disagrees</code>: the sync and the wheels disagree. Rows: the fit of the drive's "
+            "robot/surface (study/surfaces.json) and, where the drive's prediction fold fits on the drive "
+            "itself (in sample), that fold.</p>"
+            + (f'<p class="warn">{n_warn} fit(s) warn clock_shift_disagrees.</p>' if n_warn else "")
+            + clock_shift_table(rows) + "</section>\n")
+
+
+def build_study_html(summary: pd.DataFrame, figure_png: bytes, prediction_html: str = "",
+                     clock_html: str = "") -> str:
+    """The study page: the drives table with a link per drive, the figure, the prediction section and
+    the drives' clocks (:func:`clock_section`)."""
     return ('<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
             '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
             f"<title>slipstudy — study of {len(summary)} drives</title>\n<style>{CSS}{STUDY_CSS}</style>\n"
@@ -426,7 +467,8 @@ def build_study_html(summary: pd.DataFrame, figure_png: bytes, prediction_html: 
             "prediction of each drive from the others</p>"
             "</header>\n<main>\n"
             '<nav><a href="#drives">Drives</a> <a href="#across">Across drives</a> '
-            '<a href="#prediction">Prediction</a></nav>\n'
+            '<a href="#prediction">Prediction</a>' + (' <a href="#clocks">Clocks</a>' if clock_html else "")
+            + "</nav>\n"
             '<section id="drives"><h2>Drives</h2><p class="note">Each drive id links to its report; the numbers '
             "are those of study/summary.csv (column names in grey); it also holds the per-wheel mean torque "
             "(mean_torque_Nm) and the model's speed RMSE (velocity_rmse_mps).</p>\n"
@@ -436,7 +478,7 @@ def build_study_html(summary: pd.DataFrame, figure_png: bytes, prediction_html: 
             'alt="per-drive slip, model error and fitted torque"><figcaption>Left: distance difference '
             "wheels vs tracked at the end of each drive (red) and the model's speed error (blue); right: "
             "the fitted mean effective torque. Dashed: the paper's values.</figcaption></figure></section>\n"
-            f"{prediction_html}"
+            f"{prediction_html}{clock_html}"
             "</main>\n</body>\n</html>\n")
 
 
@@ -459,6 +501,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--drives", nargs="*", default=[])
     parser.add_argument("--out-prediction", help="study/prediction.csv")
     parser.add_argument("--odometry", help="study/odometry.json (firmware settings on the page)")
+    parser.add_argument("--surfaces", help="study/surfaces.json (the slip fits' clock shifts on the page)")
     parser.add_argument("--partial", action="store_true",
                         help="after a failed run: mark drives with a failed stage or missing "
                              "results instead of refusing (the workflow's onerror handler)")
@@ -472,8 +515,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     predictions = build_prediction_table(args.results_dir, ok_drives if args.partial else args.drives,
                                          partial=args.partial or not args.out_prediction)
     odometry = _read(Path(args.odometry), drive="study", required=not args.partial) if args.odometry else None
+    surfaces = _read(Path(args.surfaces), drive="study", required=not args.partial) if args.surfaces else None
     page = build_study_html(summary, study_figure(summary),
-                            prediction_section(predictions, odometry, turning_drives(args.results_dir, args.drives)))
+                            prediction_section(predictions, odometry, turning_drives(args.results_dir, args.drives)),
+                            clock_section(clock_rows(args.results_dir, ok_drives, surfaces)) if surfaces else "")
     write_csv(args.out_summary, summary)
     if args.out_prediction:
         write_csv(args.out_prediction, predictions)

@@ -85,6 +85,9 @@ rule drive_report:
         fit=rules.fit.output.fit,
         prediction_json=rules.predict.output.prediction_json,
         trajectory_json=rules.trajectory.output.trajectory_json,
+        # the slip fits' clock shifts of the drive, shown with its sync
+        surface_fit=lambda wc: surface_fit_path(DRIVES[wc.drive].robot, DRIVES[wc.drive].surface),
+        fold_fit=lambda wc: fold_fit_path(wc.drive),
     output:
         report=report(
             out("report.html"),
@@ -110,6 +113,7 @@ rule drive_report:
         "--meta {input.meta:q} --plots-dir {params.plots_dir:q} --sync {input.sync:q} "
         "--slip-json {input.slip_json:q} --fit {input.fit:q} {params.model} "
         "--trajectory-json {input.trajectory_json:q} --prediction-json {input.prediction_json:q} "
+        "--surface-fit {input.surface_fit:q} --fold-fit {input.fold_fit:q} "
         "{params.optional} --out-report {output.report:q} 2> {log:q}"
 
 
@@ -152,6 +156,7 @@ rule study:
     input:
         study_inputs,
         odometry=rules.surfaces.output.odometry,
+        surfaces=rules.surfaces.output.surfaces,
     output:
         summary=report(
             f"{RES}/study/summary.csv",
@@ -175,7 +180,7 @@ rule study:
         STAGE + "pipeline.study --drive study --results-dir {params.results_dir:q} "
         "--drives {params.drives:q} --out-summary {output.summary:q} "
         "--out-report {output.report:q} --out-prediction {output.prediction:q} "
-        "--odometry {input.odometry:q} 2> {log:q}"
+        "--odometry {input.odometry:q} --surfaces {input.surfaces:q} 2> {log:q}"
 
 
 # A drive failed (with --keep-going the others finished, the study rule did not run): the study page

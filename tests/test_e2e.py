@@ -306,3 +306,22 @@ def test_hostile_folder_names_never_reach_a_shell(pwned, full_run):
     assert (full_run / DRIVE / "tracker_comparison.json").stat().st_size > 0   # the Tracker file's job ran
     assert not pwned.exists(), "a folder name was executed by a shell"
     assert not list(pwned.parent.rglob("PWNED")), "a folder name was executed by a shell"
+
+
+def test_report_shows_the_slip_fits_clock_shift_with_the_sync(full_run):
+    """The drive's page (sync section) and the study page (clocks) show the clock shift the slip fit
+    applied to the drive: a lone drive on its surface, so its surface fit and its in-sample fold."""
+    from pipeline.report_tables import format_shift_ms, format_sigmas
+
+    (entry,) = json.loads((full_run / "study" / "surfaces.json").read_text()).values()
+    slip = entry["models"]["slip"]
+    assert slip["ok"], slip["message"]
+    shift = slip["clock_shift_s"][DRIVE]          # the tiny drive's offset is estimated
+    page = (full_run / DRIVE / "report.html").read_text(encoding="utf-8")
+    section = page[page.index('<section id="sync">'):]
+    section = section[:section.index("</section>")]
+    assert "<td>surface fit<br><code>study/surfaces/" in section and "(in sample)" in section
+    assert section.count(f">{format_shift_ms(shift['value'])}<") == 2           # ms, both fits
+    assert section.count(f">{format_sigmas(abs(shift['value']) / shift['prior_sd'])}<") == 2
+    study_page = (full_run / "study" / "report.html").read_text(encoding="utf-8")
+    assert '<section id="clocks">' in study_page and f"<td><b>{DRIVE}</b></td>" in study_page

@@ -325,3 +325,68 @@ def test_prediction_section_is_a_validation_with_the_goals():
                                         prediction={"slip": dict(pred["slip"], in_sample=True, fitted_on=["d1"])})
     assert "straight: no goal" in straight and "in sample" in straight.lower()
     assert "not a validation" in straight
+
+
+def _surface_fit(drives, shifts, checks=(), ok=True):
+    """A robot/surface's fit file (study/surfaces/<robot>/<surface>.json) with its slip outcome."""
+    return {"robot": "leo_rover", "surface": "lab_floor", "drives": list(drives),
+            "models": {"slip": {"model": "slip", "ok": ok, "message": "" if ok else "diverged",
+                                "clock_shift_s": shifts, "checks": list(checks)}}}
+
+
+def test_clock_shift_rows_put_the_fits_shift_in_the_syncs_uncertainties():
+    """Per fit the drive is in: the sync's offset, the fitted clock shift and the offset it implies, the
+    shift in sync uncertainties, and the fit's verdict (clock_shift_disagrees only where the fit named
+    this drive). Figures of lab_arc in the example study: -8.7 ms of 3.8 ms."""
+    from pipeline.models.slip_checks import clock_shift_rows
+
+    sync = {"offset_s": 1.2346, "uncertainty_s": 0.0038, "method": "cross-correlation of speeds"}
+    shifts = {"lab_arc": {"value": -0.0087, "prior_sd": 0.0038}, "other": {"value": 0.02, "prior_sd": 0.004}}
+    warn_other = {"name": "clock_shift_disagrees", "severity": "warning", "message": "drive other: ...",
+                  "figures": {"drive_id": "other"}}
+    surface = _surface_fit(["lab_arc", "other"], shifts, [warn_other])
+    held_out = dict(_surface_fit(["other"], shifts), fold=0, held_out=["lab_arc"], fitted_on=["other"])
+    row, held = clock_shift_rows("lab_arc", sync, [("surface fit", "s.json", surface), ("fold 0", "f.json", held_out)])
+    assert held["fit"] == "fold 0" and held["clock_shift_s"] is None and held["note"].startswith("held out")
+    assert clock_shift_rows("third", sync, [("fold 0", "f.json", held_out)]) == []       # not in the fold at all
+    assert row["fit"] == "surface fit" and row["verdict"] == "agrees"
+    assert row["clock_shift_s"] == -0.0087 and row["sigmas"] == pytest.approx(0.0087 / 0.0038)
+    assert row["offset_shifted_s"] == pytest.approx(1.2346 - 0.0087)
+    assert (row["offset_s"], row["uncertainty_s"]) == (1.2346, 0.0038)
+    (other,) = clock_shift_rows("other", {"offset_s": 0.5, "uncertainty_s": 0.004}, [("surface fit", "s", surface)])
+    assert other["verdict"] == "clock_shift_disagrees" and other["note"] == "drive other: ..."
+    assert other["sigmas"] == pytest.approx(5.0)
+    # an exact offset (sync.offset_s given: no shift fitted) and a failed fit say why there is no shift
+    (exact,) = clock_shift_rows("lab_arc", {"offset_s": 2.0, "uncertainty_s": 0.0},
+                                [("surface fit", "s", _surface_fit(["lab_arc"], {}))])
+    assert exact["clock_shift_s"] is None and exact["verdict"] == "none" and "drive.yaml" in exact["note"]
+    (failed,) = clock_shift_rows("lab_arc", sync, [("surface fit", "s", _surface_fit(["lab_arc"], shifts, ok=False))])
+    assert failed["clock_shift_s"] is None and "diverged" in failed["note"]
+
+
+def test_report_shows_the_clock_shift_with_the_sync(drive, tmp_path):
+    """The sync section shows each fit's clock shift (ms) and verdict: the surface fit and the drive's
+    in-sample fold (a lone drive, the fold fits on it)."""
+    sync = json.loads(Path(drive["sync"]).read_text())
+    shifts = {"synth_a": {"value": 0.0123, "prior_sd": sync["uncertainty_s"]}}
+    study = tmp_path / "study"
+    (study / "folds").mkdir(parents=True)
+    surface = study / "lab_floor.json"
+    surface.write_text(json.dumps(_surface_fit(["synth_a"], shifts)))
+    fold = study / "folds" / "fold0.json"
+    fold.write_text(json.dumps(dict(_surface_fit(["synth_a"], shifts), fold=0, in_sample=True,
+                                    held_out=["synth_a"], fitted_on=["synth_a"])))
+    out = tmp_path / "report.html"
+    run = _run(drive, out, "--surface-fit", str(surface), "--fold-fit", str(fold))
+    assert run.returncode == 0, run.stderr
+    page = out.read_text(encoding="utf-8")
+    section = page[page.index('<section id="sync">'):]
+    section = section[:section.index("</section>")]
+    assert "clock_shift_s" in section and section.count("<td>surface fit") == 1
+    assert "prediction fold 0 (in sample)" in section and "study/folds/fold0.json" in section
+    assert section.count(">+12.3<") == 2 and section.count(">agrees<") == 2           # ms, both fits
+    assert section.count(">1.2<") == 2                                                   # 1.23 sigmas
+    assert report.format_value(sync["offset_s"] + 0.0123, "s") in section
+    # without the study's files the section has no clock shift
+    assert _run(drive, out).returncode == 0
+    assert "clock_shift_s" not in out.read_text(encoding="utf-8")

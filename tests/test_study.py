@@ -210,3 +210,43 @@ def test_partial_page_shows_no_prediction_of_a_failed_drive(results):
     pred = page[page.index('<section id="prediction"'):]
     assert "<b>a-plain</b>" in pred and "<b>b_truth</b>" not in pred
     assert "marker lost" in page and 'href="../b_truth/report.html"' not in page
+
+
+def test_study_page_lists_each_drives_clock_shift(results):
+    """The study page's clocks section: per drive its sync and the clock shift of its surface's slip fit
+    (study/surfaces.json) in sync uncertainties with the fit's verdict; an in-sample fold (the fold fits
+    on the drive it predicts) adds a row, a fold holding the drive out none."""
+    slip = {"model": "slip", "ok": True, "checks": [
+        {"name": "clock_shift_disagrees", "severity": "warning", "message": "drive b_truth: far off",
+         "figures": {"drive_id": "b_truth"}}],
+        "clock_shift_s": {"a-plain": {"value": -0.004, "prior_sd": 0.01}, "b_truth": {"value": 0.045, "prior_sd": 0.01}}}
+    surfaces = results / "study" / "surfaces.json"
+    surfaces.parent.mkdir(parents=True, exist_ok=True)
+    surfaces.write_text(json.dumps({"r/s": {"robot": "r", "surface": "s", "drives": ["a-plain", "b_truth"],
+                                            "models": {"slip": slip}}}))
+    folds = results / "study" / "folds" / "r" / "s"
+    folds.mkdir(parents=True)
+    for k, (held, train) in enumerate(((["a-plain"], ["b_truth"]), (["b_truth"], ["a-plain"]))):
+        (folds / f"fold{k}.json").write_text(json.dumps({"fold": k, "held_out": held, "fitted_on": train,
+                                                         "in_sample": False, "models": {"slip": slip}}))
+    run = subprocess.run(
+        [sys.executable, "-m", "pipeline.study", "--drive", "study", "--results-dir", str(results),
+         "--drives", "a-plain", "b_truth", "--out-summary", str(results / "study" / "summary.csv"),
+         "--out-report", str(results / "study" / "report.html"), "--surfaces", str(surfaces)],
+        capture_output=True, text=True, cwd=REPO)
+    assert run.returncode == 0, run.stderr
+    page = (results / "study" / "report.html").read_text(encoding="utf-8")
+    section = page[page.index('<section id="clocks">'):]
+    section = section[:section.index("</section>")]
+    rows = study.clock_rows(results, ["b_truth", "a-plain"], json.loads(surfaces.read_text()))
+    assert [(r["drive_id"], r["verdict"]) for r in rows] == [("a-plain", "agrees"),
+                                                             ("b_truth", "clock_shift_disagrees")]
+    assert rows[1]["sigmas"] == pytest.approx(4.5) and "<td>prediction fold" not in section
+    assert ">−4.0<" in section and ">+45.0<" in section and ">4.5<" in section and "1 fit(s) warn clock_shift_disagrees" in section
+    assert 'href="#clocks"' in page
+    # an in-sample fold (a lone drive: fitted on the drive it predicts) adds its row
+    (folds / "fold0.json").write_text(json.dumps({"fold": 0, "held_out": ["a-plain"], "fitted_on": ["a-plain"],
+                                                  "in_sample": True, "models": {"slip": slip}}))
+    rows = study.clock_rows(results, ["a-plain"], json.loads(surfaces.read_text()))
+    assert [r["fit"] for r in rows] == ["surface fit r/s", "prediction fold 0 (in sample)"]
+    assert rows[1]["file"] == "study/folds/r/s/fold0.json"

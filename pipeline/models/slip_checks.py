@@ -3,7 +3,7 @@ sync, each against what the fit across the drives found (``checks`` of the fit's
 ``study/surfaces.json`` and the fold fits; docs/formats.md, "Checks")."""
 from __future__ import annotations
 
-from typing import Mapping
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -40,6 +40,11 @@ def marker_place_checks(marker_measured: Mapping[str, Mapping], limit_sigmas: fl
     return out
 
 
+def clock_shift_sigmas(value_s: float, sd_s: float) -> float:
+    """A fitted clock shift ``value_s`` (s) in its sync's uncertainties ``sd_s`` (s): ``|value| / sd``."""
+    return abs(float(value_s)) / float(sd_s)
+
+
 def clock_shift_checks(clock_shift: Mapping[str, Mapping], max_shift_s: float,
                        limit_sigmas: float = CLOCK_SHIFT_SIGMAS) -> list:
     """A ``clock_shift_disagrees`` warning for each drive whose clock the fit across the drives shifts
@@ -52,7 +57,7 @@ def clock_shift_checks(clock_shift: Mapping[str, Mapping], max_shift_s: float,
     out = []
     for drive_id, c in sorted(clock_shift.items()):
         value_s, sd_s = float(c["value"]), float(c["prior_sd"])
-        sigmas = abs(value_s) / sd_s
+        sigmas = clock_shift_sigmas(value_s, sd_s)
         at_bound = abs(value_s) >= 0.999 * max_shift_s
         if not (sigmas > limit_sigmas or at_bound):
             continue
@@ -67,3 +72,61 @@ def clock_shift_checks(clock_shift: Mapping[str, Mapping], max_shift_s: float,
             figures={"drive_id": drive_id, "clock_shift_s": value_s, "sync_uncertainty_s": sd_s,
                      "sigmas": float(sigmas), "at_bound": bool(at_bound)}))
     return out
+
+
+def clock_shift_rows(drive_id: str, sync: Mapping, fits: Sequence[tuple[str, str, Mapping]]) -> list[dict]:
+    """What the reports show of a drive's clock: its sync against the clock shift each slip fit that
+    used the drive applied to it, in the sync's uncertainties, with the fit's verdict.
+
+    Parameters
+    ----------
+    drive_id : str
+    sync : mapping
+        The drive's ``sync.json`` (``offset_s``, ``uncertainty_s``, ``method``).
+    fits : sequence of (label, file, content)
+        The fits to show, each with a label (``surface fit``, ``prediction fold 0``), the file it is
+        read from and its content: a ``study/surfaces/<robot>/<surface>.json`` (or its
+        ``surfaces.json`` entry, ``drives``) or a fold fit (``fitted_on``), both with ``models.slip``.
+        A fold that holds the drive out gives a row without a shift (``note``: held out); a fit
+        the drive is not in at all, none.
+
+    Returns
+    -------
+    list of dict
+        One per fit the drive is in: ``fit``, ``file``, ``offset_s`` and ``uncertainty_s`` (s, the
+        sync's), ``clock_shift_s`` (s, the fitted shift, None where the fit has none for the drive),
+        ``offset_shifted_s`` (s, ``offset_s + clock_shift_s``: the offset the slip fit's paths match
+        at, to first order), ``sigmas`` (``|clock_shift_s| / uncertainty_s``), ``verdict``
+        (``agrees``, ``clock_shift_disagrees`` where the fit warned about the drive, or ``none``)
+        and ``note`` (the warning's message, or why there is no shift).
+    """
+    offset_s, sd_s = sync.get("offset_s"), sync.get("uncertainty_s")
+    rows = []
+    for label, file, content in fits:
+        drives = content.get("fitted_on", content.get("drives")) or []
+        held_out = drive_id in (content.get("held_out") or []) and drive_id not in drives
+        if drive_id not in drives and not held_out:
+            continue
+        slip = (content.get("models") or {}).get("slip") or {}
+        row = {"fit": label, "file": file, "offset_s": offset_s, "uncertainty_s": sd_s, "clock_shift_s": None,
+               "offset_shifted_s": None, "sigmas": None, "verdict": "none", "note": ""}
+        shift = (slip.get("clock_shift_s") or {}).get(drive_id)
+        if held_out:
+            row["note"] = "held out: this fold predicts the drive from the others, it fits no clock of it"
+        elif not slip:
+            row["note"] = "no slip fit in this file"
+        elif not slip.get("ok", False):
+            row["note"] = f"the slip fit failed: {slip.get('message') or 'no message'}"
+        elif shift is None:
+            row["note"] = ("no clock shift fitted: the offset is exact (given in drive.yaml, sync.offset_s)"
+                           if not sd_s else "no clock shift fitted for this drive")
+        else:
+            value_s, prior_sd_s = float(shift["value"]), float(shift["prior_sd"])
+            warned = [c for c in slip.get("checks") or [] if c.get("name") == "clock_shift_disagrees"
+                      and (c.get("figures") or {}).get("drive_id") == drive_id]
+            row.update(clock_shift_s=value_s, sigmas=clock_shift_sigmas(value_s, prior_sd_s),
+                       offset_shifted_s=None if offset_s is None else float(offset_s) + value_s,
+                       verdict="clock_shift_disagrees" if warned else "agrees",
+                       note=warned[0].get("message", "") if warned else "")
+        rows.append(row)
+    return rows
