@@ -61,3 +61,18 @@ def test_models_registry_loads_on_first_use():
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.startswith("ok") and "NoSuchModel" in out.stdout
+
+
+def test_a_stage_process_runs_one_blas_thread_unless_told_otherwise():
+    """pipeline/__init__.py sets OPENBLAS_NUM_THREADS before numpy loads (a spin-waiting BLAS thread
+    per core made the slip fit's SVDs 100x slower on the busy 2-core machine); a user's own value
+    stands."""
+    import os
+
+    code = "import pipeline, numpy, os; print(os.environ['OPENBLAS_NUM_THREADS'])"
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    for given, expected in ((None, "1"), ("2", "2")):
+        run_env = env if given is None else dict(env, OPENBLAS_NUM_THREADS=given)
+        out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True,
+                             env=run_env)
+        assert out.stdout.strip() == expected
