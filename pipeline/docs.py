@@ -30,6 +30,8 @@ import sys
 from pathlib import Path
 from typing import Callable, Iterable, Mapping, Sequence
 
+from pipeline.docs_fits import clock_shifts
+
 REPO = Path(__file__).resolve().parent.parent
 BLOCK = re.compile(r"(<!-- generated: (?P<name>[a-z0-9_]+) -->\n)(?P<body>.*?)(<!-- end generated -->)",
                    re.S)
@@ -601,6 +603,7 @@ GENERATORS: dict[str, Callable[[Sources], str]] = {
     "model_fits": model_fits,
     "predictions": predictions,
     "sync_accuracy": sync_accuracy,
+    "clock_shifts": lambda src: clock_shifts(src),
 }
 
 

@@ -72,6 +72,23 @@ def test_predictions_block_from_prediction_and_surfaces(tmp_path):
     assert "no pacejka_E (0.97)" in out and "`prediction.max_nfev: 200`" in out
 
 
+def test_clock_shifts_block_from_surfaces_sync_and_validation(tmp_path):
+    """Each drive's sync against its surface fit's clock shift, with the sync's truth error: the shift
+    should be about -1 x that error (lab_arc's figures at 32991c7: -10.1 ms of 3.8 ms)."""
+    results = _results(tmp_path, 0.117)
+    (results / "d1" / "sync.json").write_text(json.dumps({"offset_s": 1.5, "uncertainty_s": 0.0038}))
+    (results / "d1" / "validation.json").write_text(json.dumps({"sync_error_s": 0.0093}))
+    (results / "study").mkdir()
+    slip = {"ok": True, "clock_shift_s": {"d1": {"value": -0.0101, "prior_sd": 0.0038}}, "checks": []}
+    (results / "study" / "surfaces.json").write_text(json.dumps(
+        {"leo_rover/lab_floor": {"drives": ["d1", "d2"], "models": {"slip": slip}}}))
+    out = GENERATORS["clock_shifts"](Sources(results, tmp_path / "raw", CONFIG))
+    assert "| d1 | leo_rover/lab_floor | 3.8 | +9.3 | −10.1 | −0.8 | 2.7 | agrees |" in out
+    assert "The largest shift is 2.7 of its sync's uncertainties (d1;" in out
+    assert "the clock errors left after the shift (shift + error) 0.8 ms" in out
+    assert "`tracking.lk_model: affine`" in out
+
+
 def test_check_fails_on_stale_text_and_passes_after_writing(tmp_path, capsys):
     results = _results(tmp_path, 0.117)
     doc = tmp_path / "doc.md"
