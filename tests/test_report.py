@@ -361,7 +361,11 @@ def test_clock_shift_rows_put_the_fits_shift_in_the_syncs_uncertainties():
                                 [("surface fit", "s", _surface_fit(["lab_arc"], {}))])
     assert exact["clock_shift_s"] is None and exact["verdict"] == "none" and "drive.yaml" in exact["note"]
     (failed,) = clock_shift_rows("lab_arc", sync, [("surface fit", "s", _surface_fit(["lab_arc"], shifts, ok=False))])
-    assert failed["clock_shift_s"] is None and "diverged" in failed["note"]
+    assert failed["clock_shift_s"] is None and failed["note"] == "diverged"
+    mecanum = dict(_surface_fit(["lab_arc"], {}, ok=False))
+    mecanum["models"]["slip"]["message"] = "does not apply: kinematics: mecanum"
+    (row,) = clock_shift_rows("lab_arc", sync, [("surface fit", "s", mecanum)])
+    assert row["note"] == "the slip model does not apply: kinematics: mecanum" and row["verdict"] == "none"
 
 
 def test_report_shows_the_clock_shift_with_the_sync(drive, tmp_path):

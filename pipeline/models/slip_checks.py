@@ -115,8 +115,9 @@ def clock_shift_rows(drive_id: str, sync: Mapping, fits: Sequence[tuple[str, str
             row["note"] = "held out: this fold predicts the drive from the others, it fits no clock of it"
         elif not slip:
             row["note"] = "no slip fit in this file"
-        elif not slip.get("ok", False):
-            row["note"] = f"the slip fit failed: {slip.get('message') or 'no message'}"
+        elif not slip.get("ok", False):      # the outcome's message says why ("the slip fit failed: ...")
+            msg = slip.get("message") or "the slip fit failed"
+            row["note"] = f"the slip model {msg}" if msg.startswith("does not apply") else msg
         elif shift is None:
             row["note"] = ("no clock shift fitted: the offset is exact (given in drive.yaml, sync.offset_s)"
                            if not sd_s else "no clock shift fitted for this drive")
