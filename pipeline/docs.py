@@ -12,10 +12,13 @@ and this module rewrites what is between them from the study's results (and the 
 whose committed text differs from what the results give (the CI test runs it on the example
 drives). Every block names the settings its figures were made with.
 
-The ``real_drives`` block holds the results of the real drives (the polimi_omni ROS bags, which
-are not in the repository): it is rendered only with ``--real-results-dir`` (the results of a
-run on those drives, ``--real-raw-dir`` their drive folders) and left as committed otherwise, so
-the example check needs no real data (tests/test_real_bags.py checks it where the bags are).
+The real blocks (:data:`REAL_GENERATORS`) hold figures of real data, which is not in the
+repository: ``real_drives`` the results of a run on the polimi_omni ROS bags, ``real_footage`` the
+tracker on the real footage (:mod:`pipeline.real_footage`'s ``footage.json``). They are rendered
+only with ``--real-results-dir`` (the results of a run on those drives, ``--real-raw-dir`` their
+drive folders; or the folder holding ``footage.json``), each only where that folder holds its
+input, and left as committed otherwise, so the example check needs no real data
+(tests/test_real_bags.py and tests/test_track_real.py check them where the data is).
 
 ``python -m pipeline.docs --results-dir results [--raw-dir raw] [--real-results-dir R
 --real-raw-dir D] [--check] [FILE ...]``
@@ -31,6 +34,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Mapping, Sequence
 
 from pipeline.docs_fits import clock_shifts
+from pipeline.docs_real import real_drives, real_footage
 
 REPO = Path(__file__).resolve().parent.parent
 BLOCK = re.compile(r"(<!-- generated: (?P<name>[a-z0-9_]+) -->\n)(?P<body>.*?)(<!-- end generated -->)",
@@ -402,119 +406,10 @@ def bench_block(name: str, record_dir: Path | None = None) -> str:
     return "\n".join(rows + notes) + "\n"
 
 
-def _pct_from(value, nominal) -> str:
-    if value is None or not nominal:
-        return "—"
-    return _num(100.0 * (value / nominal - 1.0), 1, "%", signed=True)
-
-
-def _pose_stamps(src: Sources, drive: str) -> dict | None:
-    """Header-stamp regularity of a real drive's pose and wheel topics (from its bag)."""
-    from pipeline.motion.capture import pose_topic_stamps, stamp_regularity
-    from pipeline.yaml_safe import read_yaml_file
-
-    folder = src.raw_dir / drive
-    bag = folder / "wheels.bag"
-    meta_path = folder / "drive.yaml"
-    if not bag.exists() or not meta_path.is_file():
-        return None
-    meta = read_yaml_file(meta_path) or {}
-    out = {}
-    for name, topic in (("pose", (meta.get("motion") or {}).get("topic")),
-                        ("wheels", (meta.get("wheels") or {}).get("topic"))):
-        if topic:
-            out[name] = stamp_regularity(*pose_topic_stamps(bag, topic))
-    return out
-
-
-def real_drives(src: Sources) -> str:
-    """README: the real motion-capture drives (polimi_omni bags): clocks, calibration, slip,
-    odometry calibrated on the other bag, and the header stamps' regularity."""
-    drives = sorted(p.parent.name for p in src.results_dir.glob("*/kinematic.json"))
-    out, rows = [], []
-    for d in drives:
-        sync = src.json(d, "sync.json") or {}
-        cands = ", ".join(f"{c['method']} {_num(1e3 * c['offset_s'], 1, signed=True)} ± "
-                          f"{_num(1e3 * c['uncertainty_s'], 1, 'ms')}"
-                          for c in sync.get("candidates") or [])
-        rows.append([d, f"{_num(1e3 * sync['offset_s'], 1, signed=True)} ± {_num(1e3 * sync['uncertainty_s'], 1, 'ms')}",
-                     str(sync.get("method")), cands])
-    out.append(_table(["drive", "pose − wheel clock offset", "method", "candidates (offset ± uncertainty)"], rows))
-    rows, nominal = [], set()
-    for d in drives:
-        k, slip = src.json(d, "kinematic.json") or {}, src.json(d, "slip.json") or {}
-        if k.get("nominal_radius_m") is not None:
-            nominal.add(k["nominal_radius_m"])
-        ph = slip.get("phases") or {}
-        slips = " / ".join(_num((ph.get(n) or {}).get("mean_slip_ratio"), 3, signed=True)
-                           for n in ("accelerate", "cruise", "brake"))
-        lever = ("not identified (no turn)" if k.get("effective_lever_m") is None else
-                 f"{_num(k['effective_lever_m'], 4)} ± {_num(k['effective_lever_m_stderr'], 4, 'm')} "
-                 f"({_pct_from(k['effective_lever_m'], k.get('nominal_lever_m'))}; yaw factor "
-                 f"{_num(k.get('yaw_ratio'), 3)} ± {_num(k.get('yaw_ratio_stderr'), 3)})")
-        rows.append([d, f"{_num(k.get('effective_radius_m'), 4)} ± "
-                        f"{_num(k.get('effective_radius_m_stderr'), 4, 'm')} "
-                        f"({_pct_from(k.get('effective_radius_m'), k.get('nominal_radius_m'))})", lever, slips])
-    radius = ("effective radius (nominal " + ", ".join(f"{r:g}" for r in sorted(nominal)) + " m)"
-              if nominal else "effective radius")
-    out.append(_table(["drive", radius, "effective l + w",
-                       "slip per phase (mean slip ratio: accelerate / cruise / brake)"], rows))
-    rows = []
-    for d in drives:
-        tj = src.json(d, "trajectory.json") or {}
-        traj, slip_csv = src.results_dir / d / "trajectory.csv", src.results_dir / d / "slip.csv"
-        no_a = no_slip = None
-        if traj.is_file() and slip_csv.is_file():
-            import pandas as pd
-
-            no_a = float(pd.read_csv(traj, usecols=["a_mps2"])["a_mps2"].isna().mean())
-            no_slip = float(pd.read_csv(slip_csv, usecols=["slip_ratio"])["slip_ratio"].isna().mean())
-        rows.append([d, _num(tj.get("max_speed_mps"), 3, "m/s"), _num(tj.get("max_accel_mps2"), 2, "m/s²"),
-                     _num(None if no_a is None else 100 * no_a, 1, "%"),
-                     _num(None if no_slip is None else 100 * no_slip, 1, "%")])
-    out.append(_table(["drive", "peak speed", "peak tangential acceleration",
-                       "samples without acceleration (segments shorter than the window)",
-                       "slip ratio not measured (turns on the spot)"], rows))
-    rows = []
-    for d in drives:
-        pred = src.json(d, "prediction.json") or {}
-        nom, cal = pred.get("odometry") or {}, pred.get("kinematic") or {}
-        rows.append([d, ", ".join(cal.get("fitted_on") or []),
-                     f"{_num(nom.get('final_position_error_pct'), 2, '%')} / {_num(nom.get('path_rmse_pct'), 2, '%')}",
-                     f"{_num(cal.get('final_position_error_pct'), 2, '%')} / {_num(cal.get('path_rmse_pct'), 2, '%')}",
-                     _num(cal.get("distance_m"), 2, "m")])
-    out.append(_table(["drive", "calibrated on", "odometry, nominal: final error / path RMSE (% of path)",
-                       "calibrated (kinematic): final error / path RMSE", "path length"], rows))
-    joint = next(iter((json.loads((src.results_dir / "study" / "odometry.json").read_text())
-                       if (src.results_dir / "study" / "odometry.json").is_file() else {}).values()),
-                 None)
-    if joint and joint.get("ok"):
-        lever = joint.get("lever") or {}
-        out.append(f"Both bags fitted together (`study/odometry.json`): effective radius "
-                   f"{_num(joint['effective_radius_m'], 5)} ± {_num(joint['effective_radius_m_stderr'], 5, 'm')}, "
-                   f"l + w {_num(lever.get('effective_lever_m'), 4)} ± "
-                   f"{_num(lever.get('effective_lever_m_stderr'), 4, 'm')}; the standard errors count "
-                   f"the residuals' autocorrelation ({joint.get('n_effective_residuals', 0):.0f} "
-                   f"effectively independent of {2 * joint['n_samples']} position residuals: "
-                   f"×{_num(joint.get('stderr_autocorrelation_factor'), 1)} wider than for "
-                   f"independent ones).")
-    rows = [[d, name, _num(st["rate_hz"], 1, "Hz"), _num(st["median_interval_ms"], 2, "ms"),
-             _num(100 * st["burst_fraction"], 1, "%"), _num(st["jitter_mad_ms"], 1, "ms"),
-             _num(st["envelope_wander_ms"], 1, "ms")]
-            for d in drives for name, st in (_pose_stamps(src, d) or {}).items()]
-    if rows:
-        out.append("Header stamps of the bags (`pipeline.motion.capture.stamp_regularity`):\n\n"
-                   + _table(["drive", "topic", "rate (from seq)", "median interval", "bursts (< ¼ median)",
-                             "jitter against seq (MAD)", "latency envelope wander"], rows))
-    sy, tr = src.config["sync"], src.config["trajectory"]
-    return ("\n\n".join(out) + f"\n\nSettings: `config/config.yaml` as committed — "
-            f"`sync.edge_tolerance_s: {sy.get('edge_tolerance_s')}`, `sync.refine_range_s: "
-            f"{sy.get('refine_range_s')}`, `trajectory.savgol_window_s: {tr['savgol_window_s']}`; "
-            f"drive folders as tests/test_real_bags.py builds them.\n")
-
-
-#: blocks rendered only from the real drives' results (--real-results-dir)
-REAL_GENERATORS: dict[str, Callable[[Sources], str]] = {"real_drives": real_drives}
+#: blocks rendered only from real data's results (--real-results-dir); a generator returns None
+#: (the block left as committed) where that folder lacks its input
+REAL_GENERATORS: dict[str, Callable[[Sources], str | None]] = {"real_drives": real_drives,
+                                                              "real_footage": real_footage}
 
 #: the scale tables' columns
 _SCALE_HEADER = ["run", "commit", "drives", "wall s", "wall s per drive", "CPU s (all our processes)",
@@ -610,12 +505,13 @@ GENERATORS: dict[str, Callable[[Sources], str]] = {
 def render(text: str, src: Sources | None, *, file: str = "", only: Sequence[str] | None = None,
            real: Sources | None = None) -> str:
     """``text`` with every generated block rewritten (with ``only``: those blocks only): the
-    example blocks from ``src``, the real drives' from ``real`` (left as they are when ``real`` is
-    None)."""
+    example blocks from ``src``, the real data's from ``real`` (each left as it is when ``real`` is
+    None or lacks its input)."""
     def repl(m: re.Match) -> str:
         name = m.group("name")
         if name in REAL_GENERATORS:
-            return m.group(0) if real is None else m.group(1) + REAL_GENERATORS[name](real) + m.group(4)
+            body = None if real is None else REAL_GENERATORS[name](real)
+            return m.group(0) if body is None else m.group(1) + body + m.group(4)
         if name not in GENERATORS:
             raise SystemExit(f"{file}: unknown generated block '{name}' (known: "
                              f"{', '.join([*GENERATORS, *REAL_GENERATORS])})")
@@ -643,7 +539,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         "--real-results-dir, only the real_drives block is rendered)")
     parser.add_argument("--raw-dir", default="raw")
     parser.add_argument("--real-results-dir", help="results of a run on the real drives (the "
-                        "real_drives block; left as committed without it)")
+                        "real_drives block) or a folder holding footage.json (the real_footage "
+                        "block, see pipeline.real_footage); left as committed without them")
     parser.add_argument("--real-raw-dir", help="the real drives' folders (with --real-results-dir)")
     parser.add_argument("--config", default=str(REPO / "config" / "config.yaml"))
     parser.add_argument("--check", action="store_true",

@@ -117,6 +117,26 @@ def test_real_block_is_left_alone_without_the_real_results(tmp_path):
     assert render(text, src) == text
 
 
+def test_real_footage_block_from_footage_json_and_left_without_it(tmp_path):
+    """The real_footage block is rendered from footage.json in the real results folder (with the
+    settings each clip was tracked with) and left as committed where the folder lacks it, as the
+    real_drives block is where it lacks the drives (so each real test renders its own block)."""
+    import json
+
+    text = ("<!-- generated: real_footage -->\n| kept |\n<!-- end generated -->\n"
+            "<!-- generated: real_drives -->\n| kept too |\n<!-- end generated -->\n")
+    real = Sources(tmp_path, tmp_path, {})
+    assert render(text, None, real=real, only=()) == text
+    pend = {"file": "p.mp4", "n_frames": 100, "fps": 59.9, "n_lost": 2, "marker": [0, 10.5, 20.0, 9.0],
+            "n_periods": 5, "period_mean_s": 1.0247, "period_std_s": 0.00631, "period_range_s": 0.0242,
+            "settings": {"lk_model": "translation"}}
+    (tmp_path / "footage.json").write_text(json.dumps({"balltoss": None, "pendulum": pend}))
+    out = render(text, None, real=real, only=())
+    assert "| kept too |" in out and "| kept |" not in out
+    assert "2 of 100 frames lost; 5 swing periods" in out and "of 1.025 s with 6.3 ms" in out
+    assert "tracked with `lk_model: translation` (the rest the defaults)" in out
+
+
 def test_bench_blocks_equal_the_committed_bench_record():
     """Timings cannot be re-measured equal in CI: the docs' bench blocks must be the rendering of
     the newest committed `make bench` record (docs/bench/*.jsonl), README's scale table that of
