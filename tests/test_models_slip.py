@@ -123,7 +123,9 @@ def test_joint_fit_recovers_the_surface_and_predicts_a_held_out_turn():
     assert out.extra["marker_points"][""] == pytest.approx([-0.04, 0.0], abs=5e-3)
     assert out.extra["marker_points"]["aruco DICT_4X4_50 7"] == pytest.approx([-0.02, 0.01], abs=5e-3)
     assert abs(out.extra["calibration_scale"]["s"]["value"]) < 3 * 0.003
-    assert out.residual_rms_m < 1e-4          # measured 0.04 mm
+    assert out.residual_rms_m < 1e-4          # measured 0.05 mm
+    # converged within the 60 evaluations (58; in mu, B, C and a 1e-8 cost tolerance: not at 60)
+    assert out.extra["converged"], out.message
     # the multi-start: every start's cost recorded, the fit continued from the cheapest one
     costs = {s["start"]: s["cost_m2"] for s in out.extra["starts"]}
     assert set(costs) == {"middling", "grippy", "slippery"}

@@ -318,6 +318,20 @@ def heading_alignment(tracked: Tracked, x_m: np.ndarray, y_m: np.ndarray, distan
     return float(np.angle(np.exp(1j * (a_track - a_pred))))
 
 
+def combine_measurements(a: float, sd_a: float, b: float, sd_b: float) -> float:
+    """Inverse-variance mean of two measurements ``a`` and ``b`` of one quantity. An uncertainty
+    that is not a finite positive number is unknown: the other measurement alone then (``a`` where
+    both are unknown). A fit's standard error of exactly 0 means its data did not determine the
+    quantity (the pseudo-inverse's null space), not that it is exact."""
+    known_a, known_b = np.isfinite(sd_a) and sd_a > 0.0, np.isfinite(sd_b) and sd_b > 0.0
+    if not known_a:
+        return float(b) if known_b else float(a)
+    if not known_b:
+        return float(a)
+    wa, wb = sd_a ** -2, sd_b ** -2
+    return float((wa * a + wb * b) / (wa + wb))
+
+
 def path_frame(t_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, yaw_rad: np.ndarray) -> pd.DataFrame:
     """A predicted path with its speed (central differences of the positions)."""
     vx = np.gradient(x_m, t_s) if t_s.size > 1 else np.zeros_like(x_m)

@@ -36,9 +36,10 @@ distance between the modelled and the tracked point at every tracked sample. The
 local minima (the lab floor's drives hardly saturate the tyres, so ``mu`` is weakly identified): a
 deterministic multi-start (:data:`START_TYRES`, chosen a priori from the robot's configured
 friction, never from a drive) runs each start :data:`START_NFEV` evaluations, continues the best
-one, and records every start's cost. A fit that fails or a simulation that diverges is reported in
-the outcome, never raised. A mecanum robot's rollers do not drive straight ahead: the model does not
-apply (``kinematics: mecanum``).
+one, and records every start's cost. The optimiser moves in :mod:`pipeline.models.slip_space`'s
+coordinates (``log(mu B C)``, ``log mu``, ...; results in the physical names). A fit that fails or a
+simulation that diverges is reported in the outcome, never raised. A mecanum robot's rollers do not
+drive straight ahead: the model does not apply (``kinematics: mecanum``).
 """
 from __future__ import annotations
 
@@ -51,8 +52,9 @@ from scipy.optimize import least_squares
 
 from pipeline.checks import checks_json
 from pipeline.errors import PipelineError
-from pipeline.models.base import (DriveData, FitOutcome, Model, Pose, Settings, WheelLog, path_frame,
-                                  rotate_about)
+from pipeline.models.base import (DriveData, FitOutcome, Model, Pose, Settings, WheelLog, combine_measurements,
+                                  path_frame, rotate_about)
+from pipeline.models import slip_space as space
 from pipeline.models.slip_checks import clock_shift_checks, marker_place_checks
 from pipeline.models.rk4 import check_grid
 from pipeline.models.slip_kernel import (_A, _B, _BY, _C, _E, _F, _INV_IZ, _INV_M, _MU, _N, _RE, _V0, N_P,
@@ -420,11 +422,16 @@ class Slip(Model):
             J = np.vstack(rows)
             return np.where(np.isfinite(J), J, 0.0)
 
+        # the optimiser moves in the fit's coordinates (slip_space: log(mu B C), log mu, C, ...), the model
+        # in the physical ones, to a tolerance judged against the noise (slip_space.cost_tolerance)
         inf = np.r_[np.full(n_d + n_s + n_m, np.inf), np.full(n_t, MAX_CLOCK_SHIFT_S)]
-        bounds = (np.r_[lo, -inf], np.r_[hi, inf])
+        qlo, qhi = space.fit_bounds(lo, hi)
+        bounds = (np.r_[qlo, -inf], np.r_[qhi, inf])
+        ftol = space.cost_tolerance(2 * sum(d.tracked.t_s.size for d in drives))
 
         def solve(z0, max_nfev):
-            return least_squares(residuals, z0, jac=jacobian, bounds=bounds, x_scale="jac", max_nfev=max_nfev)
+            return least_squares(lambda q: residuals(space.from_fit(q)), z0, x_scale="jac", ftol=ftol, bounds=bounds,
+                                 jac=lambda q: space.fit_columns(jacobian(space.from_fit(q)), q), max_nfev=max_nfev)
 
         # deterministic multi-start: every start a few evaluations, then the best one to convergence
         def measured_start(theta0):
@@ -447,6 +454,7 @@ class Slip(Model):
         for name, st in starts.items():
             theta0 = np.clip(np.array([st.get(k, 0.0) for k in PARAM_NAMES], float), lo, hi)
             z0 = start_point(theta0) if start is not None or not measured else measured_start(theta0)
+            z0 = np.clip(space.to_fit(z0), *bounds)
             r = solve(z0, min(START_NFEV, settings.max_nfev) if len(starts) > 1 else settings.max_nfev)
             nfev += r.nfev
             tried.append((float(r.cost) if np.isfinite(r.cost) else np.inf, name, r))
@@ -455,8 +463,9 @@ class Slip(Model):
             res = solve(res.x, max(settings.max_nfev - nfev, 1))
             nfev += res.nfev
         starts_json = [{"start": name, "cost_m2": c, "nfev": int(r.nfev),
-                        "values": {k: float(v) for k, v in zip(PARAM_NAMES, r.x[:n_p])}} for c, name, r in tried]
-        theta, yaws, sc, dev = split(res.x)
+                        "values": {k: float(v) for k, v in zip(PARAM_NAMES, space.from_fit(r.x)[:n_p])}}
+                       for c, name, r in tried]
+        theta, yaws, sc, dev = split(space.from_fit(res.x))
         final = paths0(theta)
         if not all(np.all(np.isfinite(p)) for p in final):
             return FitOutcome(model=self.name, ok=False, drives=ids,
@@ -465,9 +474,8 @@ class Slip(Model):
         J = res.jac
         dof = max(res.fun.size - res.x.size, 1)
         s2 = float(res.fun @ res.fun) / dof
-        jtj_pinv = np.linalg.pinv(J.T @ J)
-        cov = jtj_pinv * s2
-        se = np.sqrt(np.clip(np.diag(cov), 0.0, None))[:n_p]
+        jtj_pinv = np.linalg.pinv(J.T @ J)      # in the fit's coordinates; the places' block is the same
+        se = np.sqrt(np.clip(np.diag(space.physical_covariance(jtj_pinv * s2, res.x)), 0.0, None))[:n_p]
         data_res = res.fun[:2 * n_samples]
         values = {k: float(v) for k, v in zip(PARAM_NAMES, theta)}
         per_drive = {}
@@ -477,7 +485,9 @@ class Slip(Model):
             dx, dy = data_res[off:off + n], data_res[off + n:off + 2 * n]
             per_drive[d.drive_id] = float(np.sqrt(np.mean(dx ** 2 + dy ** 2)))
             off += 2 * n
-        at_bound = [k for k, v, a, b in zip(PARAM_NAMES, theta, lo, hi) if np.isclose(v, a) or np.isclose(v, b)]
+        # at or beyond (B: its bounds are not the fit's box, slip_space) a physical bound
+        at_bound = [k for k, v, a, b in zip(PARAM_NAMES, theta, lo, hi) if not a < v < b or np.isclose(v, a)
+                    or np.isclose(v, b)]
         fitted_xy = places(theta, dev)
         # each marker place's standard error per axis (the base point's plus its deviation's), in the
         # fit's own weighting, a tracked sample's noise PRIOR_NOISE_M: a place that only tape measures
@@ -549,20 +559,6 @@ class Slip(Model):
         p = simulate_batch(P, point, wheels, t_s, (pose0.x_m, pose0.y_m), pose0.yaw_rad, v0_mps,
                            settings.slip_max_step_s, geom)[0]
         return path_frame(t_s, p[:, 0], p[:, 1], p[:, 2])
-
-
-def combine_measurements(a: float, sd_a: float, b: float, sd_b: float) -> float:
-    """Inverse-variance mean of two measurements ``a`` and ``b`` of one quantity. An uncertainty
-    that is not a finite positive number is unknown: the other measurement alone then (``a`` where
-    both are unknown). A fit's standard error of exactly 0 means its data did not determine the
-    quantity (the pseudo-inverse's null space), not that it is exact."""
-    known_a, known_b = np.isfinite(sd_a) and sd_a > 0.0, np.isfinite(sd_b) and sd_b > 0.0
-    if not known_a:
-        return float(b) if known_b else float(a)
-    if not known_b:
-        return float(a)
-    wa, wb = sd_a ** -2, sd_b ** -2
-    return float((wa * a + wb * b) / (wa + wb))
 
 
 def rhs_numpy(values: Mapping, robot: Mapping, settings: Settings, t_u: np.ndarray, omega_rads: np.ndarray):
