@@ -167,13 +167,14 @@ def test_the_tangent_linear_run_is_the_derivative_of_the_discrete_run():
         up, down = dict(TRUE, **{name: TRUE[name] + step}), dict(TRUE, **{name: TRUE[name] - step})
         fd = (path(up) - path(down)) / (2 * step)
         err, top = np.abs(fd - dpath[k]), np.max(np.abs(dpath[k]))
-        # measured at most 6.2e-7 of the largest derivative (pacejka_B; the others 1.7e-7 or less; 8.1e-7
-        # with the former stiffness bound's steps): the central differences' own error (rounding, and
-        # a perturbed run's step schedule near rest)
-        assert np.max(err[moving]) < 1.6e-6 * top, name
+        # measured at most 3.9e-7 of the largest derivative (pacejka_B; the others 1.9e-7 or less; 8.1e-7
+        # with the former stiffness bound and h k <= 2): the central differences' own error (rounding,
+        # and a perturbed run's step schedule near rest)
+        assert np.max(err[moving]) < 8e-7 * top, name
         # after the stop a perturbed run may snap a step before or after the base run: a jump of at
-        # most the travel the snap leaves out (measured 1.4e-7 m per unit mu, 500x below that bound)
-        assert np.max(err[~moving]) < 1.6e-6 * top + left_out_m / (2 * step), name
+        # most the travel the snap leaves out (measured 1.4e-7 m per unit mu at h k <= 2, 500x below
+        # that bound; 2.8e-9 at 2.5)
+        assert np.max(err[~moving]) < 8e-7 * top + left_out_m / (2 * step), name
         # standing, a jump keeps the derivatives: those at the snap, exactly
         assert np.all(dpath[k][standing] == dpath[k][standing][0]), name
         assert top > 0, name
@@ -222,10 +223,10 @@ def test_the_rest_rules_snap_after_a_stop_moves_the_path_by_less_than_its_bound(
     assert not np.any(ruled[standing, 3:])      # snapped (the plain run's decay underflows to 0 as well)
     bound = REST_SPEED_FRACTION * SETTINGS.slip_speed_floor_mps ** 2 / (
         TRUE["mu"] * G_MPS2 * TRUE["pacejka_B"] * TRUE["pacejka_C"])
-    # measured 6.7e-11 m (the travel left out); the bound with a factor 2 for rounding
+    # measured 6.9e-11 m (the travel left out); the bound with a factor 2 for rounding
     assert np.max(np.hypot(ruled[:, 0] - plain[:, 0], ruled[:, 1] - plain[:, 1])) < 2 * bound
     assert np.max(np.abs(ruled[:, 2] - plain[:, 2])) < 2 * bound / 0.2
-    # measured 11300 steps without the rule, 3798 with it (the decay after the stop, and standing
+    # measured 11154 steps without the rule, 3053 with it (the decay after the stop, and standing
     # wheels whose speed is np.gradient's float noise, 1.8e-15 m/s)
     assert n_plain > 2 * n_ruled
 

@@ -26,9 +26,13 @@ from numba import njit, types
 from numba.extending import intrinsic
 
 #: largest ``h * k`` allowed for the linear part of the regularised friction (stiffness ``k``, 1/s);
-#: RK4 is stable on the negative real axis up to 2.78 and its amplification factor stays positive,
-#: so with ``h k <= 2`` a friction force never reverses a velocity within a step.
-STABILITY_HK = 2.0
+#: RK4 is stable on the negative real axis up to 2.785 and its amplification factor
+#: ``1 + z + z^2/2 + z^3/6 + z^4/24`` has no real root, so a friction force never reverses a velocity
+#: within a step (at 2.5 it damps by 0.65 a step). 2.5 leaves 10 % for the stiffness growing within
+#: a step (the slip model's bound is the exact largest eigenvalue of its tyres' linear damping, so it
+#: has no slack of its own; 2.0 took 20 % more steps on the example drives, paths within 1 um but
+#: low_friction's 0.015 mm)
+STABILITY_HK = 2.5
 
 #: classical Runge-Kutta 4 Butcher tableau (A: stage weights, B: output weights, C: stage times)
 RK4_A = np.array([[0.0, 0.0, 0.0, 0.0],
