@@ -346,8 +346,8 @@ def _sig(value, digits: int = 4) -> str:
 def sync_accuracy(src: Sources) -> str:
     """docs/slip.md: per example drive with a truth, the clock offset and slip figures' errors."""
     rows = ["| drive | method | sync error | `uncertainty_s` | `edge_spread_s` | `catch_up_s` | "
-            "slip fit − onset | displacement diff. error | velocity diff. error |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+            "`onset_window_spread_s` | slip fit − onset | displacement diff. error | velocity diff. error |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for d in src.drives():
         val, sync = src.json(d, "validation.json"), src.json(d, "sync.json") or {}
         if not val:
@@ -362,7 +362,9 @@ def sync_accuracy(src: Sources) -> str:
         slip_fit, onset = sync.get("slip_fit_offset_s"), sync.get("onset_offset_s")
         diff = None if slip_fit is None or onset is None else slip_fit - onset
         rows.append(f"| `{d}` | {sync.get('method', '—')} | {ms(val.get('sync_error_s'))} "
-                    f"| {s_('uncertainty_s')} | {s_('edge_spread_s')} | {s_('catch_up_s')} | {ms(diff)} "
+                    f"| {s_('uncertainty_s')} | {s_('edge_spread_s')} | {s_('catch_up_s')} "
+                    f"| {_num(None if sync.get('onset_window_spread_s') is None else 1000 * sync['onset_window_spread_s'], 1, 'ms')} "
+                    f"| {ms(diff)} "
                     f"| {_num(val.get('displacement_difference_error_pct'), 3, 'pp', signed=True)} "
                     f"| {_num(val.get('velocity_difference_error_pct'), 3, 'pp', signed=True)} |")
     return "\n".join(rows + ["", settings_line(src.config)]) + "\n"

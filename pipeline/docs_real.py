@@ -106,9 +106,11 @@ def real_drives(src) -> str | None:
         cands = ", ".join(f"{c['method']} {_num(1e3 * c['offset_s'], 1, signed=True)} ± "
                           f"{_num(1e3 * c['uncertainty_s'], 1, 'ms')}"
                           for c in sync.get("candidates") or [])
+        spread = sync.get("onset_window_spread_s")
         rows.append([d, f"{_num(1e3 * sync['offset_s'], 1, signed=True)} ± {_num(1e3 * sync['uncertainty_s'], 1, 'ms')}",
-                     str(sync.get("method")), cands])
-    out.append(_table(["drive", "pose − wheel clock offset", "method", "candidates (offset ± uncertainty)"], rows))
+                     str(sync.get("method")), cands, _num(None if spread is None else 1e3 * spread, 1, "ms")])
+    out.append(_table(["drive", "pose − wheel clock offset", "method", "candidates (offset ± uncertainty)",
+                       "start of motion's `onset_window_spread_s`"], rows))
     rows, nominal = [], set()
     for d in drives:
         k, slip = src.json(d, "kinematic.json") or {}, src.json(d, "slip.json") or {}

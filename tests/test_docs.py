@@ -178,9 +178,9 @@ def test_sync_accuracy_block_from_validation_and_sync(tmp_path):
          "velocity_difference_error_pct": 0.052}))
     (results / "d1" / "sync.json").write_text(json.dumps(
         {"method": "xcorr+onset", "uncertainty_s": 0.208, "edge_spread_s": 0.208, "catch_up_s": 0.893,
-         "slip_fit_offset_s": 1000.595, "onset_offset_s": 1000.803}))
+         "slip_fit_offset_s": 1000.595, "onset_offset_s": 1000.803, "onset_window_spread_s": 0.0043}))
     out = GENERATORS["sync_accuracy"](Sources(results, tmp_path / "raw", CONFIG))
-    assert ("| `d1` | xcorr+onset | +3.1 ms | 0.208 s | 0.208 s | 0.893 s | −208.0 ms | −0.051 pp "
+    assert ("| `d1` | xcorr+onset | +3.1 ms | 0.208 s | 0.208 s | 0.893 s | 4.3 ms | −208.0 ms | −0.051 pp "
             "| +0.052 pp |") in out
     assert "`tracking.lk_model: affine`" in out
 
