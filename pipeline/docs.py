@@ -260,6 +260,26 @@ def model_fits(src: Sources) -> str:
     return "\n".join(rows) + "\n\n" + settings_line(src.config) + "\n"
 
 
+def calibration_scale(src: Sources) -> str:
+    """docs/model.md: each example drive's calibration scale uncertainty (``track.json``
+    ``calibration.scale_rel_uncertainty``, the width of the fit's prior on its scale error), by
+    where the calibration comes from (clicked points, floor tags)."""
+    clicked, tags = [], []
+    for d in src.drives():
+        cal = (src.json(d, "track.json") or {}).get("calibration") or {}
+        rel = cal.get("scale_rel_uncertainty")
+        if rel is None:
+            continue
+        if (cal.get("camera") or {}).get("tags"):
+            tags.append(f"`{d}` {_num(100 * rel, 3, '%')}")
+        else:
+            clicked.append(f"`{d}` {_num(100 * rel, 2, '%')} ({cal.get('n_points')} points)")
+    parts = [f"{what}: {', '.join(items)}" for what, items in (("clicked points", clicked), ("floor tags", tags))
+             if items]
+    return ("The example drives' calibration scale uncertainty (`track.json` `calibration.scale_rel_uncertainty`, "
+            "the width of the prior on `σ_d`) — " + ("; ".join(parts) or "none in the results") + ".\n")
+
+
 #: models of prediction.json in the order of the table
 PREDICTION_MODELS = ("odometry", "kinematic", "slip")
 #: truth keys (truth.json ``scenario.vehicle``) of the fitted surface parameters
@@ -498,6 +518,7 @@ GENERATORS: dict[str, Callable[[Sources], str]] = {
     "floors": floors,
     "recording_size": recording_size,
     "model_fits": model_fits,
+    "calibration_scale": calibration_scale,
     "predictions": predictions,
     "sync_accuracy": sync_accuracy,
     "clock_shifts": lambda src: clock_shifts(src),

@@ -397,3 +397,29 @@ def test_a_clock_shift_beyond_the_syncs_uncertainty_or_at_the_bound_is_named():
     assert "drive off" in off.message and "+12.0 ms" in off.message and "4.0 times" in off.message
     assert "sync.offset_s" in off.hint and off.figures["sigmas"] == pytest.approx(4.0)
     assert bound.figures["at_bound"] and "bound of +-50 ms" in bound.message
+
+
+def test_the_largest_step_moves_a_soft_tyre_path_by_a_tenth_of_a_micrometre():
+    """docs/model.md: the largest step ``prediction.slip_max_step_s`` (5 ms) on a soft tyre (the
+    lab floor's fitted one, where the step is that bound) against a 0.2 ms step. Prints the path
+    difference and the CPU time per run (`pytest -s -k largest_step`)."""
+    import time
+    from dataclasses import replace
+
+    soft = dict(TRUE, mu=0.46, pacejka_B=8.4, pacejka_C=1.92, pacejka_E=0.97, rolling_resistance=0.022)
+    d = slip_drive("arc", [0, 0.1, 0.3, 0.3, 0], [0, 0.15, 0.4, 0.4, 0], yaw0=0.0, values=soft)
+    out = type("O", (), {"values": soft})
+    runs = {}
+    for h in (0.0002, SETTINGS.slip_max_step_s, 0.01):
+        st = replace(SETTINGS, slip_max_step_s=h)
+        Slip().simulate(out, d.wheels, Pose(0.3, 0.2, 0.0), d.tracked.t_s, ROBOT, st)   # compiled
+        t0 = time.process_time()
+        p = Slip().simulate(out, d.wheels, Pose(0.3, 0.2, 0.0), d.tracked.t_s, ROBOT, st)
+        runs[h] = (p, time.process_time() - t0)
+    ref = runs[0.0002][0]
+    diff_m = {h: float(np.max(np.hypot(p.x_m - ref.x_m, p.y_m - ref.y_m))) for h, (p, _) in runs.items()}
+    print("largest step: " + ", ".join(f"{1e3 * h:g} ms: {1e6 * diff_m[h]:.3f} um, {1e3 * cpu:.1f} CPU ms"
+                                       for h, (_, cpu) in runs.items()))
+    assert SETTINGS.slip_max_step_s == 0.005          # what docs/model.md names
+    # measured 0.084 um at 5 ms (0.110 um at 10 ms); the bound is twice that
+    assert diff_m[0.005] < 0.17e-6

@@ -30,3 +30,20 @@ def test_the_turn_at_the_truth_is_within_the_goal_and_the_simplified_law_is_not(
     # E = 0 at the same true mu, B, C: far off (measured 21.6 % / 37.8 %), far beyond the issue's goals
     assert simplified["truth"][0] > 1.0 and simplified["truth"][1] > 2.0
     assert main(["tags_turn"]) == 0 and "tags_turn" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_the_round_marks_place_costs_the_tag_turn_many_times_its_floor():
+    """docs/model.md: one place for a tag and a round mark (1 cm apart) costs tags_turn a path error
+    many times its floor at the truth (``oracle tags_turn --point -0.04 0``)."""
+    from pipeline.synth.render import MarkerSpec
+
+    assert MarkerSpec().body_xy_m == (-0.04, 0.0)                 # the round mark's place docs/model.md names
+    assert scenario("tags_turn").marker.body_xy_m == (-0.03, 0.0)  # the tag's
+    cfg = validate_config(read_yaml(REPO / "config" / "config.yaml"))
+    robot = dict(cfg["robots"]["leo_rover"], name="leo_rover")
+    settings = Settings.from_params(cfg["prediction"], cfg["model"])
+    floor = oracle("tags_turn", robot, settings)["truth"]
+    moved = oracle("tags_turn", robot, settings, point_xy_m=(-0.04, 0.0))["truth"]
+    # measured 1.25 % / 2.03 % against the floor's 0.09 % / 0.15 % (14x): "many times" is > 5x
+    assert moved[0] > 5 * floor[0] and moved[1] > 5 * floor[1]

@@ -13,6 +13,8 @@ radius parameters and the marker's true place on the body, on
 If these meet the prediction goals and the leave-one-out prediction does not, the fit is the problem,
 not the model. A parameter the model lacks (``pacejka_E`` of a model with the simplified law) is not
 passed, so the figures show what leaving it out costs (``--drop pacejka_E``: the simplified law).
+``--point X Y`` puts the model's tracked point elsewhere on the body than the marker's true place
+(e.g. a round mark's place for a tag drive: what one place for both markers costs).
 
 ``python -m pipeline.synth.oracle [--results-dir results] [DRIVE ...]`` prints one line per drive.
 """
@@ -47,10 +49,12 @@ def _errors_pct(x, y, x_ref, y_ref) -> tuple[float, float]:
     return 100.0 * float(np.sqrt(np.mean(e ** 2))) / s, 100.0 * float(e[-1]) / s
 
 
-def oracle(drive_id: str, robot: dict, settings, results_dir: Path | None = None, drop: Sequence[str] = ()) -> dict:
+def oracle(drive_id: str, robot: dict, settings, results_dir: Path | None = None, drop: Sequence[str] = (),
+           point_xy_m: tuple[float, float] | None = None) -> dict:
     """``{"truth": (rmse_pct, final_pct), "data": (...)}`` of one example scenario (see the module docstring).
 
-    ``drop``: parameters left out (the model's default then, e.g. ``pacejka_E`` 0: the simplified law)."""
+    ``drop``: parameters left out (the model's default then, e.g. ``pacejka_E`` 0: the simplified law).
+    ``point_xy_m``: the model's tracked point on the body, m (default: the marker's true place)."""
     from pipeline.models.base import FitOutcome, WheelLog
     from pipeline.models.slip import Geometry, Slip, pack, simulate_batch
     from pipeline.synth.scenarios import scenario
@@ -65,7 +69,8 @@ def oracle(drive_id: str, robot: dict, settings, results_dir: Path | None = None
         / sc.render.fps
     point = sc.marker.body_xy_m
     truth = sol.point_world(t_f, point)
-    values = {k: x for k, x in truth_values(v, point).items() if k not in drop}
+    model_point = point if point_xy_m is None else tuple(float(c) for c in point_xy_m)
+    values = {k: x for k, x in truth_values(v, model_point).items() if k not in drop}
     geom = Geometry(robot)
     # the truth's wheel speeds; the model starts from the truth's state at the first frame (at rest
     # in every example: only the forward speed is carried over)
@@ -74,7 +79,7 @@ def oracle(drive_id: str, robot: dict, settings, results_dir: Path | None = None
     wheels = WheelLog(t_s=t_u, wheel_m=np.zeros_like(omega), speed_mps=omega * geom.r_nominal_m)
     y0 = sol.state(sc.video_start_s)
     P = pack(values, geom, settings)[None]
-    p = simulate_batch(P, np.array([point]), wheels, t_f, (truth["x_m"][0], truth["y_m"][0]), float(y0[2]),
+    p = simulate_batch(P, np.array([model_point]), wheels, t_f, (truth["x_m"][0], truth["y_m"][0]), float(y0[2]),
                        float(y0[3]), settings.slip_max_step_s, geom)[0]
     out = {"truth": _errors_pct(p[:, 0], p[:, 1], truth["x_m"], truth["y_m"])}
     if results_dir is not None:
@@ -103,12 +108,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--results-dir", type=Path, help="also predict the pipeline's data at the truth")
     parser.add_argument("--config", type=Path, default=REPO / "config" / "config.yaml")
     parser.add_argument("--drop", action="append", default=[], help="leave this parameter out (its default)")
+    parser.add_argument("--point", nargs=2, type=float, metavar=("X_M", "Y_M"),
+                        help="the model's tracked point on the body (default: the marker's true place)")
     args = parser.parse_args(argv)
     cfg = validate_config(read_yaml(args.config))
     robot = dict(cfg["robots"]["leo_rover"], name="leo_rover")
     settings = Settings.from_params(cfg["prediction"], cfg["model"])
     for d in args.drives:
-        r = oracle(d, robot, settings, args.results_dir, drop=args.drop)
+        r = oracle(d, robot, settings, args.results_dir, drop=args.drop, point_xy_m=args.point)
         line = f"{d:20s} truth inputs: path RMSE {r['truth'][0]:6.2f} %, final {r['truth'][1]:6.2f} %"
         if "data" in r:
             line += f" | pipeline data: path RMSE {r['data'][0]:6.2f} %, final {r['data'][1]:6.2f} %"
