@@ -201,8 +201,11 @@ def floors(src: Sources) -> str:
 def slip_truth(src: Sources) -> str:
     """docs/synth.md: where each example drive's displacement difference comes from, split on
     its truth (:mod:`pipeline.synth.decomposition`), with its video's size."""
-    from pipeline.synth.decomposition import read_decomposition
+    import inspect
 
+    from pipeline.synth.decomposition import read_decomposition, slip_decomposition
+
+    fraction = inspect.signature(slip_decomposition).parameters["speed_fraction"].default
     rows = []
     for drive in src.drives():
         truth, body = src.truth(drive), src.raw_dir / drive / "truth"
@@ -216,7 +219,8 @@ def slip_truth(src: Sources) -> str:
                      *(_num(d[k], 3, "m", signed=True) for k in ("start_m", "cruise_m", "brake_m")),
                      f"{d['wheels_at_speed_s']:.2f} / {d['body_at_speed_s']:.2f} s", f"{d['max_abs_kappa']:.2f}",
                      size])
-    return _table(["drive", "truth difference", "start-up", "cruise", "braking", "wheels / body at speed",
+    return _table(["drive", "truth difference", "start-up", "cruise", "braking",
+                   f"wheels / body at {100 * fraction:g} % of cruise speed",
                    "max \\|κ\\|", "video"], rows) + "\n"
 
 
