@@ -211,3 +211,35 @@ def test_scale_latest_keeps_the_newest_row_of_each_kind(tmp_path):
     assert "| 99 |" in lines[2] and "run old1" in out and "run new1" in out
     assert out.count("scaled drive(s)") == 2 and "8 short drives" not in out
     assert "8 short drives" in scale_runs(tmp_path)
+
+
+def test_config_values_quoted_in_the_docs_are_the_configs():
+    """A config value the prose quotes next to its key (`` `sync.onset_max_rise_s` = 0.08 s``,
+    `` `prediction.slip_max_step_s`, 5 ms``, ``10 ms grid (`sync.coarse_step_s`)``) is an input,
+    not a measurement: it must be config/config.yaml's (outside the generated blocks)."""
+    import math
+    import re
+
+    from pipeline.config import read_yaml, validate_config
+
+    cfg = validate_config(read_yaml(REPO / "config" / "config.yaml"))
+    key = r"`(?P<key>[a-z_]+\.[a-z_0-9]+)`"
+    num = r"(?P<num>\d+(?:\.\d+)?)\s?(?P<unit>ms|µm|mm|m/s|s|m|%)?(?![\w.])"
+    patterns = [re.compile(key + r"(?: = |, |: | \()" + num), re.compile(num + r"(?: [a-z-]+){0,3} \(" + key + r"\)")]
+    scale = {"ms": 1e-3, "mm": 1e-3, "µm": 1e-6}
+    quoted = []
+    for path in [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]:
+        text = " ".join(re.sub(r"<!-- generated: [a-z0-9_]+ -->\n.*?<!-- end generated -->", " ",
+                               path.read_text(encoding="utf-8"), flags=re.S).split())
+        for pat in patterns:
+            for m in pat.finditer(text):
+                section, name = m.group("key").split(".", 1)
+                if not isinstance(cfg.get(section), dict) or name not in cfg[section]:
+                    continue        # a file name (`tracker.txt`), not a config key
+                value = float(m.group("num")) * scale.get(m.group("unit"), 1.0)
+                quoted.append(m.group("key"))
+                assert math.isclose(value, float(cfg[section][name]), rel_tol=1e-9), (
+                    f"{path.name}: '{m.group(0)}' but config/config.yaml has {m.group('key')}: {cfg[section][name]}")
+    # the quotes this test was written against (a test that finds none checks nothing)
+    assert {"prediction.slip_speed_floor_mps", "prediction.slip_max_step_s", "model.rk4_step_s",
+            "sync.onset_max_rise_s", "slip.track_accel_window_s", "sync.coarse_step_s"} <= set(quoted)
