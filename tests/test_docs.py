@@ -243,3 +243,17 @@ def test_config_values_quoted_in_the_docs_are_the_configs():
     # the quotes this test was written against (a test that finds none checks nothing)
     assert {"prediction.slip_speed_floor_mps", "prediction.slip_max_step_s", "model.rk4_step_s",
             "sync.onset_max_rise_s", "slip.track_accel_window_s", "sync.coarse_step_s"} <= set(quoted)
+
+
+def test_model_constants_quoted_in_docs_model_are_the_codes():
+    """docs/model.md quotes the slip model's priors and bounds (inputs, not measurements): they
+    must be pipeline/models/slip.py's."""
+    from pipeline.models.slip import MARKER_PRIOR_M, MAX_CLOCK_SHIFT_S, PRIORS
+
+    text = " ".join((REPO / "docs" / "model.md").read_text(encoding="utf-8").split())
+    c, e = PRIORS["pacejka_C"], PRIORS["pacejka_E"]
+    for quote in (f"`C`: {c[0]:g} ± {c[1]:g}, and `E`: {e[0]:g} ± {e[1]:g}",
+                  f"centre {PRIORS['point_x_m'][0]:g}, width {PRIORS['point_x_m'][1]:g} m",
+                  f"with a {MARKER_PRIOR_M:g} m prior (`MARKER_PRIOR_M`)",
+                  f"±{1000 * MAX_CLOCK_SHIFT_S:g} ms (`MAX_CLOCK_SHIFT_S`"):
+        assert quote in text, f"docs/model.md does not quote pipeline/models/slip.py's {quote!r}"
