@@ -40,7 +40,10 @@ def real_footage(src) -> str | None:
     b = figures.get("balltoss")
     if b:
         first, last = b["scored_frames"]
-        lines.append(f"- `{b['file']}` (Tracker's example project, a ball marked by hand), {_settings_text(b['settings'])} "
+        step = b.get("mark_step_median_px")
+        moving = "" if step is None else f", moving {step:.0f} px per frame (median between its marks)"
+        lines.append(f"- `{b['file']}` (Tracker's example project, a ball marked by hand{moving}), "
+                     f"{_settings_text(b['settings'])} "
                      f"from Tracker's own mark at frame {b['click_frame']} (radius {b['click_radius_px']:g} px): "
                      f"{_num(b['rmse_px'], 2, 'px')} RMS from Tracker's hand marks on frames {first}–{last} "
                      f"(max {_num(b['max_error_px'], 2, 'px')}, {b['n_frames']} marks; frame {b['click_frame']}, "

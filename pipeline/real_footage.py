@@ -52,7 +52,8 @@ def _settings(params) -> dict:
 def measure_balltoss(trz: Path, work_dir: Path) -> dict:
     """Track BallToss from Tracker's mark at :data:`BALLTOSS_CLICK_FRAME` with the default settings
     and score the track against the hand marks of :data:`BALLTOSS_SCORED` (``compare_with_marks``:
-    ``rmse_px``, ``max_error_px``, ``n_frames``, ...), with the settings it was measured with."""
+    ``rmse_px``, ``max_error_px``, ``n_frames``, ...), with the settings it was measured with and
+    the ball's median step between consecutive marked frames (``mark_step_median_px``)."""
     from pipeline.tracker_io import compare_with_marks, read_tracker_project
     from pipeline.tracking import Marker, TrackingParams, track_video
 
@@ -67,7 +68,9 @@ def measure_balltoss(trz: Path, work_dir: Path) -> dict:
     track = track_video(video, marker, params)
     first, last = BALLTOSS_SCORED
     res = compare_with_marks(track, marks[(marks.frame >= first) & (marks.frame <= last)])
-    return {**res, "file": trz.name, "click_frame": BALLTOSS_CLICK_FRAME, "click_radius_px": BALLTOSS_RADIUS_PX,
+    steps = marks.sort_values("frame")[["frame", "u_px", "v_px"]].diff().dropna()
+    steps = steps[steps.frame == 1]
+    return {**res, "mark_step_median_px": float(np.median(np.hypot(steps.u_px, steps.v_px))), "file": trz.name, "click_frame": BALLTOSS_CLICK_FRAME, "click_radius_px": BALLTOSS_RADIUS_PX,
             "scored_frames": [first, last], "settings": _settings(params)}
 
 
