@@ -257,3 +257,31 @@ def test_model_constants_quoted_in_docs_model_are_the_codes():
                   f"with a {MARKER_PRIOR_M:g} m prior (`MARKER_PRIOR_M`)",
                   f"±{1000 * MAX_CLOCK_SHIFT_S:g} ms (`MAX_CLOCK_SHIFT_S`"):
         assert quote in text, f"docs/model.md does not quote pipeline/models/slip.py's {quote!r}"
+
+
+def test_synth_md_quotes_the_scenarios_inputs():
+    """docs/synth.md's tables of paper_straight's and low_friction's parameters are inputs (the
+    scenarios of pipeline/synth/scenarios.py), not measurements: they must be the scenarios'."""
+    from pipeline.synth.scenarios import PAPER_RUN_S, scenario
+
+    text = " ".join((REPO / "docs" / "synth.md").read_text(encoding="utf-8").split())
+    sc = scenario("paper_straight")
+    v, (t, speed) = sc.vehicle, (sc.profile.t_s, sc.profile.left_mps)
+    below_pct = 100 * (1 - v.rolling_radius_m / v.nominal_wheel_radius_m)
+    quotes = [f"| loaded rolling radius `r_e` | {v.rolling_radius_m:g} m ({below_pct:.1f} % below nominal) |",
+              f"| command | 0 → {speed[2]:g} m/s in {t[2] - t[1]:.1f} s at t = {t[1]:.1f} s, cruise, "
+              f"{t[4] - t[3]:.2f} s ramp to 0; {PAPER_RUN_S:g} s in all |",
+              f"| motor | PI (kp {v.kp_Nms:g} N m s/rad, ki {v.ki_Nm:g} N m/rad), torque limit "
+              f"{v.torque_limit_Nm:g} N m (Table 1) |",
+              f"Pacejka B {v.pacejka_B:g}, C {v.pacejka_C:g}, E {v.pacejka_E:g}, peak μ {v.mu:g}",
+              f"rolling resistance {v.rolling_resistance:g} |",
+              f"B·C·μ = {v.pacejka_B * v.pacejka_C * v.mu:.1f} per unit slip",
+              f"| mass, geometry | {v.weight_N:g} N, wheelbase {v.wheelbase_m:g} m, track {v.track_m:g} m, "
+              f"`J` {v.wheel_inertia_kgm2 * 1000:g}e-3 kg m² |"]
+    sc = scenario("low_friction")
+    v, (t, speed) = sc.vehicle, (sc.profile.t_s, sc.profile.left_mps)
+    quotes.append(f"with a {v.torque_limit_Nm:g} N m motor (kp {v.kp_Nms:g}, ki {v.ki_Nm:.1f}), command 0 → "
+                  f"{speed[2]:g} m/s in {t[2] - t[1]:.1f} s at {t[1]:g} s and a {t[4] - t[3]:.1f} s ramp-down "
+                  f"ending at {t[4]:g} s")
+    for quote in quotes:
+        assert quote in text, f"docs/synth.md does not quote pipeline/synth/scenarios.py's {quote!r}"
