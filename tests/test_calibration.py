@@ -81,6 +81,30 @@ def test_undistortion_round_trip():
     assert np.hypot(*(np.ravel(plain.image_to_world(pr[:, 0], pr[:, 1])) - probe_w[0])) > 1e-3
 
 
+def test_iterated_undistortion_against_opencvs_default_on_the_example_lens():
+    """docs/tracking.md: cv2.undistortPoints' default 5 iterations leave a few hundredths of a pixel
+    on occluded_distorted's strong lens (k1 -0.28) within the image; the calibration's iteration to
+    1e-10 leaves none (ideal pixels on a grid over the image -> raw -> ideal)."""
+    import yaml
+
+    from tests.conftest import REPO
+
+    meta = yaml.safe_load((REPO / "raw" / "occluded_distorted" / "drive.yaml").read_text())
+    cam, dist = np.array(meta["calibration"]["camera_matrix"], float), np.array(meta["calibration"]["dist_coeffs"], float)
+    uu, vv = np.meshgrid(np.linspace(0, 640, 9), np.linspace(0, 480, 7))
+    ideal = np.column_stack([uu.ravel(), vv.ravel()])
+    rays = cv2.undistortPoints(ideal.reshape(-1, 1, 2), cam, None)[:, 0, :]
+    raw, _ = cv2.projectPoints(np.column_stack([rays, np.ones(len(rays))]), np.zeros(3), np.zeros(3), cam, dist)
+    default = cv2.undistortPoints(raw, cam, dist, P=cam)[:, 0, :]
+    cal = calibration_from_meta(meta)
+    ours = np.column_stack(cal.undistort(raw[:, 0, 0], raw[:, 0, 1]))
+    err_default_px = np.hypot(*(default - ideal).T).max()
+    print(f"undistortion: OpenCV's default leaves {err_default_px:.3f} px, ours {np.hypot(*(ours - ideal).T).max():.1e} px")
+    # measured 0.072 px ("a few hundredths"): the bounds are half and twice that
+    assert 0.036 < err_default_px < 0.15
+    assert np.hypot(*(ours - ideal).T).max() < 1e-8
+
+
 @pytest.mark.parametrize("img, world, key", [
     ([[0, 0], [10, 10], [20, 20], [30, 30]], [[0, 0], [1, 0], [1, 1], [0, 1]], "calibration.image_points"),
     ([[0, 0], [100, 0], [200, 0], [50, 80]], [[0, 0], [1, 0], [1, 1], [0, 1]], "calibration.image_points"),
