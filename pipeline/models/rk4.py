@@ -25,6 +25,8 @@ from llvmlite import ir as llvm_ir
 from numba import njit, types
 from numba.extending import intrinsic
 
+from pipeline import kernel_cache  # noqa: F401  (the kernels' cache folder, set before any is defined)
+
 #: largest ``h * k`` allowed for the linear part of the regularised friction (stiffness ``k``, 1/s);
 #: RK4 is stable on the negative real axis up to 2.785 and its amplification factor
 #: ``1 + z + z^2/2 + z^3/6 + z^4/24`` has no real root, so a friction force never reverses a velocity

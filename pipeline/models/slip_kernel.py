@@ -4,8 +4,8 @@ its stiffness bound, and their tangent-linear run for the fit's Jacobian.
 * :func:`_rhs`: dy/dt of the state ``[X, Y, yaw, u, v, r]`` for the four wheel speeds (the physics:
   :mod:`pipeline.models.slip`'s docstring, docs/model.md);
 * :func:`_rate`: the bound of its stiffness that limits the RK4 step (``h k <=``
-  :data:`pipeline.models.rk4.STABILITY_HK`, 2.5: numba's on-disk cache does not see a change of
-  that module alone, so a change there must touch this file too); :func:`_rest`: its rest rule
+  :data:`pipeline.models.rk4.STABILITY_HK`, 2.5; a change of that module alone is compiled
+  afresh: :mod:`pipeline.kernel_cache` names the cache folder by every kernel source); :func:`_rest`: its rest rule
   (still wheels and a body within a hair of rest: the velocities snap to 0, the loop skips ahead);
 * :func:`_rhs_tangent`: the same dy/dt (the same numbers) and its derivative with respect to the
   :data:`N_TANGENT` physical parameters ``mu, B, C, E, r_e, f`` along a state's derivatives, written

@@ -11,6 +11,8 @@ from pipeline.tracking.lens import Lens, read_patch
 from pipeline.tracking.params import LK_MODELS
 from pipeline.tracking.template import Template
 
+from pipeline import kernel_cache  # noqa: F401  (the kernels' cache folder, set before any is defined)
+
 _LK_STEP_TOL_PX = 0.003    # the alignment has converged when a step is shorter than this
 
 
