@@ -262,7 +262,7 @@ def test_model_constants_quoted_in_docs_model_are_the_codes():
 def test_synth_md_quotes_the_scenarios_inputs():
     """docs/synth.md's tables of paper_straight's and low_friction's parameters are inputs (the
     scenarios of pipeline/synth/scenarios.py), not measurements: they must be the scenarios'."""
-    from pipeline.synth.scenarios import PAPER_RUN_S, scenario
+    from pipeline.synth.scenarios import PAPER_RUN_S, SCENARIOS, scenario
 
     text = " ".join((REPO / "docs" / "synth.md").read_text(encoding="utf-8").split())
     sc = scenario("paper_straight")
@@ -283,5 +283,8 @@ def test_synth_md_quotes_the_scenarios_inputs():
     quotes.append(f"with a {v.torque_limit_Nm:g} N m motor (kp {v.kp_Nms:g}, ki {v.ki_Nm:.1f}), command 0 → "
                   f"{speed[2]:g} m/s in {t[2] - t[1]:.1f} s at {t[1]:g} s and a {t[4] - t[3]:.1f} s ramp-down "
                   f"ending at {t[4]:g} s")
+    lo, hi = sc.click_error_px
+    assert all(scenario(name).click_error_px == (lo, hi) for name in SCENARIOS)
+    quotes.append(f'"clicked" {lo:g}–{hi:g} px off in a random direction, `Scenario.click_error_px`')
     for quote in quotes:
         assert quote in text, f"docs/synth.md does not quote pipeline/synth/scenarios.py's {quote!r}"
