@@ -288,3 +288,16 @@ def test_synth_md_quotes_the_scenarios_inputs():
     quotes.append(f'"clicked" {lo:g}–{hi:g} px off in a random direction, `Scenario.click_error_px`')
     for quote in quotes:
         assert quote in text, f"docs/synth.md does not quote pipeline/synth/scenarios.py's {quote!r}"
+
+
+def test_calibration_scale_block_by_the_calibrations_source(tmp_path):
+    results = _results(tmp_path, 0.117)
+    (results / "d1" / "track.json").write_text(json.dumps(
+        {"calibration": {"kind": "homography", "n_points": 12, "scale_rel_uncertainty": 0.003226}}))
+    (results / "d2").mkdir()
+    (results / "d2" / "comparison.json").write_text("{}")
+    (results / "d2" / "track.json").write_text(json.dumps(
+        {"calibration": {"kind": "homography", "n_points": 0, "camera": {"tags": [3, 4]},
+                         "scale_rel_uncertainty": 0.000809}}))
+    out = GENERATORS["calibration_scale"](Sources(results, tmp_path / "raw", CONFIG))
+    assert "clicked points: `d1` 0.32 % (12 points); floor tags: `d2` 0.081 %." in out
