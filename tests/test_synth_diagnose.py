@@ -27,6 +27,8 @@ def test_a_pinned_slip_fit_keeps_the_pinned_floor_and_fits_the_rest():
     out = pinned_slip(off).fit(drives, ROBOT, SETTINGS)
     assert out.ok, out.message
     for k in FLOOR_PARAMS:
-        assert out.values[k] == pytest.approx(off[k], rel=2 * PIN_REL)
+        # B is pinned through the fit's box (slip_space: log(mu B C), log mu, C): B = K / (mu C) within
+        # (1 + PIN)^3 / (1 - PIN)^2, 5 PIN_REL (measured 3.0 PIN_REL); the others within their own PIN_REL
+        assert out.values[k] == pytest.approx(off[k], rel=(6 if k == "pacejka_B" else 2) * PIN_REL), k
     # the marker's place is still fitted: the data's -0.04 m within 1 mm although mu is off (measured 0.4 mm)
     assert out.values["point_x_m"] == pytest.approx(TRUE["point_x_m"], abs=1e-3)

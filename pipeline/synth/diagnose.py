@@ -6,7 +6,8 @@ robot/surface, as its prediction fold does (:mod:`pipeline.fold_fit`), from the 
 (``trajectory.csv``, ``commanded.csv``, ``track.json``, ``sync.json``) with one part swapped:
 
 * ``pipeline``: nothing (the fold's own fit);
-* ``floor at the truth``: ``mu, B, C, E, r_e, f`` pinned at the floor's truth (within 1e-7), the
+* ``floor at the truth``: ``mu, B, C, E, r_e, f`` pinned at the floor's truth (within 1e-7; ``B``
+  5e-7, through the fit's box in ``mu B C``, :mod:`pipeline.models.slip_space`), the
   nuisances (headings, scales, clock shifts, marker places) fitted: the cost the truth's tyre has on
   these data;
 * ``truth wheel speeds``: every training drive's wheel log replaced by the truth's wheel speeds (1 kHz);
