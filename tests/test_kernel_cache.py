@@ -11,23 +11,15 @@ from pathlib import Path
 
 import pytest
 
+from kernel_scripts import ARC_SETUP
 from pipeline import kernel_cache
 
 ROOT = Path(__file__).resolve().parent.parent
 
 # a slip simulation of a short arc: its path's bytes, printed as a digest
-SCRIPT = """
+SCRIPT = ARC_SETUP + """
 import hashlib
-import numpy as np
 from pipeline import kernel_cache
-from pipeline.models import MODELS, Pose, Settings
-from pipeline.models.base import FitOutcome, WheelLog
-robot = dict(wheel_radius_m=0.064, weight_N=61.0, wheelbase_m=0.305, track_m=0.358, body_length_m=0.414,
-             body_width_m=0.438)
-t = np.arange(0.0, 2.0, 0.02)
-v = np.column_stack([0.1 * t, 0.3 * t, 0.1 * t, 0.3 * t])
-wheels = WheelLog(t_s=t, wheel_m=np.cumsum(v, axis=0) * 0.02, speed_mps=v)
-slip = FitOutcome(model="slip", ok=True, values=MODELS["slip"].start(robot))
 p = MODELS["slip"].simulate(slip, wheels, Pose(0.0, 0.0, 0.0), t[5:], robot, Settings())
 print(kernel_cache.CACHE_DIR.name, hashlib.sha256(p[["x_m", "y_m"]].to_numpy().tobytes()).hexdigest())
 """

@@ -8,19 +8,12 @@ from pathlib import Path
 
 import pytest
 
+from kernel_scripts import ARC_SETUP
+
 ROOT = Path(__file__).resolve().parent.parent
 
 # a kinematic and a slip simulation of a short arc, as a predict job runs them
-SCRIPT = """
-import numpy as np
-from pipeline.models import MODELS, Pose, Settings
-from pipeline.models.base import FitOutcome, WheelLog
-robot = dict(wheel_radius_m=0.064, weight_N=61.0, wheelbase_m=0.305, track_m=0.358, body_length_m=0.414,
-             body_width_m=0.438)
-t = np.arange(0.0, 2.0, 0.02)
-v = np.column_stack([0.1 * t, 0.3 * t, 0.1 * t, 0.3 * t])
-wheels = WheelLog(t_s=t, wheel_m=np.cumsum(v, axis=0) * 0.02, speed_mps=v)
-slip = FitOutcome(model="slip", ok=True, values=MODELS["slip"].start(robot))
+SCRIPT = ARC_SETUP + """
 kin = FitOutcome(model="kinematic", ok=True, values=dict(effective_radius_m=0.063, icr_expansion=1.5,
                                                          point_x_m=0.0, point_y_m=0.0))
 for name, out in (("slip", slip), ("kinematic", kin)):
