@@ -92,7 +92,7 @@ def test_the_example_syncs_agree_with_the_slip_fit(example_study):
 
     surfaces = json.loads((example_study / "study" / "surfaces.json").read_text())
     shifts = {d: c for e in surfaces.values() for d, c in e["models"]["slip"]["clock_shift_s"].items()}
-    assert len(shifts) == 11, sorted(shifts)      # every example drive's offset is estimated
+    assert len(shifts) == 12, sorted(shifts)      # every example drive's offset is estimated
     checks = [c["name"] for e in surfaces.values() for c in e["models"]["slip"]["checks"]]
     assert "clock_shift_disagrees" not in checks, checks
 

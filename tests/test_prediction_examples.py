@@ -1,6 +1,6 @@
 """Prediction on the example drives of the lab floor, from their truth marker paths (no tracking).
 
-The kinematic and the slip model are fitted on four lab-floor drives and predict the fifth, the
+The kinematic and the slip model are fitted on the other lab-floor drives and predict one, the
 pivot turn; the slip model's effective radius is compared with the floor's true rolling radius.
 Skips when the example drives (raw/, written by the synth generator) are absent.
 """
@@ -32,15 +32,16 @@ def test_pivot_predicted_from_the_other_lab_drives():
     print({m: (round(e["path_rmse_pct"], 3), round(e["final_position_error_pct"], 3)) for m, e in summary.items()},
           slip["parameters"]["effective_radius_m"], truth["rolling_radius_m"])
     assert kin["ok"] and slip["ok"] and not slip["in_sample"]
-    # measured (truth paths, fitted on the six other lab-floor drives incl. the two tag drives, each
-    # marker its own place, Pacejka with E): slip 0.08 % path RMSE / 0.03 % final, its effective
-    # radius 0.06150 m against the truth's 0.0615 m; kinematic 1.44 % / 1.27 %; plain odometry 18 %.
-    # Bounds about 2x the figures.
-    assert slip["path_rmse_pct"] < 0.16
-    assert slip["final_position_error_pct"] < 0.06
+    # measured (truth paths, fitted on the seven other lab-floor drives incl. the two tag drives and
+    # lab_tight_turn, each marker its own place, Pacejka with E): slip 0.116 % path RMSE / 0.093 % final
+    # (0.081 / 0.031 % on the six drives before lab_tight_turn: mu 0.710 -> 0.684, truth 0.7), its
+    # effective radius 0.061503 m against the truth's 0.0615 m; kinematic 1.33 % / 1.14 %; plain
+    # odometry 18 %. Bounds about 2x the figures.
+    assert slip["path_rmse_pct"] < 0.23
+    assert slip["final_position_error_pct"] < 0.19
     assert kin["path_rmse_pct"] < 3.0
     assert odo["path_rmse_pct"] > 5 * kin["path_rmse_pct"]
     # the slip model's effective radius against the floor's true rolling radius: the issue asks 0.5 %;
-    # measured 0.0003 %, bound 0.05 %
+    # measured 0.005 %, bound 0.01 %
     r_e = slip["parameters"]["effective_radius_m"]
-    assert abs(r_e / truth["rolling_radius_m"] - 1) < 0.0005
+    assert abs(r_e / truth["rolling_radius_m"] - 1) < 0.0001

@@ -299,7 +299,7 @@ def test_one_seed_gives_the_same_bytes(tmp_path):
 def test_the_example_drives_carry_the_generators_tape_measures():
     """raw/<id>/drive.yaml marker.body_xy_m is what the generator writes for the scenario (its own
     random stream: the rest of a drive does not change with it), never the exact truth, and a tape's
-    errors spread as its 5 mm sd says (11 drives: RMS within 2x of it)."""
+    errors spread as its 5 mm sd says (12 drives: RMS within 2x of it)."""
     import yaml
 
     from pipeline.synth.scenarios import SCENARIOS

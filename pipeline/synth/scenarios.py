@@ -311,6 +311,17 @@ def _lab_s_curve() -> Scenario:
                   log=LogSpec(kind="csv_ticks", rate_hz=100.0, jitter_s=0.0008, t0_log_s=77.25, start_s=0.1))
 
 
+def _lab_tight_turn() -> Scenario:
+    # the regime of tags_turn's turn (inner side backing slowly), which no other lab drive covers:
+    # forward, a tight left turn (left -0.06, right +0.32 m/s), the mirrored right turn, stop
+    return _short("lab_tight_turn", "lab_floor",
+                  "synthetic: lab floor, forward, tight left turn then tight right turn, the inner side "
+                  "backing slowly (-0.06 / +0.32 m/s)",
+                  ramps((0.4, 0, 0), (0.3, 0.25, 0.25), (0.4, 0.25, 0.25), (0.3, -0.06, 0.32), (1.0, -0.06, 0.32),
+                        (0.4, 0.32, -0.06), (1.0, 0.32, -0.06), (0.3, 0, 0)), 4.6, _NEAR, seed=26,
+                  log=LogSpec(kind="csv_ticks", rate_hz=100.0, jitter_s=0.0008, t0_log_s=45.5, start_s=0.1))
+
+
 def _slippery_arc() -> Scenario:
     return _short("slippery_arc", "slippery_floor",
                   "synthetic: slippery floor (the paper's), gentle left arc (0.16 / 0.30 m/s)",
@@ -328,7 +339,7 @@ def _slippery_s_curve() -> Scenario:
 
 SCENARIOS = {f().drive_id: f for f in (_paper_straight, _skid_turn, _low_friction, _occluded_distorted,
                                        _tags_straight, _tags_turn, _lab_arc, _lab_pivot, _lab_s_curve,
-                                       _slippery_arc, _slippery_s_curve)}
+                                       _lab_tight_turn, _slippery_arc, _slippery_s_curve)}
 
 
 def scenario(name: str) -> Scenario:
