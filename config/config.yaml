@@ -98,6 +98,7 @@ checks:                       # thresholds of the named checks in the stage JSON
   cruise_slip: 0.1            # |mean cruise slip| above this...
   cruise_slip_spread: 0.5     # ...with its spread (std) below this fraction of it...
   speed_gain_tolerance: 0.1   # ...and |cruise speed gain - 1| above this: cruise_slip_constant
+  envelope_margin: 0.1        # predicted drive beyond its training drives' max by more than this fraction: prediction_outside_training
 
 fit:
   knots_per_phase: 4          # torque profile knots placed inside each accelerate/cruise/brake phase

@@ -74,6 +74,11 @@ CATALOGUE: dict[str, tuple[str, str]] = {
     # fit (fit.json): the paper's torque fit
     "torque_knots_reduced": ("fit", "the torque course has fewer knots or parameters than placed: "
                              "the drive does not determine the others"),
+
+    # predict (prediction.json): a drive predicted from the other drives of its robot/surface
+    "prediction_outside_training": ("predict", "the drive drives beyond its training drives' envelope "
+                                    "(speed, yaw rate, turn tightness, lateral acceleration from the "
+                                    "wheels): its prediction is an extrapolation"),
 }
 
 
@@ -164,6 +169,7 @@ class CheckParams:
     cruise_slip: float = 0.1
     cruise_slip_spread: float = 0.5
     speed_gain_tolerance: float = 0.1
+    envelope_margin: float = 0.1
 
     @classmethod
     def from_config(cls, section: Mapping | None) -> "CheckParams":
@@ -203,6 +209,9 @@ def read_checks_file(path: str | Path, *, drive: str | None = None) -> list[Chec
 
 # Stage JSONs of a drive's results folder that carry checks, in stage order.
 CHECK_FILES = ("track.json", "sync.json", "trajectory.json", "slip.json", "fit.json", "comparison.json")
+#: ... and with the prediction's (prediction.json): every check of a drive, for its report and the study
+#: (a fit across drives cites CHECK_FILES only: a drive's prediction comes after the fits it could explain)
+DRIVE_CHECK_FILES = (*CHECK_FILES, "prediction.json")
 
 
 def checks_in_folder(folder: str | Path, *, drive: str | None = None,

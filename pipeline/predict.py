@@ -18,13 +18,20 @@ tracked one, or the measured ``yaw_rad`` where ``trajectory.csv`` has it), at th
 * ``fitted_on``, ``in_sample``; ``ok: false`` with a ``message`` where the model does not apply or
   its fit failed (then no path and no errors).
 
+and, besides the models, ``checks`` (:mod:`pipeline.checks`: ``prediction_outside_training`` where the
+drive drives beyond its training drives' envelope) and ``envelope``: one row per excitation measure of
+:mod:`pipeline.prediction_envelope` (``measure, unit, drive_value, training_max, training_drive``; empty
+in sample, where there is no other drive to compare with).
+
 The fit comes from the drive's fold (``--fits``, the JSON of :mod:`pipeline.fold_fit`, which must not
 contain the drive unless in sample); ``--drives-json`` names this drive's inputs as for
-:mod:`pipeline.surfaces`.
+:mod:`pipeline.surfaces`, ``--training-commanded-json`` the ``commanded.csv`` of every drive of the
+fold's ``fitted_on`` (``{drive id: path}``: their envelope).
 """
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -35,6 +42,7 @@ from pipeline.cli import run_stage, stage_parser
 from pipeline.errors import PipelineError
 
 PREDICTION_COLUMNS = ["t_s", "model", "x_m", "y_m", "v_mps", "yaw_rad"]
+log = logging.getLogger("slipstudy")
 METRIC_KEYS = ("path_rmse_m", "final_position_error_m", "distance_error_pct", "speed_rmse_mps",
                "path_rmse_pct", "final_position_error_pct", "distance_m")
 
@@ -127,15 +135,35 @@ def predict_from_fits(target, fits: Mapping, fitted_on: Sequence[str], in_sample
     return paths, summary
 
 
+def envelope_checks(target, training: Mapping[str, pd.DataFrame], track_m: float, *, in_sample: bool,
+                    margin: float) -> tuple[list, list[dict]]:
+    """``(checks, envelope rows)`` of a prediction (:mod:`pipeline.prediction_envelope`): ``target``
+    (DriveData) against the wheel logs of its training drives (``drive id -> commanded.csv``); none in
+    sample (the drive is its own training drive)."""
+    from pipeline.models.base import WHEELS
+    from pipeline.prediction_envelope import drive_envelope, envelope_rows, outside_training
+
+    if in_sample or not training:
+        return [], []
+    own = drive_envelope(target.wheels.t_s, target.wheels.wheel_m, track_m)
+    others = {d: drive_envelope(c["t_s"].to_numpy(float), c[[f"{w}_m" for w in WHEELS]].to_numpy(float), track_m)
+              for d, c in training.items()}
+    return outside_training(own, others, margin=margin), envelope_rows(own, others)
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = stage_parser(__doc__)
     parser.add_argument("--drives-json", type=json.loads, required=True, help="this drive's inputs")
     parser.add_argument("--fits", required=True, help="the fold's fit (pipeline.fold_fit)")
+    parser.add_argument("--training-commanded-json", type=json.loads, default={},
+                        help="{drive id: commanded.csv} of the fold's training drives (their envelope)")
     parser.add_argument("--out-prediction-csv", required=True)
     parser.add_argument("--out-prediction-json", required=True)
     args = parser.parse_args(argv)
-    from pipeline.io import write_csv, write_json
+    from pipeline.checks import CheckParams, checks_json, log_checks
+    from pipeline.io import read_csv_table, write_csv, write_json
     from pipeline.models import Settings
+    from pipeline.models.base import WHEELS
     from pipeline.surfaces import load_drives
 
     settings = Settings.from_params(args.params.get("prediction", {}), args.params.get("model", {}))
@@ -160,6 +188,21 @@ def main(argv: Sequence[str] | None = None) -> None:
         if isinstance(entry, dict) and entry.get("ok") is False \
                 and not str(entry.get("message", "")).startswith("does not apply"):
             entry["message"] = explain_drives(str(entry["message"]), folders)
+    in_sample = bool(fold.get("in_sample"))
+    missing = [d for d in fold["fitted_on"] if d not in args.training_commanded_json]
+    if missing and not in_sample:
+        raise PipelineError(f"--training-commanded-json lacks the fold's training drives {missing} "
+                            "(their commanded.csv gives the training envelope)", key="fitted_on", file=args.fits)
+    training = {} if in_sample else {
+        d: read_csv_table(args.training_commanded_json[d], columns=("t_s", *(f"{w}_m" for w in WHEELS)), drive=d)
+        for d in fold["fitted_on"]}
+    if "track_m" not in robot:
+        raise PipelineError("the robot has no track_m (the yaw rate from the wheels needs it)", key="robot.track_m")
+    checks, rows = envelope_checks(target, training, float(robot["track_m"]), in_sample=in_sample,
+                                   margin=CheckParams.from_config(args.params.get("checks")).envelope_margin)
+    log_checks(log, checks)
+    summary["checks"] = checks_json(checks)
+    summary["envelope"] = rows
     write_csv(args.out_prediction_csv, paths)
     write_json(args.out_prediction_json, summary)
 

@@ -379,7 +379,7 @@ def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit:
     """
     captions = FIGURES if captions is None else captions
     stage_files = {"track": track, "sync": sync, "trajectory": trajectory, "slip": slip,
-                   "fit": fit, "comparison": comparison}
+                   "fit": fit, "comparison": comparison, "prediction": prediction}
     checks = [c for data in stage_files.values() if data for c in read_checks(data)]
     t0 = motion_start(slip)
     model_applies = fit.get("applies", True) is not False

@@ -29,7 +29,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from pipeline.checks import checks_in_folder, count_by_severity, sort_checks  # noqa: E402
+from pipeline.checks import DRIVE_CHECK_FILES, checks_in_folder, count_by_severity, sort_checks  # noqa: E402
 from pipeline.cli import run_stage, stage_parser  # noqa: E402
 from pipeline.errors import PipelineError  # noqa: E402
 from pipeline.io import atomic_path, read_json_object, write_csv  # noqa: E402
@@ -121,7 +121,7 @@ def summary_row(results_dir: str | Path, drive_id: str, *, partial: bool = False
     for col, (fname, key) in HEADLINE_COLUMNS.items():
         value = files[fname].get(key)
         row[col] = value if isinstance(value, (int, float, bool)) else np.nan
-    checks = checks_in_folder(folder, drive=drive_id)
+    checks = checks_in_folder(folder, drive=drive_id, names=DRIVE_CHECK_FILES)
     counts = count_by_severity(checks)
     for sev in ("error", "warning", "info"):
         row[f"checks_{sev}"] = counts[sev]

@@ -145,6 +145,16 @@ def in_sample_inputs(wc):
     return {"surface_fit": surface_fit_path(wc.robot, wc.surface)} if held == train else {}
 
 
+def training_commanded(drive_id):
+    """``{drive id: commanded.csv}`` of the drives a drive's fold is fitted on (none in sample): the
+    prediction compares the drive's wheel log with theirs (check prediction_outside_training)."""
+    from pipeline.surfaces import fold_training
+
+    robot, surface, k = fold_of(drive_id)
+    held, train = fold_training(group_peers(drive_id), k, config["prediction"]["max_folds"])
+    return {} if held == train else {d: f"{RES}/{d}/commanded.csv" for d in train}
+
+
 def fold_fit_path(drive_id):
     robot, surface, k = fold_of(drive_id)
     return f"{RES}/study/folds/{robot}/{surface}/fold{k}.json"
@@ -183,12 +193,14 @@ rule predict:
     input:
         lambda wc: model_inputs([wc.drive]),
         fits=lambda wc: fold_fit_path(wc.drive),
+        training=lambda wc: sorted(training_commanded(wc.drive).values()),
     output:
         prediction_csv=out("prediction.csv"),
         prediction_json=out("prediction.json"),
     params:
-        p=params_of("prediction", "model", robot=True),
+        p=params_of("prediction", "model", "checks", robot=True),
         spec=lambda wc: drives_spec([wc.drive]),
+        training=lambda wc: json.dumps(training_commanded(wc.drive), sort_keys=True),
     log:
         log_of("predict"),
     benchmark:
@@ -200,5 +212,6 @@ rule predict:
     shell:
         STAGE + "pipeline.predict --drive {wildcards.drive} --params {params.p:q} "
         "--drives-json {params.spec:q} --fits {input.fits:q} "
+        "--training-commanded-json {params.training:q} "
         "--out-prediction-csv {output.prediction_csv:q} "
         "--out-prediction-json {output.prediction_json:q} 2> {log:q}"

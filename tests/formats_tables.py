@@ -66,7 +66,7 @@ def disagreements(formats_md: Path, drive_dir: Path, study_dir: Path) -> list[st
             continue
         data = json.loads(path.read_text(encoding="utf-8"))
         if name.startswith("study/") or name == "<id>/prediction.json":
-            entries = list(data.values())
+            entries = [e for e in data.values() if isinstance(e, dict)]   # prediction.json: checks, envelope lists
             if name == "study/surfaces.json":
                 entries += [m for e in entries for m in e.get("models", {}).values()]
         else:

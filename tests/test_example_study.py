@@ -97,6 +97,36 @@ def test_the_example_syncs_agree_with_the_slip_fit(example_study):
     assert "clock_shift_disagrees" not in checks, checks
 
 
+#: prediction_outside_training on the example drives (measured on /tmp/suite-results at 5f3bd45's folds):
+#: the drive -> the measure beyond its training drives' maximum (drive value vs maximum, the drive reaching it)
+OUTSIDE_TRAINING = {
+    "tags_turn": "turn_tightness",      # 1.12 (inner side backing) vs lab_arc's 0.508
+    "lab_pivot": "yaw_rate_rads",       # 1.19 vs tags_turn's 0.822 rad/s (its pivot is the only spin)
+    "paper_straight": "speed_mps",      # 0.395 vs slippery_arc's 0.231 m/s (the slippery arcs are slower)
+}
+
+
+def test_the_example_predictions_outside_their_training_drives(example_study):
+    """prediction_outside_training names exactly the example drives that drive beyond the drives they
+    are predicted from (OUTSIDE_TRAINING), on the measure named there; the in-sample low_friction has no
+    envelope (it is no prediction from other drives); every other example drive is inside (the closest:
+    occluded_distorted's speed 0.330 m/s, 8 % above tags_straight's 0.305, within the 10 % margin)."""
+    import json
+
+    known = ("lab_arc", "lab_pivot", "lab_s_curve", "low_friction", "occluded_distorted", "paper_straight",
+             "skid_turn", "slippery_arc", "slippery_s_curve", "tags_straight", "tags_turn")
+    flagged, envelopes = {}, {}
+    for d in known:
+        pred = json.loads((example_study / d / "prediction.json").read_text())
+        envelopes[d] = pred["envelope"]
+        for c in pred["checks"]:
+            if c["name"] == "prediction_outside_training":
+                flagged.setdefault(d, []).append(c["figures"]["measure"])
+    assert flagged == {d: [m] for d, m in OUTSIDE_TRAINING.items()}, flagged
+    assert envelopes["low_friction"] == []
+    assert all(len(envelopes[d]) == 4 for d in known if d != "low_friction"), envelopes
+
+
 def _track(drive, click_error_px=None, **overrides):
     """Track a drive in this process; ``click_error_px`` replaces ``marker.center_px`` by the truth
     moved this far in a direction fixed per drive."""

@@ -163,3 +163,22 @@ def test_a_surfaces_folds_wait_for_its_own_fit_only(tmp_path):
     assert "--surface-fit" in text
     jobs, text = planned(str(results / "study" / "surfaces.json"))
     assert jobs.get("surface_fit") == 2 and jobs.get("surfaces") == 1 and "fold_fit" not in jobs, jobs
+
+
+def test_a_prediction_reads_its_training_drives_wheel_logs(tmp_path):
+    """The prediction of a drive gets the commanded.csv of the drives its fold is fitted on (their
+    envelope: check prediction_outside_training), and an in-sample one none (planned, not run)."""
+    raw = tmp_path / "raw"
+    for name, surface in (("a1", "asphalt"), ("a2", "asphalt"), ("b1", "basalt")):
+        write_drive_folder(raw, name, dict(MINIMAL_META, surface=surface))
+    results = tmp_path / "results"
+    proc = subprocess.run([SNAKEMAKE, "-n", "-p", "--cores", "1", str(results / "a1" / "prediction.json"),
+                           str(results / "b1" / "prediction.json"), "--config", f"raw_dir={raw}",
+                           f"results_dir={results}"],
+                          cwd=REPO, capture_output=True, text=True, env=snakemake_env(), timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    commands = [line for line in (proc.stdout + proc.stderr).splitlines() if "pipeline.predict" in line]
+    by_drive = {d: next(c for c in commands if f"--drive {d} " in c) for d in ("a1", "b1")}
+    assert f'"a2": "{results}/a2/commanded.csv"' in by_drive["a1"], by_drive["a1"]
+    assert "a1/commanded.csv" not in by_drive["a1"].split("--training-commanded-json")[1].split("--out")[0]
+    assert "--training-commanded-json '{}'" in by_drive["b1"], by_drive["b1"]
