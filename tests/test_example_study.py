@@ -97,11 +97,12 @@ def test_the_example_syncs_agree_with_the_slip_fit(example_study):
     assert "clock_shift_disagrees" not in checks, checks
 
 
-#: prediction_outside_training on the example drives (measured on /tmp/suite-results at 5f3bd45's folds):
-#: the drive -> the measure beyond its training drives' maximum (drive value vs maximum, the drive reaching it)
+#: prediction_outside_training on the example drives (measured from /tmp/suite-results' commanded.csv at
+#: 5f3bd45 and lab_tight_turn's at 2cb8d02, leave one out): the drive -> the measure beyond its training
+#: drives' maximum. Without lab_tight_turn, tags_turn was flagged too (turn tightness 1.12, the inner side
+#: backing, vs lab_arc's 0.508); lab_tight_turn (1.15) now covers it.
 OUTSIDE_TRAINING = {
-    "tags_turn": "turn_tightness",      # 1.12 (inner side backing) vs lab_arc's 0.508
-    "lab_pivot": "yaw_rate_rads",       # 1.19 vs tags_turn's 0.822 rad/s (its pivot is the only spin)
+    "lab_pivot": "yaw_rate_rads",       # 1.19 vs lab_tight_turn's 0.911 rad/s (its pivot is the only spin)
     "paper_straight": "speed_mps",      # 0.395 vs slippery_arc's 0.231 m/s (the slippery arcs are slower)
 }
 
@@ -110,11 +111,12 @@ def test_the_example_predictions_outside_their_training_drives(example_study):
     """prediction_outside_training names exactly the example drives that drive beyond the drives they
     are predicted from (OUTSIDE_TRAINING), on the measure named there; the in-sample low_friction has no
     envelope (it is no prediction from other drives); every other example drive is inside (the closest:
-    occluded_distorted's speed 0.330 m/s, 8 % above tags_straight's 0.305, within the 10 % margin)."""
+    lab_tight_turn's lateral acceleration 0.112 m/s2, 11 % above lab_arc's 0.101 but by less than the
+    0.02 m/s2 floor; occluded_distorted's speed 0.330 m/s, 8 % above tags_straight's 0.305)."""
     import json
 
-    known = ("lab_arc", "lab_pivot", "lab_s_curve", "low_friction", "occluded_distorted", "paper_straight",
-             "skid_turn", "slippery_arc", "slippery_s_curve", "tags_straight", "tags_turn")
+    known = ("lab_arc", "lab_pivot", "lab_s_curve", "lab_tight_turn", "low_friction", "occluded_distorted",
+             "paper_straight", "skid_turn", "slippery_arc", "slippery_s_curve", "tags_straight", "tags_turn")
     flagged, envelopes = {}, {}
     for d in known:
         pred = json.loads((example_study / d / "prediction.json").read_text())
