@@ -19,7 +19,7 @@ from pipeline.cli import run_stage, stage_parser
 from pipeline.errors import PipelineError
 from pipeline.io import atomic_path, read_json_object, read_yaml_object
 from pipeline.figures import FIGURES, MODEL_FIGURES
-from pipeline.report_tables import (PHASE_METRICS, PHASES, cell_html, clock_shift_table,  # noqa: F401
+from pipeline.report_tables import (PHASE_METRICS, PHASES, cell_html, clock_shift_table, envelope_table,  # noqa: F401
                                     esc as _esc, flatten, folded, format_pm, format_shift_ms, format_sigmas,
                                     format_value, html_table, is_num as _is_num, is_records as _is_records,
                                     key_html, key_value_table, knot_table, label_of, phase_rows, phase_table,
@@ -412,6 +412,9 @@ def build_report_html(*, drive_id: str, meta: dict, sync: dict, slip: dict, fit:
                                                 captions.get("prediction", "prediction"))
                                     if "prediction" in figures else "")
         body += "<h3>Errors per model (prediction.json)</h3>" + prediction_table(prediction, drive_turns=turns(fit))
+        if prediction.get("envelope"):
+            body += ("<h3>This drive against its training drives (prediction.json <code>envelope</code>)</h3>"
+                     + envelope_table(prediction["envelope"]))
         title = ("Prediction of this drive from the other drives: a validation" if not in_sample else
                  "Prediction of this drive from its wheel log (in sample: no other drive of its surface)")
         figure_secs.append(("prediction", title, body))

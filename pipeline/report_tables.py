@@ -409,3 +409,12 @@ def clock_shift_table(rows: Sequence[dict]) -> str:
         out.append("<tr>" + "".join(cells) + "</tr>")
     out.append("</table>")
     return "\n".join(out)
+
+
+def envelope_table(rows: Sequence[dict]) -> str:
+    """``prediction.json`` ``envelope``: per excitation measure from the wheels the drive's value, the
+    maximum of the drives its models were fitted on and the drive reaching it
+    (:mod:`pipeline.prediction_envelope`; beyond it, the check prediction_outside_training)."""
+    return html_table(["measure", "this drive", "training drives' maximum", "reached by", "unit"],
+                      [[r.get("measure"), r.get("drive_value"), r.get("training_max"), r.get("training_drive"),
+                        r.get("unit") or "—"] for r in rows])

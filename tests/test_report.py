@@ -327,6 +327,31 @@ def test_prediction_section_is_a_validation_with_the_goals():
     assert "not a validation" in straight
 
 
+def test_a_prediction_outside_its_training_drives_shows_in_the_checks_and_its_envelope():
+    """prediction.json's checks (prediction_outside_training) are among the page's Checks, and its
+    envelope is a table in the prediction section (the drive, the training maximum, who reaches it)."""
+    from pipeline.checks import checks_json
+    from pipeline.prediction_envelope import envelope_rows, outside_training
+
+    turn = {"speed_mps": 0.2, "yaw_rate_rads": 0.82, "turn_tightness": 1.12, "lateral_accel_mps2": 0.097}
+    arc = {"speed_mps": 0.23, "yaw_rate_rads": 0.44, "turn_tightness": 0.508, "lateral_accel_mps2": 0.101}
+    pivot = {"speed_mps": 0.27, "yaw_rate_rads": 1.19, "turn_tightness": 0.072, "lateral_accel_mps2": 0.009}
+    training = {"lab_arc": arc, "lab_pivot": pivot}
+    pred = {"slip": {"ok": True, "in_sample": False, "fitted_on": ["lab_arc", "lab_pivot"], "path_rmse_pct": 1.08},
+            "checks": checks_json(outside_training(turn, training)), "envelope": envelope_rows(turn, training)}
+    page = report.build_report_html(drive_id="tags_turn", meta={}, sync={}, slip={}, fit={}, comparison=None,
+                                    figures={}, prediction=pred)
+    checks = page[page.index('<section id="checks"'):]
+    checks = checks[:checks.index("</section>")]
+    assert "prediction_outside_training" in checks and "1.12 is beyond the training drives" in checks
+    assert "(lab_arc, +120 %)" in checks and "add a training drive" in checks
+    sec = page[page.index('<section id="prediction"'):]
+    sec = sec[:sec.index("</section>")]
+    assert "training drives&#x27; maximum" in sec and sec.count("lab_pivot") >= 1
+    assert "<td>turn_tightness</td>" in sec and "<td>m/s</td>" in sec
+    assert "<b>checks</b>" not in sec and "<b>envelope</b>" not in sec       # no model rows of them
+
+
 def _surface_fit(drives, shifts, checks=(), ok=True):
     """A robot/surface's fit file (study/surfaces/<robot>/<surface>.json) with its slip outcome."""
     return {"robot": "leo_rover", "surface": "lab_floor", "drives": list(drives),
