@@ -317,6 +317,23 @@ def write_plots(data: DriveData, out_dir: str | Path, style: PlotStyle = PlotSty
         return save_figures(draw_all(data, style), out_dir, dpi=style.dpi)
 
 
+#: zlib level of the PNGs: Pillow's default 6 takes 44 ms a figure for files 8 % smaller than 3's 27 ms
+PNG_COMPRESS_LEVEL = 3
+
+
+def save_png(fig: Figure, path: str | Path, *, dpi: int) -> None:
+    """Write ``fig`` as a PNG of ``dpi`` with one draw of the Agg canvas.
+
+    ``Figure.savefig`` draws a figure with a layout engine twice: once without rendering to run the
+    constrained layout, then again to render. :meth:`FigureCanvasAgg.print_png` runs the layout at
+    the start of its one draw: the same pixels (``tests/test_plots.py``) for about half the CPU.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig.set_dpi(dpi)
+    FigureCanvasAgg(fig).print_png(path, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+
+
 def save_figures(figures: dict[str, Figure], out_dir: str | Path, *, dpi: int) -> list[Path]:
     """Save the figures as ``<name>.png`` in ``out_dir``, all or nothing.
 
@@ -328,7 +345,7 @@ def save_figures(figures: dict[str, Figure], out_dir: str | Path, *, dpi: int) -
     tmp = Path(tempfile.mkdtemp(prefix=partial_prefix(out_dir.name), dir=out_dir.parent))
     try:
         for name, fig in figures.items():
-            fig.savefig(tmp / f"{name}.png", dpi=dpi, format="png")
+            save_png(fig, tmp / f"{name}.png", dpi=dpi)
         out_dir.mkdir(exist_ok=True)
         written = []
         for name in figures:

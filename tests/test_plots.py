@@ -195,3 +195,22 @@ def test_epoch_log_clock_is_shown_from_a_round_origin():
     ax2.plot([0.0, 9.1], [0, 1])
     log_time_axis(ax2)
     assert ax2.get_xlabel() == "log time t [s]"
+
+
+def test_one_draw_png_has_the_pixels_of_savefig(drive_files, tmp_path):
+    # save_png skips savefig's second (layout-only) draw; the constrained layout must still run:
+    # without it the axes keep their default position and every figure below differs
+    data = plots.load_drive_data(drive="synth_a", trajectory=drive_files["trajectory"],
+                                 commanded=drive_files["commanded"], slip_csv=drive_files["slip"],
+                                 slip_json=drive_files["slip_json"], fit=drive_files["fit"],
+                                 simulation=drive_files["simulation"], robot=ROBOT)
+    style = plots.PlotStyle()
+    names = ("fig06_velocity", "fig09_trajectory", "prediction")  # legend, equal aspect, two axes
+    with plots.matplotlib.rc_context(plots._rc(style)):
+        for name in names:
+            plots.save_png(plots.DRAW[name](data, style), tmp_path / f"{name}.one.png", dpi=style.dpi)
+            plots.DRAW[name](data, style).savefig(tmp_path / f"{name}.two.png", dpi=style.dpi)
+    for name in names:
+        one = cv2.imread(str(tmp_path / f"{name}.one.png"), cv2.IMREAD_UNCHANGED)
+        two = cv2.imread(str(tmp_path / f"{name}.two.png"), cv2.IMREAD_UNCHANGED)
+        assert one.shape == two.shape and np.array_equal(one, two), name
