@@ -77,8 +77,8 @@ CATALOGUE: dict[str, tuple[str, str]] = {
 
     # predict (prediction.json): a drive predicted from the other drives of its robot/surface
     "prediction_outside_training": ("predict", "the drive drives beyond its training drives' envelope "
-                                    "(speed, yaw rate, turn tightness, lateral acceleration from the "
-                                    "wheels): its prediction is an extrapolation"),
+                                    "(speed, acceleration, yaw rate, turn tightness, lateral "
+                                    "acceleration from the wheels): its prediction is an extrapolation"),
 }
 
 

@@ -2,8 +2,8 @@
 
 A prediction fits the models' parameters on the other drives of a robot/surface (its fold's training
 drives, :mod:`pipeline.fold_fit`) and runs them on the held-out drive's wheel log. Where the held-out
-drive drives in a regime the training drives never reached (sharper turns, a higher yaw rate or speed,
-more lateral acceleration), the prediction is an extrapolation: its errors say how well the models
+drive drives in a regime the training drives never reached (sharper turns, a higher yaw rate, speed or
+acceleration, more lateral acceleration), the prediction is an extrapolation: its errors say how well the models
 extrapolate, not how well they fit the surface. On a real drive there is no truth to tell the two
 apart, so :func:`outside_training` says so as the check ``prediction_outside_training``.
 
@@ -18,6 +18,10 @@ compare). Each measure is the 95th percentile of its samples (:data:`PERCENTILE`
 not one noisy sample's:
 
 * ``speed_mps``: ``|v|``;
+* ``accel_mps2``: ``|dv/dt|``, the second difference of the wheels' mean displacement over
+  :data:`ACCEL_WINDOW_S` either side of each sample (linearly interpolated between the log's samples):
+  that window smooths a wheel log's noise (0.2 mm per sample at 50 Hz reads 0.064 m/s2) and still sees
+  a 0.1 s start-up ramp;
 * ``yaw_rate_rads``: ``|omega|``;
 * ``turn_tightness``: ``1 - v_inner / v_outer`` (the sides' signed speed ratio) while the body moves
   (``|v|`` above :data:`MOVING_SPEED_MPS`): 0 straight, 1 with the inner side stopped (the turn's
@@ -40,13 +44,17 @@ PERCENTILE = 95.0
 #: course rate likewise enters above 0.05 m/s: below, the sides' ratio is start-up noise)
 MOVING_SPEED_MPS = 0.05
 
+#: the acceleration from the wheels is a second difference over this much either side of a sample, s
+ACCEL_WINDOW_S = 0.1
+
 #: measure -> (unit, what it is, what a training drive must cover, an absolute floor of the excess).
 #: The floor keeps a straight drive's wheel noise (training maximum ~0) from counting as a regime:
 #: encoder noise of 0.2 mm per sample at 50 Hz (two ticks of a 4000-count encoder on a 64 mm wheel) reads
-#: 0.036 rad/s, 0.042 and 0.011 m/s2 on a straight at 0.3 m/s (tests/test_prediction_envelope.py); the
-#: lateral floor is the yaw rate's at the LEO Rover's top speed 0.4 m/s.
+#: 0.064 m/s2, 0.036 rad/s, 0.042 and 0.011 m/s2 on a straight at 0.3 m/s (tests/test_prediction_envelope.py);
+#: the lateral floor is the yaw rate's at the LEO Rover's top speed 0.4 m/s.
 MEASURES: dict[str, tuple[str, str, str, float]] = {
     "speed_mps": ("m/s", "speed from the wheels", "speeds up to {value:.2f} m/s", 0.02),
+    "accel_mps2": ("m/s2", "acceleration from the wheels", "accelerations up to {value:.2f} m/s2", 0.1),
     "yaw_rate_rads": ("rad/s", "yaw rate from the wheels", "yaw rates up to {value:.2f} rad/s", 0.05),
     "turn_tightness": ("", "turn tightness while moving (1 - inner/outer side speed)",
                        "turns as tight as {value:.2f} while moving (inner/outer side speed ratio down to "
@@ -100,8 +108,24 @@ def drive_envelope(t_s: np.ndarray, wheel_m: np.ndarray, track_m: float) -> dict
     moving = np.abs(v) > MOVING_SPEED_MPS          # then outer >= |v| > 0
     tightness = np.abs(right - left)[moving] / outer[moving]
     pct = lambda x: float(np.percentile(np.abs(x), PERCENTILE)) if x.size else 0.0  # noqa: E731
-    return {"speed_mps": pct(v), "yaw_rate_rads": pct(omega), "turn_tightness": pct(tightness),
-            "lateral_accel_mps2": pct(v * omega)}
+    return {"speed_mps": pct(v), "accel_mps2": pct(acceleration_mps2(t_s, wheel_m.mean(axis=1))),
+            "yaw_rate_rads": pct(omega), "turn_tightness": pct(tightness), "lateral_accel_mps2": pct(v * omega)}
+
+
+def acceleration_mps2(t_s: np.ndarray, s_m: np.ndarray, window_s: float = ACCEL_WINDOW_S) -> np.ndarray:
+    """``(s(t + w) - 2 s(t) + s(t - w)) / w^2`` at the samples ``t`` at least ``w`` from either end,
+    ``s`` interpolated linearly (``w = window_s``; empty where the log is shorter than ``2 w``).
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (n,)
+        Increasing times, s.
+    s_m : ndarray, shape (n,)
+        Displacement, m.
+    """
+    t = t_s[(t_s >= t_s[0] + window_s) & (t_s <= t_s[-1] - window_s)]
+    return (np.interp(t + window_s, t_s, s_m) - 2.0 * np.interp(t, t_s, s_m)
+            + np.interp(t - window_s, t_s, s_m)) / window_s ** 2
 
 
 def envelope_rows(envelope: Mapping[str, float], training: Mapping[str, Mapping[str, float]]) -> list[dict]:

@@ -102,8 +102,11 @@ def test_the_example_syncs_agree_with_the_slip_fit(example_study):
 #: drives' maximum. Without lab_tight_turn, tags_turn was flagged too (turn tightness 1.12, the inner side
 #: backing, vs lab_arc's 0.508); lab_tight_turn (1.15) now covers it.
 OUTSIDE_TRAINING = {
-    "lab_pivot": "yaw_rate_rads",       # 1.19 vs lab_tight_turn's 0.911 rad/s (its pivot is the only spin)
-    "paper_straight": "speed_mps",      # 0.395 vs slippery_arc's 0.231 m/s (the slippery arcs are slower)
+    # yaw rate 1.19 vs lab_tight_turn's 0.911 rad/s (its pivot is the only spin); acceleration 0.982 vs
+    # lab_tight_turn's 0.715 m/s2
+    "lab_pivot": ["accel_mps2", "yaw_rate_rads"],
+    # speed 0.395 vs slippery_arc's 0.231 m/s, acceleration 0.643 vs 0.242 m/s2 (the slippery arcs are gentler)
+    "paper_straight": ["speed_mps", "accel_mps2"],
 }
 
 
@@ -124,9 +127,9 @@ def test_the_example_predictions_outside_their_training_drives(example_study):
         for c in pred["checks"]:
             if c["name"] == "prediction_outside_training":
                 flagged.setdefault(d, []).append(c["figures"]["measure"])
-    assert flagged == {d: [m] for d, m in OUTSIDE_TRAINING.items()}, flagged
+    assert {d: sorted(m) for d, m in flagged.items()} == {d: sorted(m) for d, m in OUTSIDE_TRAINING.items()}, flagged
     assert envelopes["low_friction"] == []
-    assert all(len(envelopes[d]) == 4 for d in known if d != "low_friction"), envelopes
+    assert all(len(envelopes[d]) == 5 for d in known if d != "low_friction"), envelopes
 
 
 def _track(drive, click_error_px=None, **overrides):

@@ -31,8 +31,8 @@ def test_the_measures_of_known_sides():
     """Straight, an arc, a turn with the inner side backing and a pivot give the measures the module
     docstring defines (the 95th percentile is the steady value: 80 % of the samples move)."""
     straight = envelope(0.3, 0.3)
-    assert straight == pytest.approx({"speed_mps": 0.3, "yaw_rate_rads": 0.0, "turn_tightness": 0.0,
-                                      "lateral_accel_mps2": 0.0}, abs=1e-9)
+    assert straight == pytest.approx({"speed_mps": 0.3, "accel_mps2": 0.0, "yaw_rate_rads": 0.0,
+                                      "turn_tightness": 0.0, "lateral_accel_mps2": 0.0}, abs=1e-9)
     arc = envelope(0.12, 0.36)      # lab_arc's sides: ICR outside the track
     assert arc["speed_mps"] == pytest.approx(0.24)
     assert arc["yaw_rate_rads"] == pytest.approx(0.24 / TRACK_M)
@@ -45,6 +45,20 @@ def test_the_measures_of_known_sides():
     assert pivot["speed_mps"] == pytest.approx(0.0, abs=1e-9)
     assert pivot["turn_tightness"] == 0.0
     assert pivot["yaw_rate_rads"] == pytest.approx(0.4 / TRACK_M)
+
+
+def test_the_acceleration_of_a_uniformly_accelerating_drive():
+    """s = a t^2 / 2 has the second difference a exactly (at every sample 0.1 s from the ends): 0.2
+    m/s2; against a faster cruise's 0 (its start a kink seen by fewer than 5 % of the samples) it is
+    flagged, on the acceleration only (its speed reaches 0.6 m/s, the cruise's 0.6)."""
+    t = np.arange(0.0, 3.0, 0.02)
+    s = 0.5 * 0.2 * t ** 2
+    accelerating = drive_envelope(t, np.column_stack([s, s, s, s]), TRACK_M)
+    assert accelerating["accel_mps2"] == pytest.approx(0.2)
+    cruise = envelope(0.6, 0.6)
+    assert cruise["accel_mps2"] == pytest.approx(0.0, abs=1e-9)
+    found = outside_training(accelerating, {"cruise": cruise})
+    assert [c.figures["measure"] for c in found] == ["accel_mps2"] and "0.2 m/s2" in found[0].message
 
 
 def test_turn_tightness_only_while_the_body_moves():
@@ -83,8 +97,8 @@ def test_a_sharp_turn_beyond_its_training_arcs_is_flagged():
 
 def test_the_margin_and_the_floor():
     """A speed 5 % above the training maximum is within the margin (0.1), 20 % above is not; a straight
-    drive's encoder noise (0.2 mm per sample: 0.036 rad/s, 0.042, 0.011 m/s2) against exact straights is
-    below every floor (0.05 rad/s, 0.05, 0.02 m/s2)."""
+    drive's encoder noise (0.2 mm per sample: 0.064 m/s2, 0.036 rad/s, 0.042, 0.011 m/s2) against exact
+    straights is below every floor (0.1 m/s2, 0.05 rad/s, 0.05, 0.02 m/s2)."""
     training = {"slow": envelope(0.30, 0.30)}
     assert outside_training(envelope(0.315, 0.315), training) == []
     found = outside_training(envelope(0.36, 0.36), training)
@@ -92,7 +106,7 @@ def test_the_margin_and_the_floor():
     assert "0.36 m/s" in found[0].message and "speeds up to 0.36 m/s" in found[0].hint
     assert outside_training(envelope(0.36, 0.36), training, margin=0.25) == []
     noisy = envelope(0.3, 0.3, noise_m=2e-4)
-    assert noisy["yaw_rate_rads"] > 0 and noisy["turn_tightness"] > 0      # the noise is there...
+    assert noisy["yaw_rate_rads"] > 0 and noisy["accel_mps2"] > 0.03       # the noise is there...
     assert outside_training(noisy, {"straight": envelope(0.3, 0.3)}) == []   # ...and is no regime
 
 
@@ -123,5 +137,6 @@ def test_the_prediction_stage_compares_with_its_training_drives_only_out_of_samp
     target = drive_data("turn", trajectory, turn)
     checks, rows = envelope_checks(target, {"arc": commanded(0.12, 0.36)}, TRACK_M, in_sample=False, margin=0.1)
     assert [c.figures["measure"] for c in checks] == ["yaw_rate_rads", "turn_tightness"]
-    assert [r["measure"] for r in rows] == ["speed_mps", "yaw_rate_rads", "turn_tightness", "lateral_accel_mps2"]
+    assert [r["measure"] for r in rows] == ["speed_mps", "accel_mps2", "yaw_rate_rads", "turn_tightness",
+                                            "lateral_accel_mps2"]
     assert envelope_checks(target, {"turn": turn}, TRACK_M, in_sample=True, margin=0.1) == ([], [])

@@ -333,9 +333,9 @@ def test_a_prediction_outside_its_training_drives_shows_in_the_checks_and_its_en
     from pipeline.checks import checks_json
     from pipeline.prediction_envelope import envelope_rows, outside_training
 
-    turn = {"speed_mps": 0.2, "yaw_rate_rads": 0.82, "turn_tightness": 1.12, "lateral_accel_mps2": 0.097}
-    arc = {"speed_mps": 0.23, "yaw_rate_rads": 0.44, "turn_tightness": 0.508, "lateral_accel_mps2": 0.101}
-    pivot = {"speed_mps": 0.27, "yaw_rate_rads": 1.19, "turn_tightness": 0.072, "lateral_accel_mps2": 0.009}
+    turn = {"speed_mps": 0.2, "accel_mps2": 0.46, "yaw_rate_rads": 0.82, "turn_tightness": 1.12, "lateral_accel_mps2": 0.097}
+    arc = {"speed_mps": 0.23, "accel_mps2": 0.51, "yaw_rate_rads": 0.44, "turn_tightness": 0.508, "lateral_accel_mps2": 0.101}
+    pivot = {"speed_mps": 0.27, "accel_mps2": 0.97, "yaw_rate_rads": 1.19, "turn_tightness": 0.072, "lateral_accel_mps2": 0.009}
     training = {"lab_arc": arc, "lab_pivot": pivot}
     pred = {"slip": {"ok": True, "in_sample": False, "fitted_on": ["lab_arc", "lab_pivot"], "path_rmse_pct": 1.08},
             "checks": checks_json(outside_training(turn, training)), "envelope": envelope_rows(turn, training)}

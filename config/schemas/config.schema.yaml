@@ -126,7 +126,7 @@ properties:
       cruise_slip: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.1, description: "|mean cruise slip ratio| above this (with the two below): check cruise_slip_constant"}
       cruise_slip_spread: {type: number, exclusiveMinimum: 0, maximum: 100, default: 0.5, description: "the cruise slip's standard deviation below this fraction of its mean: constant"}
       speed_gain_tolerance: {type: number, exclusiveMinimum: 0, maximum: 100, default: 0.1, description: "|cruise speed gain (v_track / v_cmd) - 1| above this"}
-      envelope_margin: {type: number, minimum: 0, maximum: 100, default: 0.1, description: "a predicted drive's speed, yaw rate, turn tightness or lateral acceleration from the wheels above its training drives' maximum by more than this fraction: check prediction_outside_training"}
+      envelope_margin: {type: number, minimum: 0, maximum: 100, default: 0.1, description: "a predicted drive's speed, acceleration, yaw rate, turn tightness or lateral acceleration from the wheels above its training drives' maximum by more than this fraction: check prediction_outside_training"}
   fit:
     type: object
     additionalProperties: false
