@@ -114,7 +114,7 @@ def _time_columns(t_s: np.ndarray, t0_s: float) -> list:
 def _frames(video: Path, fps_override: float | None) -> Iterator[tuple[int, float, np.ndarray]]:
     from pipeline.video import iter_frames
 
-    yield from iter_frames(video, fps_override=fps_override)
+    yield from iter_frames(video, fps_override=fps_override, threads=1)  # least CPU (see main)
 
 
 def encode_jpeg(bgr: np.ndarray, *, max_width_px: int, quality: int) -> tuple[bytes, float]:
@@ -495,6 +495,10 @@ def main(argv: Sequence[str] | None = None) -> None:
                         "(its video_motion_offset_s places the frames)")
     parser.add_argument("--out-recording", required=True)
     args = parser.parse_args(argv)
+    # one thread for OpenCV's resize and JPEG encoding (and one for decoding, _frames): the
+    # workflow runs a job per core, where more threads only add CPU (paper_straight's video:
+    # 0.97 -> 0.74 CPU s decoded, downscaled and encoded)
+    cv2.setNumThreads(1)
     d = args.drive
     meta = read_yaml_object(args.meta, drive=d)
     sync = read_json_object(args.sync, drive=d, numbers=("offset_s",))  # t_log - t_video in s

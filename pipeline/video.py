@@ -192,7 +192,8 @@ def frame_times(path: str | Path, fps_override: float | None = None) -> np.ndarr
 
 
 def iter_frames(path: str | Path, fps_override: float | None = None, start: int = 0,
-                stop: int | None = None) -> Iterator[tuple[int, float, np.ndarray]]:
+                stop: int | None = None, *, threads: int | None = None
+                ) -> Iterator[tuple[int, float, np.ndarray]]:
     """Decode frames ``start <= frame_index < stop`` in order.
 
     Parameters
@@ -204,6 +205,10 @@ def iter_frames(path: str | Path, fps_override: float | None = None, start: int 
         presentation timestamps, measured from the first frame.
     start, stop : int
         Frame index range (``stop=None``: to the end).
+    threads : int, optional
+        FFmpeg's decoding threads (``None``: its default, one per core). The same frames either
+        way; one thread spends the least CPU (paper_straight's 335 frames: 0.30 vs 0.42 CPU s)
+        where other jobs keep the cores busy.
 
     Yields
     ------
@@ -232,7 +237,8 @@ def iter_frames(path: str | Path, fps_override: float | None = None, start: int 
     times = frame_times(path, fps_override)
     n_total = len(times)
     stop = n_total if stop is None else min(int(stop), n_total)
-    capture = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
+    capture = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG,
+                               [] if threads is None else [cv2.CAP_PROP_N_THREADS, int(threads)])
     if not capture.isOpened():
         raise _open_error(path, "OpenCV/FFmpeg cannot open it")
     try:

@@ -42,6 +42,15 @@ def test_constant_rate_timestamps_and_probe(tmp_path):
     assert [int(round(f[2].mean() / 10)) for f in frames] == list(range(12))
 
 
+def test_one_decoding_thread_gives_the_same_frames(tmp_path):
+    p = tmp_path / "v.mp4"
+    _write(p, n=40)           # enough frames for FFmpeg's frame threads to overlap
+    default, single = list(iter_frames(p)), list(iter_frames(p, threads=1))
+    assert [(i, t) for i, t, _ in single] == [(i, t) for i, t, _ in default]
+    assert all(np.array_equal(a, b) for (_, _, a), (_, _, b) in zip(default, single))
+    assert len(single) == 40
+
+
 def test_variable_frame_rate_uses_container_pts(tmp_path):
     pts = [0, 33, 70, 100, 140, 166, 200, 250, 266, 300]
     p = tmp_path / "vfr.mp4"
