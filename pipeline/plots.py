@@ -321,17 +321,29 @@ def write_plots(data: DriveData, out_dir: str | Path, style: PlotStyle = PlotSty
 PNG_COMPRESS_LEVEL = 3
 
 
-def save_png(fig: Figure, path: str | Path, *, dpi: int) -> None:
+def save_png(fig: Figure, path: str | Path, *, dpi: int, renderers: dict | None = None) -> None:
     """Write ``fig`` as a PNG of ``dpi`` with one draw of the Agg canvas.
 
     ``Figure.savefig`` draws a figure with a layout engine twice: once without rendering to run the
     constrained layout, then again to render. :meth:`FigureCanvasAgg.print_png` runs the layout at
     the start of its one draw: the same pixels (``tests/test_plots.py``) for about half the CPU.
+
+    ``renderers`` (a dict kept by the caller across figures) shares one Agg renderer between the
+    figures of a size: each draw clears it, and the text extents matplotlib caches per renderer
+    (tick labels, legend entries) are measured once for all of them. Where matplotlib's canvas no
+    longer takes the renderer (its ``_lastKey``), each figure simply gets its own.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     fig.set_dpi(dpi)
-    FigureCanvasAgg(fig).print_png(path, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+    canvas = FigureCanvasAgg(fig)
+    if renderers is not None:
+        key = (*fig.bbox.size, fig.dpi)
+        if key in renderers:
+            canvas.renderer, canvas._lastKey = renderers[key], key
+        else:
+            renderers[key] = canvas.get_renderer()
+    canvas.print_png(path, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
 
 
 def save_figures(figures: dict[str, Figure], out_dir: str | Path, *, dpi: int) -> list[Path]:
@@ -344,8 +356,9 @@ def save_figures(figures: dict[str, Figure], out_dir: str | Path, *, dpi: int) -
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=partial_prefix(out_dir.name), dir=out_dir.parent))
     try:
+        renderers: dict = {}
         for name, fig in figures.items():
-            save_png(fig, tmp / f"{name}.png", dpi=dpi)
+            save_png(fig, tmp / f"{name}.png", dpi=dpi, renderers=renderers)
         out_dir.mkdir(exist_ok=True)
         written = []
         for name in figures:

@@ -206,11 +206,14 @@ def test_one_draw_png_has_the_pixels_of_savefig(drive_files, tmp_path):
                                  simulation=drive_files["simulation"], robot=ROBOT)
     style = plots.PlotStyle()
     names = ("fig06_velocity", "fig09_trajectory", "prediction")  # legend, equal aspect, two axes
+    renderers = {}      # shared as save_figures shares it: a renderer drawn on before must not leak
     with plots.matplotlib.rc_context(plots._rc(style)):
         for name in names:
-            plots.save_png(plots.DRAW[name](data, style), tmp_path / f"{name}.one.png", dpi=style.dpi)
+            plots.save_png(plots.DRAW[name](data, style), tmp_path / f"{name}.one.png", dpi=style.dpi,
+                           renderers=renderers)
             plots.DRAW[name](data, style).savefig(tmp_path / f"{name}.two.png", dpi=style.dpi)
     for name in names:
         one = cv2.imread(str(tmp_path / f"{name}.one.png"), cv2.IMREAD_UNCHANGED)
         two = cv2.imread(str(tmp_path / f"{name}.two.png"), cv2.IMREAD_UNCHANGED)
         assert one.shape == two.shape and np.array_equal(one, two), name
+    assert len(renderers) == 1     # one size: one renderer for all three
