@@ -32,10 +32,13 @@ import tempfile
 
 #: environment variable naming the server's socket (set by the workflow for its jobs)
 SOCKET_ENV = "SLIPSTUDY_FORK_SOCKET"
-#: modules every stage imports one way or another (imported once by the server)
+#: modules every stage imports one way or another (imported once by the server); each starts no
+#: thread (a thread does not survive the fork: rerun, whose import starts a tokio runtime, is not here).
+#: matplotlib.figure + its Agg backend cost each plots job 0.27 CPU s, av each video job 0.09.
 PRELOAD = (
     "numpy", "pandas", "yaml", "scipy.signal", "scipy.interpolate", "scipy.optimize",
     "scipy.ndimage", "scipy.spatial", "scipy.stats", "numba", "cv2", "matplotlib", "PIL",
+    "matplotlib.figure", "matplotlib.backends.backend_agg", "av",
 )
 _HEADER = struct.Struct("!Q")
 _POLL_S = 1.0      # how often the server checks that its parent (the workflow) is still there
