@@ -167,10 +167,10 @@ def test_coasting_to_rest_without_chatter():
 
 def test_regularisation_respects_the_step():
     p = params()
-    # eps = max(requested, k h / STABILITY_HK): the linear band can never reverse a velocity in a step
+    # eps = max(requested, k h / SIGN_STABILITY_HK): the linear band can never reverse a velocity in a step
     k = 0.7 * (mdl.G_ACCEL_MPS2 + sum(n * (a * a + b * b) for n, a, b in
                                       zip(p.normal_N, p.wheel_x_m, p.wheel_y_m)) / p.yaw_inertia_kgm2)
-    assert p.sign_eps_mps == pytest.approx(max(MODEL["sign_smoothing_mps"], k * H / mdl.STABILITY_HK))
+    assert p.sign_eps_mps == pytest.approx(max(MODEL["sign_smoothing_mps"], k * H / mdl.SIGN_STABILITY_HK))
     big = mdl.robot_params_from_config(ROBOT, dict(MODEL, sign_smoothing_mps=0.05))
     assert big.sign_eps_mps == 0.05
 

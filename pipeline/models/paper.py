@@ -12,7 +12,7 @@ Per wheel ``i`` with normal load ``N_i`` and contact-point velocity ``(v_w, v_p)
 * motion resistance (eq. 6): ``F_o = -f N sign(v_w)``;
 * transverse friction (eq. 5): ``T_p = -mu_p N sign(v_p)``.
 
-``sign()`` is a stick-slip rule (see :data:`STABILITY_HK` and ``docs/model.md``): a saturated linear
+``sign()`` is a stick-slip rule (see :data:`SIGN_STABILITY_HK` and ``docs/model.md``): a saturated linear
 regularisation ``clip(S (1 - |v|/eps)+ - c N v/eps, -c N, +c N)``, where ``S`` is the *static* share
 that cancels the applied (actuator) force while the contact is stuck. Hence a robot at rest with zero
 torque or a torque below the resistance stays exactly at rest, and the resistance never reverses a
@@ -33,8 +33,15 @@ from numba import njit
 
 from pipeline.errors import PipelineError
 from pipeline.models.rk4 import (_A10, _A21, _A32, _B0, _B1, _B2, _B3, _C1, _JIT, _RESYNC_STEPS,
-                                 RK4_A, RK4_B, RK4_C, RK4_N_STAGES, STABILITY_HK, _cos_sin_near, _fma,
+                                 RK4_A, RK4_B, RK4_C, RK4_N_STAGES, _cos_sin_near, _fma,
                                  _substeps, integrate_rk4, rk4_step)
+
+#: largest ``h k`` of the linear band of ``sign()`` (stiffness ``k``, 1/s, at the fixed step ``h``):
+#: RK4's amplification factor is then >= 1/3 > 0, so the friction never reverses a velocity within a
+#: step. The paper model's own constant, not :data:`pipeline.models.rk4.STABILITY_HK` (the slip
+#: model's step rule, 2.5 since da31204): it sets this model's regularisation ``eps`` and so its
+#: fitted figures, which a change of another model's integration must not move.
+SIGN_STABILITY_HK = 2.0
 
 #: standard gravity, m/s^2 (weight G in N -> mass G / g)
 G_ACCEL_MPS2 = 9.80665
@@ -110,7 +117,7 @@ class RobotParams:
         """Largest RK4 step for which the regularised friction stays stable (see :func:`stable_sign_eps`)."""
         k_coef = _stiffness_coef(self.mass_kg, self.yaw_inertia_kgm2, self.weight_N, self.wheel_x_m,
                                  self.wheel_y_m, self.normal_N, self.mu_p, self.rolling_resistance)
-        return np.inf if k_coef == 0 else STABILITY_HK * self.sign_eps_mps / k_coef * (1 + 1e-9)
+        return np.inf if k_coef == 0 else SIGN_STABILITY_HK * self.sign_eps_mps / k_coef * (1 + 1e-9)
 
     def saturation_torque_Nm(self) -> float:
         """Smallest per-wheel torque at which eq. (4) saturates, ``r_k mu_w min(N_i)``."""
@@ -150,15 +157,15 @@ def pack_params(mass_kg, yaw_inertia_kgm2, wheel_radius_m, mu_w, mu_p, f, eps, w
 
 def stable_sign_eps(requested_mps: float, h_s: float, *, mass_kg: float, yaw_inertia_kgm2: float,
                     weight_N: float, wheel_x_m, wheel_y_m, normal_N, mu_p: float, f: float) -> float:
-    """The regularisation scale of ``sign()``: ``max(requested, k_coef h / STABILITY_HK)``.
+    """The regularisation scale of ``sign()``: ``max(requested, k_coef h / SIGN_STABILITY_HK)``.
 
     In the linear band the friction acts like a damper of stiffness ``k = c_max k_coef / eps`` (1/s),
     ``k_coef = G/m + sum_i N_i (a_i^2 + b_i^2) / I_z`` (a Gershgorin bound over the translation and yaw
-    of all four contacts, ``c_max = max(mu_p, f)``); choosing ``eps`` so that ``h k <= STABILITY_HK``
+    of all four contacts, ``c_max = max(mu_p, f)``); choosing ``eps`` so that ``h k <= SIGN_STABILITY_HK``
     keeps RK4 stable and free of chatter at the configured step.
     """
     k_coef = _stiffness_coef(mass_kg, yaw_inertia_kgm2, weight_N, wheel_x_m, wheel_y_m, normal_N, mu_p, f)
-    return max(float(requested_mps), k_coef * h_s / STABILITY_HK)
+    return max(float(requested_mps), k_coef * h_s / SIGN_STABILITY_HK)
 
 
 def _stiffness_coef(mass_kg, yaw_inertia_kgm2, weight_N, wheel_x_m, wheel_y_m, normal_N, mu_p, f) -> float:
