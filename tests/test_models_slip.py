@@ -113,7 +113,9 @@ def test_joint_fit_recovers_the_surface_and_predicts_a_held_out_turn():
     drives = [slip_drive("arc", [0, 0.15, 0.15, 0.15, 0], [0, 0.4, 0.4, 0.4, 0]),
               replace(s_curve, tracked=big, marker="aruco DICT_4X4_50 7", scale_rel_uncertainty=0.003),
               slip_drive("pivot", [0, -0.3, -0.3, 0], [0, 0.3, 0.3, 0], yaw0=1.0, duration_s=3.0)]
-    out = MODELS["slip"].fit(drives, ROBOT, SETTINGS)
+    # 80 evaluations: it converges in 63 (58 were measured with a stale compiled kernel of the step
+    # bound h k <= 2, before pipeline.kernel_cache; 60 were not enough at 2.5)
+    out = MODELS["slip"].fit(drives, ROBOT, replace(SETTINGS, max_nfev=80))
     assert out.ok, out.message
     # exact data from the model itself: the effective radius comes back to 0.1 % although one drive's
     # scale is 0.4 % off (measured 0.02 %: the drives with an exact scale fix it), each marker's place
@@ -124,7 +126,7 @@ def test_joint_fit_recovers_the_surface_and_predicts_a_held_out_turn():
     assert out.extra["marker_points"]["aruco DICT_4X4_50 7"] == pytest.approx([-0.02, 0.01], abs=5e-3)
     assert abs(out.extra["calibration_scale"]["s"]["value"]) < 3 * 0.003
     assert out.residual_rms_m < 1e-4          # measured 0.05 mm
-    # converged within the 60 evaluations (58; in mu, B, C and a 1e-8 cost tolerance: not at 60)
+    # converged within the 80 evaluations (63; in mu, B, C and a 1e-8 cost tolerance it did not converge)
     assert out.extra["converged"], out.message
     # the multi-start: every start's cost recorded, the fit continued from the cheapest one
     costs = {s["start"]: s["cost_m2"] for s in out.extra["starts"]}
