@@ -344,17 +344,26 @@ class Slip(Model):
             base = theta[n_p - 2:n_p]
             return np.array([base + (dev[k] if k is not None else 0.0) for k in meas_dev]).reshape(-1, 2)
 
-        def residuals(z):
-            key = z.tobytes()
+        def runs(theta):
+            """Every drive's heading-0 path (n, 3) at ``theta`` and its exact derivatives (the tangent-linear
+            run), once per point: the optimiser asks for a point's residuals, then (the step taken) for its
+            Jacobian there. The tangent run's path is the plain run's, bit for bit, at ~1.7 times its cost,
+            so a step taken costs one run instead of two and a step refused 0.7 of a run more."""
+            key = theta.tobytes()
             if key not in cache:
                 cache.clear()
-                cache[key] = paths0(z[:n_p])
-            pp = cache[key]
+                P = pack(dict(zip(PARAM_NAMES, theta)), geom, settings)
+                cache[key] = [simulate_tangent(P, theta[n_p - 2:n_p], d.wheels, d.tracked.t_s,
+                                               (d.tracked.x_m[0], d.tracked.y_m[0]), 0.0, _start_speed(d), h, geom)
+                              for d in drives]
+            return cache[key]
+
+        def residuals(z):
             theta, yaws, sc, dev = split(z)
             res = []
-            for j, (d, p, yaw) in enumerate(zip(drives, pp, yaws)):
+            for j, (d, (base, _), yaw) in enumerate(zip(drives, runs(theta), yaws)):
                 tr = d.tracked
-                p = timed_path(moved(p[:1], d, dev), j, d, z)
+                p = timed_path(moved(base[None], d, dev), j, d, z)
                 x, y = rotate_about(p[0, :, 0], p[0, :, 1], tr.x_m[0], tr.y_m[0], yaw)
                 g = scale_of(j, sc)
                 res += [tr.x_m[0] + g * (x - tr.x_m[0]) - tr.x_m, tr.y_m[0] + g * (y - tr.y_m[0]) - tr.y_m]
@@ -372,12 +381,9 @@ class Slip(Model):
         def jacobian(z):
             theta, yaws, sc, dev = split(z)
             # the physical parameters' derivatives exactly, from the tangent-linear run of every drive
-            P = pack(dict(zip(PARAM_NAMES, theta)), geom, settings)
             rows = []
-            for j, (d, yaw) in enumerate(zip(drives, yaws)):
+            for j, (d, (base, dpath), yaw) in enumerate(zip(drives, runs(theta), yaws)):
                 tr = d.tracked
-                base, dpath = simulate_tangent(P, theta[n_p - 2:n_p], d.wheels, tr.t_s, (tr.x_m[0], tr.y_m[0]), 0.0,
-                                               _start_speed(d), h, geom)
                 p = moved(base[None], d, dev)
                 dpath = moved_tangent(base, dpath, d, dev)
                 if j in time_col:             # the clock shift, to first order (timed_path) on the derivatives too
