@@ -28,7 +28,6 @@ import signal
 import socket
 import struct
 import sys
-import tempfile
 
 #: environment variable naming the server's socket (set by the workflow for its jobs)
 SOCKET_ENV = "SLIPSTUDY_FORK_SOCKET"
@@ -186,6 +185,7 @@ def start(python: str = sys.executable) -> tuple["subprocess.Popen", str]:
     """Start a server in a private temporary folder (mode 0700); ``(process, socket path)`` once it
     listens. Stop it with :func:`stop`."""
     import subprocess
+    import tempfile   # here, not at the top: every job's launcher imports this module
 
     folder = tempfile.mkdtemp(prefix="slipstudy-fork-")
     path = os.path.join(folder, "socket")
