@@ -146,7 +146,8 @@ def test_the_tangent_linear_run_is_the_derivative_of_the_discrete_run():
     """The fit's Jacobian of the physical parameters (slip.simulate_tangent) against central finite
     differences of the simulated path, on an S-curve from rest back to rest and a second standing
     with still wheels (the stiffness-limited steps near rest and the rest rule's snap included),
-    with the point off the centre; its path is the plain run's, bit for bit."""
+    with the point off the centre; its path is the plain run's, bit for bit (the fit takes its
+    residuals from the tangent run, so a fit's figures do not depend on which run gave them)."""
     from pipeline.models.slip import G_MPS2, PARAM_NAMES, simulate_batch, simulate_tangent
     from pipeline.models.slip_kernel import REST_SPEED_FRACTION
 
