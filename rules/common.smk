@@ -48,6 +48,13 @@ DRIVE_IDS = sorted(DRIVES)
 STAGE = "python -m pipeline.launch " if config["fork_server"] else "python -m "
 FORK_SERVER = []
 
+# Which ready job runs first (Snakemake's `priority:`, higher first; default 0). The study-level joint
+# fits (surface_fit, fold_fit) wait for every drive of a robot/surface and are the longest jobs, so
+# the stages they read (track ... trajectory) and the fits themselves go first; the per-drive torque
+# fit next (every drive's figures wait for it); figures, recordings and pages last.
+PRIORITY_JOINT_FIT_PATH = 20
+PRIORITY_DRIVE_FIT = 10
+
 
 def start_fork_server():
     """onstart: the fork server for this run's local jobs (its socket named in the jobs' environment)."""

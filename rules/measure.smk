@@ -16,6 +16,7 @@ rule track:
         log_of("track"),
     benchmark:
         bench_of("track")
+    priority: PRIORITY_JOINT_FIT_PATH
     threads: 1
     resources:
         mem_mb=2000,
@@ -40,6 +41,7 @@ rule measured:
         log_of("measured"),
     benchmark:
         bench_of("measured")
+    priority: PRIORITY_JOINT_FIT_PATH
     threads: 1
     resources:
         mem_mb=1000,
@@ -61,6 +63,7 @@ rule commanded:
         log_of("commanded"),
     benchmark:
         bench_of("commanded")
+    priority: PRIORITY_JOINT_FIT_PATH
     threads: 1
     resources:
         mem_mb=1000,
@@ -85,6 +88,7 @@ rule sync:
         log_of("sync"),
     benchmark:
         bench_of("sync")
+    priority: PRIORITY_JOINT_FIT_PATH
     threads: 1
     resources:
         mem_mb=1000,
@@ -108,6 +112,7 @@ rule trajectory:
         log_of("trajectory"),
     benchmark:
         bench_of("trajectory")
+    priority: PRIORITY_JOINT_FIT_PATH
     threads: 1
     resources:
         mem_mb=1000,

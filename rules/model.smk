@@ -15,6 +15,7 @@ rule fit:
         log_of("fit"),
     benchmark:
         bench_of("fit")
+    priority: PRIORITY_DRIVE_FIT
     threads: 1
     resources:
         mem_mb=2000,

@@ -92,6 +92,7 @@ rule surface_fit:
         f"{RES}/study/logs/surface_fit_{{robot}}_{{surface}}.log",
     benchmark:
         f"{RES}/study/benchmarks/surface_fit_{{robot}}_{{surface}}.tsv"
+    priority: PRIORITY_JOINT_FIT_PATH
     threads: 1
     resources:
         mem_mb=2000,
@@ -179,6 +180,7 @@ rule fold_fit:
         f"{RES}/study/logs/fold_fit_{{robot}}_{{surface}}_{{fold}}.log",
     benchmark:
         f"{RES}/study/benchmarks/fold_fit_{{robot}}_{{surface}}_{{fold}}.tsv"
+    priority: PRIORITY_JOINT_FIT_PATH
     threads: 1
     resources:
         mem_mb=2000,
