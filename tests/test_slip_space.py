@@ -42,12 +42,14 @@ def test_the_covariance_is_carried_to_the_physical_names_by_the_delta_method():
     assert se[1] == pytest.approx(np.hypot(0.01, 0.1) * 10.0, rel=1e-4)
 
 
-def test_the_fit_box_holds_mu_and_the_stiffness_within_the_physical_bounds():
+def test_the_fit_box_holds_mu_and_the_stiffness_within_the_physical_bounds_and_its_cap():
     lo, hi = Slip().bounds(ROBOT)
     qlo, qhi = space.fit_bounds(lo, hi)
     assert np.exp(qlo[1]) == pytest.approx(lo[0]) and np.exp(qhi[1]) == pytest.approx(hi[0])
     assert np.exp(qlo[0]) == pytest.approx(lo[0] * lo[1] * lo[2])
-    assert np.exp(qhi[0]) == pytest.approx(hi[0] * hi[1] * hi[2])
+    # the stiffness capped below the bounds' product (796): tread stiffer than a tyre costs steps
+    assert hi[0] * hi[1] * hi[2] > space.STIFFNESS_MAX
+    assert np.exp(qhi[0]) == pytest.approx(space.STIFFNESS_MAX)
     assert np.array_equal(qlo[2:], lo[2:]) and np.array_equal(qhi[2:], hi[2:])
     assert np.all(qlo < space.to_fit(Z[:len(lo)])) and np.all(space.to_fit(Z[:len(lo)]) < qhi)
 
@@ -56,3 +58,12 @@ def test_the_cost_tolerance_is_a_tenth_of_a_standard_error_of_the_residuals():
     # 4000 residuals (2 per tracked sample): 0.1^2 / 4000
     assert space.cost_tolerance(4000) == pytest.approx(2.5e-6)
     assert space.cost_tolerance(0) == pytest.approx(0.01)
+
+
+def test_docs_quote_the_stiffness_cap():
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parent.parent / "docs" / "model.md").read_text(encoding="utf-8")
+    quoted = re.search(r"up to (\d+(?:\.\d+)?) \(`STIFFNESS_MAX`", text)
+    assert quoted and float(quoted.group(1)) == space.STIFFNESS_MAX

@@ -13,9 +13,9 @@ along the weak one), a product is a sum, and ``B = K / (mu C)``. Every value, st
 bound a fit reports stays in the physical names (:data:`pipeline.models.slip.PARAM_NAMES`); the
 standard errors by the delta method (:func:`physical_covariance`).
 
-The box in the fit's coordinates: ``mu``'s bounds, and ``K`` between the products of the physical
-lower and upper bounds; ``B``'s own bounds (1-200) are not a box there and only checked afterwards
-(``parameters_at_bounds``).
+The box in the fit's coordinates: ``mu``'s bounds, and ``K`` between the product of the physical
+lower bounds and :data:`STIFFNESS_MAX`; ``B``'s own bounds (1-200) are not a box there and only checked
+afterwards (``parameters_at_bounds``, which names ``mu_B_C``, :data:`STIFFNESS_NAME`, where ``K`` reached its cap).
 
 The tolerance (:func:`cost_tolerance`) is judged against the data's noise, not scipy's 1e-8: a step
 that lowers the cost by less than what moving :data:`FTOL_SIGMAS` of a standard error along the best
@@ -30,11 +30,26 @@ _MU, _B, _C = 0, 1, 2
 #: the fit's coordinates, in the order of the physical parameters they replace
 FIT_NAMES = ("log_stiffness", "log_mu", "pacejka_C", "pacejka_E", "effective_radius_m", "rolling_resistance",
              "point_x_m", "point_y_m")
+#: the largest slip stiffness per unit load ``K = mu B C`` the fit may reach. Rubber tyres have ~10-30
+#: (the example floors' truths: 13.3, 6.2 and 0.45); the physical bounds' product (796) allowed tread
+#: stiffer than any tyre, and the model's step rule (RK4's stability, ``h k <= 2.5``, k growing with
+#: ``K g / v``) takes ~8 times more steps there than at 100. Measured on three 3-s straight drives on the
+#: synthetic ice (``make scale``'s N = 32, wet_ice): their surface fit went to ``K`` 796 (mu 0.48, B 1194,
+#: rolling resistance at its bound 0.3) in 561 s; capped at 100 it ends at a lower cost (7.5e-4 against
+#: 8.6e-4 m^2) in 11.5 s, still at the cap (the drives do not determine the tyre), which it reports.
+STIFFNESS_MAX = 100.0
+#: the name ``parameters_at_bounds`` gives the stiffness at its cap
+STIFFNESS_NAME = "mu_B_C"
 #: the fit stops where a step gains less than this many standard errors' worth of cost: a step of
 #: ``d`` standard errors changes the cost ``sum r^2 / 2`` by ``d^2 s^2 / 2`` of a total ``n s^2 / 2``
 #: (``n`` residuals, ``s`` their rms), so the relative tolerance is ``d^2 / n`` (0.1: a hundredth of a
 #: chi-square unit, far below what the fit's standard errors resolve)
 FTOL_SIGMAS = 0.1
+
+
+def stiffness(theta: np.ndarray) -> float:
+    """``K = mu B C`` of physical parameters ``theta`` (their head ``mu, B, C``)."""
+    return float(theta[_MU] * theta[_B] * theta[_C])
 
 
 def to_fit(theta: np.ndarray) -> np.ndarray:
@@ -67,9 +82,11 @@ def physical_jacobian(q: np.ndarray) -> np.ndarray:
 
 def fit_bounds(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The box of the fit's coordinates from the physical bounds ``lo, hi`` (n_p,): ``mu``'s, and
-    ``K = mu B C`` between the products of the lower and of the upper bounds."""
+    ``K = mu B C`` from the product of the lower bounds to that of the upper ones or
+    :data:`STIFFNESS_MAX`, the smaller."""
     qlo, qhi = np.array(lo, float), np.array(hi, float)
-    qlo[_MU], qhi[_MU] = np.log(lo[_MU] * lo[_B] * lo[_C]), np.log(hi[_MU] * hi[_B] * hi[_C])
+    qlo[_MU] = np.log(lo[_MU] * lo[_B] * lo[_C])
+    qhi[_MU] = np.log(min(hi[_MU] * hi[_B] * hi[_C], STIFFNESS_MAX))
     qlo[_B], qhi[_B] = np.log(lo[_MU]), np.log(hi[_MU])
     return qlo, qhi
 
