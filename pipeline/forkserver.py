@@ -39,6 +39,11 @@ PRELOAD = (
     "scipy.ndimage", "scipy.spatial", "scipy.stats", "numba", "cv2", "matplotlib", "PIL",
     "matplotlib.figure", "matplotlib.backends.backend_agg", "av",
 )
+#: kernels the server loads from numba's on-disk cache before it forks (:func:`load_kernels`): each
+#: job that runs a model or the sub-pixel tracker would load them again, 0.5-0.9 s a job (the simulate
+#: stage of paper_straight: 0.93 of its 1.0 s under cProfile)
+KERNEL_MODULES = ("pipeline.models.rk4", "pipeline.models.slip_kernel", "pipeline.models.kinematic",
+                  "pipeline.models.paper", "pipeline.tracking.subpixel")
 _HEADER = struct.Struct("!Q")
 _POLL_S = 1.0      # how often the server checks that its parent (the workflow) is still there
 
@@ -142,7 +147,38 @@ def _reap(block: bool = False) -> None:
             return
 
 
-def serve(path: str, *, preload: tuple[str, ...] = PRELOAD, parent_pid: int | None = None) -> None:
+def load_kernels(modules: tuple[str, ...] = KERNEL_MODULES) -> int:
+    """Load every compiled kernel of ``modules`` that numba's on-disk cache holds for this machine
+    (the signatures its index lists; a stale or missing cache holds none), so that forked jobs find
+    them loaded; the number of kernel signatures loaded. Only entries whose key is the one numba
+    would look up now (this machine, this source) are loaded, so nothing is compiled here.
+
+    Uses numba's cache index (``Dispatcher._cache._cache_file._load_index``): not public API, pinned
+    with numba in the lock and checked by tests/test_forkserver.py."""
+    import importlib
+
+    from numba.core.registry import CPUDispatcher
+
+    loaded = 0
+    for name in modules:
+        for obj in vars(importlib.import_module(name)).values():
+            cache = getattr(obj, "_cache", None)
+            if not isinstance(obj, CPUDispatcher) or not hasattr(cache, "_cache_file"):
+                continue
+            codegen = obj.targetctx.codegen()
+            for key in cache._cache_file._load_index():
+                sig = key[0]
+                # this machine's and this source's entry (the key numba would look up now): compile()
+                # then loads it from the cache, as the job's first call would
+                if key != cache._index_key(sig, codegen) or sig in obj.overloads:
+                    continue
+                obj.compile(sig)
+                loaded += 1
+    return loaded
+
+
+def serve(path: str, *, preload: tuple[str, ...] = PRELOAD, parent_pid: int | None = None,
+          kernels: tuple[str, ...] = KERNEL_MODULES) -> None:
     """Import ``preload``, listen on the Unix socket ``path``, fork a supervisor per connection.
 
     Ends (waiting for every job, then removing the socket) on SIGTERM or when the process
@@ -152,6 +188,7 @@ def serve(path: str, *, preload: tuple[str, ...] = PRELOAD, parent_pid: int | No
 
     for name in preload:
         importlib.import_module(name)
+    load_kernels(kernels)
     listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     listener.bind(path)
     listener.listen(64)

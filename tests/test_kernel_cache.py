@@ -77,3 +77,28 @@ def test_a_change_of_an_inlined_module_alone_is_compiled_not_loaded_stale(tmp_pa
     # both compiled into their own folders under the copy's __pycache__, nothing elsewhere
     folders = sorted(p.name for p in (tmp_path / "pipeline" / "__pycache__").glob("numba-*"))
     assert folders == sorted([folder_a, folder_b])
+
+
+# the fork server's preload: every cached kernel loaded before a job runs, which then finds its
+# kernel in memory (no cache hit of its own: nothing read from disk, nothing compiled)
+PRELOADED = ARC_SETUP + """
+from pipeline import forkserver
+import pipeline.models.slip_kernel as k
+n = forkserver.load_kernels()
+hits = dict(k._integrate_batch._cache_hits)
+MODELS["slip"].simulate(slip, wheels, Pose(0.0, 0.0, 0.0), t[5:], robot, Settings())
+print(n, len(k._integrate_batch.overloads), dict(k._integrate_batch._cache_hits) == hits,
+      sum(k._integrate_batch._cache_misses.values()))
+"""
+
+
+def test_the_fork_server_loads_the_cached_kernels_before_a_job_needs_them():
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    # the first process fills the cache (or finds it filled)
+    subprocess.run([sys.executable, "-c", SCRIPT], cwd=ROOT, env=env, check=True, capture_output=True)
+    out = subprocess.run([sys.executable, "-c", PRELOADED], cwd=ROOT, env=env, check=True,
+                         capture_output=True, text=True).stdout.split()
+    loaded, overloads, no_new_hit, misses = int(out[0]), int(out[1]), out[2], int(out[3])
+    assert loaded >= 1 and overloads >= 1   # every signature the cache holds (the tests add some)
+    assert no_new_hit == "True", "the simulation read its kernel from the cache again"
+    assert misses == 0, "a kernel was compiled"
