@@ -188,7 +188,11 @@ def serve(path: str, *, preload: tuple[str, ...] = PRELOAD, parent_pid: int | No
 
     for name in preload:
         importlib.import_module(name)
-    load_kernels(kernels)
+    try:
+        load_kernels(kernels)
+    except Exception as exc:   # numba's cache internals moved: each job loads its kernels itself, as before
+        print(f"fork server: the compiled kernels are not preloaded ({type(exc).__name__}: {exc}); "
+              "each job loads its own", file=sys.stderr, flush=True)
     listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     listener.bind(path)
     listener.listen(64)
