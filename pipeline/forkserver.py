@@ -39,11 +39,6 @@ PRELOAD = (
     "scipy.ndimage", "scipy.spatial", "scipy.stats", "numba", "cv2", "matplotlib", "PIL",
     "matplotlib.figure", "matplotlib.backends.backend_agg", "av",
 )
-#: kernels the server loads from numba's on-disk cache before it forks (:func:`load_kernels`): each
-#: job that runs a model or the sub-pixel tracker would load them again, 0.5-0.9 s a job (the simulate
-#: stage of paper_straight: 0.93 of its 1.0 s under cProfile)
-KERNEL_MODULES = ("pipeline.models.rk4", "pipeline.models.slip_kernel", "pipeline.models.kinematic",
-                  "pipeline.models.paper", "pipeline.tracking.subpixel")
 _HEADER = struct.Struct("!Q")
 _POLL_S = 1.0      # how often the server checks that its parent (the workflow) is still there
 
@@ -147,20 +142,25 @@ def _reap(block: bool = False) -> None:
             return
 
 
-def load_kernels(modules: tuple[str, ...] = KERNEL_MODULES) -> int:
-    """Load every compiled kernel of ``modules`` that numba's on-disk cache holds for this machine
-    (the signatures its index lists; a stale or missing cache holds none), so that forked jobs find
-    them loaded; the number of kernel signatures loaded. Only entries whose key is the one numba
-    would look up now (this machine, this source) are loaded, so nothing is compiled here.
+def load_kernels() -> int:
+    """Load every compiled kernel of the kernel modules (:data:`pipeline.kernel_cache.KERNEL_SOURCES`)
+    that numba's on-disk cache holds for this machine (the signatures its index lists; a stale or
+    missing cache holds none), so that forked jobs find them loaded: each job that runs a model or the
+    sub-pixel tracker loaded them itself, 0.5-0.9 s a job. The number of kernel signatures loaded.
+    Only entries whose key is the one numba would look up now (this machine, this source) are
+    loaded, so nothing is compiled here.
 
     Uses numba's cache index (``Dispatcher._cache._cache_file._load_index``): not public API, pinned
-    with numba in the lock and checked by tests/test_forkserver.py."""
+    with numba in the lock and checked by tests/test_kernel_cache.py."""
     import importlib
 
     from numba.core.registry import CPUDispatcher
 
+    from pipeline.kernel_cache import KERNEL_SOURCES   # here: it imports numba, the launcher must not
+
     loaded = 0
-    for name in modules:
+    for source in KERNEL_SOURCES:
+        name = "pipeline." + source.removesuffix(".py").replace("/", ".")
         for obj in vars(importlib.import_module(name)).values():
             cache = getattr(obj, "_cache", None)
             if not isinstance(obj, CPUDispatcher) or not hasattr(cache, "_cache_file"):
@@ -177,8 +177,7 @@ def load_kernels(modules: tuple[str, ...] = KERNEL_MODULES) -> int:
     return loaded
 
 
-def serve(path: str, *, preload: tuple[str, ...] = PRELOAD, parent_pid: int | None = None,
-          kernels: tuple[str, ...] = KERNEL_MODULES) -> None:
+def serve(path: str, *, preload: tuple[str, ...] = PRELOAD, parent_pid: int | None = None) -> None:
     """Import ``preload``, listen on the Unix socket ``path``, fork a supervisor per connection.
 
     Ends (waiting for every job, then removing the socket) on SIGTERM or when the process
@@ -189,7 +188,7 @@ def serve(path: str, *, preload: tuple[str, ...] = PRELOAD, parent_pid: int | No
     for name in preload:
         importlib.import_module(name)
     try:
-        load_kernels(kernels)
+        load_kernels()
     except Exception as exc:   # numba's cache internals moved: each job loads its kernels itself, as before
         print(f"fork server: the compiled kernels are not preloaded ({type(exc).__name__}: {exc}); "
               "each job loads its own", file=sys.stderr, flush=True)

@@ -494,7 +494,7 @@ class Slip(Model):
         # at or beyond (B: its bounds are not the fit's box, slip_space) a physical bound
         at_bound = [k for k, v, a, b in zip(PARAM_NAMES, theta, lo, hi) if not a < v < b or np.isclose(v, a)
                     or np.isclose(v, b)]
-        if np.isclose(space.stiffness(theta), min(hi[0] * hi[1] * hi[2], space.STIFFNESS_MAX)):
+        if np.isclose(space.stiffness(theta), space.stiffness_max(hi)):
             at_bound.append(space.STIFFNESS_NAME)
         fitted_xy = places(theta, dev)
         # each marker place's standard error per axis (the base point's plus its deviation's), in the

@@ -52,6 +52,12 @@ def stiffness(theta: np.ndarray) -> float:
     return float(theta[_MU] * theta[_B] * theta[_C])
 
 
+def stiffness_max(hi: np.ndarray) -> float:
+    """The largest ``K`` the fit may reach under the physical upper bounds ``hi``: their product or
+    :data:`STIFFNESS_MAX`, the smaller."""
+    return min(stiffness(hi), STIFFNESS_MAX)
+
+
 def to_fit(theta: np.ndarray) -> np.ndarray:
     """The fit's coordinates (:data:`FIT_NAMES`) of physical parameters ``theta`` (n,): its head
     ``mu, B, C, ...``; every entry but the first two as it is (the fit's nuisances follow them)."""
@@ -85,8 +91,7 @@ def fit_bounds(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ``K = mu B C`` from the product of the lower bounds to that of the upper ones or
     :data:`STIFFNESS_MAX`, the smaller."""
     qlo, qhi = np.array(lo, float), np.array(hi, float)
-    qlo[_MU] = np.log(lo[_MU] * lo[_B] * lo[_C])
-    qhi[_MU] = np.log(min(hi[_MU] * hi[_B] * hi[_C], STIFFNESS_MAX))
+    qlo[_MU], qhi[_MU] = np.log(stiffness(lo)), np.log(stiffness_max(hi))
     qlo[_B], qhi[_B] = np.log(lo[_MU]), np.log(hi[_MU])
     return qlo, qhi
 
