@@ -163,6 +163,8 @@ def test_a_surfaces_folds_wait_for_its_own_fit_only(tmp_path):
     assert "--surface-fit" in text
     jobs, text = planned(str(results / "study" / "surfaces.json"))
     assert jobs.get("surface_fit") == 2 and jobs.get("surfaces") == 1 and "fold_fit" not in jobs, jobs
+    # asphalt (two drives, two folds) starts its fit from half 1 of its folds; basalt (one) has no halves
+    assert jobs.get("half_fit") == 1 and "asphalt/half1.json" in text and "basalt/half" not in text, jobs
 
 
 def test_a_prediction_reads_its_training_drives_wheel_logs(tmp_path):
@@ -182,3 +184,71 @@ def test_a_prediction_reads_its_training_drives_wheel_logs(tmp_path):
     assert f'"a2": "{results}/a2/commanded.csv"' in by_drive["a1"], by_drive["a1"]
     assert "a1/commanded.csv" not in by_drive["a1"].split("--training-commanded-json")[1].split("--out")[0]
     assert "--training-commanded-json '{}'" in by_drive["b1"], by_drive["b1"]
+
+
+@settings(max_examples=200, deadline=None)
+@given(ids=IDS, k=st.integers(2, 12))
+def test_a_fold_starts_from_the_half_that_holds_none_of_its_drives(ids, k):
+    """The two halves split the folds; the half a fold starts from is all training drives of it (never
+    a held-out one), and the robot/surface's own fit starts from the larger half."""
+    from pipeline.surfaces import fold_halves, fold_start_half, surface_start_half
+
+    folds = prediction_folds(ids, k)
+    halves = fold_halves(ids, k)
+    if len(folds) == 1:
+        assert halves == []
+        return
+    assert sorted(halves[0] + halves[1]) == sorted(ids) and halves[0] and halves[1]
+    larger = surface_start_half(ids, k)
+    assert len(halves[larger]) >= len(halves[1 - larger])
+    for i in range(len(folds)):
+        held, train = fold_training(ids, i, k)
+        start = halves[fold_start_half(i, len(folds))]
+        assert set(start) <= set(train) and not set(start) & set(held)
+
+
+def test_a_fold_refuses_a_start_that_saw_a_drive_it_holds_out():
+    from pipeline.fold_fit import fit_fold
+    from pipeline.models import Settings
+    from test_models_kinematic import ROBOT, synthetic_drive
+
+    b = synthetic_drive("b", [0, 0.3, 0.3, 0.3, 0], [0, 0.4, 0.4, 0.4, 0])
+    with pytest.raises(PipelineError, match="fitted on held-out drive.*a: a fold must start") as err:
+        fit_fold([b], ["a"], ROBOT, Settings(max_nfev=5), start={"drives": ["a", "b"], "models": {}})
+    assert err.value.key == "--start"
+    with pytest.raises(PipelineError, match="fitted on c, not among the drives fitted on.*rerun its half_fit"):
+        fit_fold([b], ["a"], ROBOT, Settings(max_nfev=5), start={"drives": ["c"], "models": {}})
+
+
+def test_a_fold_started_from_the_other_half_reaches_the_multi_starts_cost_in_a_tenth_of_the_evaluations():
+    """The slip model's fit of three drives started from the fit of two of them (the half a fold
+    starts from) ends at the cost of the multi-start from the robot's configuration alone, in 4
+    evaluations against 40 (measured); a start fitted on exactly the fold's training drives is taken
+    as it is."""
+    from dataclasses import replace
+
+    from pipeline.fold_fit import fit_fold
+    from pipeline.half_fit import fit_half
+    from pipeline.models import MODELS
+    from test_models_slip import ROBOT, SETTINGS, slip_drive
+
+    arc = slip_drive("arc", [0, 0.15, 0.15, 0.15, 0], [0, 0.4, 0.4, 0.4, 0])
+    s_curve = slip_drive("s", [0, 0.35, 0.12, 0.35, 0], [0, 0.12, 0.35, 0.12, 0], yaw0=-0.8)
+    pivot = slip_drive("pivot", [0, -0.3, -0.3, 0], [0, 0.3, 0.3, 0], yaw0=1.0, duration_s=3.0)
+    settings = replace(SETTINGS, max_nfev=80)
+    half = fit_half([s_curve, arc], ROBOT, settings)
+    assert half["drives"] == ["arc", "s"] and set(half["models"]) == {"slip"}     # the searches only
+    cold = MODELS["slip"].fit([arc, s_curve, pivot], ROBOT, settings)
+    fold = fit_fold([arc, s_curve, pivot], ["x"], ROBOT, settings, start=half)
+    warm = fold["models"]["slip"]
+    assert warm["best_start"] == "warm" and warm["warm_start_drives"] == ["arc", "s"] and warm["converged"]
+    assert [s["start"] for s in warm["starts"]] == ["warm"]
+    # 4 evaluations measured against the multi-start's 40 (bound: twice 4)
+    assert warm["nfev"] <= 8 < 40 <= cold.extra["nfev"] + 5
+    # the same minimum: cost to 1e-6 (measured 1e-11), mu to 1e-4 (measured 6e-8)
+    assert warm["cost_m2"] == pytest.approx(cold.extra["cost_m2"], rel=1e-6)
+    assert {p["name"]: p["value"] for p in warm["parameters"]}["mu"] == pytest.approx(cold.values["mu"], rel=1e-4)
+    assert fold["models"]["kinematic"]["ok"] and "warm_start_drives" not in fold["models"]["kinematic"]
+    # the other half fitted on exactly the fold's training drives: its fit is the fold's
+    same = fit_fold([arc, s_curve], ["pivot"], ROBOT, settings, start=half)
+    assert same["models"]["slip"] == half["models"]["slip"]

@@ -284,7 +284,8 @@ class Odometry(Model):
     name = "odometry"
     fitted = False
 
-    def fit(self, drives: Sequence[DriveData], robot: Mapping, settings: Settings) -> FitOutcome:
+    def fit(self, drives: Sequence[DriveData], robot: Mapping, settings: Settings,
+            start: FitOutcome | None = None) -> FitOutcome:
         kin = body_kinematics(robot)
         values = dict(zip(kin.param_names, kin.nominal(robot)))
         return FitOutcome(model=self.name, ok=True, values=values, units=dict(kin.units),
@@ -301,7 +302,8 @@ class Kinematic(Model):
 
     name = "kinematic"
 
-    def fit(self, drives: Sequence[DriveData], robot: Mapping, settings: Settings) -> FitOutcome:
+    def fit(self, drives: Sequence[DriveData], robot: Mapping, settings: Settings,
+            start: FitOutcome | None = None) -> FitOutcome:
         kin = body_kinematics(robot)
         names = list(kin.param_names)
         n_k = len(names)

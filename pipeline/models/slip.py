@@ -94,6 +94,8 @@ START_TYRES = {
 }
 #: evaluations each start gets before the best one (lowest cost) is continued
 START_NFEV = 5
+#: the name of a warm start (``fit(..., start=outcome)``) in the outcome's ``starts``
+WARM_START = "warm"
 #: configured friction when the robot names none
 DEFAULT_MU = 0.7
 #: largest clock shift of a drive, s: the shift is applied to first order (``p + dt dp/dt``), whose
@@ -198,6 +200,8 @@ def _start_speed(d: DriveData) -> float:
 class Slip(Model):
     """The dynamic slip model (see the module docstring)."""
 
+    warm_starts = True
+
     name = "slip"
 
     def applies(self, robot: Mapping) -> str | None:
@@ -227,7 +231,11 @@ class Slip(Model):
 
     # --- fit ---------------------------------------------------------------------------------------
     def fit(self, drives: Sequence[DriveData], robot: Mapping, settings: Settings,
-            start: Mapping | None = None) -> FitOutcome:
+            start: FitOutcome | None = None) -> FitOutcome:
+        """The joint fit (see the module docstring). ``start``: a slip fit on some of ``drives`` (a
+        warm start: :mod:`pipeline.half_fit`); the search then starts from its parameters and its
+        markers' places instead of the multi-start, and runs to convergence (``prediction.max_nfev``).
+        A start that failed is ignored (the multi-start runs)."""
         ids = [d.drive_id for d in drives]
         why = self.applies(robot)
         if why is not None:
@@ -249,7 +257,8 @@ class Slip(Model):
         ids = [d.drive_id for d in drives]
         n_p, n_d = len(PARAM_NAMES), len(drives)
         lo, hi = self.bounds(robot)
-        starts = {"given": start} if start is not None else self.starts(robot)
+        warm = start is not None and start.ok and all(k in start.values for k in PARAM_NAMES)
+        starts = {WARM_START: {k: start.values[k] for k in PARAM_NAMES}} if warm else self.starts(robot)
         h = settings.slip_max_step_s
         # priors: rows PRIOR_NOISE_M (theta_k - centre) / width
         priors = self.priors(robot)
@@ -440,26 +449,30 @@ class Slip(Model):
                                  jac=lambda q: space.fit_columns(jacobian(space.from_fit(q)), q), max_nfev=max_nfev)
 
         # deterministic multi-start: every start a few evaluations, then the best one to convergence
-        def measured_start(theta0):
+        def measured_start(theta0, places_from=None):
             """theta0 with the point at the mean measured place of the base marker, and the
-            deviations at the other kinds' mean measured places (where measured)."""
+            deviations at the other kinds' mean measured places (where measured). ``places_from``:
+            a warm start's ``marker_points`` (kind -> place), which take precedence (its point is in
+            theta0 already)."""
             theta0 = theta0.copy()
             by_kind = {}
             for xy, k in zip(meas_xy, meas_dev):
                 by_kind.setdefault(k, []).append(xy)
-            if None in by_kind:
+            if None in by_kind and places_from is None:
                 theta0[n_p - 2:n_p] = np.mean(by_kind[None], axis=0)
             z0 = start_point(np.clip(theta0, lo, hi))
-            for k, xys in by_kind.items():
-                if k is not None:
-                    at = n_p + n_d + n_s + 2 * k
-                    z0[at:at + 2] = np.mean(xys, axis=0) - z0[n_p - 2:n_p]
+            for kind, k in kind_col.items():
+                at = n_p + n_d + n_s + 2 * k
+                if places_from is not None and kind in places_from:
+                    z0[at:at + 2] = np.asarray(places_from[kind], float) - z0[n_p - 2:n_p]
+                elif k in by_kind:
+                    z0[at:at + 2] = np.mean(by_kind[k], axis=0) - z0[n_p - 2:n_p]
             return z0
 
         tried, nfev = [], 0
         for name, st in starts.items():
             theta0 = np.clip(np.array([st.get(k, 0.0) for k in PARAM_NAMES], float), lo, hi)
-            z0 = start_point(theta0) if start is not None or not measured else measured_start(theta0)
+            z0 = measured_start(theta0, (start.extra.get("marker_points") or {}) if warm else None)
             z0 = np.clip(space.to_fit(z0), *bounds)
             r = solve(z0, min(START_NFEV, settings.max_nfev) if len(starts) > 1 else settings.max_nfev)
             nfev += r.nfev
@@ -534,6 +547,7 @@ class Slip(Model):
                    "speed_floor_mps": settings.slip_speed_floor_mps, "parameters_at_bounds": at_bound,
                    "converged": bool(res.status > 0), "optimizer_status": int(res.status), "nfev": int(nfev),
                    "starts": starts_json, "best_start": best_start, "cost_m2": float(res.cost),
+                   "warm_start_drives": list(start.drives) if warm else None,
                    "njev": int(res.njev or 0), "rk4_step_s": h})
 
     def for_drive(self, outcome: FitOutcome, d: DriveData) -> FitOutcome:
