@@ -118,5 +118,6 @@ prediction:                   # models fitted across the drives of a robot/surfa
   heading_distance_m: 0.10    # initial heading of a prediction: align the predicted and tracked directions at this distance from the start
   max_nfev: 200               # evaluations of a joint fit (at most)
   max_folds: 8                # up to this many drives on a surface: leave one out; more: k-fold with this many folds (docs/model.md)
+  max_training_drives: 16     # a fold is fitted on at most this many of its training drives, chosen by id (0: all; docs/model.md)
   slip_speed_floor_mps: 0.01  # slip model: reference-speed floor of the slips (regularises rest; docs/model.md)
   slip_max_step_s: 0.005      # slip model: largest RK4 step (shrinks further where the tyres are stiff; docs/model.md)

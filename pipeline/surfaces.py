@@ -56,18 +56,21 @@ def prediction_folds(drive_ids: Sequence[str], max_folds: int) -> list[list[str]
     return [ids[f::k] for f in range(k)]
 
 
-def fold_training(drive_ids: Sequence[str], fold: int, max_folds: int) -> tuple[list[str], list[str]]:
-    """``(held out, fitted on)`` of fold ``fold``: its drives, and the drives of the other folds (the
-    fold itself where there is no other drive)."""
-    folds = prediction_folds(drive_ids, max_folds)
-    held = folds[fold]
-    train = [d for f, ids in enumerate(folds) if f != fold for d in ids]
-    return held, train or list(held)
+def spread(drive_ids: Sequence[str], n: int) -> list[str]:
+    """``n`` of the drives, evenly spaced in sorted order (the middle drive of each of ``n`` equal
+    runs of the sorted ids); all of them when there are no more than ``n``. Chosen by the ids alone,
+    never by a drive's data or results."""
+    ids = sorted(drive_ids)
+    if n >= len(ids):
+        return ids
+    return [ids[(2 * i + 1) * len(ids) // (2 * n)] for i in range(max(0, n))]
 
 
-def fold_halves(drive_ids: Sequence[str], max_folds: int) -> list[list[str]]:
+def fold_halves(drive_ids: Sequence[str], max_folds: int, max_training: int = 0) -> list[list[str]]:
     """The drives of the two halves of a robot/surface's prediction folds (:func:`prediction_folds`):
     half 0 holds folds ``0 .. k//2 - 1``, half 1 the others; none for a single fold (a lone drive).
+    With ``max_training`` (config ``prediction.max_training_drives``, 0: no limit) a half holds at most
+    half that many of its drives (:func:`spread`).
 
     Each half is fitted on its own (:mod:`pipeline.half_fit`, with the multi-start), and a fold
     starts its search from the fit of the half it is not in (:func:`fold_start_half`). That half's
@@ -81,7 +84,30 @@ def fold_halves(drive_ids: Sequence[str], max_folds: int) -> list[list[str]]:
     if len(folds) < 2:
         return []
     k = len(folds) // 2
-    return [sorted(d for f in folds[:k] for d in f), sorted(d for f in folds[k:] for d in f)]
+    halves = [sorted(d for f in folds[:k] for d in f), sorted(d for f in folds[k:] for d in f)]
+    if max_training:
+        halves = [spread(h, max(1, int(max_training) // 2)) for h in halves]
+    return halves
+
+
+def fold_training(drive_ids: Sequence[str], fold: int, max_folds: int,
+                  max_training: int = 0) -> tuple[list[str], list[str]]:
+    """``(held out, fitted on)`` of fold ``fold``: its drives, and the drives of the other folds (the
+    fold itself where there is no other drive). With ``max_training`` (config
+    ``prediction.max_training_drives``; 0: no limit) a fold is fitted on at most that many of them:
+    the drives of the half it starts from (:func:`fold_halves`, capped alike), then the others
+    :func:`spread` over the rest, so that a study's fits stop growing with its drives. The choice
+    depends on the ids alone."""
+    folds = prediction_folds(drive_ids, max_folds)
+    held = folds[fold]
+    train = [d for f, ids in enumerate(folds) if f != fold for d in ids]
+    if not train:
+        return held, list(held)
+    if max_training and len(train) > max_training:
+        start = fold_halves(drive_ids, max_folds, max_training)[fold_start_half(fold, len(folds))]
+        rest = [d for d in train if d not in set(start)]
+        train = sorted(start + spread(rest, int(max_training) - len(start)))
+    return held, train
 
 
 def fold_start_half(fold: int, n_folds: int) -> int:
@@ -89,10 +115,10 @@ def fold_start_half(fold: int, n_folds: int) -> int:
     return 1 if fold < n_folds // 2 else 0
 
 
-def surface_start_half(drive_ids: Sequence[str], max_folds: int) -> int:
+def surface_start_half(drive_ids: Sequence[str], max_folds: int, max_training: int = 0) -> int:
     """The half (:func:`fold_halves`) whose fit the robot/surface's own fit starts from: the one with
     more drives (half 1 on a tie; it has as many folds as half 0 or one more)."""
-    halves = fold_halves(drive_ids, max_folds)
+    halves = fold_halves(drive_ids, max_folds, max_training)
     return 0 if halves and len(halves[0]) > len(halves[1]) else 1
 
 

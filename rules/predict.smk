@@ -79,6 +79,11 @@ def surface_params(wc):
 SURFACE_GROUPS = sorted({(DRIVES[d].robot, DRIVES[d].surface) for d in DRIVE_IDS})
 
 
+#: ``(max_folds, max_training_drives)`` of config ``prediction``: how a robot/surface's drives are
+#: split into folds and halves, and how many a fold or a half is fitted on (pipeline.surfaces)
+FOLD_SETTINGS = (config["prediction"]["max_folds"], config["prediction"]["max_training_drives"])
+
+
 def n_folds(wc):
     """How many prediction folds the robot/surface named by the wildcards has."""
     from pipeline.surfaces import prediction_folds
@@ -94,7 +99,7 @@ def half_drives(wc):
     """The drives of the half of the folds named by the wildcards robot, surface, half."""
     from pipeline.surfaces import fold_halves
 
-    halves = fold_halves(surface_drives(wc), config["prediction"]["max_folds"])
+    halves = fold_halves(surface_drives(wc), *FOLD_SETTINGS)
     if not halves:
         raise WorkflowError(f"robot {wc.robot!r}, surface {wc.surface!r} has one fold: no halves")
     return halves[int(wc.half)]
@@ -107,7 +112,7 @@ def surface_start_inputs(wc):
 
     if n_folds(wc) < 2:
         return {}
-    half = surface_start_half(surface_drives(wc), config["prediction"]["max_folds"])
+    half = surface_start_half(surface_drives(wc), *FOLD_SETTINGS)
     return {"start": half_path(wc.robot, wc.surface, half)}
 
 
@@ -205,7 +210,7 @@ def fold_drives(wc):
     """``(held out, fitted on)`` of the fold named by the wildcards robot, surface, fold."""
     from pipeline.surfaces import fold_training
 
-    return fold_training(surface_drives(wc), int(wc.fold), config["prediction"]["max_folds"])
+    return fold_training(surface_drives(wc), int(wc.fold), *FOLD_SETTINGS)
 
 
 def in_sample_inputs(wc):
@@ -222,7 +227,7 @@ def training_commanded(drive_id):
     from pipeline.surfaces import fold_training
 
     robot, surface, k = fold_of(drive_id)
-    held, train = fold_training(group_peers(drive_id), k, config["prediction"]["max_folds"])
+    held, train = fold_training(group_peers(drive_id), k, *FOLD_SETTINGS)
     return {} if held == train else {d: f"{RES}/{d}/commanded.csv" for d in train}
 
 

@@ -186,25 +186,52 @@ def test_a_prediction_reads_its_training_drives_wheel_logs(tmp_path):
     assert "--training-commanded-json '{}'" in by_drive["b1"], by_drive["b1"]
 
 
-@settings(max_examples=200, deadline=None)
-@given(ids=IDS, k=st.integers(2, 12))
-def test_a_fold_starts_from_the_half_that_holds_none_of_its_drives(ids, k):
+@settings(max_examples=300, deadline=None)
+@given(ids=IDS, k=st.integers(2, 12), cap=st.sampled_from([0, 2, 3, 5, 8, 16]))
+def test_a_fold_starts_from_the_half_that_holds_none_of_its_drives(ids, k, cap):
     """The two halves split the folds; the half a fold starts from is all training drives of it (never
-    a held-out one), and the robot/surface's own fit starts from the larger half."""
+    a held-out one), and the robot/surface's own fit starts from the larger half. With a cap
+    (prediction.max_training_drives) a fold fits on at most that many of its training drives, a half
+    on at most half as many, and the start half stays among the fold's training drives."""
     from pipeline.surfaces import fold_halves, fold_start_half, surface_start_half
 
     folds = prediction_folds(ids, k)
-    halves = fold_halves(ids, k)
+    halves = fold_halves(ids, k, cap)
     if len(folds) == 1:
-        assert halves == []
+        assert halves == [] and fold_training(ids, 0, k, cap) == (sorted(ids), sorted(ids))
         return
-    assert sorted(halves[0] + halves[1]) == sorted(ids) and halves[0] and halves[1]
-    larger = surface_start_half(ids, k)
+    whole = fold_halves(ids, k)
+    assert sorted(whole[0] + whole[1]) == sorted(ids) and whole[0] and whole[1]
+    for h in range(2):
+        assert halves[h] and set(halves[h]) <= set(whole[h])
+        assert len(halves[h]) == (min(len(whole[h]), max(1, cap // 2)) if cap else len(whole[h]))
+    larger = surface_start_half(ids, k, cap)
     assert len(halves[larger]) >= len(halves[1 - larger])
     for i in range(len(folds)):
-        held, train = fold_training(ids, i, k)
+        held, train = fold_training(ids, i, k, cap)
+        pool = [d for d in ids if d not in held]
         start = halves[fold_start_half(i, len(folds))]
-        assert set(start) <= set(train) and not set(start) & set(held)
+        assert set(start) <= set(train) <= set(pool) and not set(start) & set(held)
+        assert len(train) == (min(len(pool), max(cap, len(start))) if cap else len(pool))
+        assert len(set(train)) == len(train)
+
+
+def test_the_drives_a_capped_fold_fits_on_are_spread_over_its_training_drives():
+    from pipeline.surfaces import spread
+
+    ids = [f"d{i:02d}" for i in range(20)]
+    assert spread(ids, 4) == ["d02", "d07", "d12", "d17"] and spread(ids, 30) == ids and spread(ids, 1) == ["d10"]
+    # fold 0 of 4 (d00, d04, ...) starts from half 1 (folds 2 and 3), capped at 3 of its 10 drives
+    held, train = fold_training(ids, 0, 4, 6)
+    assert held == ["d00", "d04", "d08", "d12", "d16"]
+    assert fold_halves_of(ids)[1] == ["d03", "d11", "d18"]
+    assert train == ["d03", "d05", "d10", "d11", "d17", "d18"]     # those 3, and 3 spread over the rest
+
+
+def fold_halves_of(ids):
+    from pipeline.surfaces import fold_halves
+
+    return fold_halves(ids, 4, 6)
 
 
 def test_a_fold_refuses_a_start_that_saw_a_drive_it_holds_out():
