@@ -101,6 +101,21 @@ def _rule_seconds(results: Path, rule: str) -> float:
     return total
 
 
+def _seconds_by_rule(results: Path) -> dict[str, float]:
+    """Job seconds (the ``s`` column of the benchmark files) summed per rule: a drive's
+    ``<id>/benchmarks/<rule>.tsv`` and the study's ``study/benchmarks/<rule>[_<wildcards>].tsv``
+    (the study-level rules named by :data:`JOINT_RULES` and ``study``)."""
+    study_rules = sorted((*JOINT_RULES, "study"), key=len, reverse=True)
+    out: dict[str, float] = {}
+    for path in results.glob("*/benchmarks/*.tsv"):
+        rule = path.stem
+        if path.parent.parent.name == "study":
+            rule = next((r for r in study_rules if rule == r or rule.startswith(f"{r}_")), rule)
+        with open(path, newline="", encoding="utf-8") as fh:
+            out[rule] = out.get(rule, 0.0) + sum(float(row["s"]) for row in csv.DictReader(fh, delimiter="\t"))
+    return {r: round(out[r], 2) for r in sorted(out)}
+
+
 def run_study(raw: Path, results: Path, *, cores: int, fork_server: bool = True) -> dict:
     """One study run; its wall time, CPU time (every process) and joint-fit time. With
     ``fork_server`` the jobs are forked from the workflow's fork server (pipeline.forkserver):
@@ -121,7 +136,7 @@ def run_study(raw: Path, results: Path, *, cores: int, fork_server: bool = True)
         tail = (proc.stdout + proc.stderr)[-3000:]
         raise RuntimeError(f"the study on {raw} failed (exit {proc.returncode}):\n{tail}")
     return {"fork_server": fork_server, "wall_s": wall, "cpu_s": cpu, "load_1min": (load0 + load1) / 2, "others_cpu_s": others,
-            **{f"{r}_s": _rule_seconds(results, r) for r in JOINT_RULES}}
+            **{f"{r}_s": _rule_seconds(results, r) for r in JOINT_RULES}, "rule_s": _seconds_by_rule(results)}
 
 
 def scale(ns: Sequence[int], *, cores: int = 2, jobs: int = 2,

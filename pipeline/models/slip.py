@@ -36,7 +36,8 @@ distance between the modelled and the tracked point at every tracked sample. The
 local minima (the lab floor's drives hardly saturate the tyres, so ``mu`` is weakly identified): a
 deterministic multi-start (:data:`START_TYRES`, chosen a priori from the robot's configured
 friction, never from a drive) runs each start :data:`START_NFEV` evaluations, continues the best
-one, and records every start's cost. The optimiser moves in :mod:`pipeline.models.slip_space`'s
+one, and records every start's cost; a fit given another fit of some of its drives (``start``: the
+half of a robot/surface's folds a fold starts from, :mod:`pipeline.half_fit`) starts from that alone. The optimiser moves in :mod:`pipeline.models.slip_space`'s
 coordinates (``log(mu B C)``, ``log mu``, ...; results in the physical names). A fit that fails or a
 simulation that diverges is reported in the outcome, never raised. A mecanum robot's rollers do not
 drive straight ahead: the model does not apply (``kinematics: mecanum``).
