@@ -148,7 +148,9 @@ def load_kernels() -> int:
     missing cache holds none), so that forked jobs find them loaded: each job that runs a model or the
     sub-pixel tracker loaded them itself, 0.5-0.9 s a job. The number of kernel signatures loaded.
     Only entries whose key is the one numba would look up now (this machine, this source) are
-    loaded, so nothing is compiled here.
+    loaded, so nothing is compiled here; an entry whose compiled code needs a module this process
+    cannot import (a test's right-hand side, cached when the tests ran the shared RK4 loop with it) is
+    skipped.
 
     Uses numba's cache index (``Dispatcher._cache._cache_file._load_index``): not public API, pinned
     with numba in the lock and checked by tests/test_kernel_cache.py."""
@@ -172,7 +174,12 @@ def load_kernels() -> int:
                 # then loads it from the cache, as the job's first call would
                 if key != cache._index_key(sig, codegen) or sig in obj.overloads:
                     continue
-                obj.compile(sig)
+                try:
+                    obj.compile(sig)
+                except ImportError:
+                    # an entry compiled for a function this process cannot import (a test's own
+                    # right-hand side passed to the shared RK4 loop, cached beside the pipeline's)
+                    continue
                 loaded += 1
     return loaded
 
