@@ -6,8 +6,7 @@ the whole study on the first N of them (a fresh results folder each, ``--cores``
 prints, per N: the wall time, the wall time per drive, the marginal wall time of each drive added
 since the previous N, the CPU time of every process of the run (and what the machine's other users took
 meanwhile: the machine may be shared), and the time of the study-level
-joint fits (rule ``half_fit``, the fit of each half of a robot/surface's folds, where the other
-searches start, ``surface_fit``, the fit of each robot/surface on its drives, ``surfaces``, which
+joint fits (rule ``surface_fit``, the fit of each robot/surface on its drives, ``surfaces``, which
 joins them, ``fold_fit``, the fit of each prediction fold on the other folds' drives, and ``predict``:
 they grow with the number of drives sharing a robot and surface). Nothing is written outside the
 temporary folders, which are removed at the end.
@@ -34,7 +33,7 @@ from typing import Sequence
 REPO = Path(__file__).resolve().parent.parent
 #: a scaled drive: small frames and a few seconds (the tests' tiny drives are the same size)
 WIDTH, HEIGHT, DURATION_S = 320, 240, 3.0
-JOINT_RULES = ("half_fit", "surface_fit", "surfaces", "fold_fit", "predict")
+JOINT_RULES = ("surface_fit", "surfaces", "fold_fit", "predict")
 #: committed run records, the source of README's scale table (pipeline.docs ``scale_runs``)
 RECORD_DIR = REPO / "docs" / "scale"
 RECORD_KEYS = ("record", "date", "commit", "machine", "note")
@@ -183,7 +182,7 @@ def scale(ns: Sequence[int], *, cores: int = 2, jobs: int = 2,
 def table(rows: Sequence[dict], *, cores: int) -> str:
     """The rows as a Markdown table."""
     head = ("| N | wall s | per drive s | marginal s/drive | CPU s | CPU s per drive | marginal CPU s/drive "
-            "| joint fits s (half_fit + surface_fit + surfaces + fold_fit + predict) | load (1 min) |\n"
+            "| joint fits s (surface_fit + surfaces + fold_fit + predict) | load (1 min) |\n"
             "|---|---|---|---|---|---|---|---|---|\n")
 
     def opt(v):

@@ -12,9 +12,6 @@ fold's drives share one fit and a surface costs ``min(n, max_folds)`` fits.
     {"robot", "surface", "fold", "held_out": [ids], "fitted_on": [ids], "in_sample": bool,
      "models": {name: FitOutcome.to_json()}}
 
-With ``--start`` (the fit of the other half of the folds, ``half<h>.json``: :mod:`pipeline.half_fit`)
-the searches start from that fit, whose drives are all among the fold's training drives.
-
 ``in_sample`` is true only for a lone drive (fitted on itself). Its fit is then the fit of the
 robot/surface (:mod:`pipeline.surface_fit`, the same drives, robot and settings): with
 ``--surface-fit`` (``study/surfaces/<robot>/<surface>.json``) the fitted models are taken from there
@@ -32,18 +29,16 @@ from pipeline.errors import PipelineError
 
 
 def fit_fold(drives: Sequence, held_out: Sequence[str], robot: dict, settings, *,
-             surface_fit: Mapping | None = None, start: Mapping | None = None) -> dict:
+             surface_fit: Mapping | None = None) -> dict:
     """The content of a fold's JSON (see the module docstring) from the drives fitted on
     (:class:`pipeline.models.DriveData`, in memory): the outcome of every model, plain odometry's
     nominal parameters included, so that a prediction reads everything from the fold.
 
     ``surface_fit``: the robot/surface's fit (:mod:`pipeline.surface_fit`, its entry of
     ``study/surfaces.json``); an in-sample fold (a lone drive) takes its fitted models from it when
-    it was fitted on the same drives. ``start``: the fit of the other half of the folds
-    (:mod:`pipeline.half_fit`), of training drives only (refused otherwise): the searches start from
-    it, and where it was fitted on exactly the fold's training drives its models are taken as they are."""
+    it was fitted on the same drives."""
     from pipeline.models import MODELS
-    from pipeline.surfaces import check_start, fit_models
+    from pipeline.surfaces import fit_models
 
     drives = sorted(drives, key=lambda d: d.drive_id)
     fitted_on = [d.drive_id for d in drives]
@@ -59,22 +54,17 @@ def fit_fold(drives: Sequence, held_out: Sequence[str], robot: dict, settings, *
             raise PipelineError(f"the surface's fit is of drives {surface_fit.get('drives')}, "
                                 f"the fold's of {fitted_on}: rerun its surface_fit job", key="--surface-fit")
         reused = dict(surface_fit["models"])
-    if start is not None and not in_sample:
-        check_start(start, fitted_on, held_out, key="--start")
-        if sorted(start["drives"]) == fitted_on:
-            reused = dict(start["models"])
-    fits = fit_models(drives, robot, settings, nominal=True, skip=reused,
-                      starts=None if start is None or in_sample else start["models"])
+    fits = fit_models(drives, robot, settings, nominal=True, skip=reused)
     models = {name: reused[name] if name in reused else fits[name].to_json()
               for name in MODELS if name in reused or name in fits}
     return {"held_out": sorted(held_out), "fitted_on": fitted_on, "in_sample": in_sample, "models": models}
 
 
 def fold_fit(spec: dict, held_out: Sequence[str], robot: dict, settings, *,
-             surface_fit: Mapping | None = None, start: Mapping | None = None) -> dict:
+             surface_fit: Mapping | None = None) -> dict:
     """The content of a fold's JSON from the files named in ``spec`` (the drives fitted on);
     ``surface_fit``: the content of the robot/surface's ``study/surfaces/<robot>/<surface>.json``,
-    for an in-sample fold; ``start``: the content of the other half's ``half<h>.json`` (:func:`fit_fold`)."""
+    for an in-sample fold (:func:`fit_fold`)."""
     from pipeline.surfaces import group_key, load_drives
 
     data = load_drives(spec)
@@ -84,7 +74,7 @@ def fold_fit(spec: dict, held_out: Sequence[str], robot: dict, settings, *,
         raise PipelineError(f"the fit is of {group_key(surface_fit.get('robot'), surface_fit.get('surface'))}, "
                             f"the fold of {group_key(first['robot'], surface)}", key="--surface-fit")
     return {"robot": first["robot"], "surface": surface,
-            **fit_fold(list(data.values()), held_out, robot, settings, surface_fit=surface_fit, start=start)}
+            **fit_fold(list(data.values()), held_out, robot, settings, surface_fit=surface_fit)}
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -95,8 +85,6 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--out", required=True)
     parser.add_argument("--surface-fit", help="study/surfaces/<robot>/<surface>.json: an in-sample fold's "
                                               "fit is taken from it")
-    parser.add_argument("--start", help="study/folds/<robot>/<surface>/half<h>.json, the other half's fit: the "
-                                        "searches start from it (pipeline.half_fit)")
     args = parser.parse_args(argv)
     from pipeline.checks import explain_drives
     from pipeline.io import read_json_object, write_json
@@ -106,13 +94,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     folders = {d: Path(f["trajectory"]).parent for d, f in args.drives_json.items()}
     try:
         surface_fit = None if args.surface_fit is None else read_json_object(args.surface_fit, drive=args.drive)
-        start = None if args.start is None else read_json_object(args.start, drive=args.drive)
         out = fold_fit(args.drives_json, args.held_out, args.params.get("robot", {}), settings,
-                       surface_fit=surface_fit, start=start)
+                       surface_fit=surface_fit)
     except PipelineError as exc:
-        named = {"--surface-fit": args.surface_fit, "--start": args.start}
         raise PipelineError(explain_drives(exc.problem, folders), drive=exc.drive or args.drive,
-                            file=exc.file or named.get(exc.key), key=exc.key) from None
+                            file=exc.file or (args.surface_fit if exc.key == "--surface-fit" else None),
+                            key=exc.key) from None
     if surface_fit is not None and out["in_sample"]:
         print(f"fold {args.fold}: in sample, the fitted models taken from {args.surface_fit}", file=sys.stderr)
     write_json(args.out, {**out, "fold": args.fold})

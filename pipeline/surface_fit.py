@@ -10,8 +10,6 @@ included). Output::
     {"robot", "surface", "drives": [ids], "models": {name: FitOutcome.to_json()},
      "odometry": {...} or null}
 
-With ``--start`` (``study/folds/<robot>/<surface>/half<h>.json``, the larger half: :mod:`pipeline.half_fit`) the
-searches start from that fit of half of the drives (a warm start: the fit is in sample anyway).
 ``robot`` to ``models`` are the robot/surface's entry of ``study/surfaces.json``, ``odometry`` its
 entry of ``study/odometry.json`` (``null`` without a kinematic fit): :mod:`pipeline.surfaces` joins
 the robot/surfaces' files into those two.
@@ -29,55 +27,54 @@ from pipeline.errors import PipelineError
 log = logging.getLogger("slipstudy")
 
 
-def fit_surface(drives: Sequence, robot: Mapping, surface: str, settings, starts: Mapping | None = None) -> dict:
+def fit_surface(drives: Sequence, robot: Mapping, surface: str, settings) -> dict:
     """The content of a robot/surface's JSON (see the module docstring) from its drives
-    (:class:`pipeline.models.DriveData`, in memory); ``robot``: its config with ``name``; ``starts``:
-    model name -> a warm start (:func:`pipeline.surfaces.fit_models`)."""
+    (:class:`pipeline.models.DriveData`, in memory); ``robot``: its config with ``name``."""
     from pipeline.surfaces import fit_models, odometry_entry
 
     drives = sorted(drives, key=lambda d: d.drive_id)
     if not drives:
         raise PipelineError("a robot/surface needs at least one drive to fit on", key="--drives-json")
-    fits = fit_models(drives, robot, settings, starts=starts)
+    fits = fit_models(drives, robot, settings)
     odometry = odometry_entry(robot["name"], surface, fits["kinematic"]) if "kinematic" in fits else None
     return {"robot": robot["name"], "surface": surface, "drives": [d.drive_id for d in drives],
             "models": {name: f.to_json() for name, f in fits.items()}, "odometry": odometry}
 
 
-def surface_fit(spec: Mapping[str, Mapping], robot: Mapping, settings, start: Mapping | None = None) -> dict:
+def surface_fit(spec: Mapping[str, Mapping], robot: Mapping, settings) -> dict:
     """The content of a robot/surface's JSON from the files named in ``spec`` (its drives, all of
-    one robot and surface); ``start``: the content of a half's JSON (:mod:`pipeline.half_fit`), where
-    the searches start."""
-    from pipeline.surfaces import check_start, load_drives, one_group
+    one robot and surface)."""
+    from pipeline.surfaces import groups_of, load_drives
 
-    _, surface = one_group(spec, robot)
-    if start is not None:
-        check_start(start, list(spec), key="--start")
-    return fit_surface(list(load_drives(spec).values()), robot, surface, settings,
-                       starts=None if start is None else start["models"])
+    groups = groups_of(spec)
+    if len(groups) != 1:
+        raise PipelineError(f"the drives are of {len(groups)} robot/surfaces ({', '.join(groups) or 'none'}), "
+                            "expected one", key="--drives-json")
+    (key,) = groups
+    robot_name, surface = key.split("/", 1)
+    if robot.get("name") != robot_name:
+        raise PipelineError(f"the drives are of robot {robot_name!r}, the parameters of {robot.get('name')!r}",
+                            key="--params")
+    return fit_surface(list(load_drives(spec).values()), robot, surface, settings)
 
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = stage_parser(__doc__)
     parser.add_argument("--drives-json", type=json.loads, required=True, help="the robot/surface's drives")
-    parser.add_argument("--start", help="study/folds/<robot>/<surface>/half<h>.json: the searches start from its "
-                                        "fit (pipeline.half_fit)")
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
     from pipeline.checks import explain_drives
-    from pipeline.io import read_json_object, write_json
+    from pipeline.io import write_json
     from pipeline.models import Settings
     from pipeline.surfaces import firmware_lines, group_key
 
     settings = Settings.from_params(args.params.get("prediction", {}), args.params.get("model", {}))
     try:
-        start = None if args.start is None else read_json_object(args.start, drive=args.drive)
-        out = surface_fit(args.drives_json, args.params.get("robot", {}), settings, start=start)
+        out = surface_fit(args.drives_json, args.params.get("robot", {}), settings)
     except PipelineError as exc:
         folders = {d: Path(f["trajectory"]).parent for d, f in args.drives_json.items()}
         raise PipelineError(explain_drives(exc.problem, folders), drive=exc.drive or args.drive,
-                            file=exc.file or (args.start if exc.key == "--start" else None),
-                            key=exc.key) from None
+                            file=exc.file, key=exc.key) from None
     if out["odometry"] is not None:
         for line in firmware_lines({group_key(out["robot"], out["surface"]): out["odometry"]}):
             log.info(line)

@@ -66,74 +66,21 @@ def spread(drive_ids: Sequence[str], n: int) -> list[str]:
     return [ids[(2 * i + 1) * len(ids) // (2 * n)] for i in range(max(0, n))]
 
 
-def fold_halves(drive_ids: Sequence[str], max_folds: int, max_training: int = 0) -> list[list[str]]:
-    """The drives of the two halves of a robot/surface's prediction folds (:func:`prediction_folds`):
-    half 0 holds folds ``0 .. k//2 - 1``, half 1 the others; none for a single fold (a lone drive).
-    With ``max_training`` (config ``prediction.max_training_drives``, 0: no limit) a half holds at most
-    half that many of its drives (:func:`spread`).
-
-    Each half is fitted on its own (:mod:`pipeline.half_fit`, with the multi-start), and a fold
-    starts its search from the fit of the half it is not in (:func:`fold_start_half`). That half's
-    drives are all among the fold's training drives, so no held-out drive reaches the fold's fit, not
-    even through its start; and a start near the answer ends the search in a third to a quarter of
-    the evaluations of a multi-start (the lab floor's folds: 7-15 evaluations against 30-37, the same
-    cost to 6 digits). The robot/surface's own fit starts from the larger half's
-    (:func:`surface_start_half`).
-    """
-    folds = prediction_folds(drive_ids, max_folds)
-    if len(folds) < 2:
-        return []
-    k = len(folds) // 2
-    halves = [sorted(d for f in folds[:k] for d in f), sorted(d for f in folds[k:] for d in f)]
-    if max_training:
-        halves = [spread(h, max(1, int(max_training) // 2)) for h in halves]
-    return halves
-
-
 def fold_training(drive_ids: Sequence[str], fold: int, max_folds: int,
                   max_training: int = 0) -> tuple[list[str], list[str]]:
     """``(held out, fitted on)`` of fold ``fold``: its drives, and the drives of the other folds (the
     fold itself where there is no other drive). With ``max_training`` (config
-    ``prediction.max_training_drives``; 0: no limit) a fold is fitted on at most that many of them:
-    the drives of the half it starts from (:func:`fold_halves`, capped alike), then the others
-    :func:`spread` over the rest, so that a study's fits stop growing with its drives. The choice
-    depends on the ids alone."""
+    ``prediction.max_training_drives``; 0: no limit) a fold is fitted on at most that many of them,
+    :func:`spread` evenly over them in sorted order, so that a study's folds stop growing with its
+    drives. The choice depends on the ids alone, never on a drive's data or fit."""
     folds = prediction_folds(drive_ids, max_folds)
     held = folds[fold]
     train = [d for f, ids in enumerate(folds) if f != fold for d in ids]
     if not train:
         return held, list(held)
     if max_training and len(train) > max_training:
-        start = fold_halves(drive_ids, max_folds, max_training)[fold_start_half(fold, len(folds))]
-        rest = [d for d in train if d not in set(start)]
-        train = sorted(start + spread(rest, int(max_training) - len(start)))
+        train = spread(train, int(max_training))
     return held, train
-
-
-def fold_start_half(fold: int, n_folds: int) -> int:
-    """The half (:func:`fold_halves`) whose fit fold ``fold`` of ``n_folds`` starts from: the other one."""
-    return 1 if fold < n_folds // 2 else 0
-
-
-def surface_start_half(drive_ids: Sequence[str], max_folds: int, max_training: int = 0) -> int:
-    """The half (:func:`fold_halves`) whose fit the robot/surface's own fit starts from: the one with
-    more drives (half 1 on a tie; it has as many folds as half 0 or one more)."""
-    halves = fold_halves(drive_ids, max_folds, max_training)
-    return 0 if halves and len(halves[0]) > len(halves[1]) else 1
-
-
-def check_start(start: Mapping, fitted_on: Sequence[str], held_out: Sequence[str] = (), *, key: str) -> None:
-    """Refuse a warm start (a fit's JSON: its ``drives``) that saw a drive outside ``fitted_on`` or
-    one of ``held_out``: a prediction's fit must not start from a fit that saw what it predicts."""
-    seen = set(start.get("drives") or [])
-    leaked = sorted(seen & set(held_out))
-    if leaked:
-        raise PipelineError(f"the start was fitted on held-out drive(s) {', '.join(leaked)}: a fold must "
-                            "start from a fit of its training drives only", key=key)
-    outside = sorted(seen - set(fitted_on))
-    if outside or not seen:
-        raise PipelineError(f"the start was fitted on {', '.join(outside) or 'no drives'}, not among the drives "
-                            f"fitted on ({', '.join(sorted(fitted_on))}): rerun its half_fit job", key=key)
 
 
 def load_drives(spec: Mapping[str, Mapping]) -> dict:
@@ -207,45 +154,23 @@ def groups_of(spec: Mapping[str, Mapping]) -> dict[str, list[str]]:
     return groups
 
 
-def one_group(spec: Mapping[str, Mapping], robot: Mapping) -> tuple[str, str]:
-    """``(robot, surface)`` of the drives named in ``spec``, which must be one robot/surface's, the
-    robot the one whose configuration ``robot`` is (its ``name``)."""
-    groups = groups_of(spec)
-    if len(groups) != 1:
-        raise PipelineError(f"the drives are of {len(groups)} robot/surfaces ({', '.join(groups) or 'none'}), "
-                            "expected one", key="--drives-json")
-    (key,) = groups
-    robot_name, surface = key.split("/", 1)
-    if robot.get("name") != robot_name:
-        raise PipelineError(f"the drives are of robot {robot_name!r}, the parameters of {robot.get('name')!r}",
-                            key="--params")
-    return robot_name, surface
-
-
 def fit_models(drives: Sequence, robot: Mapping, settings, nominal: bool = False,
-               skip: Collection[str] = (), starts: Mapping | None = None, warm_only: bool = False) -> dict:
+               skip: Collection[str] = ()) -> dict:
     """``model name -> FitOutcome`` of every model fitted across drives, on ``drives``; with
     ``nominal`` also the models that fit nothing (plain odometry: its nominal parameters). The
-    models named in ``skip`` are left out (a caller that has their fit already). ``starts``: model
-    name -> an outcome (JSON) of its fit on some of the drives, a warm start for the models that take
-    one (:attr:`pipeline.models.Model.warm_starts`); ``warm_only``: fit only those (a half's fit,
-    :mod:`pipeline.half_fit`)."""
+    models named in ``skip`` are left out (a caller that has their fit already)."""
     from pipeline.models import MODELS, FitOutcome
 
     out = {}
     for name, model in MODELS.items():
-        if (not model.fitted and not nominal) or name in skip or (warm_only and not model.warm_starts):
+        if (not model.fitted and not nominal) or name in skip:
             continue
         why = model.applies(robot)
         if why is not None:
             out[name] = FitOutcome(model=name, ok=False, drives=[d.drive_id for d in drives],
                                    message=f"does not apply: {why}")
             continue
-        start = (starts or {}).get(name) if model.warm_starts else None
-        if start is None:
-            out[name] = model.fit(drives, robot, settings)
-        else:
-            out[name] = model.fit(drives, robot, settings, start=FitOutcome.from_json(start))
+        out[name] = model.fit(drives, robot, settings)
         # the fit's warnings (marker_place_disagrees, clock_shift_disagrees)
         for entry in out[name].extra.get("checks") or []:
             log.warning("check %s %s: %s", entry["name"], name, entry["message"])

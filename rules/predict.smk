@@ -1,9 +1,7 @@
 # Study-level fits across the drives of each robot/surface (one job per robot/surface, joined into
 # study/odometry.json and study/surfaces.json), the fit of every prediction fold, and the
 # prediction of every drive from the other folds of its robot/surface (leave one out up to
-# prediction.max_folds drives, k-fold beyond: pipeline.surfaces.prediction_folds). The searches of
-# a fold start from the fit of the other half of the folds (rule half_fit: training drives only),
-# the robot/surface's from the larger half's (pipeline.surfaces.fold_halves).
+# prediction.max_folds drives, k-fold beyond: pipeline.surfaces.prediction_folds).
 
 
 def group_peers(drive_id):
@@ -80,80 +78,13 @@ SURFACE_GROUPS = sorted({(DRIVES[d].robot, DRIVES[d].surface) for d in DRIVE_IDS
 
 
 #: ``(max_folds, max_training_drives)`` of config ``prediction``: how a robot/surface's drives are
-#: split into folds and halves, and how many a fold or a half is fitted on (pipeline.surfaces)
+#: split into folds, and how many of its training drives a fold is fitted on (pipeline.surfaces)
 FOLD_SETTINGS = (config["prediction"]["max_folds"], config["prediction"]["max_training_drives"])
-
-
-def n_folds(wc):
-    """How many prediction folds the robot/surface named by the wildcards has."""
-    from pipeline.surfaces import prediction_folds
-
-    return len(prediction_folds(surface_drives(wc), config["prediction"]["max_folds"]))
-
-
-def half_path(robot, surface, half):
-    return f"{RES}/study/folds/{robot}/{surface}/half{half}.json"
-
-
-def half_drives(wc):
-    """The drives of the half of the folds named by the wildcards robot, surface, half."""
-    from pipeline.surfaces import fold_halves
-
-    halves = fold_halves(surface_drives(wc), *FOLD_SETTINGS)
-    if not halves:
-        raise WorkflowError(f"robot {wc.robot!r}, surface {wc.surface!r} has one fold: no halves")
-    return halves[int(wc.half)]
-
-
-def surface_start_inputs(wc):
-    """The fit of the larger half of the folds, where the robot/surface's searches start (none for a
-    lone drive, whose in-sample fold takes this fit instead)."""
-    from pipeline.surfaces import surface_start_half
-
-    if n_folds(wc) < 2:
-        return {}
-    half = surface_start_half(surface_drives(wc), *FOLD_SETTINGS)
-    return {"start": half_path(wc.robot, wc.surface, half)}
-
-
-def fold_start_inputs(wc):
-    """The fit of the other half of the folds, where a fold's searches start (none in sample)."""
-    from pipeline.surfaces import fold_start_half
-
-    n = n_folds(wc)
-    return {"start": half_path(wc.robot, wc.surface, fold_start_half(int(wc.fold), n))} if n > 1 else {}
-
-
-rule half_fit:
-    input:
-        lambda wc: model_inputs(half_drives(wc)),
-    output:
-        fit=half_path("{robot}", "{surface}", "{half}"),
-    wildcard_constraints:
-        robot="[^/]+",
-        surface="[^/]+",
-        half="[01]",
-    params:
-        p=surface_params,
-        spec=lambda wc: drives_spec(half_drives(wc)),
-    log:
-        f"{RES}/study/logs/half_fit_{{robot}}_{{surface}}_{{half}}.log",
-    benchmark:
-        f"{RES}/study/benchmarks/half_fit_{{robot}}_{{surface}}_{{half}}.tsv"
-    priority: PRIORITY_JOINT_FIT_PATH
-    threads: 1
-    resources:
-        mem_mb=2000,
-        runtime=30,
-    shell:
-        STAGE + "pipeline.half_fit --drive study --params {params.p:q} "
-        "--drives-json {params.spec:q} --half {wildcards.half} --out {output.fit:q} 2> {log:q}"
 
 
 rule surface_fit:
     input:
         lambda wc: model_inputs(surface_drives(wc)),
-        unpack(surface_start_inputs),
     output:
         fit=surface_fit_path("{robot}", "{surface}"),
     wildcard_constraints:
@@ -162,7 +93,6 @@ rule surface_fit:
     params:
         p=surface_params,
         spec=lambda wc: drives_spec(surface_drives(wc)),
-        start=optional_file_args("start"),
     log:
         f"{RES}/study/logs/surface_fit_{{robot}}_{{surface}}.log",
     benchmark:
@@ -174,7 +104,7 @@ rule surface_fit:
         runtime=30,
     shell:
         STAGE + "pipeline.surface_fit --drive study --params {params.p:q} "
-        "--drives-json {params.spec:q} --out {output.fit:q} {params.start} 2> {log:q}"
+        "--drives-json {params.spec:q} --out {output.fit:q} 2> {log:q}"
 
 
 rule surfaces:
@@ -240,7 +170,6 @@ rule fold_fit:
     input:
         lambda wc: model_inputs(fold_drives(wc)[1]),
         unpack(in_sample_inputs),
-        unpack(fold_start_inputs),
     output:
         fit=f"{RES}/study/folds/{{robot}}/{{surface}}/fold{{fold}}.json",
     wildcard_constraints:
@@ -251,7 +180,7 @@ rule fold_fit:
         p=surface_params,
         spec=lambda wc: drives_spec(fold_drives(wc)[1]),
         held=lambda wc: json.dumps(fold_drives(wc)[0]),
-        files=optional_file_args("surface_fit", "start"),
+        surface_fit=optional_file_args("surface_fit"),
     log:
         f"{RES}/study/logs/fold_fit_{{robot}}_{{surface}}_{{fold}}.log",
     benchmark:
@@ -264,7 +193,7 @@ rule fold_fit:
     shell:
         STAGE + "pipeline.fold_fit --drive study --params {params.p:q} "
         "--drives-json {params.spec:q} --held-out {params.held:q} --fold {wildcards.fold} "
-        "--out {output.fit:q} {params.files} 2> {log:q}"
+        "--out {output.fit:q} {params.surface_fit} 2> {log:q}"
 
 
 rule predict:

@@ -163,8 +163,6 @@ def test_a_surfaces_folds_wait_for_its_own_fit_only(tmp_path):
     assert "--surface-fit" in text
     jobs, text = planned(str(results / "study" / "surfaces.json"))
     assert jobs.get("surface_fit") == 2 and jobs.get("surfaces") == 1 and "fold_fit" not in jobs, jobs
-    # asphalt (two drives, two folds) starts its fit from half 1 of its folds; basalt (one) has no halves
-    assert jobs.get("half_fit") == 1 and "asphalt/half1.json" in text and "basalt/half" not in text, jobs
 
 
 def test_a_prediction_reads_its_training_drives_wheel_logs(tmp_path):
@@ -187,33 +185,22 @@ def test_a_prediction_reads_its_training_drives_wheel_logs(tmp_path):
 
 
 @settings(max_examples=300, deadline=None)
-@given(ids=IDS, k=st.integers(2, 12), cap=st.sampled_from([0, 2, 3, 5, 8, 16]))
-def test_a_fold_starts_from_the_half_that_holds_none_of_its_drives(ids, k, cap):
-    """The two halves split the folds; the half a fold starts from is all training drives of it (never
-    a held-out one), and the robot/surface's own fit starts from the larger half. With a cap
-    (prediction.max_training_drives) a fold fits on at most that many of its training drives, a half
-    on at most half as many, and the start half stays among the fold's training drives."""
-    from pipeline.surfaces import fold_halves, fold_start_half, surface_start_half
-
+@given(ids=IDS, k=st.integers(2, 12), cap=st.sampled_from([0, 1, 2, 3, 5, 8, 16]))
+def test_a_capped_fold_fits_on_that_many_of_its_training_drives_and_never_a_held_out_one(ids, k, cap):
+    """prediction.max_training_drives: a fold is fitted on at most that many of its training drives,
+    all from the other folds, none twice; 0 (no cap) or a training set within it: all of them."""
     folds = prediction_folds(ids, k)
-    halves = fold_halves(ids, k, cap)
-    if len(folds) == 1:
-        assert halves == [] and fold_training(ids, 0, k, cap) == (sorted(ids), sorted(ids))
-        return
-    whole = fold_halves(ids, k)
-    assert sorted(whole[0] + whole[1]) == sorted(ids) and whole[0] and whole[1]
-    for h in range(2):
-        assert halves[h] and set(halves[h]) <= set(whole[h])
-        assert len(halves[h]) == (min(len(whole[h]), max(1, cap // 2)) if cap else len(whole[h]))
-    larger = surface_start_half(ids, k, cap)
-    assert len(halves[larger]) >= len(halves[1 - larger])
     for i in range(len(folds)):
         held, train = fold_training(ids, i, k, cap)
-        pool = [d for d in ids if d not in held]
-        start = halves[fold_start_half(i, len(folds))]
-        assert set(start) <= set(train) <= set(pool) and not set(start) & set(held)
-        assert len(train) == (min(len(pool), max(cap, len(start))) if cap else len(pool))
-        assert len(set(train)) == len(train)
+        _, whole = fold_training(ids, i, k)
+        assert held == folds[i]
+        if len(folds) == 1:
+            assert train == held                        # a lone drive: in sample, whatever the cap
+            continue
+        assert set(train) <= set(whole) and not set(train) & set(held) and len(set(train)) == len(train)
+        assert len(train) == (min(len(whole), cap) if cap else len(whole))
+        if not cap or len(whole) <= cap:
+            assert train == whole                       # the order of the folds, as without a cap
 
 
 def test_the_drives_a_capped_fold_fits_on_are_spread_over_its_training_drives():
@@ -221,61 +208,28 @@ def test_the_drives_a_capped_fold_fits_on_are_spread_over_its_training_drives():
 
     ids = [f"d{i:02d}" for i in range(20)]
     assert spread(ids, 4) == ["d02", "d07", "d12", "d17"] and spread(ids, 30) == ids and spread(ids, 1) == ["d10"]
-    # fold 0 of 4 (d00, d04, ...) starts from half 1 (folds 2 and 3), capped at 3 of its 10 drives
+    # fold 0 of 4 holds d00, d04, ..., d16: 6 of the other 15, the middle one of each run of 2-3
     held, train = fold_training(ids, 0, 4, 6)
     assert held == ["d00", "d04", "d08", "d12", "d16"]
-    assert fold_halves_of(ids)[1] == ["d03", "d11", "d18"]
-    assert train == ["d03", "d05", "d10", "d11", "d17", "d18"]     # those 3, and 3 spread over the rest
+    assert train == ["d02", "d05", "d09", "d11", "d15", "d18"]
 
 
-def fold_halves_of(ids):
-    from pipeline.surfaces import fold_halves
-
-    return fold_halves(ids, 4, 6)
-
-
-def test_a_fold_refuses_a_start_that_saw_a_drive_it_holds_out():
-    from pipeline.fold_fit import fit_fold
-    from pipeline.models import Settings
-    from test_models_kinematic import ROBOT, synthetic_drive
-
-    b = synthetic_drive("b", [0, 0.3, 0.3, 0.3, 0], [0, 0.4, 0.4, 0.4, 0])
-    with pytest.raises(PipelineError, match="fitted on held-out drive.*a: a fold must start") as err:
-        fit_fold([b], ["a"], ROBOT, Settings(max_nfev=5), start={"drives": ["a", "b"], "models": {}})
-    assert err.value.key == "--start"
-    with pytest.raises(PipelineError, match="fitted on c, not among the drives fitted on.*rerun its half_fit"):
-        fit_fold([b], ["a"], ROBOT, Settings(max_nfev=5), start={"drives": ["c"], "models": {}})
-
-
-def test_a_fold_started_from_the_other_half_reaches_the_multi_starts_cost_in_a_tenth_of_the_evaluations():
-    """The slip model's fit of three drives started from the fit of two of them (the half a fold
-    starts from) ends at the cost of the multi-start from the robot's configuration alone, in 4
-    evaluations against 40 (measured); a start fitted on exactly the fold's training drives is taken
-    as it is."""
-    from dataclasses import replace
-
-    from pipeline.fold_fit import fit_fold
-    from pipeline.half_fit import fit_half
-    from pipeline.models import MODELS
-    from test_models_slip import ROBOT, SETTINGS, slip_drive
-
-    arc = slip_drive("arc", [0, 0.15, 0.15, 0.15, 0], [0, 0.4, 0.4, 0.4, 0])
-    s_curve = slip_drive("s", [0, 0.35, 0.12, 0.35, 0], [0, 0.12, 0.35, 0.12, 0], yaw0=-0.8)
-    pivot = slip_drive("pivot", [0, -0.3, -0.3, 0], [0, 0.3, 0.3, 0], yaw0=1.0, duration_s=3.0)
-    settings = replace(SETTINGS, max_nfev=80)
-    half = fit_half([s_curve, arc], ROBOT, settings)
-    assert half["drives"] == ["arc", "s"] and set(half["models"]) == {"slip"}     # the searches only
-    cold = MODELS["slip"].fit([arc, s_curve, pivot], ROBOT, settings)
-    fold = fit_fold([arc, s_curve, pivot], ["x"], ROBOT, settings, start=half)
-    warm = fold["models"]["slip"]
-    assert warm["best_start"] == "warm" and warm["warm_start_drives"] == ["arc", "s"] and warm["converged"]
-    assert [s["start"] for s in warm["starts"]] == ["warm"]
-    # 4 evaluations measured against the multi-start's 40 (bound: twice 4)
-    assert warm["nfev"] <= 8 < 40 <= cold.extra["nfev"] + 5
-    # the same minimum: cost to 1e-6 (measured 1e-11), mu to 1e-4 (measured 6e-8)
-    assert warm["cost_m2"] == pytest.approx(cold.extra["cost_m2"], rel=1e-6)
-    assert {p["name"]: p["value"] for p in warm["parameters"]}["mu"] == pytest.approx(cold.values["mu"], rel=1e-4)
-    assert fold["models"]["kinematic"]["ok"] and "warm_start_drives" not in fold["models"]["kinematic"]
-    # the other half fitted on exactly the fold's training drives: its fit is the fold's
-    same = fit_fold([arc, s_curve], ["pivot"], ROBOT, settings, start=half)
-    assert same["models"]["slip"] == half["models"]["slip"]
+def test_the_workflow_fits_a_fold_on_at_most_max_training_drives(tmp_path):
+    """The cap reaches the fold's job and its prediction's envelope (planned, not run)."""
+    raw = tmp_path / "raw"
+    for name in ("a1", "a2", "a3"):
+        write_drive_folder(raw, name, dict(MINIMAL_META, surface="asphalt"))
+    results = tmp_path / "results"
+    cap = tmp_path / "cap.yaml"
+    cap.write_text("prediction:\n  max_training_drives: 1\n")
+    proc = subprocess.run([SNAKEMAKE, "-n", "-p", "--cores", "1", str(results / "a1" / "prediction.json"),
+                           "--configfile", str(cap), "--config", f"raw_dir={raw}", f"results_dir={results}"],
+                          cwd=REPO, capture_output=True, text=True, env=snakemake_env(), timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = (proc.stdout + proc.stderr).splitlines()
+    fold = next(c for c in lines if "pipeline.fold_fit" in c and "--fold 0 " in c)
+    spec = fold.split("--drives-json ")[1].split(" --held-out")[0]
+    # fold 0 holds a1; of a2 and a3 the cap keeps one (the middle of the 2 sorted: a3)
+    assert '"a3"' in spec and '"a2"' not in spec and '"a1"' not in spec, spec
+    predict = next(c for c in lines if "pipeline.predict" in c and "--drive a1 " in c)
+    assert "a3/commanded.csv" in predict and "a2/commanded.csv" not in predict, predict

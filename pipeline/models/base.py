@@ -3,12 +3,9 @@
 A model is an object of a :class:`Model` subclass, registered by name in :data:`pipeline.models.MODELS`:
 
 * ``applies(robot) -> str | None``: why the model does not apply to a robot (``None``: it applies);
-* ``fit(drives, robot, settings, start=None) -> FitOutcome``: the parameters shared by all the drives (a
-  failure is an outcome with ``ok = False`` and a message, never an exception for a drive the model
-  cannot represent). A model whose fit is an expensive search (:attr:`Model.warm_starts`) takes
-  ``start``, the outcome of its fit on some of the drives, and starts from it instead of its own
-  start points (:mod:`pipeline.half_fit`: a prediction fold starts from the fit of the other half of
-  the folds, drives of its own training set only);
+* ``fit(drives, robot, settings) -> FitOutcome``: the parameters shared by all the drives (a failure is
+  an outcome with ``ok = False`` and a message, never an exception for a drive the model cannot
+  represent);
 * ``simulate(outcome, wheels, pose0, t_s, robot, settings) -> path``: the marked point's path
   predicted from a drive's wheel log and its initial pose alone.
 
@@ -205,19 +202,14 @@ class Model(ABC):
     name: str = ""
     #: fitted across drives (False: nominal parameters, nothing to fit)
     fitted: bool = True
-    #: its fit takes a warm start (``fit(..., start=outcome)``): a search worth starting near the answer
-    warm_starts: bool = False
 
     def applies(self, robot: Mapping) -> str | None:
         """Why the model does not apply to ``robot`` (``None``: it applies)."""
         return None
 
     @abstractmethod
-    def fit(self, drives: Sequence[DriveData], robot: Mapping, settings: Settings,
-            start: "FitOutcome | None" = None) -> FitOutcome:
-        """Parameters shared by ``drives`` (never raises for a drive the model cannot represent).
-        ``start``: the outcome of this model's fit on some of ``drives`` (used where
-        :attr:`warm_starts`; the others ignore it)."""
+    def fit(self, drives: Sequence[DriveData], robot: Mapping, settings: Settings) -> FitOutcome:
+        """Parameters shared by ``drives`` (never raises for a drive the model cannot represent)."""
 
     @abstractmethod
     def simulate(self, outcome: FitOutcome, wheels: WheelLog, pose0: Pose, t_s: np.ndarray,

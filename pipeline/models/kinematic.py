@@ -284,8 +284,7 @@ class Odometry(Model):
     name = "odometry"
     fitted = False
 
-    def fit(self, drives: Sequence[DriveData], robot: Mapping, settings: Settings,
-            start: FitOutcome | None = None) -> FitOutcome:
+    def fit(self, drives: Sequence[DriveData], robot: Mapping, settings: Settings) -> FitOutcome:
         kin = body_kinematics(robot)
         values = dict(zip(kin.param_names, kin.nominal(robot)))
         return FitOutcome(model=self.name, ok=True, values=values, units=dict(kin.units),
@@ -302,8 +301,7 @@ class Kinematic(Model):
 
     name = "kinematic"
 
-    def fit(self, drives: Sequence[DriveData], robot: Mapping, settings: Settings,
-            start: FitOutcome | None = None) -> FitOutcome:
+    def fit(self, drives: Sequence[DriveData], robot: Mapping, settings: Settings) -> FitOutcome:
         kin = body_kinematics(robot)
         names = list(kin.param_names)
         n_k = len(names)

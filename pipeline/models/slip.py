@@ -36,8 +36,7 @@ distance between the modelled and the tracked point at every tracked sample. The
 local minima (the lab floor's drives hardly saturate the tyres, so ``mu`` is weakly identified): a
 deterministic multi-start (:data:`START_TYRES`, chosen a priori from the robot's configured
 friction, never from a drive) runs each start :data:`START_NFEV` evaluations, continues the best
-one, and records every start's cost; a fit given another fit of some of its drives (``start``: the
-half of a robot/surface's folds a fold starts from, :mod:`pipeline.half_fit`) starts from that alone. The optimiser moves in :mod:`pipeline.models.slip_space`'s
+one, and records every start's cost. The optimiser moves in :mod:`pipeline.models.slip_space`'s
 coordinates (``log(mu B C)``, ``log mu``, ...; results in the physical names). A fit that fails or a
 simulation that diverges is reported in the outcome, never raised. A mecanum robot's rollers do not
 drive straight ahead: the model does not apply (``kinematics: mecanum``).
@@ -95,8 +94,6 @@ START_TYRES = {
 }
 #: evaluations each start gets before the best one (lowest cost) is continued
 START_NFEV = 5
-#: the name of a warm start (``fit(..., start=outcome)``) in the outcome's ``starts``
-WARM_START = "warm"
 #: configured friction when the robot names none
 DEFAULT_MU = 0.7
 #: largest clock shift of a drive, s: the shift is applied to first order (``p + dt dp/dt``), whose
@@ -201,8 +198,6 @@ def _start_speed(d: DriveData) -> float:
 class Slip(Model):
     """The dynamic slip model (see the module docstring)."""
 
-    warm_starts = True
-
     name = "slip"
 
     def applies(self, robot: Mapping) -> str | None:
@@ -232,11 +227,7 @@ class Slip(Model):
 
     # --- fit ---------------------------------------------------------------------------------------
     def fit(self, drives: Sequence[DriveData], robot: Mapping, settings: Settings,
-            start: FitOutcome | None = None) -> FitOutcome:
-        """The joint fit (see the module docstring). ``start``: a slip fit on some of ``drives`` (a
-        warm start: :mod:`pipeline.half_fit`); the search then starts from its parameters and its
-        markers' places instead of the multi-start, and runs to convergence (``prediction.max_nfev``).
-        A start that failed is ignored (the multi-start runs)."""
+            start: Mapping | None = None) -> FitOutcome:
         ids = [d.drive_id for d in drives]
         why = self.applies(robot)
         if why is not None:
@@ -258,8 +249,7 @@ class Slip(Model):
         ids = [d.drive_id for d in drives]
         n_p, n_d = len(PARAM_NAMES), len(drives)
         lo, hi = self.bounds(robot)
-        warm = start is not None and start.ok and all(k in start.values for k in PARAM_NAMES)
-        starts = {WARM_START: {k: start.values[k] for k in PARAM_NAMES}} if warm else self.starts(robot)
+        starts = {"given": start} if start is not None else self.starts(robot)
         h = settings.slip_max_step_s
         # priors: rows PRIOR_NOISE_M (theta_k - centre) / width
         priors = self.priors(robot)
@@ -450,30 +440,26 @@ class Slip(Model):
                                  jac=lambda q: space.fit_columns(jacobian(space.from_fit(q)), q), max_nfev=max_nfev)
 
         # deterministic multi-start: every start a few evaluations, then the best one to convergence
-        def measured_start(theta0, places_from=None):
+        def measured_start(theta0):
             """theta0 with the point at the mean measured place of the base marker, and the
-            deviations at the other kinds' mean measured places (where measured). ``places_from``:
-            a warm start's ``marker_points`` (kind -> place), which take precedence (its point is in
-            theta0 already)."""
+            deviations at the other kinds' mean measured places (where measured)."""
             theta0 = theta0.copy()
             by_kind = {}
             for xy, k in zip(meas_xy, meas_dev):
                 by_kind.setdefault(k, []).append(xy)
-            if None in by_kind and places_from is None:
+            if None in by_kind:
                 theta0[n_p - 2:n_p] = np.mean(by_kind[None], axis=0)
             z0 = start_point(np.clip(theta0, lo, hi))
-            for kind, k in kind_col.items():
-                at = n_p + n_d + n_s + 2 * k
-                if places_from is not None and kind in places_from:
-                    z0[at:at + 2] = np.asarray(places_from[kind], float) - z0[n_p - 2:n_p]
-                elif k in by_kind:
-                    z0[at:at + 2] = np.mean(by_kind[k], axis=0) - z0[n_p - 2:n_p]
+            for k, xys in by_kind.items():
+                if k is not None:
+                    at = n_p + n_d + n_s + 2 * k
+                    z0[at:at + 2] = np.mean(xys, axis=0) - z0[n_p - 2:n_p]
             return z0
 
         tried, nfev = [], 0
         for name, st in starts.items():
             theta0 = np.clip(np.array([st.get(k, 0.0) for k in PARAM_NAMES], float), lo, hi)
-            z0 = measured_start(theta0, (start.extra.get("marker_points") or {}) if warm else None)
+            z0 = start_point(theta0) if start is not None or not measured else measured_start(theta0)
             z0 = np.clip(space.to_fit(z0), *bounds)
             r = solve(z0, min(START_NFEV, settings.max_nfev) if len(starts) > 1 else settings.max_nfev)
             nfev += r.nfev
@@ -548,7 +534,6 @@ class Slip(Model):
                    "speed_floor_mps": settings.slip_speed_floor_mps, "parameters_at_bounds": at_bound,
                    "converged": bool(res.status > 0), "optimizer_status": int(res.status), "nfev": int(nfev),
                    "starts": starts_json, "best_start": best_start, "cost_m2": float(res.cost),
-                   "warm_start_drives": list(start.drives) if warm else None,
                    "njev": int(res.njev or 0), "rk4_step_s": h})
 
     def for_drive(self, outcome: FitOutcome, d: DriveData) -> FitOutcome:

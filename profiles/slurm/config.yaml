@@ -12,8 +12,7 @@ default-resources:
 # Four kinds of submission, in the order the job graph needs them:
 # - `drive`: a drive's measurement, slip and paper-model fit (one group job per drive; the stages still
 #   run as their own rules inside it, with their own logs and benchmarks);
-# - `study`: the fits of the halves of each robot/surface's folds (`half_fit`, where the other
-#   searches start), the joint fit of each robot/surface (`surface_fit`, one rule job each, joined by
+# - `study`: the joint fit of each robot/surface (`surface_fit`, one rule job each, joined by
 #   `surfaces`), the prediction folds' fits and each drive's prediction from its peers (needs every
 #   drive's `drive` job), one submission, whose cores Snakemake sums over the rule jobs that can run
 #   side by side (the robot/surfaces' fits run in parallel inside it);
@@ -35,7 +34,6 @@ groups:
   - simulate=drive
   - compare=drive
   - validate=drive
-  - half_fit=study
   - surface_fit=study
   - surfaces=study
   - fold_fit=study
