@@ -90,16 +90,6 @@ def _machine_busy_s() -> float | None:
     return (sum(fields) - fields[3] - fields[4]) / os.sysconf("SC_CLK_TCK")   # minus idle, iowait
 
 
-def _rule_seconds(results: Path, rule: str) -> float:
-    """Sum of the ``s`` column of a rule's benchmark files (per drive and study level)."""
-    total = 0.0
-    for path in [*results.glob(f"*/benchmarks/{rule}.tsv"), *results.glob(f"*/benchmarks/{rule}_*.tsv")]:
-        with open(path, newline="", encoding="utf-8") as fh:
-            for row in csv.DictReader(fh, delimiter="\t"):
-                total += float(row["s"])
-    return total
-
-
 def _seconds_by_rule(results: Path) -> dict[str, float]:
     """Job seconds (the ``s`` column of the benchmark files) summed per rule: a drive's
     ``<id>/benchmarks/<rule>.tsv`` and the study's ``study/benchmarks/<rule>[_<wildcards>].tsv``
@@ -112,7 +102,7 @@ def _seconds_by_rule(results: Path) -> dict[str, float]:
             rule = next((r for r in study_rules if rule == r or rule.startswith(f"{r}_")), rule)
         with open(path, newline="", encoding="utf-8") as fh:
             out[rule] = out.get(rule, 0.0) + sum(float(row["s"]) for row in csv.DictReader(fh, delimiter="\t"))
-    return {r: round(out[r], 2) for r in sorted(out)}
+    return {r: out[r] for r in sorted(out)}
 
 
 def run_study(raw: Path, results: Path, *, cores: int, fork_server: bool = True) -> dict:
@@ -134,8 +124,9 @@ def run_study(raw: Path, results: Path, *, cores: int, fork_server: bool = True)
     if proc.returncode != 0:
         tail = (proc.stdout + proc.stderr)[-3000:]
         raise RuntimeError(f"the study on {raw} failed (exit {proc.returncode}):\n{tail}")
+    by_rule = _seconds_by_rule(results)
     return {"fork_server": fork_server, "wall_s": wall, "cpu_s": cpu, "load_1min": (load0 + load1) / 2, "others_cpu_s": others,
-            **{f"{r}_s": _rule_seconds(results, r) for r in JOINT_RULES}, "rule_s": _seconds_by_rule(results)}
+            **{f"{r}_s": by_rule.get(r, 0.0) for r in JOINT_RULES}, "rule_s": {r: round(v, 2) for r, v in by_rule.items()}}
 
 
 def scale(ns: Sequence[int], *, cores: int = 2, jobs: int = 2,
